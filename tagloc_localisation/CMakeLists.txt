@@ -1,0 +1,61 @@
+cmake_minimum_required(VERSION 3.10)
+project(tagloc_localisation)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+set(TAGLOC_WARNINGS -Wall -Wextra -Werror)
+
+set(CATKIN_DEPS roscpp nodelet pluginlib tf2 tf2_ros tf2_eigen tf2_geometry_msgs sensor_msgs geometry_msgs nav_msgs
+    std_srvs visualization_msgs cv_bridge image_transport diagnostic_updater tagloc_msgs)
+find_package(catkin REQUIRED COMPONENTS ${CATKIN_DEPS})
+find_package(Eigen3 REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc calib3d)
+find_package(apriltag REQUIRED)
+find_package(yaml-cpp REQUIRED)
+find_package(Ceres REQUIRED)
+
+catkin_package(
+  INCLUDE_DIRS include ${EIGEN3_INCLUDE_DIR}
+  LIBRARIES tagloc_core
+  CATKIN_DEPENDS ${CATKIN_DEPS}
+  DEPENDS OpenCV
+)
+
+# ---- ROS-free core: shared by registration, localisation and the synthetic scenes -------------------------------
+add_library(tagloc_core
+  src/core/se3.cpp
+  src/core/camera_model.cpp
+  src/core/detector.cpp
+  src/core/tag_pose.cpp
+  src/core/tag_map.cpp
+  src/core/tag_graph.cpp
+  src/core/vehicle_pose.cpp
+)
+target_include_directories(tagloc_core PUBLIC include ${EIGEN3_INCLUDE_DIR} ${OpenCV_INCLUDE_DIRS}
+  PRIVATE ${YAML_CPP_INCLUDE_DIR} ${CERES_INCLUDE_DIRS})
+target_link_libraries(tagloc_core PUBLIC ${OpenCV_LIBS} PRIVATE apriltag::apriltag apriltag::apriltag-utils ${YAML_CPP_LIBRARIES} ${CERES_LIBRARIES})
+target_compile_options(tagloc_core PRIVATE ${TAGLOC_WARNINGS})
+
+install(TARGETS tagloc_core
+  ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  RUNTIME DESTINATION ${CATKIN_GLOBAL_BIN_DESTINATION})
+install(DIRECTORY include/${PROJECT_NAME}/ DESTINATION ${CATKIN_PACKAGE_INCLUDE_DESTINATION})
+
+# ---- tests ---------------------------------------------------------------------------------------------------------
+if(CATKIN_ENABLE_TESTING)
+  catkin_add_gtest(tagloc_core-test
+    test/core/test_se3.cpp
+    test/core/test_camera_model.cpp
+    test/core/test_tag_pose.cpp
+    test/core/test_tag_map.cpp
+    test/core/test_tag_graph.cpp
+    test/core/test_vehicle_pose.cpp
+    test/core/test_detector.cpp
+  )
+  target_link_libraries(tagloc_core-test tagloc_core apriltag::apriltag)
+  target_compile_options(tagloc_core-test PRIVATE ${TAGLOC_WARNINGS})
+endif()

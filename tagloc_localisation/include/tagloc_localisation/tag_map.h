@@ -1,0 +1,71 @@
+/**
+ * @file tag_map.h
+ * @brief The tag map: poses of tag frames in the world frame plus the registered pairs they came from, and its
+ * YAML file (format tagloc_map/1, see docs/MAP_FORMAT.md).
+ */
+#pragma once
+
+#include <Eigen/Geometry>
+#include <functional>
+#include <map>
+#include <string>
+#include <vector>
+
+namespace tagloc
+{
+struct MapTag
+{
+  int id = -1;
+  double size = 0.0;                                               ///< black border edge, metres
+  Eigen::Isometry3d T_world_tag = Eigen::Isometry3d::Identity();  ///< H_tag^world
+};
+
+/// One registered pair: the pose of the child tag in the parent tag's frame.
+struct MapEdge
+{
+  int parent = -1;
+  int child = -1;
+  unsigned frames = 0;                                              ///< frames averaged into it
+  Eigen::Isometry3d T_parent_child = Eigen::Isometry3d::Identity();  ///< H_child^parent
+  double translation_std = 0.0;                                     ///< per-frame spread, metres
+  double rotation_std = 0.0;                                        ///< per-frame spread, radians
+};
+
+struct TagMap
+{
+  std::string family = "tag36h11";
+  std::string world_frame = "map";
+  int reference_tag = 0;
+  std::map<int, MapTag> tags;  ///< by id
+  std::vector<MapEdge> edges;
+
+  bool hasTag(int id) const { return tags.count(id) > 0; }
+};
+
+/// The YAML text of a map (starts with a comment giving the schema and units).
+std::string tagMapToYaml(const TagMap& map);
+
+/**
+ * @brief Parses a map. Every key is checked; unknown keys are ignored.
+ * @param source name used in error messages (the file path)
+ * @param error set to "<source>: <key>: <problem>" on failure
+ */
+bool tagMapFromYaml(const std::string& text, const std::string& source, TagMap* map, std::string* error);
+
+/// Reads and parses a map file; a missing or unreadable file is an error naming it.
+bool loadTagMap(const std::string& path, TagMap* map, std::string* error);
+
+/// Writes the map atomically (see writeFileAtomically).
+bool saveTagMap(const std::string& path, const TagMap& map, std::string* error);
+
+/**
+ * @brief Replaces `path` with `contents` atomically: a temporary file in the same folder is written, flushed
+ * with fsync, then renamed over path; the folder is fsynced. On any failure the previous file is left intact
+ * and the temporary removed.
+ * @param before_rename test hook: called after the temporary is complete; returning false aborts the save
+ * (as an interruption would) with the error "interrupted".
+ */
+bool writeFileAtomically(const std::string& path, const std::string& contents, std::string* error,
+                         const std::function<bool()>& before_rename = nullptr);
+
+}  // namespace tagloc

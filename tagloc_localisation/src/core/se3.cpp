@@ -1,0 +1,194 @@
+#include "tagloc_localisation/se3.h"
+
+#include <Eigen/Eigenvalues>
+#include <cmath>
+#include <stdexcept>
+
+namespace tagloc
+{
+Eigen::Isometry3d compose(const Eigen::Isometry3d& T_a_b, const Eigen::Isometry3d& T_b_c)
+{
+  return T_a_b * T_b_c;
+}
+
+Eigen::Isometry3d invert(const Eigen::Isometry3d& T_a_b)
+{
+  Eigen::Isometry3d T_b_a = Eigen::Isometry3d::Identity();
+  T_b_a.linear() = T_a_b.linear().transpose();
+  T_b_a.translation() = -(T_b_a.linear() * T_a_b.translation());
+  return T_b_a;
+}
+
+Eigen::Isometry3d fromTranslationQuaternion(const Eigen::Vector3d& t, const Eigen::Quaterniond& q)
+{
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear() = q.normalized().toRotationMatrix();
+  T.translation() = t;
+  return T;
+}
+
+Eigen::Quaterniond quaternionOf(const Eigen::Isometry3d& T)
+{
+  Eigen::Quaterniond q(T.linear());
+  q.normalize();
+  if (q.w() < 0)
+  {
+    q.coeffs() *= -1.0;
+  }
+  return q;
+}
+
+Eigen::Matrix3d rotationFromRollPitchYaw(double roll, double pitch, double yaw)
+{
+  return (Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitY()) *
+          Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitX()))
+      .toRotationMatrix();
+}
+
+Eigen::Vector3d rollPitchYawOf(const Eigen::Matrix3d& R)
+{
+  // R = Rz(yaw) Ry(pitch) Rx(roll): R(2,0) = -sin(pitch).
+  const double sp = std::max(-1.0, std::min(1.0, -R(2, 0)));
+  const double pitch = std::asin(sp);
+  double roll, yaw;
+  if (std::abs(sp) < 1.0 - 1e-12)
+  {
+    roll = std::atan2(R(2, 1), R(2, 2));
+    yaw = std::atan2(R(1, 0), R(0, 0));
+  }
+  else
+  {
+    // Gimbal lock: only yaw - roll (or yaw + roll) is defined; put it all in yaw.
+    roll = 0.0;
+    yaw = std::atan2(-R(0, 1), R(1, 1));
+  }
+  return Eigen::Vector3d(roll, pitch, yaw);
+}
+
+Eigen::Isometry3d fromXyzYawPitchRoll(double x, double y, double z, double yaw, double pitch, double roll)
+{
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear() = rotationFromRollPitchYaw(roll, pitch, yaw);
+  T.translation() = Eigen::Vector3d(x, y, z);
+  return T;
+}
+
+double rotationAngle(const Eigen::Matrix3d& R)
+{
+  // atan2 form is accurate near 0 and pi, unlike acos((trace - 1) / 2).
+  const Eigen::Vector3d axis_sin(R(2, 1) - R(1, 2), R(0, 2) - R(2, 0), R(1, 0) - R(0, 1));
+  return std::atan2(0.5 * axis_sin.norm(), 0.5 * (R.trace() - 1.0));
+}
+
+double rotationDistance(const Eigen::Isometry3d& T_a, const Eigen::Isometry3d& T_b)
+{
+  return rotationAngle(T_a.linear().transpose() * T_b.linear());
+}
+
+Vector6d toVector(const Eigen::Isometry3d& T)
+{
+  Vector6d v;
+  v.head<3>() = T.translation();
+  const Eigen::AngleAxisd aa(T.linear());
+  v.tail<3>() = aa.angle() * aa.axis();
+  return v;
+}
+
+Eigen::Isometry3d fromVector(const Vector6d& v)
+{
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  const Eigen::Vector3d rv = v.tail<3>();
+  const double angle = rv.norm();
+  if (angle > 0.0)
+  {
+    T.linear() = Eigen::AngleAxisd(angle, rv / angle).toRotationMatrix();
+  }
+  T.translation() = v.head<3>();
+  return T;
+}
+
+namespace
+{
+void checkWeights(std::size_t n, const std::vector<double>& weights, const char* what)
+{
+  if (n == 0)
+  {
+    throw std::invalid_argument(std::string(what) + ": nothing to average");
+  }
+  if (!weights.empty() && weights.size() != n)
+  {
+    throw std::invalid_argument(std::string(what) + ": " + std::to_string(weights.size()) + " weights for " +
+                                std::to_string(n) + " items");
+  }
+  for (double w : weights)
+  {
+    if (!(w >= 0.0) || !std::isfinite(w))
+    {
+      throw std::invalid_argument(std::string(what) + ": weights must be finite and >= 0");
+    }
+  }
+}
+}  // namespace
+
+Eigen::Quaterniond averageQuaternions(const std::vector<Eigen::Quaterniond>& quaternions,
+                                      const std::vector<double>& weights)
+{
+  checkWeights(quaternions.size(), weights, "averageQuaternions");
+  Eigen::Matrix4d M = Eigen::Matrix4d::Zero();
+  for (std::size_t i = 0; i < quaternions.size(); ++i)
+  {
+    const Eigen::Vector4d q = quaternions[i].normalized().coeffs();
+    M += (weights.empty() ? 1.0 : weights[i]) * q * q.transpose();
+  }
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> solver(M);
+  const Eigen::Vector4d v = solver.eigenvectors().col(3);  // eigenvalues ascending
+  Eigen::Quaterniond q(v(3), v(0), v(1), v(2));            // coeffs() order is x y z w
+  q.normalize();
+  if (q.w() < 0)
+  {
+    q.coeffs() *= -1.0;
+  }
+  return q;
+}
+
+Eigen::Isometry3d averagePoses(const std::vector<Eigen::Isometry3d>& poses, const std::vector<double>& weights)
+{
+  checkWeights(poses.size(), weights, "averagePoses");
+  std::vector<Eigen::Quaterniond> qs;
+  qs.reserve(poses.size());
+  Eigen::Vector3d t = Eigen::Vector3d::Zero();
+  double wsum = 0.0;
+  for (std::size_t i = 0; i < poses.size(); ++i)
+  {
+    const double w = weights.empty() ? 1.0 : weights[i];
+    t += w * poses[i].translation();
+    wsum += w;
+    qs.emplace_back(poses[i].linear());
+  }
+  if (!(wsum > 0.0))
+  {
+    throw std::invalid_argument("averagePoses: the weights sum to zero");
+  }
+  return fromTranslationQuaternion(t / wsum, averageQuaternions(qs, weights));
+}
+
+PoseSpread poseSpread(const std::vector<Eigen::Isometry3d>& poses, const Eigen::Isometry3d& mean)
+{
+  PoseSpread s;
+  if (poses.empty())
+  {
+    return s;
+  }
+  double st = 0.0, sr = 0.0;
+  for (const auto& T : poses)
+  {
+    st += (T.translation() - mean.translation()).squaredNorm();
+    const double a = rotationDistance(T, mean);
+    sr += a * a;
+  }
+  s.translation_std = std::sqrt(st / poses.size());
+  s.rotation_std = std::sqrt(sr / poses.size());
+  return s;
+}
+
+}  // namespace tagloc
