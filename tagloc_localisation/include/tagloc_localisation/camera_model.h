@@ -37,14 +37,38 @@ public:
   /// Undistorted camera without distortion.
   static CameraModel pinhole(int width, int height, double fx, double fy, double cx, double cy);
 
-  int width() const { return width_; }
-  int height() const { return height_; }
-  double fx() const { return fx_; }
-  double fy() const { return fy_; }
-  double cx() const { return cx_; }
-  double cy() const { return cy_; }
-  DistortionModel model() const { return model_; }
-  const std::vector<double>& distortion() const { return D_; }
+  int width() const
+  {
+    return width_;
+  }
+  int height() const
+  {
+    return height_;
+  }
+  double fx() const
+  {
+    return fx_;
+  }
+  double fy() const
+  {
+    return fy_;
+  }
+  double cx() const
+  {
+    return cx_;
+  }
+  double cy() const
+  {
+    return cy_;
+  }
+  DistortionModel model() const
+  {
+    return model_;
+  }
+  const std::vector<double>& distortion() const
+  {
+    return D_;
+  }
 
   /// Pixel of a point in the camera frame (z > 0), distortion applied.
   Eigen::Vector2d project(const Eigen::Vector3d& p_cam) const;

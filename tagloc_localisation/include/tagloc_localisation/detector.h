@@ -63,7 +63,10 @@ public:
   Detector(const Detector&) = delete;
   Detector& operator=(const Detector&) = delete;
 
-  const DetectorParams& params() const { return params_; }
+  const DetectorParams& params() const
+  {
+    return params_;
+  }
 
   /**
    * @brief Detects tags in an 8-bit grey image (any stride; the image is never modified: when libapriltag would

@@ -16,7 +16,7 @@ namespace tagloc
 struct MapTag
 {
   int id = -1;
-  double size = 0.0;                                               ///< black border edge, metres
+  double size = 0.0;                                              ///< black border edge, metres
   Eigen::Isometry3d T_world_tag = Eigen::Isometry3d::Identity();  ///< H_tag^world
 };
 
@@ -25,10 +25,10 @@ struct MapEdge
 {
   int parent = -1;
   int child = -1;
-  unsigned frames = 0;                                              ///< frames averaged into it
+  unsigned frames = 0;                                               ///< frames averaged into it
   Eigen::Isometry3d T_parent_child = Eigen::Isometry3d::Identity();  ///< H_child^parent
-  double translation_std = 0.0;                                     ///< per-frame spread, metres
-  double rotation_std = 0.0;                                        ///< per-frame spread, radians
+  double translation_std = 0.0;                                      ///< per-frame spread, metres
+  double rotation_std = 0.0;                                         ///< per-frame spread, radians
 };
 
 struct TagMap
@@ -39,7 +39,10 @@ struct TagMap
   std::map<int, MapTag> tags;  ///< by id
   std::vector<MapEdge> edges;
 
-  bool hasTag(int id) const { return tags.count(id) > 0; }
+  bool hasTag(int id) const
+  {
+    return tags.count(id) > 0;
+  }
 };
 
 /// The YAML text of a map (starts with a comment giving the schema and units).

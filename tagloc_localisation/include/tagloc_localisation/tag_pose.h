@@ -15,9 +15,9 @@ namespace tagloc
 {
 struct TagObservation
 {
-  Detection detection;                     ///< the raw detection (distorted pixels)
-  double size = 0.0;                       ///< tag edge, metres
-  std::array<Eigen::Vector2d, 4> normalised;  ///< undistorted normalised corners (x/z, y/z)
+  Detection detection;                                              ///< the raw detection (distorted pixels)
+  double size = 0.0;                                                ///< tag edge, metres
+  std::array<Eigen::Vector2d, 4> normalised;                        ///< undistorted normalised corners (x/z, y/z)
   Eigen::Isometry3d T_cam_tag = Eigen::Isometry3d::Identity();      ///< best planar solution
   Eigen::Isometry3d T_cam_tag_alt = Eigen::Isometry3d::Identity();  ///< the other planar solution
   double reprojection_error = 0.0;      ///< RMS over the corners of the best solution, pixels

@@ -26,7 +26,8 @@ std::optional<CameraModel> CameraModel::create(int width, int height, const std:
                                                const std::string& distortion_model, const std::vector<double>& D,
                                                std::string* error)
 {
-  auto fail = [error](const std::string& msg) -> std::optional<CameraModel> {
+  auto fail = [error](const std::string& msg) -> std::optional<CameraModel>
+  {
     if (error)
     {
       *error = msg;
@@ -177,8 +178,10 @@ Eigen::Vector2d CameraModel::undistortToNormalised(const Eigen::Vector2d& pixel)
     }
     const double h = 1e-7;
     Eigen::Matrix2d J;
-    J.col(0) = (distortNormalised(xy + Eigen::Vector2d(h, 0)) - distortNormalised(xy - Eigen::Vector2d(h, 0))) / (2 * h);
-    J.col(1) = (distortNormalised(xy + Eigen::Vector2d(0, h)) - distortNormalised(xy - Eigen::Vector2d(0, h))) / (2 * h);
+    J.col(0) =
+        (distortNormalised(xy + Eigen::Vector2d(h, 0)) - distortNormalised(xy - Eigen::Vector2d(h, 0))) / (2 * h);
+    J.col(1) =
+        (distortNormalised(xy + Eigen::Vector2d(0, h)) - distortNormalised(xy - Eigen::Vector2d(0, h))) / (2 * h);
     xy -= J.inverse() * r;
   }
   return xy;

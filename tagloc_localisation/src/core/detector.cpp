@@ -149,7 +149,8 @@ Detector::~Detector() = default;
 
 std::unique_ptr<Detector> Detector::create(const DetectorParams& params, std::string* error)
 {
-  auto fail = [error](const std::string& msg) -> std::unique_ptr<Detector> {
+  auto fail = [error](const std::string& msg) -> std::unique_ptr<Detector>
+  {
     if (error)
     {
       *error = msg;
@@ -211,7 +212,8 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
   {
     return out;
   }
-  cv::Rect roi = roi_in.area() > 0 ? (roi_in & cv::Rect(0, 0, gray.cols, gray.rows)) : cv::Rect(0, 0, gray.cols, gray.rows);
+  cv::Rect roi =
+      roi_in.area() > 0 ? (roi_in & cv::Rect(0, 0, gray.cols, gray.rows)) : cv::Rect(0, 0, gray.cols, gray.rows);
   if (roi.width < 8 || roi.height < 8)
   {
     return out;
@@ -243,7 +245,8 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
     d.decision_margin = det->decision_margin;
     for (int k = 0; k < 4; ++k)
     {
-      d.corners[k] = Eigen::Vector2d(det->p[k][0] - kApriltagPixelOffset + roi.x, det->p[k][1] - kApriltagPixelOffset + roi.y);
+      d.corners[k] =
+          Eigen::Vector2d(det->p[k][0] - kApriltagPixelOffset + roi.x, det->p[k][1] - kApriltagPixelOffset + roi.y);
     }
     d.center = Eigen::Vector2d(det->c[0] - kApriltagPixelOffset + roi.x, det->c[1] - kApriltagPixelOffset + roi.y);
     out.push_back(d);

@@ -39,8 +39,9 @@ void writePose(std::ostream& os, const Eigen::Isometry3d& T)
 {
   const Eigen::Vector3d t = T.translation();
   const Eigen::Quaterniond q = quaternionOf(T);
-  os << "position: {x: " << fmt(t.x()) << ", y: " << fmt(t.y()) << ", z: " << fmt(t.z()) << "}, orientation: {x: "
-     << fmt(q.x()) << ", y: " << fmt(q.y()) << ", z: " << fmt(q.z()) << ", w: " << fmt(q.w()) << "}";
+  os << "position: {x: " << fmt(t.x()) << ", y: " << fmt(t.y()) << ", z: " << fmt(t.z())
+     << "}, orientation: {x: " << fmt(q.x()) << ", y: " << fmt(q.y()) << ", z: " << fmt(q.z()) << ", w: " << fmt(q.w())
+     << "}";
 }
 
 /// Thrown inside the parser with the key path and the problem; turned into the error string at the top.
@@ -113,7 +114,8 @@ Eigen::Isometry3d readPose(const YAML::Node& node, const std::string& path)
   }
   const std::string pp = path + ".position", op = path + ".orientation";
   const Eigen::Vector3d t(getFinite(p, "x", pp), getFinite(p, "y", pp), getFinite(p, "z", pp));
-  const Eigen::Quaterniond q(getFinite(o, "w", op), getFinite(o, "x", op), getFinite(o, "y", op), getFinite(o, "z", op));
+  const Eigen::Quaterniond q(getFinite(o, "w", op), getFinite(o, "x", op), getFinite(o, "y", op),
+                             getFinite(o, "z", op));
   const double norm = q.norm();
   if (std::abs(norm - 1.0) > 1e-3)
   {
@@ -318,7 +320,8 @@ bool saveTagMap(const std::string& path, const TagMap& map, std::string* error)
 bool writeFileAtomically(const std::string& path, const std::string& contents, std::string* error,
                          const std::function<bool()>& before_rename)
 {
-  auto fail = [&](const std::string& what) {
+  auto fail = [&](const std::string& what)
+  {
     if (error)
     {
       *error = path + ": " + what;
@@ -340,7 +343,8 @@ bool writeFileAtomically(const std::string& path, const std::string& contents, s
     return fail(std::string("cannot create a temporary file in ") + dir + ": " + std::strerror(errno));
   }
   const std::string tmp(name.data());
-  auto cleanup = [&](const std::string& what) {
+  auto cleanup = [&](const std::string& what)
+  {
     ::unlink(tmp.c_str());
     return fail(what);
   };

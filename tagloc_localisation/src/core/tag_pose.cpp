@@ -46,8 +46,8 @@ double reprojectionError(const Eigen::Isometry3d& T_cam_tag, double size, const 
 
 double viewingAngle(const Eigen::Isometry3d& T_cam_tag)
 {
-  const Eigen::Vector3d normal = T_cam_tag.linear().col(2);        // tag +z in the camera frame
-  const Eigen::Vector3d to_camera = -T_cam_tag.translation();       // tag centre -> camera origin
+  const Eigen::Vector3d normal = T_cam_tag.linear().col(2);    // tag +z in the camera frame
+  const Eigen::Vector3d to_camera = -T_cam_tag.translation();  // tag centre -> camera origin
   const double n = to_camera.norm();
   if (n <= 0.0)
   {
@@ -135,8 +135,7 @@ std::optional<TagObservation> estimateTagPose(const Detection& detection, double
   {
     obs.T_cam_tag_alt = candidates[1].T;
     obs.reprojection_error_alt = candidates[1].err;
-    obs.ambiguity_ratio =
-        obs.reprojection_error_alt > 0.0 ? obs.reprojection_error / obs.reprojection_error_alt : 1.0;
+    obs.ambiguity_ratio = obs.reprojection_error_alt > 0.0 ? obs.reprojection_error / obs.reprojection_error_alt : 1.0;
   }
   else
   {
