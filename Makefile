@@ -63,10 +63,10 @@ bench: build
 
 FORMAT_FILES = $(shell git ls-files '*.cpp' '*.h' '*.hpp')
 format:
-	clang-format -i $(FORMAT_FILES)
+	@clang-format -i $(FORMAT_FILES)
 
 format-check:
-	clang-format --dry-run -Werror $(FORMAT_FILES)
+	@clang-format --dry-run -Werror $(FORMAT_FILES)
 
 clean:
 	rm -rf build devel
