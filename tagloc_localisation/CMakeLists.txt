@@ -59,3 +59,12 @@ if(CATKIN_ENABLE_TESTING)
   target_link_libraries(tagloc_core-test tagloc_core apriltag::apriltag)
   target_compile_options(tagloc_core-test PRIVATE ${TAGLOC_WARNINGS})
 endif()
+
+# ---- localisation: per-image estimators (ROS-free, part of tagloc_core), ROS wrapper, nodelet, node -------------
+target_sources(tagloc_core PRIVATE src/core/fused_pose.cpp)
+
+if(CATKIN_ENABLE_TESTING)
+  catkin_add_gtest(tagloc_fused_pose-test test/test_fused_pose.cpp)
+  target_link_libraries(tagloc_fused_pose-test tagloc_core)
+  target_compile_options(tagloc_fused_pose-test PRIVATE ${TAGLOC_WARNINGS})
+endif()

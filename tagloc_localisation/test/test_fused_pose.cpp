@@ -1,0 +1,617 @@
+// Tests of the per-image pose estimators (fused and best_tag) on corners projected from known poses through known
+// cameras, with seeded corner noise. No rendering, no ROS.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "tagloc_localisation/fused_pose.h"
+
+namespace tagloc
+{
+namespace
+{
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kSize = 0.224;
+
+/// Camera pose looking from eye at target (optical frame: z forward, x right, y down), up = world up.
+Eigen::Isometry3d lookAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target,
+                         const Eigen::Vector3d& up = Eigen::Vector3d::UnitY())
+{
+  const Eigen::Vector3d z = (target - eye).normalized();
+  const Eigen::Vector3d x = z.cross(up).normalized();
+  const Eigen::Vector3d y = z.cross(x);
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear().col(0) = x;
+  T.linear().col(1) = y;
+  T.linear().col(2) = z;
+  T.translation() = eye;
+  return T;
+}
+
+/// A lab-like map: tags 0-4 on the wall z = 0 (facing +z), tag 5 on the floor-side wall x = -1.5 (facing +x).
+TagMap labMap()
+{
+  TagMap map;
+  const double xs[5] = {0.0, 0.8, 1.6, -0.7, 0.9};
+  const double ys[5] = {0.0, 0.1, -0.2, 0.5, 0.9};
+  for (int i = 0; i < 5; ++i)
+  {
+    MapTag t;
+    t.id = i;
+    t.size = kSize;
+    t.T_world_tag.translation() = Eigen::Vector3d(xs[i], ys[i], 0.0);
+    map.tags[i] = t;
+  }
+  MapTag side;
+  side.id = 5;
+  side.size = kSize;
+  side.T_world_tag.linear() = Eigen::AngleAxisd(kPi / 2, Eigen::Vector3d::UnitY()).toRotationMatrix();
+  side.T_world_tag.translation() = Eigen::Vector3d(-1.5, 0.2, 1.0);
+  map.tags[5] = side;
+  return map;
+}
+
+CameraModel labCamera()
+{
+  return CameraModel::pinhole(1280, 720, 523.9381, 523.9381, 643.8251, 340.0925);
+}
+
+Eigen::Isometry3d mount()
+{
+  return fromXyzYawPitchRoll(0.2, 0.0, 0.1, -1.5708, 0.0, -1.5708);
+}
+
+/// Observations of the tags of `truth` (pose placement) seen from T_world_cam, corners + N(0, sigma) noise;
+/// the map passed to the estimator may differ from `truth` (moved tags). Tags not fully in the image are skipped.
+std::vector<TagObservation> observe(const TagMap& truth, const std::vector<int>& ids, const Eigen::Isometry3d& T_world_cam,
+                                    const CameraModel& camera, double sigma, std::mt19937* rng)
+{
+  std::normal_distribution<double> noise(0.0, 1.0);
+  std::vector<TagObservation> out;
+  const Eigen::Isometry3d T_cam_world = invert(T_world_cam);
+  for (int id : ids)
+  {
+    const MapTag& tag = truth.tags.at(id);
+    Detection d;
+    d.id = id;
+    d.decision_margin = 100.0;
+    bool inside = true;
+    const auto corners = tagCornersInTagFrame(tag.size);
+    for (int k = 0; k < 4; ++k)
+    {
+      const Eigen::Vector3d p = T_cam_world * tag.T_world_tag * corners[k];
+      if (p.z() <= 0.0)
+      {
+        inside = false;
+        break;
+      }
+      d.corners[k] = camera.project(p) + sigma * Eigen::Vector2d(noise(*rng), noise(*rng));
+      inside = inside && d.corners[k].x() >= 0 && d.corners[k].y() >= 0 && d.corners[k].x() < camera.width() - 1 &&
+               d.corners[k].y() < camera.height() - 1;
+    }
+    if (!inside)
+    {
+      continue;
+    }
+    d.center = 0.25 * (d.corners[0] + d.corners[1] + d.corners[2] + d.corners[3]);
+    const auto obs = estimateTagPose(d, tag.size, camera);
+    if (obs)
+    {
+      out.push_back(*obs);
+    }
+  }
+  return out;
+}
+
+LocaliserParams params(Estimator e, double sigma = 0.5)
+{
+  LocaliserParams p;
+  p.estimator = e;
+  p.corner_sigma_px = sigma;
+  return p;
+}
+
+double translationError(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b)
+{
+  return (a.translation() - b.translation()).norm();
+}
+
+TEST(FusedPose, EstimatorNames)
+{
+  Estimator e = Estimator::kBestTag;
+  EXPECT_TRUE(parseEstimator("fused", &e));
+  EXPECT_EQ(e, Estimator::kFused);
+  EXPECT_TRUE(parseEstimator("best_tag", &e));
+  EXPECT_EQ(e, Estimator::kBestTag);
+  EXPECT_FALSE(parseEstimator("Fused", &e));
+  EXPECT_STREQ(estimatorName(Estimator::kFused), "fused");
+  EXPECT_STREQ(estimatorName(Estimator::kBestTag), "best_tag");
+}
+
+TEST(FusedPose, PoseErrorAndNeesByHand)
+{
+  Eigen::Isometry3d est = Eigen::Isometry3d::Identity();
+  est.linear() = Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  est.translation() = Eigen::Vector3d(1, 2, 3);
+  Eigen::Isometry3d truth = est;
+  truth.translation() += Eigen::Vector3d(0.01, -0.02, 0.0);
+  // R_true = Exp(dtheta) R_est with dtheta = 0.001 about world X (a fixed axis).
+  truth.linear() = Eigen::AngleAxisd(0.001, Eigen::Vector3d::UnitX()).toRotationMatrix() * est.linear();
+  const Vector6d e = poseError(truth, est);
+  EXPECT_NEAR(e[0], 0.01, 1e-12);
+  EXPECT_NEAR(e[1], -0.02, 1e-12);
+  EXPECT_NEAR(e[2], 0.0, 1e-12);
+  EXPECT_NEAR(e[3], 0.001, 1e-12);
+  EXPECT_NEAR(e[4], 0.0, 1e-12);
+  EXPECT_NEAR(e[5], 0.0, 1e-12);
+  Matrix6d C = Matrix6d::Identity() * 1e-4;
+  EXPECT_NEAR(nees(e, C), (0.01 * 0.01 + 0.02 * 0.02 + 0.001 * 0.001) / 1e-4, 1e-9);
+  EXPECT_TRUE(std::isinf(nees(e, Matrix6d::Zero())));
+}
+
+TEST(FusedPose, ExactCornersGiveExactPose)
+{
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  std::mt19937 rng(1);
+  const Eigen::Isometry3d T_world_cam = lookAt({0.4, 0.3, 2.2}, {0.5, 0.1, 0.0});
+  const Eigen::Isometry3d T_world_base = T_world_cam * invert(mount());
+  const auto obs = observe(map, {0, 1, 2, 3, 4, 5}, T_world_cam, camera, 0.0, &rng);
+  ASSERT_GE(obs.size(), 4u);
+  for (const Estimator e : {Estimator::kFused, Estimator::kBestTag})
+  {
+    Localiser loc(params(e));
+    const PoseEstimate est = loc.estimate(obs, map, camera, mount(), 0.0);
+    ASSERT_TRUE(est.valid) << est.message;
+    EXPECT_LT(translationError(est.T_world_base, T_world_base), 1e-6) << estimatorName(e);
+    EXPECT_LT(rotationDistance(est.T_world_base, T_world_base), 1e-6) << estimatorName(e);
+    EXPECT_LT(translationError(est.T_world_cam, T_world_cam), 1e-6);
+    EXPECT_EQ(est.num_used, e == Estimator::kFused ? static_cast<int>(obs.size()) : 1);
+    EXPECT_LT(est.rms_px, 1e-4);
+    // A real covariance: symmetric positive definite.
+    EXPECT_LT((est.covariance - est.covariance.transpose()).norm(), 1e-15);
+    EXPECT_EQ(Eigen::LLT<Matrix6d>(est.covariance).info(), Eigen::Success);
+  }
+}
+
+TEST(FusedPose, BestTagIsEq6WithEq5)
+{
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  std::mt19937 rng(2);
+  const Eigen::Isometry3d T_world_cam = lookAt({0.4, 0.3, 2.2}, {0.5, 0.1, 0.0});
+  const auto obs = observe(map, {0, 1, 2, 3, 4}, T_world_cam, camera, 0.5, &rng);
+  ASSERT_GE(obs.size(), 3u);
+  Localiser loc(params(Estimator::kBestTag));
+  const PoseEstimate est = loc.estimate(obs, map, camera, mount(), 0.0);
+  ASSERT_TRUE(est.valid);
+  const int best = mostReliableTag(obs);
+  const Eigen::Isometry3d expected =
+      vehiclePoseFromTag(map.tags.at(obs[best].detection.id).T_world_tag, obs[best].T_cam_tag, mount());
+  EXPECT_LT(translationError(est.T_world_base, expected), 1e-12);
+  EXPECT_LT(rotationDistance(est.T_world_base, expected), 1e-12);
+  EXPECT_EQ(est.initial_tag, obs[best].detection.id);
+  for (std::size_t i = 0; i < obs.size(); ++i)
+  {
+    EXPECT_EQ(est.tags[i].status, static_cast<int>(i) == best ? TagStatus::kUsed : TagStatus::kNotChosen);
+  }
+}
+
+TEST(FusedPose, TagsNotInTheMapAreReportedAndNeverUsed)
+{
+  TagMap map = labMap();
+  TagMap truth = map;
+  MapTag stranger = map.tags.at(1);
+  stranger.id = 42;
+  stranger.T_world_tag.translation() += Eigen::Vector3d(0.1, 0.3, 0.05);
+  truth.tags[42] = stranger;
+  const CameraModel camera = labCamera();
+  const Eigen::Isometry3d T_world_cam = lookAt({0.4, 0.3, 2.2}, {0.5, 0.1, 0.0});
+  std::mt19937 rng(3);
+  const auto with = observe(truth, {0, 1, 2, 42}, T_world_cam, camera, 0.5, &rng);
+  ASSERT_EQ(with.size(), 4u);
+  const std::vector<TagObservation> without(with.begin(), with.begin() + 3);
+  for (const Estimator e : {Estimator::kFused, Estimator::kBestTag})
+  {
+    Localiser a(params(e)), b(params(e));
+    const PoseEstimate pa = a.estimate(with, map, camera, mount(), 0.0);
+    const PoseEstimate pb = b.estimate(without, map, camera, mount(), 0.0);
+    ASSERT_TRUE(pa.valid && pb.valid);
+    EXPECT_EQ(pa.tags[3].id, 42);
+    EXPECT_EQ(pa.tags[3].status, TagStatus::kNotInMap);
+    EXPECT_LT(translationError(pa.T_world_base, pb.T_world_base), 1e-12);
+    EXPECT_LT((pa.covariance - pb.covariance).norm(), 1e-12 * pb.covariance.norm());
+  }
+  // Only unknown tags: no pose.
+  Localiser loc(params(Estimator::kFused));
+  const PoseEstimate none = loc.estimate({with[3]}, map, camera, mount(), 0.0);
+  EXPECT_FALSE(none.valid);
+  EXPECT_FALSE(none.message.empty());
+  const PoseEstimate empty = loc.estimate({}, map, camera, mount(), 0.0);
+  EXPECT_FALSE(empty.valid);
+}
+
+TEST(FusedPose, QualityGates)
+{
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  std::mt19937 rng(4);
+  const Eigen::Isometry3d T_world_cam = lookAt({0.4, 0.3, 2.2}, {0.5, 0.1, 0.0});
+  auto obs = observe(map, {0, 1, 2}, T_world_cam, camera, 0.3, &rng);
+  ASSERT_EQ(obs.size(), 3u);
+  obs[1].detection.decision_margin = 5.0;
+  LocaliserParams p = params(Estimator::kFused);
+  p.min_decision_margin = 20.0;
+  Localiser loc(p);
+  const PoseEstimate est = loc.estimate(obs, map, camera, mount(), 0.0);
+  ASSERT_TRUE(est.valid);
+  EXPECT_EQ(est.tags[1].status, TagStatus::kGated);
+  EXPECT_NE(est.tags[1].reason.find("decision margin"), std::string::npos);
+  EXPECT_EQ(est.num_used, 2);
+  // A pose computed with a size other than the map's is not used.
+  auto wrong = obs;
+  wrong[0].size = 0.15;
+  const PoseEstimate est2 = loc.estimate(wrong, map, camera, mount(), 0.0);
+  EXPECT_EQ(est2.tags[0].status, TagStatus::kGated);
+}
+
+/// Accumulated error statistics over seeded random views.
+struct Stats
+{
+  double sum_sq_t = 0.0, sum_sq_r = 0.0, max_t = 0.0, sum_nees = 0.0, sum_var_t = 0.0, sum_var_r = 0.0;
+  int n = 0, flips = 0;
+  void add(const PoseEstimate& est, const Eigen::Isometry3d& truth)
+  {
+    const double et = translationError(est.T_world_base, truth);
+    const double er = rotationDistance(est.T_world_base, truth);
+    if (er > 10.0 * kPi / 180.0)
+    {
+      ++flips;
+    }
+    sum_sq_t += et * et;
+    sum_sq_r += er * er;
+    max_t = std::max(max_t, et);
+    sum_nees += nees(poseError(truth, est.T_world_base), est.covariance);
+    sum_var_t += est.covariance.topLeftCorner<3, 3>().trace();
+    sum_var_r += est.covariance.bottomRightCorner<3, 3>().trace();
+    ++n;
+  }
+  double rmsT() const
+  {
+    return std::sqrt(sum_sq_t / n);
+  }
+  double rmsR() const
+  {
+    return std::sqrt(sum_sq_r / n);
+  }
+  double meanNees() const
+  {
+    return sum_nees / n;
+  }
+  /// RMS errors the covariances predict (Cramer-Rao bound of the corner-noise model).
+  double predictedT() const
+  {
+    return std::sqrt(sum_var_t / n);
+  }
+  double predictedR() const
+  {
+    return std::sqrt(sum_var_r / n);
+  }
+};
+
+/// A random camera 1.2-3 m in front of the wall looking near target.
+Eigen::Isometry3d randomView(std::mt19937* rng, const Eigen::Vector3d& target, double dmin = 1.2, double dmax = 3.0)
+{
+  std::uniform_real_distribution<double> u(-1.0, 1.0), d(dmin, dmax);
+  const double dist = d(*rng);
+  const Eigen::Vector3d dir = Eigen::Vector3d(0.5 * u(*rng), 0.3 * u(*rng), 1.0).normalized();
+  const Eigen::Vector3d jitter(0.15 * u(*rng), 0.15 * u(*rng), 0.0);
+  Eigen::Isometry3d T = lookAt(target + dist * dir, target + jitter);
+  T.linear() = T.linear() * Eigen::AngleAxisd(0.2 * u(*rng), Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  return T;
+}
+
+TEST(FusedPose, FusedBeatsBestTagAndCovarianceIsConsistent)
+{
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  const double sigma = 0.5;
+  std::mt19937 rng(5);
+  Stats fused, best;
+  for (int trial = 0; trial < 400; ++trial)
+  {
+    const Eigen::Isometry3d T_world_cam = randomView(&rng, {0.5, 0.2, 0.0});
+    const Eigen::Isometry3d truth = T_world_cam * invert(mount());
+    const auto obs = observe(map, {0, 1, 2, 3, 4}, T_world_cam, camera, sigma, &rng);
+    if (obs.size() < 3)
+    {
+      continue;
+    }
+    Localiser lf(params(Estimator::kFused, sigma)), lb(params(Estimator::kBestTag, sigma));
+    const PoseEstimate ef = lf.estimate(obs, map, camera, mount(), 0.0);
+    const PoseEstimate eb = lb.estimate(obs, map, camera, mount(), 0.0);
+    ASSERT_TRUE(ef.valid && eb.valid);
+    EXPECT_EQ(ef.num_used, static_cast<int>(obs.size()));
+    fused.add(ef, truth);
+    best.add(eb, truth);
+  }
+  ASSERT_GT(fused.n, 200);
+  EXPECT_EQ(fused.flips, 0);
+  EXPECT_LT(fused.rmsT(), 0.5 * best.rmsT());
+  // The errors are those the corner noise allows (the covariance's prediction), within 15 %.
+  EXPECT_NEAR(fused.rmsT() / fused.predictedT(), 1.0, 0.15);
+  EXPECT_NEAR(fused.rmsR() / fused.predictedR(), 1.0, 0.15);
+  // NEES of a consistent 6-dof estimate averages 6; the standard error of the mean of n chi-square(6) is
+  // sqrt(12 / n) (< 0.25 here), so [5, 7] is a 4-sigma band.
+  EXPECT_GT(fused.meanNees(), 5.0);
+  EXPECT_LT(fused.meanNees(), 7.0);
+  std::cout << "multi-tag: fused rms " << fused.rmsT() * 1000 << " mm (predicted " << fused.predictedT() * 1000
+            << ") " << fused.rmsR() * 180 / kPi << " deg (predicted " << fused.predictedR() * 180 / kPi << ") NEES " << fused.meanNees() << " (n " << fused.n << "); best_tag rms " << best.rmsT() * 1000
+            << " mm " << best.rmsR() * 180 / kPi << " deg NEES " << best.meanNees() << " flips " << best.flips
+            << std::endl;
+}
+
+TEST(FusedPose, SingleTagCovarianceIsConsistent)
+{
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  const double sigma = 0.5;
+  std::mt19937 rng(6);
+  Stats fused, best;
+  for (int trial = 0; trial < 600; ++trial)
+  {
+    // 1-2 m from tag 0, moderately oblique: unambiguous single-tag views.
+    const Eigen::Isometry3d T_world_cam = randomView(&rng, {0.0, 0.0, 0.0}, 1.0, 2.0);
+    const Eigen::Isometry3d truth = T_world_cam * invert(mount());
+    const auto obs = observe(map, {0}, T_world_cam, camera, sigma, &rng);
+    if (obs.size() != 1 || obs[0].viewing_angle < 0.35)
+    {
+      continue;
+    }
+    Localiser lf(params(Estimator::kFused, sigma)), lb(params(Estimator::kBestTag, sigma));
+    const PoseEstimate ef = lf.estimate(obs, map, camera, mount(), 0.0);
+    const PoseEstimate eb = lb.estimate(obs, map, camera, mount(), 0.0);
+    ASSERT_TRUE(ef.valid && eb.valid);
+    fused.add(ef, truth);
+    best.add(eb, truth);
+  }
+  ASSERT_GT(fused.n, 200);
+  EXPECT_EQ(fused.flips, 0);
+  EXPECT_GT(fused.meanNees(), 5.0);
+  EXPECT_LT(fused.meanNees(), 7.0);
+  EXPECT_GT(best.meanNees(), 5.0);
+  EXPECT_LT(best.meanNees(), 7.0);
+  std::cout << "single tag: fused rms " << fused.rmsT() * 1000 << " mm NEES " << fused.meanNees() << "; best_tag rms "
+            << best.rmsT() * 1000 << " mm NEES " << best.meanNees() << " (n " << fused.n << ")" << std::endl;
+}
+
+TEST(FusedPose, DistortedCameraAccuracyAndConsistency)
+{
+  const TagMap map = labMap();
+  std::string error;
+  const auto camera = CameraModel::create(1280, 720, {523.9, 0, 643.8, 0, 523.9, 340.1, 0, 0, 1}, "plumb_bob",
+                                          {-0.28, 0.09, 0.0005, -0.0003, -0.012}, &error);
+  ASSERT_TRUE(camera) << error;
+  const double sigma = 0.5;
+  std::mt19937 rng(7);
+  Stats fused;
+  for (int trial = 0; trial < 300; ++trial)
+  {
+    const Eigen::Isometry3d T_world_cam = randomView(&rng, {0.5, 0.2, 0.0});
+    const Eigen::Isometry3d truth = T_world_cam * invert(mount());
+    const auto obs = observe(map, {0, 1, 2, 3, 4}, T_world_cam, *camera, sigma, &rng);
+    if (obs.size() < 2)
+    {
+      continue;
+    }
+    Localiser lf(params(Estimator::kFused, sigma));
+    const PoseEstimate ef = lf.estimate(obs, map, *camera, mount(), 0.0);
+    ASSERT_TRUE(ef.valid);
+    fused.add(ef, truth);
+  }
+  ASSERT_GT(fused.n, 150);
+  EXPECT_EQ(fused.flips, 0);
+  EXPECT_NEAR(fused.rmsT() / fused.predictedT(), 1.0, 0.15);
+  EXPECT_GT(fused.meanNees(), 5.0);
+  EXPECT_LT(fused.meanNees(), 7.0);
+}
+
+TEST(FusedPose, CovarianceIsExpressedInTheWorldFrame)
+{
+  // Whatever the camera mount, the same image constrains the camera's pose the same way. With rotation errors about
+  // the world's fixed axes (R_true = Exp(dtheta) R_est), the rotation block is the same for every mount, and the
+  // camera position covariance, from dp_cam = dp_base - [R_world_base t_base_cam]x dtheta, too. With body-axis
+  // rotations or positions in the base frame neither would hold.
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  const Eigen::Isometry3d T_world_cam = lookAt({0.3, 0.2, 2.5}, {0.4, 0.1, 0.0});
+  std::mt19937 rng(8);
+  const auto obs = observe(map, {0, 1}, T_world_cam, camera, 0.0, &rng);
+  ASSERT_EQ(obs.size(), 2u);
+  std::vector<Matrix6d> cam_covariances;
+  for (const Eigen::Isometry3d& T_base_cam :
+       {mount(), fromXyzYawPitchRoll(0.5, -0.3, 0.2, 0.4, -0.3, 1.2), fromXyzYawPitchRoll(-1, 2, 0, 2.0, 0.1, 0.0)})
+  {
+    const Eigen::Isometry3d T_world_base = T_world_cam * invert(T_base_cam);
+    const auto cov = poseCovariance(T_world_base, T_base_cam, camera, {map.tags.at(0), map.tags.at(1)},
+                                    {obs[0].detection, obs[1].detection}, 0.5);
+    ASSERT_TRUE(cov);
+    const Eigen::Vector3d r = T_world_base.linear() * T_base_cam.translation();
+    Eigen::Matrix3d rx;
+    rx << 0, -r.z(), r.y(), r.z(), 0, -r.x(), -r.y(), r.x(), 0;
+    Matrix6d A = Matrix6d::Identity();
+    A.topRightCorner<3, 3>() = -rx;
+    cam_covariances.push_back(A * *cov * A.transpose());
+  }
+  for (std::size_t i = 1; i < cam_covariances.size(); ++i)
+  {
+    EXPECT_LT((cam_covariances[i] - cam_covariances[0]).norm(), 1e-6 * cam_covariances[0].norm()) << i;
+  }
+  // Head-on, the rotation about the line of sight (world z) is far better determined than the tilts.
+  const Matrix6d& c = cam_covariances[0];
+  EXPECT_LT(c(5, 5), 0.2 * c(3, 3));
+  EXPECT_LT(c(5, 5), 0.2 * c(4, 4));
+}
+
+TEST(FusedPose, FlipRejectedByOtherTagsAndByThePreviousPose)
+{
+  // Tag 0 seen from about 3 m, 15-30 degrees off its normal: its two planar solutions are hard to tell apart and the
+  // single-tag best solution is sometimes the mirrored one. A flip is an estimate nearer the mirrored pose (the
+  // second planar solution of the noise-free corners) than the truth. Another tag in view, or the previous pose,
+  // decides.
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  const double sigma = 1.0;
+  std::mt19937 rng(9);
+  int best_tag_flips = 0, fused_flips = 0, prior_flips = 0, prior_refused = 0, n = 0;
+  for (int trial = 0; trial < 300; ++trial)
+  {
+    std::uniform_real_distribution<double> u(-1.0, 1.0), angle(15.0 * kPi / 180.0, 30.0 * kPi / 180.0),
+        dist(2.5, 3.5);
+    const double a = angle(rng), az = kPi * u(rng), d = dist(rng);
+    const Eigen::Vector3d eye =
+        d * Eigen::Vector3d(std::sin(a) * std::cos(az), std::sin(a) * std::sin(az), std::cos(a));
+    const Eigen::Isometry3d T_world_cam = lookAt(eye, {0.45, 0.45, 0.0});
+    const Eigen::Isometry3d truth = T_world_cam * invert(mount());
+    const auto exact = observe(map, {0}, T_world_cam, camera, 0.0, &rng);
+    const auto single = observe(map, {0}, T_world_cam, camera, sigma, &rng);
+    const auto pair = observe(map, {0, 4}, T_world_cam, camera, sigma, &rng);
+    if (exact.size() != 1 || single.size() != 1 || pair.size() != 2 || !std::isfinite(exact[0].reprojection_error_alt))
+    {
+      continue;
+    }
+    const Eigen::Isometry3d mirror = vehiclePoseFromTag(map.tags.at(0).T_world_tag, exact[0].T_cam_tag_alt, mount());
+    const auto flipped = [&](const PoseEstimate& e) {
+      return rotationDistance(e.T_world_base, mirror) < rotationDistance(e.T_world_base, truth);
+    };
+    ++n;
+    Localiser lb(params(Estimator::kBestTag, sigma));
+    const PoseEstimate eb = lb.estimate(single, map, camera, mount(), 0.0);
+    ASSERT_TRUE(eb.valid);
+    best_tag_flips += flipped(eb);
+    // Fused with another tag 1.3 m from tag 0.
+    Localiser lf(params(Estimator::kFused, sigma));
+    const PoseEstimate ef = lf.estimate(pair, map, camera, mount(), 0.0);
+    ASSERT_TRUE(ef.valid);
+    fused_flips += flipped(ef);
+    // Fused, single tag, with the previous pose 1/60 s earlier (1 cm away) as prior.
+    Localiser lp(params(Estimator::kFused, sigma));
+    const Eigen::Isometry3d T_prev = lookAt(eye + Eigen::Vector3d(0.01, 0.0, 0.0), {0.45, 0.45, 0.0});
+    const auto prev_obs = observe(map, {0, 4}, T_prev, camera, 0.0, &rng);
+    ASSERT_TRUE(lp.estimate(prev_obs, map, camera, mount(), 10.0).valid);
+    const PoseEstimate ep = lp.estimate(single, map, camera, mount(), 10.0 + 1.0 / 60.0);
+    if (ep.valid)
+    {
+      prior_flips += flipped(ep);
+    }
+    else
+    {
+      // Both planar solutions of the noisy corners near the mirrored pose: refused, not flipped.
+      EXPECT_TRUE(ep.ambiguous) << ep.message;
+      ++prior_refused;
+    }
+    // Without the prior (too old) the fused single-tag estimate is the best-tag one.
+    const PoseEstimate stale = lp.estimate(single, map, camera, mount(), 20.0);
+    ASSERT_TRUE(stale.valid);
+    EXPECT_EQ(flipped(stale), flipped(eb));
+  }
+  ASSERT_GT(n, 200);
+  std::cout << "ambiguous views: " << n << ", best_tag flips " << best_tag_flips << ", fused flips " << fused_flips
+            << ", fused single tag with prior flips " << prior_flips << " (refused " << prior_refused << ")" << std::endl;
+  EXPECT_GT(best_tag_flips, 5) << "the scenario must be ambiguous for the test to mean something";
+  EXPECT_EQ(fused_flips, 0);
+  // With only the previous pose to help, a few views remain whose noisy corners have a single minimum, near the
+  // mirrored pose (both planar solutions converge there; a start from the previous pose too): no estimator using
+  // these corners can tell, and their covariance is wide enough to cover the jump. The prior must remove at least
+  // 80 % of the flips, and refuse few frames.
+  EXPECT_LE(prior_flips, best_tag_flips / 5);
+  EXPECT_LT(prior_refused, best_tag_flips / 2);
+}
+
+TEST(FusedPose, MovedTagIsDroppedAndReported)
+{
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  std::mt19937 rng(10);
+  for (const bool rotate : {false, true})
+  {
+    // The world has tag 2 moved (10 cm, or turned 10 degrees about its normal) since the map was made.
+    TagMap world = map;
+    if (rotate)
+    {
+      world.tags[2].T_world_tag.linear() =
+          world.tags[2].T_world_tag.linear() * Eigen::AngleAxisd(10.0 * kPi / 180.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    }
+    else
+    {
+      world.tags[2].T_world_tag.translation() += Eigen::Vector3d(0.1, 0.0, 0.0);
+    }
+    int reported = 0, n = 0;
+    for (int trial = 0; trial < 50; ++trial)
+    {
+      const Eigen::Isometry3d T_world_cam = randomView(&rng, {0.6, 0.1, 0.0}, 1.5, 2.5);
+      const Eigen::Isometry3d truth = T_world_cam * invert(mount());
+      const auto obs = observe(world, {0, 1, 2, 3}, T_world_cam, camera, 0.3, &rng);
+      if (obs.size() != 4)
+      {
+        continue;
+      }
+      ++n;
+      Localiser loc(params(Estimator::kFused, 0.3));
+      const PoseEstimate est = loc.estimate(obs, map, camera, mount(), 0.0);
+      ASSERT_TRUE(est.valid);
+      for (std::size_t i = 0; i < obs.size(); ++i)
+      {
+        if (obs[i].detection.id == 2)
+        {
+          reported += est.tags[i].status == TagStatus::kOutlier;
+          if (est.tags[i].status == TagStatus::kOutlier)
+          {
+            EXPECT_NE(est.tags[i].reason.find("moved"), std::string::npos);
+          }
+        }
+        else
+        {
+          EXPECT_EQ(est.tags[i].status, TagStatus::kUsed);
+        }
+      }
+      EXPECT_EQ(est.num_used, 3);
+      // As good as the covariance of the three good tags says (4 sigma).
+      EXPECT_LT(nees(poseError(truth, est.T_world_base), est.covariance), 16.0 * 6.0);
+    }
+    ASSERT_GT(n, 20);
+    EXPECT_EQ(reported, n) << (rotate ? "rotated" : "moved");
+  }
+}
+
+TEST(FusedPose, StalePriorIsIgnored)
+{
+  // A wrong prior (1 m off) only counts while it is fresh; older than prior_max_age it is ignored, and a stamp going
+  // backwards clears it.
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  std::mt19937 rng(11);
+  const Eigen::Isometry3d T_a = lookAt({0.2, 0.1, 2.0}, {0.3, 0.0, 0.0});
+  const Eigen::Isometry3d T_b = lookAt({1.2, 0.3, 1.7}, {0.6, 0.0, 0.0});
+  Localiser loc(params(Estimator::kFused));
+  ASSERT_TRUE(loc.estimate(observe(map, {0, 1, 2}, T_a, camera, 0.0, &rng), map, camera, mount(), 5.0).valid);
+  const auto obs_b = observe(map, {0, 1, 2}, T_b, camera, 0.3, &rng);
+  for (const double stamp : {7.0, 4.0})
+  {
+    Localiser fresh(params(Estimator::kFused));
+    const PoseEstimate ref = fresh.estimate(obs_b, map, camera, mount(), stamp);
+    const PoseEstimate est = loc.estimate(obs_b, map, camera, mount(), stamp);
+    ASSERT_TRUE(est.valid && ref.valid);
+    EXPECT_LT(translationError(est.T_world_base, ref.T_world_base), 1e-9);
+  }
+}
+
+}  // namespace
+}  // namespace tagloc
+
+int main(int argc, char** argv)
+{
+  testing::InitGoogleTest(&argc, argv);
+  return RUN_ALL_TESTS();
+}
