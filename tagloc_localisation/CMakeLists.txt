@@ -63,6 +63,28 @@ endif()
 # ---- localisation: per-image estimators (ROS-free, part of tagloc_core), ROS wrapper, nodelet, node -------------
 target_sources(tagloc_core PRIVATE src/core/fused_pose.cpp)
 
+# ROS wrapper (one library), nodelet plugin, standalone node.
+add_library(tagloc_localisation_ros src/localisation_ros.cpp)
+target_include_directories(tagloc_localisation_ros PUBLIC include ${catkin_INCLUDE_DIRS})
+target_link_libraries(tagloc_localisation_ros tagloc_core ${catkin_LIBRARIES})
+add_dependencies(tagloc_localisation_ros ${catkin_EXPORTED_TARGETS})
+target_compile_options(tagloc_localisation_ros PRIVATE ${TAGLOC_WARNINGS})
+
+add_library(tagloc_localisation_nodelet src/nodelets/localisation_nodelet.cpp)
+target_link_libraries(tagloc_localisation_nodelet tagloc_localisation_ros ${catkin_LIBRARIES})
+target_compile_options(tagloc_localisation_nodelet PRIVATE ${TAGLOC_WARNINGS})
+
+add_executable(tagloc_localisation_node src/localisation_node.cpp)
+target_link_libraries(tagloc_localisation_node tagloc_localisation_ros ${catkin_LIBRARIES})
+target_compile_options(tagloc_localisation_node PRIVATE ${TAGLOC_WARNINGS})
+
+install(TARGETS tagloc_localisation_ros tagloc_localisation_nodelet tagloc_localisation_node
+  ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+install(FILES nodelet_plugins.xml DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+install(DIRECTORY config DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+
 if(CATKIN_ENABLE_TESTING)
   catkin_add_gtest(tagloc_fused_pose-test test/test_fused_pose.cpp)
   target_link_libraries(tagloc_fused_pose-test tagloc_core)

@@ -34,6 +34,13 @@
   <depend>yaml-cpp</depend>
   <depend>libceres-dev</depend>
 
+  <exec_depend>rosbag</exec_depend>
+
   <test_depend>rostest</test_depend>
   <test_depend>rosunit</test_depend>
+  <test_depend>rospy</test_depend>
+
+  <export>
+    <nodelet plugin="${prefix}/nodelet_plugins.xml"/>
+  </export>
 </package>

@@ -64,8 +64,9 @@ Eigen::Isometry3d mount()
 
 /// Observations of the tags of `truth` (pose placement) seen from T_world_cam, corners + N(0, sigma) noise;
 /// the map passed to the estimator may differ from `truth` (moved tags). Tags not fully in the image are skipped.
-std::vector<TagObservation> observe(const TagMap& truth, const std::vector<int>& ids, const Eigen::Isometry3d& T_world_cam,
-                                    const CameraModel& camera, double sigma, std::mt19937* rng)
+std::vector<TagObservation> observe(const TagMap& truth, const std::vector<int>& ids,
+                                    const Eigen::Isometry3d& T_world_cam, const CameraModel& camera, double sigma,
+                                    std::mt19937* rng)
 {
   std::normal_distribution<double> noise(0.0, 1.0);
   std::vector<TagObservation> out;
@@ -346,10 +347,10 @@ TEST(FusedPose, FusedBeatsBestTagAndCovarianceIsConsistent)
   // sqrt(12 / n) (< 0.25 here), so [5, 7] is a 4-sigma band.
   EXPECT_GT(fused.meanNees(), 5.0);
   EXPECT_LT(fused.meanNees(), 7.0);
-  std::cout << "multi-tag: fused rms " << fused.rmsT() * 1000 << " mm (predicted " << fused.predictedT() * 1000
-            << ") " << fused.rmsR() * 180 / kPi << " deg (predicted " << fused.predictedR() * 180 / kPi << ") NEES " << fused.meanNees() << " (n " << fused.n << "); best_tag rms " << best.rmsT() * 1000
-            << " mm " << best.rmsR() * 180 / kPi << " deg NEES " << best.meanNees() << " flips " << best.flips
-            << std::endl;
+  std::cout << "multi-tag: fused rms " << fused.rmsT() * 1000 << " mm (predicted " << fused.predictedT() * 1000 << ") "
+            << fused.rmsR() * 180 / kPi << " deg (predicted " << fused.predictedR() * 180 / kPi << ") NEES "
+            << fused.meanNees() << " (n " << fused.n << "); best_tag rms " << best.rmsT() * 1000 << " mm "
+            << best.rmsR() * 180 / kPi << " deg NEES " << best.meanNees() << " flips " << best.flips << std::endl;
 }
 
 TEST(FusedPose, SingleTagCovarianceIsConsistent)
@@ -467,8 +468,7 @@ TEST(FusedPose, FlipRejectedByOtherTagsAndByThePreviousPose)
   int best_tag_flips = 0, fused_flips = 0, prior_flips = 0, prior_refused = 0, n = 0;
   for (int trial = 0; trial < 300; ++trial)
   {
-    std::uniform_real_distribution<double> u(-1.0, 1.0), angle(15.0 * kPi / 180.0, 30.0 * kPi / 180.0),
-        dist(2.5, 3.5);
+    std::uniform_real_distribution<double> u(-1.0, 1.0), angle(15.0 * kPi / 180.0, 30.0 * kPi / 180.0), dist(2.5, 3.5);
     const double a = angle(rng), az = kPi * u(rng), d = dist(rng);
     const Eigen::Vector3d eye =
         d * Eigen::Vector3d(std::sin(a) * std::cos(az), std::sin(a) * std::sin(az), std::cos(a));
@@ -482,9 +482,8 @@ TEST(FusedPose, FlipRejectedByOtherTagsAndByThePreviousPose)
       continue;
     }
     const Eigen::Isometry3d mirror = vehiclePoseFromTag(map.tags.at(0).T_world_tag, exact[0].T_cam_tag_alt, mount());
-    const auto flipped = [&](const PoseEstimate& e) {
-      return rotationDistance(e.T_world_base, mirror) < rotationDistance(e.T_world_base, truth);
-    };
+    const auto flipped = [&](const PoseEstimate& e)
+    { return rotationDistance(e.T_world_base, mirror) < rotationDistance(e.T_world_base, truth); };
     ++n;
     Localiser lb(params(Estimator::kBestTag, sigma));
     const PoseEstimate eb = lb.estimate(single, map, camera, mount(), 0.0);
@@ -518,7 +517,8 @@ TEST(FusedPose, FlipRejectedByOtherTagsAndByThePreviousPose)
   }
   ASSERT_GT(n, 200);
   std::cout << "ambiguous views: " << n << ", best_tag flips " << best_tag_flips << ", fused flips " << fused_flips
-            << ", fused single tag with prior flips " << prior_flips << " (refused " << prior_refused << ")" << std::endl;
+            << ", fused single tag with prior flips " << prior_flips << " (refused " << prior_refused << ")"
+            << std::endl;
   EXPECT_GT(best_tag_flips, 5) << "the scenario must be ambiguous for the test to mean something";
   EXPECT_EQ(fused_flips, 0);
   // With only the previous pose to help, a few views remain whose noisy corners have a single minimum, near the
@@ -541,7 +541,8 @@ TEST(FusedPose, MovedTagIsDroppedAndReported)
     if (rotate)
     {
       world.tags[2].T_world_tag.linear() =
-          world.tags[2].T_world_tag.linear() * Eigen::AngleAxisd(10.0 * kPi / 180.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+          world.tags[2].T_world_tag.linear() *
+          Eigen::AngleAxisd(10.0 * kPi / 180.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
     }
     else
     {

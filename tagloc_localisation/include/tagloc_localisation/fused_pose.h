@@ -49,10 +49,10 @@ struct LocaliserParams
   /// Standard deviation of a detected corner, per image axis, pixels (the corner-noise model of the covariance).
   double corner_sigma_px = 0.5;
   /// Quality gates on each detection before it is used (0 disables a gate).
-  double min_decision_margin = 0.0;       ///< AprilTag decision margin
-  double max_tag_reprojection_px = 3.0;   ///< RMS corner error of the tag's own best single-tag solution, pixels
-  double max_distance = 0.0;              ///< camera-to-tag distance, metres
-  double max_viewing_angle = 0.0;         ///< radians (0 = frontal)
+  double min_decision_margin = 0.0;      ///< AprilTag decision margin
+  double max_tag_reprojection_px = 3.0;  ///< RMS corner error of the tag's own best single-tag solution, pixels
+  double max_distance = 0.0;             ///< camera-to-tag distance, metres
+  double max_viewing_angle = 0.0;        ///< radians (0 = frontal)
   /// Fused: a tag whose RMS corner error under the fused pose exceeds this is dropped (moved or damaged tag), pixels.
   double outlier_threshold_px = 3.0;
   /// Fused: a tag counts as consistent with a single-tag hypothesis when its RMS corner error under it is below
@@ -67,21 +67,21 @@ struct LocaliserParams
   /// pose's covariance plus the prior sigmas (a 6-dof chi-square), exceeds this (the view is ambiguous and the pose
   /// would flip); default = chi-square(6) 99.9 %; 0 disables.
   double prior_gate = 22.5;
-  int max_iterations = 20;               ///< Ceres iterations per solve
+  int max_iterations = 20;  ///< Ceres iterations per solve
   /// Fused: how many of the best-scoring distinct single-tag hypotheses are refined (the refined pose with the
   /// lowest capped reprojection cost wins); 1 = only the best.
   int max_hypotheses = 4;
-  TagChoiceWeights weights;              ///< Eq. 6 weights
+  TagChoiceWeights weights;  ///< Eq. 6 weights
 };
 
 /// Why a detection was or was not used.
 enum class TagStatus
 {
-  kUsed,        ///< contributed to the pose
-  kNotInMap,    ///< id not in the map: never used
-  kGated,       ///< failed a quality gate (reason says which)
-  kOutlier,     ///< fused: its corners disagree with the fused pose (moved or damaged tag)
-  kNotChosen,   ///< best_tag: a map tag that Eq. 6 did not choose
+  kUsed,       ///< contributed to the pose
+  kNotInMap,   ///< id not in the map: never used
+  kGated,      ///< failed a quality gate (reason says which)
+  kOutlier,    ///< fused: its corners disagree with the fused pose (moved or damaged tag)
+  kNotChosen,  ///< best_tag: a map tag that Eq. 6 did not choose
 };
 
 const char* tagStatusName(TagStatus status);
@@ -102,11 +102,11 @@ struct PoseEstimate
   Matrix6d covariance = Matrix6d::Zero();  ///< see the file comment: [x y z, rot X Y Z], base in world
   std::vector<TagReport> tags;             ///< one per input observation, same order
   int num_used = 0;
-  int initial_tag = -1;          ///< id of the tag the estimate started from (-1: from the previous pose)
-  bool initial_alt = false;      ///< the start used that tag's second planar solution
-  double rms_px = 0.0;           ///< RMS corner error of the used tags under the pose, pixels
-  bool ambiguous = false;        ///< no pose because a single-tag view jumped from the previous pose
-  std::string message;           ///< why there is no pose, when !valid
+  int initial_tag = -1;      ///< id of the tag the estimate started from (-1: from the previous pose)
+  bool initial_alt = false;  ///< the start used that tag's second planar solution
+  double rms_px = 0.0;       ///< RMS corner error of the used tags under the pose, pixels
+  bool ambiguous = false;    ///< no pose because a single-tag view jumped from the previous pose
+  std::string message;       ///< why there is no pose, when !valid
 };
 
 /**

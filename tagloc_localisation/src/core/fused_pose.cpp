@@ -63,7 +63,7 @@ bool prepareCorners(const MapTag& tag, const Detection& detection, const CameraM
 struct TagResidual
 {
   TagResidual(const TagCorners& c, const CameraModel& camera)
-    : c_(c), fx_(camera.fx()), fy_(camera.fy()), cx_(camera.cx()), cy_(camera.cy())
+      : c_(c), fx_(camera.fx()), fy_(camera.fy()), cx_(camera.cx()), cy_(camera.cy())
   {
   }
 
@@ -101,7 +101,7 @@ struct PerturbedTagResidual
 {
   PerturbedTagResidual(const TagCorners& c, const CameraModel& camera, const Eigen::Isometry3d& T_world_base,
                        const Eigen::Isometry3d& T_base_cam)
-    : c_(c), fx_(camera.fx()), fy_(camera.fy()), cx_(camera.cx()), cy_(camera.cy())
+      : c_(c), fx_(camera.fx()), fy_(camera.fy()), cx_(camera.cx()), cy_(camera.cy())
   {
     p0_ = T_world_base.translation();
     R0_t_bc_ = T_world_base.linear() * T_base_cam.translation();
@@ -175,8 +175,8 @@ Eigen::Isometry3d fromParams(const double* x)
 
 /// Least squares on the whitened corner residuals of `tags`, starting from and writing to T_cam_world.
 /// robust_scale > 0: Cauchy loss on each tag's chi-square with that scale (in sigmas); 0: plain least squares.
-bool solvePose(const std::vector<TagCorners>& tags, const CameraModel& camera, int max_iterations,
-               double robust_scale, Eigen::Isometry3d* T_cam_world)
+bool solvePose(const std::vector<TagCorners>& tags, const CameraModel& camera, int max_iterations, double robust_scale,
+               Eigen::Isometry3d* T_cam_world)
 {
   if (tags.empty())
   {
@@ -325,9 +325,7 @@ double nees(const Vector6d& error, const Matrix6d& covariance)
   return error.dot(llt.solve(error));
 }
 
-Localiser::Localiser(const LocaliserParams& params) : params_(params)
-{
-}
+Localiser::Localiser(const LocaliserParams& params) : params_(params) {}
 
 void Localiser::reset()
 {
@@ -416,8 +414,8 @@ PoseEstimate Localiser::estimateBestTag(const std::vector<TagObservation>& obser
   const MapTag& tag = map.tags.at(o.detection.id);
   result.T_world_base = vehiclePoseFromTag(tag.T_world_tag, o.T_cam_tag, T_base_cam);
   result.T_world_cam = result.T_world_base * T_base_cam;
-  const auto cov = poseCovariance(result.T_world_base, T_base_cam, camera, {tag}, {o.detection},
-                                  params_.corner_sigma_px);
+  const auto cov =
+      poseCovariance(result.T_world_base, T_base_cam, camera, {tag}, {o.detection}, params_.corner_sigma_px);
   if (!cov)
   {
     result.message = "tag " + std::to_string(tag.id) + ": singular covariance";
@@ -430,21 +428,22 @@ PoseEstimate Localiser::estimateBestTag(const std::vector<TagObservation>& obser
   result.rms_px = o.reprojection_error;
   for (int i : usable)
   {
-    result.tags[i].rms_px = tagRms(result.T_world_cam, map.tags.at(observations[i].detection.id),
-                                   observations[i].detection, camera);
+    result.tags[i].rms_px =
+        tagRms(result.T_world_cam, map.tags.at(observations[i].detection.id), observations[i].detection, camera);
   }
   result.tags[best].status = TagStatus::kUsed;
   return result;
 }
 
 PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observations, const std::vector<int>& usable,
-                                      const TagMap& map, const CameraModel& camera,
-                                      const Eigen::Isometry3d& T_base_cam, double stamp, PoseEstimate result) const
+                                      const TagMap& map, const CameraModel& camera, const Eigen::Isometry3d& T_base_cam,
+                                      double stamp, PoseEstimate result) const
 {
   const double sigma = params_.corner_sigma_px;
   const bool use_prior = has_prior_ && params_.prior_max_age > 0.0 && stamp - prior_stamp_ <= params_.prior_max_age;
 
-  const auto priorChi2 = [&](const Eigen::Isometry3d& T_world_cam) {
+  const auto priorChi2 = [&](const Eigen::Isometry3d& T_world_cam)
+  {
     if (!use_prior)
     {
       return 0.0;
@@ -454,12 +453,12 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
     return dt * dt / (params_.prior_translation_sigma * params_.prior_translation_sigma) +
            dr * dr / (params_.prior_rotation_sigma * params_.prior_rotation_sigma);
   };
-  const auto rmsOf = [&](const Eigen::Isometry3d& T_world_cam, int j) {
-    return tagRms(T_world_cam, map.tags.at(observations[j].detection.id), observations[j].detection, camera);
-  };
+  const auto rmsOf = [&](const Eigen::Isometry3d& T_world_cam, int j)
+  { return tagRms(T_world_cam, map.tags.at(observations[j].detection.id), observations[j].detection, camera); };
   // Capped chi-square of all usable tags' corners under a pose (MSAC): a tag farther than `cap_px` costs the same
   // however far it is.
-  const auto cappedCost = [&](const Eigen::Isometry3d& T_world_cam, double cap_px, std::vector<int>* within) {
+  const auto cappedCost = [&](const Eigen::Isometry3d& T_world_cam, double cap_px, std::vector<int>* within)
+  {
     const double cap = 4.0 * cap_px * cap_px / (sigma * sigma);
     double cost = 0.0;
     for (int j : usable)
@@ -473,7 +472,8 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
     }
     return cost;
   };
-  const auto cornersOf = [&](const std::vector<int>& ids) {
+  const auto cornersOf = [&](const std::vector<int>& ids)
+  {
     std::vector<TagCorners> corners;
     for (int j : ids)
     {
@@ -535,21 +535,23 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
       hypotheses.push_back(h);
     }
   }
-  std::stable_sort(hypotheses.begin(), hypotheses.end(), [](const Hypothesis& a, const Hypothesis& b) {
-    if (a.obs < 0 || b.obs < 0)
-    {
-      return a.obs < 0 && b.obs >= 0;  // the prior first: always refined
-    }
-    if (a.cost != b.cost)
-    {
-      return a.cost < b.cost;
-    }
-    if (a.eq6 != b.eq6)
-    {
-      return a.eq6 < b.eq6;
-    }
-    return !a.alt && b.alt;
-  });
+  std::stable_sort(hypotheses.begin(), hypotheses.end(),
+                   [](const Hypothesis& a, const Hypothesis& b)
+                   {
+                     if (a.obs < 0 || b.obs < 0)
+                     {
+                       return a.obs < 0 && b.obs >= 0;  // the prior first: always refined
+                     }
+                     if (a.cost != b.cost)
+                     {
+                       return a.cost < b.cost;
+                     }
+                     if (a.eq6 != b.eq6)
+                     {
+                       return a.eq6 < b.eq6;
+                     }
+                     return !a.alt && b.alt;
+                   });
 
   // 2. Refine the best few distinct hypotheses: a robust solve (Cauchy loss on each tag's chi-square, scale = the
   //    outlier threshold) on the tags consistent with the hypothesis; every usable tag within outlier_threshold_px
@@ -564,7 +566,8 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
     std::vector<int> inliers;
     double score = 0.0;
   };
-  const auto refine = [&](const Hypothesis& h) {
+  const auto refine = [&](const Hypothesis& h)
+  {
     Refined r;
     r.from = &h;
     Eigen::Isometry3d T_cam_world = invert(h.T_world_cam);

@@ -1,0 +1,39 @@
+# tagloc localisation nodelet parameters (private namespace /tagloc_localisation), loaded by localisation.launch.
+# Schema: <name>: <value>   # type, unit, default. 0 disables a gate. Every value is checked at start; a bad one stops
+# the nodelet (NODELET_FATAL naming it) without taking the manager down. Frames, map_path and the family come from the
+# launch args (world_frame, base_frame, camera_frame, map_path, tag_family, tag_size).
+
+# --- outputs ---
+publish_tf: true              # bool: broadcast world_frame -> base_frame (or -> odom_frame when set)
+odom_frame: ""                # string: empty = no odom frame; set = publish world -> odom (REP-105)
+path_max_length: 10000        # int, poses kept in ~path (0 = unbounded)
+queue_size: 5                 # int, images queued by the subscriber (>= 1)
+diagnostics_min_rate: 1.0     # double, Hz: input/output rate below this is a diagnostics warning
+
+# --- estimator ---
+estimator: fused              # string: fused (all map tags' corners, least squares) | best_tag (paper Eq. 6 + Eq. 5)
+corner_sigma: 0.5             # double, pixels: std of a detected corner per image axis (the covariance's noise model)
+outlier_threshold: 3.0        # double, pixels: fused drops a tag whose corners are farther (RMS) from the fused pose
+hypothesis_gate: 15.0         # double, pixels: a tag counts as consistent with a single-tag start below this RMS
+max_hypotheses: 4             # int: best distinct single-tag starts refined per image (fused)
+max_iterations: 20            # int: Ceres iterations per solve
+prior_max_age: 1.0            # double, s: the previous pose helps choose planar solutions while younger (0 = never)
+prior_translation_sigma: 0.1  # double, m: motion allowed between images for that choice
+prior_rotation_sigma: 0.1     # double, rad
+prior_gate: 22.5              # double, chi-square(6): single-tag pose jumping more from the prior = no pose (0 = off)
+eq6_distance_scale: 1.0       # double, m: Eq. 6 score = distance / this + viewing angle / eq6_angle_scale
+eq6_angle_scale: 0.5          # double, rad
+
+# --- quality gates on each detection ---
+min_decision_margin: 0.0      # double: AprilTag decision margin below this = not used
+max_tag_reprojection_error: 3.0  # double, pixels: RMS error of the tag's own best pose above this = not used
+max_distance: 0.0             # double, m
+max_viewing_angle: 0.0        # double, rad (0 = frontal)
+
+# --- detector (libapriltag) ---
+quad_decimate: 2.0            # double >= 1: quads found on an image decimated by this (corners refined at full size)
+quad_sigma: 0.0               # double, pixels: Gaussian blur before quad finding
+refine_edges: true            # bool
+decode_sharpening: 0.25       # double
+nthreads: 1                   # int >= 1
+max_hamming: 0                # int 0..3: corrected bits accepted

@@ -1,0 +1,612 @@
+#include "tagloc_localisation/localisation_ros.h"
+
+#include <cv_bridge/cv_bridge.h>
+#include <geometry_msgs/PoseWithCovarianceStamped.h>
+#include <nodelet/nodelet.h>  // NODELET_* logging macros (named after getName())
+#include <sensor_msgs/image_encodings.h>
+#include <tagloc_msgs/TagDetectionArray.h>
+#include <tf2_eigen/tf2_eigen.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <sstream>
+
+namespace tagloc
+{
+namespace
+{
+geometry_msgs::Pose toPoseMsg(const Eigen::Isometry3d& T)
+{
+  geometry_msgs::Pose p;
+  p.position.x = T.translation().x();
+  p.position.y = T.translation().y();
+  p.position.z = T.translation().z();
+  const Eigen::Quaterniond q = quaternionOf(T);
+  p.orientation.x = q.x();
+  p.orientation.y = q.y();
+  p.orientation.z = q.z();
+  p.orientation.w = q.w();
+  return p;
+}
+
+geometry_msgs::TransformStamped toTransformMsg(const Eigen::Isometry3d& T, const std::string& parent,
+                                               const std::string& child, const ros::Time& stamp)
+{
+  geometry_msgs::TransformStamped t;
+  t.header.stamp = stamp;
+  t.header.frame_id = parent;
+  t.child_frame_id = child;
+  t.transform.translation.x = T.translation().x();
+  t.transform.translation.y = T.translation().y();
+  t.transform.translation.z = T.translation().z();
+  const Eigen::Quaterniond q = quaternionOf(T);
+  t.transform.rotation.x = q.x();
+  t.transform.rotation.y = q.y();
+  t.transform.rotation.z = q.z();
+  t.transform.rotation.w = q.w();
+  return t;
+}
+
+std::string defaultMapPath()
+{
+  const char* home = std::getenv("HOME");
+  return std::string(home ? home : ".") + "/.ros/tagloc_map.yaml";
+}
+}  // namespace
+
+LocalisationRos::LocalisationRos(ros::NodeHandle nh, ros::NodeHandle pnh, const std::string& name)
+    : nh_(nh), pnh_(pnh), name_(name), updater_(nh, pnh)
+{
+  if (!readParameters())
+  {
+    NODELET_FATAL("tagloc localisation: not started (bad parameter, see above); nothing is subscribed");
+    return;
+  }
+  std::string error;
+  detector_ = Detector::create(params_.detector, &error);
+  if (!detector_)
+  {
+    NODELET_FATAL("tagloc localisation: detector parameters rejected: %s; nothing is subscribed", error.c_str());
+    return;
+  }
+  localiser_.setParams(params_.localiser);
+  tf_listener_ = std::make_unique<tf2_ros::TransformListener>(tf_buffer_, nh_);
+
+  pose_pub_ = pnh_.advertise<geometry_msgs::PoseWithCovarianceStamped>("pose", 10);
+  path_pub_ = pnh_.advertise<nav_msgs::Path>("path", 1, true);
+  detections_pub_ = pnh_.advertise<tagloc_msgs::TagDetectionArray>("detections", 10);
+  reload_srv_ = pnh_.advertiseService("reload_map", &LocalisationRos::reloadMap, this);
+  path_.header.frame_id = params_.world_frame;
+
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    std::string message;
+    if (loadMap(params_.map_path, &message))
+    {
+      NODELET_INFO("%s", message.c_str());
+    }
+    else
+    {
+      NODELET_ERROR("%s; no pose until a map loads (fix the file or ~map_path, then call ~reload_map)",
+                    message.c_str());
+    }
+  }
+
+  updater_.setHardwareID("tagloc_localisation");
+  input_rate_ = std::make_unique<diagnostic_updater::FrequencyStatus>(
+      diagnostic_updater::FrequencyStatusParam(&min_rate_, &max_rate_, 0.1, 10), "input images");
+  output_rate_ = std::make_unique<diagnostic_updater::FrequencyStatus>(
+      diagnostic_updater::FrequencyStatusParam(&min_rate_, &max_rate_, 0.1, 10), "output poses");
+  updater_.add(*input_rate_);
+  updater_.add(*output_rate_);
+  updater_.add("localisation", this, &LocalisationRos::diagnose);
+  diag_timer_ = nh_.createTimer(ros::Duration(1.0), [this](const ros::TimerEvent&) { updater_.update(); });
+
+  it_ = std::make_unique<image_transport::ImageTransport>(nh_);
+  const image_transport::TransportHints hints("raw", ros::TransportHints(), pnh_);
+  camera_sub_ = it_->subscribeCamera("image", static_cast<uint32_t>(params_.queue_size),
+                                     &LocalisationRos::imageCallback, this, hints);
+  ok_ = true;
+  NODELET_INFO("tagloc localisation: estimator %s, images on %s, %s -> %s", estimatorName(params_.localiser.estimator),
+               camera_sub_.getTopic().c_str(), params_.world_frame.c_str(),
+               (params_.odom_frame.empty() ? params_.base_frame : params_.odom_frame).c_str());
+}
+
+bool LocalisationRos::readParameters()
+{
+  bool ok = true;
+  const auto bad = [&](const std::string& name, const std::string& value, const std::string& why)
+  {
+    NODELET_FATAL("parameter ~%s = %s: %s", name.c_str(), value.c_str(), why.c_str());
+    ok = false;
+  };
+  LocalisationRosParams& p = params_;
+  pnh_.param<std::string>("map_path", p.map_path, defaultMapPath());
+  pnh_.param<std::string>("world_frame", p.world_frame, p.world_frame);
+  pnh_.param<std::string>("base_frame", p.base_frame, p.base_frame);
+  pnh_.param<std::string>("camera_frame", p.camera_frame, p.camera_frame);
+  pnh_.param<std::string>("odom_frame", p.odom_frame, p.odom_frame);
+  pnh_.param("publish_tf", p.publish_tf, p.publish_tf);
+  pnh_.param("tag_size", p.tag_size, p.tag_size);
+  pnh_.param("queue_size", p.queue_size, p.queue_size);
+  pnh_.param("path_max_length", p.path_max_length, p.path_max_length);
+  for (const auto& [name, value] : {std::pair<const char*, const std::string*>{"world_frame", &p.world_frame},
+                                    {"base_frame", &p.base_frame},
+                                    {"camera_frame", &p.camera_frame}})
+  {
+    if (value->empty())
+    {
+      bad(name, "''", "must name a frame");
+    }
+  }
+  if (!p.odom_frame.empty() && (p.odom_frame == p.world_frame || p.odom_frame == p.base_frame))
+  {
+    bad("odom_frame", p.odom_frame, "must differ from world_frame and base_frame (empty = no odom frame)");
+  }
+  if (!(p.tag_size > 0.0))
+  {
+    bad("tag_size", std::to_string(p.tag_size), "must be > 0 (metres)");
+  }
+  if (p.queue_size < 1)
+  {
+    bad("queue_size", std::to_string(p.queue_size), "must be >= 1");
+  }
+  if (p.path_max_length < 0)
+  {
+    bad("path_max_length", std::to_string(p.path_max_length), "must be >= 0 (0 = unbounded)");
+  }
+
+  // Detector.
+  DetectorParams& d = p.detector;
+  pnh_.param<std::string>("tag_family", d.family, d.family);
+  pnh_.param("quad_decimate", d.quad_decimate, d.quad_decimate);
+  pnh_.param("quad_sigma", d.quad_sigma, d.quad_sigma);
+  pnh_.param("refine_edges", d.refine_edges, d.refine_edges);
+  pnh_.param("decode_sharpening", d.decode_sharpening, d.decode_sharpening);
+  pnh_.param("nthreads", d.nthreads, d.nthreads);
+  pnh_.param("max_hamming", d.max_hamming, d.max_hamming);
+  if (familyMaxId(d.family) < 0)
+  {
+    std::string known;
+    for (const auto& f : knownFamilies())
+    {
+      known += (known.empty() ? "" : ", ") + f;
+    }
+    bad("tag_family", d.family, "unknown family (known: " + known + ")");
+  }
+  if (!(d.quad_decimate >= 1.0))
+  {
+    bad("quad_decimate", std::to_string(d.quad_decimate), "must be >= 1");
+  }
+  if (!(d.quad_sigma >= 0.0))
+  {
+    bad("quad_sigma", std::to_string(d.quad_sigma), "must be >= 0 (pixels)");
+  }
+  if (d.nthreads < 1)
+  {
+    bad("nthreads", std::to_string(d.nthreads), "must be >= 1");
+  }
+  if (d.max_hamming < 0 || d.max_hamming > 3)
+  {
+    bad("max_hamming", std::to_string(d.max_hamming), "must be 0..3");
+  }
+
+  // Estimator, corner noise, gates.
+  LocaliserParams& l = p.localiser;
+  std::string estimator = estimatorName(l.estimator);
+  pnh_.param<std::string>("estimator", estimator, estimator);
+  if (!parseEstimator(estimator, &l.estimator))
+  {
+    bad("estimator", estimator, "must be 'fused' or 'best_tag'");
+  }
+  const auto positive = [&](const char* name, double* value)
+  {
+    pnh_.param(name, *value, *value);
+    if (!(*value > 0.0))
+    {
+      bad(name, std::to_string(*value), "must be > 0");
+    }
+  };
+  const auto nonNegative = [&](const char* name, double* value)
+  {
+    pnh_.param(name, *value, *value);
+    if (!(*value >= 0.0))
+    {
+      bad(name, std::to_string(*value), "must be >= 0 (0 disables)");
+    }
+  };
+  positive("corner_sigma", &l.corner_sigma_px);
+  nonNegative("min_decision_margin", &l.min_decision_margin);
+  nonNegative("max_tag_reprojection_error", &l.max_tag_reprojection_px);
+  nonNegative("max_distance", &l.max_distance);
+  nonNegative("max_viewing_angle", &l.max_viewing_angle);
+  positive("outlier_threshold", &l.outlier_threshold_px);
+  positive("hypothesis_gate", &l.hypothesis_gate_px);
+  nonNegative("prior_max_age", &l.prior_max_age);
+  positive("prior_translation_sigma", &l.prior_translation_sigma);
+  positive("prior_rotation_sigma", &l.prior_rotation_sigma);
+  nonNegative("prior_gate", &l.prior_gate);
+  positive("eq6_distance_scale", &l.weights.distance_scale);
+  positive("eq6_angle_scale", &l.weights.angle_scale);
+  pnh_.param("max_iterations", l.max_iterations, l.max_iterations);
+  if (l.max_iterations < 1)
+  {
+    bad("max_iterations", std::to_string(l.max_iterations), "must be >= 1");
+  }
+  pnh_.param("max_hypotheses", l.max_hypotheses, l.max_hypotheses);
+  if (l.max_hypotheses < 1)
+  {
+    bad("max_hypotheses", std::to_string(l.max_hypotheses), "must be >= 1");
+  }
+  pnh_.param("diagnostics_min_rate", min_rate_, 1.0);
+  if (!(min_rate_ >= 0.0))
+  {
+    bad("diagnostics_min_rate", std::to_string(min_rate_), "must be >= 0 (Hz)");
+  }
+  return ok;
+}
+
+bool LocalisationRos::loadMap(const std::string& path, std::string* message)
+{
+  TagMap map;
+  std::string error;
+  if (!loadTagMap(path, &map, &error))
+  {
+    *message = "map not loaded: " + error;
+    map_error_ = *message;
+    return false;
+  }
+  if (map.family != params_.detector.family)
+  {
+    *message = "map not loaded: " + path + ": family: the map's tags are " + map.family + " but ~tag_family is " +
+               params_.detector.family;
+    map_error_ = *message;
+    return false;
+  }
+  if (map.tags.empty())
+  {
+    *message = "map not loaded: " + path + ": tags: the map has no tag";
+    map_error_ = *message;
+    return false;
+  }
+  if (map.world_frame != params_.world_frame && !warned_world_)
+  {
+    NODELET_WARN("%s names its world frame '%s' but ~world_frame is '%s': publishing in '%s'", path.c_str(),
+                 map.world_frame.c_str(), params_.world_frame.c_str(), params_.world_frame.c_str());
+    warned_world_ = true;
+  }
+  map_ = std::move(map);
+  map_file_ = path;
+  map_error_.clear();
+  localiser_.reset();
+  broadcastMap();
+  *message = "map " + path + " loaded: " + std::to_string(map_->tags.size()) + " tags";
+  return true;
+}
+
+void LocalisationRos::broadcastMap()
+{
+  std::vector<geometry_msgs::TransformStamped> transforms;
+  const ros::Time now = ros::Time::now();
+  for (const auto& [id, tag] : map_->tags)
+  {
+    transforms.push_back(toTransformMsg(tag.T_world_tag, params_.world_frame, "tag_" + std::to_string(id), now));
+  }
+  static_broadcaster_.sendTransform(transforms);  // one message with every tag
+}
+
+bool LocalisationRos::reloadMap(std_srvs::Trigger::Request&, std_srvs::Trigger::Response& res)
+{
+  std::string path;
+  pnh_.param<std::string>("map_path", path, params_.map_path);
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::optional<TagMap> previous = map_;
+  std::string message;
+  res.success = loadMap(path, &message);
+  if (res.success)
+  {
+    params_.map_path = path;
+    res.message = message;
+    NODELET_INFO("%s", message.c_str());
+  }
+  else
+  {
+    res.message = message + (previous ? "; still using " + map_file_ : "; no map in use");
+    map_ = previous;
+    NODELET_ERROR("%s", res.message.c_str());
+  }
+  return true;
+}
+
+const CameraModel* LocalisationRos::cameraFor(const sensor_msgs::CameraInfo& info, std::string* error)
+{
+  if (camera_ && info.width == camera_info_.width && info.height == camera_info_.height && info.K == camera_info_.K &&
+      info.D == camera_info_.D && info.distortion_model == camera_info_.distortion_model)
+  {
+    return &*camera_;
+  }
+  if (info.K[0] == 0.0)
+  {
+    *error = "camera_info has K[0] = 0: the camera is not calibrated; no pose";
+    return nullptr;
+  }
+  std::vector<double> K(info.K.begin(), info.K.end());
+  camera_ = CameraModel::create(static_cast<int>(info.width), static_cast<int>(info.height), K, info.distortion_model,
+                                info.D, error);
+  if (!camera_)
+  {
+    *error = "camera_info rejected: " + *error;
+    return nullptr;
+  }
+  camera_info_ = info;
+  return &*camera_;
+}
+
+void LocalisationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
+                                    const sensor_msgs::CameraInfoConstPtr& info)
+{
+  const auto t0 = std::chrono::steady_clock::now();
+  std::lock_guard<std::mutex> lock(mutex_);
+  ++frames_in_;
+  input_rate_->tick();
+  bool pose_published = false;
+  bool map_tag_seen = false;
+  const auto finish = [&]()
+  {
+    if (!pose_published)
+    {
+      ++frames_without_pose_;
+      frames_with_map_tag_no_pose_ += map_tag_seen;
+    }
+    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    time_sum_ms_ += ms;
+    time_max_ms_ = std::max(time_max_ms_, ms);
+    ++time_count_;
+  };
+
+  if (image->header.frame_id != params_.camera_frame && !warned_frame_)
+  {
+    NODELET_WARN(
+        "images are in frame '%s' but ~camera_frame is '%s': using the image's frame for tf (fix the "
+        "camera_frame / camera_mount args or the driver's frame_id); reported once",
+        image->header.frame_id.c_str(), params_.camera_frame.c_str());
+    warned_frame_ = true;
+  }
+  std::string error;
+  const CameraModel* camera = cameraFor(*info, &error);
+  if (!camera)
+  {
+    last_problem_ = error;
+    NODELET_ERROR_THROTTLE(5.0, "%s", error.c_str());
+    finish();
+    return;
+  }
+  if (static_cast<int>(image->width) != camera->width() || static_cast<int>(image->height) != camera->height())
+  {
+    last_problem_ = "image size differs from camera_info's";
+    NODELET_ERROR_THROTTLE(5.0, "image %ux%u but camera_info says %dx%d; no pose", image->width, image->height,
+                           camera->width(), camera->height());
+    finish();
+    return;
+  }
+  cv_bridge::CvImageConstPtr gray;
+  try
+  {
+    namespace enc = sensor_msgs::image_encodings;
+    const std::string& e = image->encoding;
+    if (e == enc::MONO8)
+    {
+      gray = cv_bridge::toCvShare(image);  // zero copy
+    }
+    else if (e == enc::MONO16 || e == enc::BGR8 || e == enc::RGB8 || e == enc::BGRA8 || e == enc::RGBA8)
+    {
+      gray = cv_bridge::toCvShare(image, enc::MONO8);  // converts (one copy)
+    }
+    else
+    {
+      last_problem_ = "unsupported encoding " + e;
+      NODELET_ERROR_THROTTLE(5.0, "image encoding '%s' not supported (mono8, mono16, bgr8, rgb8, bgra8, rgba8)",
+                             e.c_str());
+      finish();
+      return;
+    }
+  }
+  catch (const cv_bridge::Exception& ex)
+  {
+    last_problem_ = std::string("cv_bridge: ") + ex.what();
+    NODELET_ERROR_THROTTLE(5.0, "cv_bridge: %s", ex.what());
+    finish();
+    return;
+  }
+
+  const std::vector<Detection> detections = detector_->detect(gray->image);
+  std::vector<TagObservation> observations;
+  std::vector<int> observation_of(detections.size(), -1);
+  std::vector<std::optional<TagObservation>> poses(detections.size());
+  for (std::size_t i = 0; i < detections.size(); ++i)
+  {
+    const bool in_map = map_ && map_->hasTag(detections[i].id);
+    map_tag_seen = map_tag_seen || in_map;
+    poses[i] =
+        estimateTagPose(detections[i], in_map ? map_->tags.at(detections[i].id).size : params_.tag_size, *camera);
+    if (poses[i])
+    {
+      observation_of[i] = static_cast<int>(observations.size());
+      observations.push_back(*poses[i]);
+    }
+  }
+  last_tags_seen_ = static_cast<int>(detections.size());
+  last_tags_used_ = 0;
+
+  PoseEstimate estimate;
+  if (!map_)
+  {
+    last_problem_ = map_error_;
+    NODELET_ERROR_THROTTLE(10.0, "%s; call ~reload_map", map_error_.c_str());
+  }
+  else if (map_tag_seen)
+  {
+    Eigen::Isometry3d T_base_cam = Eigen::Isometry3d::Identity();
+    bool have_mount = false;
+    try
+    {
+      T_base_cam = tf2::transformToEigen(
+          tf_buffer_.lookupTransform(params_.base_frame, image->header.frame_id, image->header.stamp));
+      have_mount = true;
+    }
+    catch (const tf2::TransformException& ex)
+    {
+      last_problem_ = std::string("tf ") + params_.base_frame + " <- " + image->header.frame_id + ": " + ex.what();
+      NODELET_WARN_THROTTLE(5.0, "no camera mount %s <- %s: %s; no pose", params_.base_frame.c_str(),
+                            image->header.frame_id.c_str(), ex.what());
+    }
+    if (have_mount)
+    {
+      estimate = localiser_.estimate(observations, *map_, *camera, T_base_cam, image->header.stamp.toSec());
+      if (!estimate.valid)
+      {
+        last_problem_ = estimate.message;
+        ambiguous_ += estimate.ambiguous;
+        NODELET_WARN_THROTTLE(5.0, "no pose: %s", estimate.message.c_str());
+      }
+    }
+  }
+
+  // ~detections: every tag seen, in the map or not.
+  tagloc_msgs::TagDetectionArray array;
+  array.header = image->header;
+  for (std::size_t i = 0; i < detections.size(); ++i)
+  {
+    tagloc_msgs::TagDetection d;
+    d.id = detections[i].id;
+    d.in_map = map_ && map_->hasTag(d.id);
+    d.size = d.in_map ? map_->tags.at(d.id).size : params_.tag_size;
+    for (int k = 0; k < 4; ++k)
+    {
+      d.corners[k].x = detections[i].corners[k].x();
+      d.corners[k].y = detections[i].corners[k].y();
+    }
+    d.decision_margin = detections[i].decision_margin;
+    d.hamming = detections[i].hamming;
+    if (poses[i])
+    {
+      d.pose = toPoseMsg(poses[i]->T_cam_tag);
+      d.reprojection_error = poses[i]->reprojection_error;
+      d.ambiguity_ratio = poses[i]->ambiguity_ratio;
+      d.distance = poses[i]->distance;
+      d.viewing_angle = poses[i]->viewing_angle;
+    }
+    const int o = observation_of[i];
+    if (estimate.valid && o >= 0 && o < static_cast<int>(estimate.tags.size()))
+    {
+      const TagReport& r = estimate.tags[o];
+      d.used = r.status == TagStatus::kUsed;
+      if (r.status == TagStatus::kOutlier)
+      {
+        ++outliers_;
+        NODELET_WARN_THROTTLE(5.0, "tag %d dropped: %s", r.id, r.reason.c_str());
+      }
+    }
+    array.detections.push_back(d);
+  }
+  detections_pub_.publish(array);
+
+  if (estimate.valid)
+  {
+    last_tags_used_ = estimate.num_used;
+    geometry_msgs::PoseWithCovarianceStamped pose;
+    pose.header.stamp = image->header.stamp;
+    pose.header.frame_id = params_.world_frame;
+    pose.pose.pose = toPoseMsg(estimate.T_world_base);
+    for (int r = 0; r < 6; ++r)
+    {
+      for (int c = 0; c < 6; ++c)
+      {
+        pose.pose.covariance[6 * r + c] = estimate.covariance(r, c);
+      }
+    }
+    pose_pub_.publish(pose);
+    output_rate_->tick();
+    pose_published = true;
+    ++frames_with_pose_;
+
+    if (params_.publish_tf)
+    {
+      if (params_.odom_frame.empty())
+      {
+        tf_broadcaster_.sendTransform(
+            toTransformMsg(estimate.T_world_base, params_.world_frame, params_.base_frame, image->header.stamp));
+      }
+      else
+      {
+        // REP-105: world -> odom = (world -> base) * (base -> odom).
+        try
+        {
+          const Eigen::Isometry3d T_base_odom = tf2::transformToEigen(
+              tf_buffer_.lookupTransform(params_.base_frame, params_.odom_frame, image->header.stamp));
+          tf_broadcaster_.sendTransform(toTransformMsg(estimate.T_world_base * T_base_odom, params_.world_frame,
+                                                       params_.odom_frame, image->header.stamp));
+        }
+        catch (const tf2::TransformException& ex)
+        {
+          NODELET_WARN_THROTTLE(5.0, "no %s <- %s at the image time: %s; %s -> %s not published",
+                                params_.base_frame.c_str(), params_.odom_frame.c_str(), ex.what(),
+                                params_.world_frame.c_str(), params_.odom_frame.c_str());
+        }
+      }
+    }
+
+    geometry_msgs::PoseStamped ps;
+    ps.header = pose.header;
+    ps.pose = pose.pose.pose;
+    path_.header.stamp = image->header.stamp;
+    path_.poses.push_back(ps);
+    if (params_.path_max_length > 0 && static_cast<int>(path_.poses.size()) > params_.path_max_length)
+    {
+      path_.poses.erase(path_.poses.begin(),
+                        path_.poses.begin() + (static_cast<long>(path_.poses.size()) - params_.path_max_length));
+    }
+    path_pub_.publish(path_);
+  }
+  finish();
+}
+
+void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat)
+{
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (!map_)
+  {
+    stat.summary(diagnostic_msgs::DiagnosticStatus::ERROR, "no map: " + map_error_);
+  }
+  else if (frames_in_ == 0)
+  {
+    stat.summary(diagnostic_msgs::DiagnosticStatus::WARN, "no image received");
+  }
+  else if (frames_with_map_tag_no_pose_ > 0 && frames_with_pose_ == 0)
+  {
+    stat.summary(diagnostic_msgs::DiagnosticStatus::WARN, "map tags seen but no pose: " + last_problem_);
+  }
+  else
+  {
+    stat.summary(diagnostic_msgs::DiagnosticStatus::OK, "localising");
+  }
+  stat.add("estimator", estimatorName(params_.localiser.estimator));
+  stat.add("map", map_ ? map_file_ : std::string("none"));
+  stat.add("map tags", map_ ? map_->tags.size() : 0u);
+  stat.add("frames in", frames_in_);
+  stat.add("frames with pose", frames_with_pose_);
+  stat.add("frames without pose", frames_without_pose_);
+  stat.add("frames with a map tag but no pose", frames_with_map_tag_no_pose_);
+  stat.add("ambiguous single-tag frames refused", ambiguous_);
+  stat.add("tags dropped as outliers", outliers_);
+  stat.add("tags seen (last frame)", last_tags_seen_);
+  stat.add("tags used (last frame)", last_tags_used_);
+  stat.add("per-frame time mean (ms)", time_count_ ? time_sum_ms_ / static_cast<double>(time_count_) : 0.0);
+  stat.add("per-frame time max (ms)", time_max_ms_);
+  stat.add("last problem", last_problem_);
+  time_sum_ms_ = 0.0;
+  time_max_ms_ = 0.0;
+  time_count_ = 0;
+}
+
+}  // namespace tagloc
