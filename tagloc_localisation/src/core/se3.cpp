@@ -47,18 +47,19 @@ Eigen::Matrix3d rotationFromRollPitchYaw(double roll, double pitch, double yaw)
 
 Eigen::Vector3d rollPitchYawOf(const Eigen::Matrix3d& R)
 {
-  // R = Rz(yaw) Ry(pitch) Rx(roll): R(2,0) = -sin(pitch).
-  const double sp = std::max(-1.0, std::min(1.0, -R(2, 0)));
-  const double pitch = std::asin(sp);
+  // R = Rz(yaw) Ry(pitch) Rx(roll): R(2,0) = -sin(pitch), |cos(pitch)| = |(R(0,0), R(1,0))|. atan2 keeps pitch
+  // accurate near +-pi/2, where asin is ill-conditioned.
+  const double cp = std::hypot(R(0, 0), R(1, 0));
+  const double pitch = std::atan2(-R(2, 0), cp);
   double roll, yaw;
-  if (std::abs(sp) < 1.0 - 1e-12)
+  if (cp > 1e-10)
   {
     roll = std::atan2(R(2, 1), R(2, 2));
     yaw = std::atan2(R(1, 0), R(0, 0));
   }
   else
   {
-    // Gimbal lock: only yaw - roll (or yaw + roll) is defined; put it all in yaw.
+    // Gimbal lock: only yaw - roll (pitch +pi/2) or yaw + roll (pitch -pi/2) is defined; put it all in yaw.
     roll = 0.0;
     yaw = std::atan2(-R(0, 1), R(1, 1));
   }

@@ -1,1 +1,280 @@
+#include <apriltag/apriltag.h>
+#include <apriltag/apriltag_pose.h>
+#include <apriltag/common/zarray.h>
+#include <apriltag/tag36h11.h>
 #include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+#include "tagloc_localisation/detector.h"
+#include "tagloc_localisation/se3.h"
+#include "tagloc_localisation/tag_pose.h"
+
+using tagloc::CameraModel;
+
+namespace
+{
+constexpr double kSize = 0.224;
+
+CameraModel camera()
+{
+  return CameraModel::pinhole(1280, 720, 523.9381, 523.9381, 643.8251, 340.0925);
+}
+
+Eigen::Isometry3d facing(double x, double y, double z, double tilt_x, double tilt_y)
+{
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  const Eigen::Matrix3d frontal = Eigen::Vector3d(1, -1, -1).asDiagonal();
+  T.linear() = frontal * (Eigen::AngleAxisd(tilt_x, Eigen::Vector3d::UnitX()) *
+                          Eigen::AngleAxisd(tilt_y, Eigen::Vector3d::UnitY()))
+                             .toRotationMatrix();
+  T.translation() = Eigen::Vector3d(x, y, z);
+  return T;
+}
+
+/**
+ * A minimal pinhole renderer for these tests: the tag bitmap warped through its exact homography at `ss` times the
+ * resolution, then area-averaged (anti-aliasing). Bitmap cell (bx, by) has its centre at integer (bx, by); the black
+ * border square spans cells 1..8 of the 10x10 tag36h11 image, i.e. bitmap coordinates 0.5..8.5, which is +-size/2 in
+ * the tag frame (x right, y up).
+ */
+cv::Mat render(const Eigen::Isometry3d& T_cam_tag, const CameraModel& cam, int id = 7, int ss = 4, uint8_t bg = 128)
+{
+  const cv::Mat bitmap = tagloc::tagBitmap("tag36h11", id);
+  const double cell = kSize / 8.0;
+  // Tag-plane point (X, Y) of bitmap coordinates (bx, by).
+  Eigen::Matrix3d B;
+  B << cell, 0, -4.5 * cell, 0, -cell, 4.5 * cell, 0, 0, 1;
+  Eigen::Matrix3d Rt;
+  Rt.col(0) = T_cam_tag.linear().col(0);
+  Rt.col(1) = T_cam_tag.linear().col(1);
+  Rt.col(2) = T_cam_tag.translation();
+  // High-resolution pixel of low-resolution pixel u: ss * (u + 0.5) - 0.5.
+  Eigen::Matrix3d K;
+  K << cam.fx() * ss, 0, ss * (cam.cx() + 0.5) - 0.5, 0, cam.fy() * ss, ss * (cam.cy() + 0.5) - 0.5, 0, 0, 1;
+  const Eigen::Matrix3d H = K * Rt * B;
+  cv::Mat Hcv(3, 3, CV_64F);
+  for (int r = 0; r < 3; ++r)
+  {
+    for (int c = 0; c < 3; ++c)
+    {
+      Hcv.at<double>(r, c) = H(r, c);
+    }
+  }
+  cv::Mat hi(cam.height() * ss, cam.width() * ss, CV_8UC1, cv::Scalar(bg));
+  cv::warpPerspective(bitmap, hi, Hcv, hi.size(), cv::INTER_NEAREST, cv::BORDER_TRANSPARENT);
+  cv::Mat lo;
+  cv::resize(hi, lo, cv::Size(cam.width(), cam.height()), 0, 0, cv::INTER_AREA);
+  return lo;
+}
+
+std::unique_ptr<tagloc::Detector> makeDetector(double decimate, double sigma = 0.0)
+{
+  tagloc::DetectorParams p;
+  p.quad_decimate = decimate;
+  p.quad_sigma = sigma;
+  std::string error;
+  auto d = tagloc::Detector::create(p, &error);
+  EXPECT_TRUE(d) << error;
+  return d;
+}
+}  // namespace
+
+TEST(Detector, RejectsUnknownFamilyAndBadParameters)
+{
+  std::string error;
+  tagloc::DetectorParams p;
+  p.family = "tag37h11";
+  EXPECT_FALSE(tagloc::Detector::create(p, &error));
+  EXPECT_NE(error.find("unknown tag family 'tag37h11'"), std::string::npos) << error;
+  EXPECT_NE(error.find("tag36h11"), std::string::npos) << "the message lists the known families";
+  p = tagloc::DetectorParams();
+  p.quad_decimate = 0.5;
+  EXPECT_FALSE(tagloc::Detector::create(p, &error));
+  EXPECT_NE(error.find("quad_decimate"), std::string::npos);
+  p = tagloc::DetectorParams();
+  p.nthreads = 0;
+  EXPECT_FALSE(tagloc::Detector::create(p, &error));
+  EXPECT_NE(error.find("nthreads"), std::string::npos);
+  p = tagloc::DetectorParams();
+  p.max_hamming = 4;
+  EXPECT_FALSE(tagloc::Detector::create(p, &error));
+  p = tagloc::DetectorParams();
+  p.quad_sigma = -1;
+  EXPECT_FALSE(tagloc::Detector::create(p, &error));
+}
+
+TEST(Detector, FamilyFacts)
+{
+  EXPECT_EQ(tagloc::familyMaxId("tag36h11"), 586);
+  EXPECT_EQ(tagloc::familyMaxId("tag16h5"), 29);
+  EXPECT_EQ(tagloc::familyMaxId("nope"), -1);
+  EXPECT_DOUBLE_EQ(tagloc::familyTotalWidthRatio("tag36h11"), 10.0 / 8.0);
+  const cv::Mat b = tagloc::tagBitmap("tag36h11", 0);
+  ASSERT_EQ(b.rows, 10);
+  ASSERT_EQ(b.cols, 10);
+  // White margin outside, black border inside.
+  for (int i = 0; i < 10; ++i)
+  {
+    EXPECT_EQ(b.at<uint8_t>(0, i), 255);
+    EXPECT_EQ(b.at<uint8_t>(i, 9), 255);
+  }
+  for (int i = 1; i < 9; ++i)
+  {
+    EXPECT_EQ(b.at<uint8_t>(1, i), 0);
+    EXPECT_EQ(b.at<uint8_t>(i, 8), 0);
+  }
+  EXPECT_TRUE(tagloc::tagBitmap("tag36h11", 587).empty());
+  EXPECT_TRUE(tagloc::tagBitmap("nope", 0).empty());
+}
+
+TEST(Detector, RenderedTagIsFoundWithCornersInTheTagFrameOrder)
+{
+  const CameraModel cam = camera();
+  const Eigen::Isometry3d truth = facing(0.05, 0.02, 1.0, 0.3, -0.2);
+  const cv::Mat img = render(truth, cam);
+  auto det = makeDetector(1.0);
+  const auto dets = det->detect(img);
+  ASSERT_EQ(dets.size(), 1u);
+  EXPECT_EQ(dets[0].id, 7);
+  EXPECT_EQ(dets[0].hamming, 0);
+  const auto corners = tagloc::tagCornersInTagFrame(kSize);
+  for (int k = 0; k < 4; ++k)
+  {
+    const Eigen::Vector2d expected = cam.project(truth * corners[k]);
+    EXPECT_LT((dets[0].corners[k] - expected).norm(), 0.3) << "corner " << k;
+  }
+}
+
+TEST(Detector, CornersHaveNoHalfPixelBias)
+{
+  // Over many rendered poses the mean corner error (detected - projected truth) is ~0 in x and y at decimate 1
+  // and 2: libapriltag's +0.5 px convention is removed in the wrapper.
+  const CameraModel cam = camera();
+  std::mt19937 rng(61);
+  std::uniform_real_distribution<double> xy(-0.3, 0.3), z(0.8, 1.6), tilt(-0.5, 0.5);
+  for (double decimate : {1.0, 2.0})
+  {
+    auto det = makeDetector(decimate);
+    Eigen::Vector2d bias = Eigen::Vector2d::Zero();
+    int n = 0;
+    for (int i = 0; i < 12; ++i)
+    {
+      const Eigen::Isometry3d truth = facing(xy(rng), xy(rng), z(rng), tilt(rng), tilt(rng));
+      const auto dets = det->detect(render(truth, cam, 7, 3));
+      ASSERT_EQ(dets.size(), 1u);
+      const auto corners = tagloc::tagCornersInTagFrame(kSize);
+      for (int k = 0; k < 4; ++k)
+      {
+        bias += dets[0].corners[k] - cam.project(truth * corners[k]);
+        ++n;
+      }
+    }
+    bias /= n;
+    EXPECT_LT(std::abs(bias.x()), 0.1) << "decimate " << decimate << " bias " << bias.transpose();
+    EXPECT_LT(std::abs(bias.y()), 0.1) << "decimate " << decimate << " bias " << bias.transpose();
+  }
+}
+
+TEST(Detector, PoseFromRenderedTagMatchesTruth)
+{
+  const CameraModel cam = camera();
+  const Eigen::Isometry3d truth = facing(-0.1, 0.05, 1.0, 0.5, 0.3);
+  auto det = makeDetector(1.0);
+  const auto dets = det->detect(render(truth, cam));
+  ASSERT_EQ(dets.size(), 1u);
+  auto obs = tagloc::estimateTagPose(dets[0], kSize, cam);
+  ASSERT_TRUE(obs.has_value());
+  EXPECT_LT((obs->T_cam_tag.translation() - truth.translation()).norm(), 0.005);
+  EXPECT_LT(tagloc::rotationDistance(obs->T_cam_tag, truth), 0.02);
+}
+
+TEST(Detector, AgreesWithLibapriltagsOwnPoseUpToTheFrameConvention)
+{
+  // libapriltag's estimate_tag_pose uses a tag frame with y down and z into the tag; ours has y up and z out of
+  // the face: T_cam_ours = T_cam_apriltag * Rx(pi).
+  const CameraModel cam = camera();
+  const Eigen::Isometry3d truth = facing(0.1, -0.05, 1.2, 0.4, -0.3);
+  const cv::Mat img = render(truth, cam);
+  apriltag_family_t* tf = tag36h11_create();
+  apriltag_detector_t* td = apriltag_detector_create();
+  apriltag_detector_add_family(td, tf);
+  td->quad_decimate = 1.0;
+  image_u8_t im{img.cols, img.rows, static_cast<int32_t>(img.step[0]), const_cast<uint8_t*>(img.ptr<uint8_t>(0))};
+  zarray_t* dets = apriltag_detector_detect(td, &im);
+  ASSERT_EQ(zarray_size(dets), 1);
+  apriltag_detection_t* d = nullptr;
+  zarray_get(dets, 0, &d);
+  // libapriltag's pose takes its own corners (pixel centres at +0.5), so give it cx, cy shifted by +0.5.
+  apriltag_detection_info_t info{d, kSize, cam.fx(), cam.fy(), cam.cx() + 0.5, cam.cy() + 0.5};
+  apriltag_pose_t pose;
+  estimate_tag_pose(&info, &pose);
+  Eigen::Isometry3d T_apriltag = Eigen::Isometry3d::Identity();
+  for (int r = 0; r < 3; ++r)
+  {
+    for (int c = 0; c < 3; ++c)
+    {
+      T_apriltag.linear()(r, c) = pose.R->data[r * 3 + c];
+    }
+    T_apriltag.translation()(r) = pose.t->data[r];
+  }
+  const Eigen::Isometry3d converted = T_apriltag * Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX());
+  EXPECT_LT((converted.translation() - truth.translation()).norm(), 0.005);
+  EXPECT_LT(tagloc::rotationDistance(converted, truth), 0.03);
+  // And ours agrees with it.
+  auto ours = makeDetector(1.0)->detect(img);
+  ASSERT_EQ(ours.size(), 1u);
+  auto obs = tagloc::estimateTagPose(ours[0], kSize, cam);
+  ASSERT_TRUE(obs.has_value());
+  EXPECT_LT((obs->T_cam_tag.translation() - converted.translation()).norm(), 0.005);
+  EXPECT_LT(tagloc::rotationDistance(obs->T_cam_tag, converted), 0.03);
+  // Debian's libapriltag does not export matd_destroy; a matd_t is one calloc'd block.
+  free(pose.R);
+  free(pose.t);
+  apriltag_detections_destroy(dets);
+  apriltag_detector_destroy(td);
+  tag36h11_destroy(tf);
+}
+
+TEST(Detector, DoesNotModifyTheImageAndHonoursStrideAndRoi)
+{
+  const CameraModel cam = camera();
+  const Eigen::Isometry3d truth = facing(0.3, 0.1, 1.2, 0.2, 0.2);
+  cv::Mat img = render(truth, cam);
+  cv::Mat noisy = img.clone();
+  cv::Mat noise(img.size(), CV_16SC1);
+  cv::randn(noise, 0, 4);
+  cv::Mat tmp;
+  img.convertTo(tmp, CV_16SC1);
+  tmp += noise;
+  tmp.convertTo(noisy, CV_8UC1);
+  const cv::Mat before = noisy.clone();
+  auto blurring = makeDetector(1.0, 0.8);  // libapriltag would blur this image in place
+  const auto full = blurring->detect(noisy);
+  ASSERT_EQ(full.size(), 1u);
+  EXPECT_EQ(cv::norm(noisy, before, cv::NORM_INF), 0.0) << "the caller's image was modified";
+
+  // A sub-image (non-contiguous stride) and an ROI give the same corners in full-image pixels.
+  auto det = makeDetector(1.0);
+  const auto ref = det->detect(img);
+  ASSERT_EQ(ref.size(), 1u);
+  const cv::Rect roi(500, 200, 500, 400);
+  const cv::Mat sub = img(roi);
+  ASSERT_FALSE(sub.isContinuous());
+  const auto in_sub = det->detect(sub);
+  ASSERT_EQ(in_sub.size(), 1u);
+  const auto in_roi = det->detect(img, roi);
+  ASSERT_EQ(in_roi.size(), 1u);
+  // (libapriltag computes in float: 1e-3 px is the same corner.)
+  for (int k = 0; k < 4; ++k)
+  {
+    EXPECT_LT((in_sub[0].corners[k] + Eigen::Vector2d(roi.x, roi.y) - ref[0].corners[k]).norm(), 1e-3);
+    EXPECT_LT((in_roi[0].corners[k] - ref[0].corners[k]).norm(), 1e-3);
+  }
+  // An ROI without the tag finds nothing; an empty or non-8-bit image gives nothing.
+  EXPECT_TRUE(det->detect(img, cv::Rect(0, 0, 200, 200)).empty());
+  EXPECT_TRUE(det->detect(cv::Mat()).empty());
+  EXPECT_TRUE(det->detect(cv::Mat(100, 100, CV_16UC1, cv::Scalar(0))).empty());
+}

@@ -1,1 +1,166 @@
 #include <gtest/gtest.h>
+
+#include <random>
+
+#include "tagloc_localisation/se3.h"
+#include "tagloc_localisation/tag_pose.h"
+
+using tagloc::CameraModel;
+
+namespace
+{
+CameraModel zed()
+{
+  return CameraModel::pinhole(1280, 720, 523.9381, 523.9381, 643.8251, 340.0925);
+}
+
+CameraModel distorted()
+{
+  std::string error;
+  return *CameraModel::create(1280, 720, {600, 0, 640, 0, 600, 360, 0, 0, 1}, "plumb_bob",
+                              {-0.25, 0.07, 0.0008, -0.0012, -0.008}, &error);
+}
+
+tagloc::Detection project(const Eigen::Isometry3d& T_cam_tag, double size, const CameraModel& cam)
+{
+  tagloc::Detection d;
+  d.id = 3;
+  const auto corners = tagloc::tagCornersInTagFrame(size);
+  for (int k = 0; k < 4; ++k)
+  {
+    d.corners[k] = cam.project(T_cam_tag * corners[k]);
+  }
+  d.center = cam.project(T_cam_tag.translation());
+  return d;
+}
+
+/// A tag at distance `d` in front of the camera, turned by yaw/pitch about its own axes, facing the camera.
+Eigen::Isometry3d facing(double x, double y, double z, double tilt_x, double tilt_y)
+{
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  // Frontal: tag +z toward the camera (camera -z), tag +x = camera +x, tag +y = camera -y.
+  const Eigen::Matrix3d frontal = Eigen::Vector3d(1, -1, -1).asDiagonal();
+  T.linear() = frontal * (Eigen::AngleAxisd(tilt_x, Eigen::Vector3d::UnitX()) *
+                          Eigen::AngleAxisd(tilt_y, Eigen::Vector3d::UnitY()))
+                             .toRotationMatrix();
+  T.translation() = Eigen::Vector3d(x, y, z);
+  return T;
+}
+}  // namespace
+
+TEST(TagPose, FrontalTagCornersAreWhereTheFrameSays)
+{
+  // A frontal upright tag 1 m ahead: corner 0 (-s/2, -s/2) is bottom-left in the image (smaller u, larger v),
+  // corner 2 (s/2, s/2) top-right.
+  const CameraModel cam = zed();
+  const tagloc::Detection d = project(facing(0, 0, 1, 0, 0), 0.224, cam);
+  EXPECT_LT(d.corners[0].x(), cam.cx());
+  EXPECT_GT(d.corners[0].y(), cam.cy());
+  EXPECT_GT(d.corners[2].x(), cam.cx());
+  EXPECT_LT(d.corners[2].y(), cam.cy());
+  EXPECT_NEAR(d.corners[1].x() - d.corners[0].x(), 523.9381 * 0.224, 1e-9);
+}
+
+TEST(TagPose, RecoversExactPoseFromExactCorners)
+{
+  std::mt19937 rng(21);
+  std::uniform_real_distribution<double> xy(-0.6, 0.6), z(0.6, 4.0), tilt(-0.9, 0.9);
+  for (const CameraModel& cam : {zed(), distorted()})
+  {
+    for (int i = 0; i < 100; ++i)
+    {
+      const double zz = z(rng);
+      const Eigen::Isometry3d truth = facing(xy(rng) * zz, xy(rng) * zz * 0.5, zz, tilt(rng), tilt(rng));
+      auto obs = tagloc::estimateTagPose(project(truth, 0.224, cam), 0.224, cam);
+      ASSERT_TRUE(obs.has_value());
+      EXPECT_LT((obs->T_cam_tag.translation() - truth.translation()).norm(), 1e-6);
+      EXPECT_LT(tagloc::rotationDistance(obs->T_cam_tag, truth), 1e-6);
+      EXPECT_LT(obs->reprojection_error, 1e-5);
+      EXPECT_NEAR(obs->distance, truth.translation().norm(), 1e-6);
+      EXPECT_NEAR(obs->viewing_angle, tagloc::viewingAngle(truth), 1e-6);
+    }
+  }
+}
+
+TEST(TagPose, FrontalPoseIsTheInterfaceFrame)
+{
+  const CameraModel cam = zed();
+  auto obs = tagloc::estimateTagPose(project(facing(0.1, -0.05, 1.5, 0.3, 0.0), 0.224, cam), 0.224, cam);
+  ASSERT_TRUE(obs.has_value());
+  // Tag z points back toward the camera (negative camera z), tag x along image right.
+  EXPECT_LT(obs->T_cam_tag.linear().col(2).z(), -0.9);
+  EXPECT_GT(obs->T_cam_tag.linear().col(0).x(), 0.9);
+  EXPECT_NEAR(obs->viewing_angle, tagloc::viewingAngle(facing(0.1, -0.05, 1.5, 0.3, 0.0)), 1e-6);
+}
+
+TEST(TagPose, ViewingAngleIsZeroForAFrontalTagOnAxis)
+{
+  EXPECT_NEAR(tagloc::viewingAngle(facing(0, 0, 2, 0, 0)), 0.0, 1e-12);
+  EXPECT_NEAR(tagloc::viewingAngle(facing(0, 0, 2, 0.5, 0)), 0.5, 1e-12);
+}
+
+TEST(TagPose, ObliqueViewIsUnambiguousAndTheAlternativeIsTheFlip)
+{
+  const CameraModel cam = zed();
+  const Eigen::Isometry3d truth = facing(0.2, 0.1, 1.2, 0.6, 0.2);
+  auto obs = tagloc::estimateTagPose(project(truth, 0.224, cam), 0.224, cam);
+  ASSERT_TRUE(obs.has_value());
+  EXPECT_LT(obs->ambiguity_ratio, 0.05);
+  EXPECT_GT(obs->reprojection_error_alt, 1.0);
+  // The alternative solution is the mirrored tilt: a large rotation away from the truth.
+  EXPECT_GT(tagloc::rotationDistance(obs->T_cam_tag_alt, truth), 0.5);
+}
+
+TEST(TagPose, NoisyCornersGiveSmallErrorsThatGrowWithDistance)
+{
+  const CameraModel cam = zed();
+  std::mt19937 rng(22);
+  std::normal_distribution<double> noise(0.0, 0.2);
+  double previous = 0.0;
+  for (double z : {1.0, 2.0, 4.0})
+  {
+    double sum = 0.0;
+    const int n = 200;
+    for (int i = 0; i < n; ++i)
+    {
+      const Eigen::Isometry3d truth = facing(0.1, 0.0, z, 0.5, 0.2);
+      tagloc::Detection d = project(truth, 0.224, cam);
+      for (auto& c : d.corners)
+      {
+        c += Eigen::Vector2d(noise(rng), noise(rng));
+      }
+      auto obs = tagloc::estimateTagPose(d, 0.224, cam);
+      ASSERT_TRUE(obs.has_value());
+      sum += (obs->T_cam_tag.translation() - truth.translation()).squaredNorm();
+    }
+    const double rms = std::sqrt(sum / n);
+    EXPECT_LT(rms, 0.004 * z * z) << "z " << z;  // 0.2 px noise: millimetres at 1 m, ~z^2 growth
+    EXPECT_GT(rms, previous);
+    previous = rms;
+  }
+}
+
+TEST(TagPose, RejectsDegenerateInput)
+{
+  const CameraModel cam = zed();
+  tagloc::Detection d = project(facing(0, 0, 1, 0, 0), 0.224, cam);
+  EXPECT_FALSE(tagloc::estimateTagPose(d, 0.0, cam).has_value());
+  for (auto& c : d.corners)
+  {
+    c = Eigen::Vector2d(100, 100);
+  }
+  EXPECT_FALSE(tagloc::estimateTagPose(d, 0.224, cam).has_value());
+}
+
+TEST(TagPose, ReprojectionErrorMeasuresPixels)
+{
+  const CameraModel cam = zed();
+  const Eigen::Isometry3d truth = facing(0, 0, 1, 0.2, 0.1);
+  tagloc::Detection d = project(truth, 0.224, cam);
+  EXPECT_NEAR(tagloc::reprojectionError(truth, 0.224, cam, d.corners), 0.0, 1e-12);
+  for (auto& c : d.corners)
+  {
+    c.x() += 3.0;
+  }
+  EXPECT_NEAR(tagloc::reprojectionError(truth, 0.224, cam, d.corners), 3.0, 1e-12);
+}
