@@ -54,6 +54,7 @@ test: build
 	@rm -rf build/test_results
 	source devel/setup.bash && $(CATKIN) run_tests -j1
 	source devel/setup.bash && catkin_test_results --verbose build/test_results
+	@/usr/bin/python3 .ci/test_summary.py build/test_results
 
 demo: build
 	source devel/setup.bash && tagloc_bringup/scripts/demo.sh $(SCENE)
