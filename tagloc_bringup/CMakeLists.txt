@@ -3,7 +3,76 @@ project(tagloc_bringup)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
 set(TAGLOC_WARNINGS -Wall -Wextra -Werror)
 
-find_package(catkin REQUIRED COMPONENTS tagloc_localisation tagloc_msgs)
-catkin_package()
+find_package(catkin REQUIRED COMPONENTS tagloc_localisation tagloc_msgs roscpp rosbag sensor_msgs geometry_msgs
+  rosgraph_msgs std_msgs)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(yaml-cpp REQUIRED)
+
+catkin_package(
+  INCLUDE_DIRS include
+  LIBRARIES tagloc_sim
+  CATKIN_DEPENDS tagloc_localisation tagloc_msgs
+)
+
+# ---- ROS-free synthetic camera: scenes, renderer, trajectories ---------------------------------------------------
+add_library(tagloc_sim
+  src/sim/scene.cpp
+  src/sim/renderer.cpp
+  src/sim/trajectory.cpp
+)
+target_include_directories(tagloc_sim PUBLIC include ${catkin_INCLUDE_DIRS} PRIVATE ${YAML_CPP_INCLUDE_DIR})
+target_compile_definitions(tagloc_sim PRIVATE TAGLOC_SCENES_DIR="${CMAKE_CURRENT_SOURCE_DIR}/scenes")
+target_link_libraries(tagloc_sim PUBLIC ${catkin_LIBRARIES} ${OpenCV_LIBS} PRIVATE ${YAML_CPP_LIBRARIES})
+target_compile_options(tagloc_sim PRIVATE ${TAGLOC_WARNINGS})
+add_dependencies(tagloc_sim ${catkin_EXPORTED_TARGETS})
+
+# ---- ROS skin: messages of a frame, bag writer, live publisher ------------------------------------------------------
+add_library(tagloc_sim_ros src/ros/sim_messages.cpp)
+target_link_libraries(tagloc_sim_ros PUBLIC tagloc_sim ${catkin_LIBRARIES})
+target_compile_options(tagloc_sim_ros PRIVATE ${TAGLOC_WARNINGS})
+add_dependencies(tagloc_sim_ros ${catkin_EXPORTED_TARGETS})
+
+add_executable(tagloc_make_bags src/tools/make_bags.cpp)
+target_include_directories(tagloc_make_bags PRIVATE src/ros)
+target_link_libraries(tagloc_make_bags tagloc_sim_ros)
+target_compile_options(tagloc_make_bags PRIVATE ${TAGLOC_WARNINGS})
+
+# ---- fixtures for the rostests: the small lab bags, written into the build folder (never committed) -------------
+set(TAGLOC_FIXTURES_DIR ${CMAKE_BINARY_DIR}/tagloc_fixtures)
+set(TAGLOC_FIXTURE_FILES
+  ${TAGLOC_FIXTURES_DIR}/lab_registration.bag
+  ${TAGLOC_FIXTURES_DIR}/lab_localisation.bag
+  ${TAGLOC_FIXTURES_DIR}/lab_truth_map.yaml
+  ${TAGLOC_FIXTURES_DIR}/lab_scene.yaml)
+add_custom_command(
+  OUTPUT ${TAGLOC_FIXTURE_FILES}
+  COMMAND $<TARGET_FILE:tagloc_make_bags> --scene ${CMAKE_CURRENT_SOURCE_DIR}/scenes/lab.yaml --out ${TAGLOC_FIXTURES_DIR}
+  DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/lab.yaml
+  COMMENT "tagloc_fixtures: writing the lab bags into ${TAGLOC_FIXTURES_DIR}"
+  VERBATIM)
+add_custom_target(tagloc_fixtures DEPENDS ${TAGLOC_FIXTURE_FILES})
+
+install(TARGETS tagloc_sim tagloc_sim_ros tagloc_make_bags
+  ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+install(DIRECTORY include/${PROJECT_NAME}/ DESTINATION ${CATKIN_PACKAGE_INCLUDE_DESTINATION})
+install(DIRECTORY scenes DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+
+add_executable(tagloc_render src/tools/render.cpp)
+target_link_libraries(tagloc_render tagloc_sim ${OpenCV_LIBS})
+target_include_directories(tagloc_render PRIVATE ${catkin_INCLUDE_DIRS})
+target_compile_options(tagloc_render PRIVATE ${TAGLOC_WARNINGS})
+install(TARGETS tagloc_render RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+
+# ---- tests ---------------------------------------------------------------------------------------------------------
+if(CATKIN_ENABLE_TESTING)
+  catkin_add_gtest(tagloc_sim-test test/test_sim_selfcheck.cpp)
+  target_link_libraries(tagloc_sim-test tagloc_sim)
+  target_compile_options(tagloc_sim-test PRIVATE ${TAGLOC_WARNINGS})
+endif()

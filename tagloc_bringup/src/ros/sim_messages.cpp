@@ -1,0 +1,117 @@
+#include "sim_messages.h"
+
+#include "tagloc_localisation/se3.h"
+
+namespace tagloc
+{
+namespace sim
+{
+namespace
+{
+geometry_msgs::Pose poseMsg(const Eigen::Isometry3d& T)
+{
+  geometry_msgs::Pose p;
+  p.position.x = T.translation().x();
+  p.position.y = T.translation().y();
+  p.position.z = T.translation().z();
+  const Eigen::Quaterniond q = quaternionOf(T);
+  p.orientation.x = q.x();
+  p.orientation.y = q.y();
+  p.orientation.z = q.z();
+  p.orientation.w = q.w();
+  return p;
+}
+}  // namespace
+
+sensor_msgs::CameraInfo cameraInfoOf(const Scene& scene)
+{
+  sensor_msgs::CameraInfo info;
+  info.header.frame_id = kCameraFrame;
+  info.width = scene.width;
+  info.height = scene.height;
+  info.distortion_model = scene.distortion_model.empty() ? "plumb_bob" : scene.distortion_model;
+  info.D = scene.D;
+  if (info.D.empty() && info.distortion_model == "plumb_bob")
+  {
+    info.D.assign(5, 0.0);
+  }
+  info.K = {scene.fx, 0.0, scene.cx, 0.0, scene.fy, scene.cy, 0.0, 0.0, 1.0};
+  info.R = {1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0};
+  info.P = {scene.fx, 0.0, scene.cx, 0.0, 0.0, scene.fy, scene.cy, 0.0, 0.0, 0.0, 1.0, 0.0};
+  return info;
+}
+
+FrameMessages frameMessages(const Scene& scene, const sensor_msgs::CameraInfo& info, const cv::Mat& image, double stamp,
+                            unsigned seq, const Eigen::Isometry3d& T_scene_cam, const std::vector<TagView>& views,
+                            const PairState& pair)
+{
+  FrameMessages m;
+  std_msgs::Header header;
+  header.seq = seq;
+  header.stamp = ros::Time(stamp);
+  header.frame_id = kCameraFrame;
+
+  m.image.header = header;
+  m.image.height = image.rows;
+  m.image.width = image.cols;
+  m.image.encoding = "mono8";
+  m.image.is_bigendian = 0;
+  m.image.step = image.cols;
+  m.image.data.resize(static_cast<std::size_t>(image.rows) * image.cols);
+  for (int r = 0; r < image.rows; ++r)
+  {
+    std::copy(image.ptr<uint8_t>(r), image.ptr<uint8_t>(r) + image.cols, m.image.data.begin() + r * image.cols);
+  }
+  m.camera_info = info;
+  m.camera_info.header = header;
+  m.clock.clock = header.stamp;
+
+  const Eigen::Isometry3d T_scene_base = T_scene_cam * invert(scene.T_base_cam);
+  const Eigen::Isometry3d T_map_base = invert(scene.T_scene_map()) * T_scene_base;
+  m.base_pose.header.seq = seq;
+  m.base_pose.header.stamp = header.stamp;
+  m.base_pose.header.frame_id = "map";
+  m.base_pose.pose = poseMsg(T_map_base);
+  m.base_pose_scene.header = m.base_pose.header;
+  m.base_pose_scene.header.frame_id = "scene";
+  m.base_pose_scene.pose = poseMsg(T_scene_base);
+
+  m.truth_detections.header = header;
+  for (const auto& v : views)
+  {
+    if (!v.fully_visible)
+    {
+      continue;
+    }
+    tagloc_msgs::TagDetection d;
+    d.id = v.id;
+    d.size = v.size;
+    for (int k = 0; k < 4; ++k)
+    {
+      d.corners[k].x = v.corners[k].x();
+      d.corners[k].y = v.corners[k].y();
+      d.corners[k].z = 0.0;
+    }
+    d.decision_margin = 0.0;
+    d.hamming = 0;
+    d.pose = poseMsg(v.T_cam_tag);
+    d.reprojection_error = 0.0;
+    d.ambiguity_ratio = 0.0;
+    d.distance = v.distance;
+    d.viewing_angle = v.viewing_angle;
+    d.in_map = true;
+    d.used = false;
+    m.truth_detections.detections.push_back(d);
+  }
+
+  m.pair.header = m.base_pose.header;
+  m.pair.header.frame_id = kCameraFrame;
+  m.pair.parent_id = pair.parent;
+  m.pair.child_id = pair.child;
+  m.pair.settled = pair.settled;
+  m.pair.dwell_remaining = pair.dwell_remaining;
+  return m;
+}
+
+}  // namespace sim
+}  // namespace tagloc

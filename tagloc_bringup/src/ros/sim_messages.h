@@ -1,0 +1,63 @@
+/**
+ * @file sim_messages.h
+ * @brief ROS messages of the synthetic camera, shared by the bag writer and the live publisher.
+ *
+ * Per frame (all stamped with the frame's time, the middle of the exposure): /camera/image_raw (mono8),
+ * /camera/camera_info, /ground_truth/base_pose (base_link in `map` = the reference tag's frame),
+ * /ground_truth/base_pose_scene (base_link in `scene`), /ground_truth/detections (exact projected corners and
+ * T_cam_tag of every fully visible tag) and, in the registration sequence, /sim/pair_in_view.
+ */
+#pragma once
+
+#include <geometry_msgs/PoseStamped.h>
+#include <rosgraph_msgs/Clock.h>
+#include <sensor_msgs/CameraInfo.h>
+#include <sensor_msgs/Image.h>
+#include <tagloc_msgs/PairInView.h>
+#include <tagloc_msgs/TagDetectionArray.h>
+
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "tagloc_bringup/scene.h"
+#include "tagloc_bringup/trajectory.h"
+
+namespace tagloc
+{
+namespace sim
+{
+constexpr const char* kCameraFrame = "camera_optical_frame";
+constexpr const char* kTopicImage = "/camera/image_raw";
+constexpr const char* kTopicCameraInfo = "/camera/camera_info";
+constexpr const char* kTopicClock = "/clock";
+constexpr const char* kTopicPairInView = "/sim/pair_in_view";
+constexpr const char* kTopicBasePose = "/ground_truth/base_pose";
+constexpr const char* kTopicBasePoseScene = "/ground_truth/base_pose_scene";
+constexpr const char* kTopicTruthDetections = "/ground_truth/detections";
+
+/// Everything published for one frame.
+struct FrameMessages
+{
+  sensor_msgs::Image image;
+  sensor_msgs::CameraInfo camera_info;
+  rosgraph_msgs::Clock clock;
+  geometry_msgs::PoseStamped base_pose;        ///< frame `map`
+  geometry_msgs::PoseStamped base_pose_scene;  ///< frame `scene`
+  tagloc_msgs::TagDetectionArray truth_detections;
+  tagloc_msgs::PairInView pair;
+};
+
+sensor_msgs::CameraInfo cameraInfoOf(const Scene& scene);
+
+/**
+ * @brief Builds the messages of one frame.
+ * @param T_scene_cam the camera pose at the stamp (the middle of the exposure)
+ * @param views tagViews() at that pose
+ */
+FrameMessages frameMessages(const Scene& scene, const sensor_msgs::CameraInfo& info, const cv::Mat& image, double stamp,
+                            unsigned seq, const Eigen::Isometry3d& T_scene_cam, const std::vector<TagView>& views,
+                            const PairState& pair);
+
+}  // namespace sim
+}  // namespace tagloc

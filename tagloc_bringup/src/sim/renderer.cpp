@@ -1,0 +1,955 @@
+#include "tagloc_bringup/renderer.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numeric>
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+#include "tagloc_localisation/detector.h"
+#include "tagloc_localisation/se3.h"
+
+namespace tagloc
+{
+namespace sim
+{
+namespace
+{
+constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr int kTile = 16;
+constexpr double kTwoPi = 6.283185307179586;
+
+/// Ray parameter of the hit with one surface (kInf = none), with face and uv.
+double hitSurface(const Surface& s, const Eigen::Vector3d& o, const Eigen::Vector3d& d, int* face, Eigen::Vector2d* uv)
+{
+  switch (s.type)
+  {
+    case Surface::Type::kBoxInside:
+    {
+      double best = kInf;
+      int axis = -1;
+      bool upper = false;
+      for (int a = 0; a < 3; ++a)
+      {
+        if (d[a] > 0.0)
+        {
+          const double t = (s.max[a] - o[a]) / d[a];
+          if (t < best)
+          {
+            best = t;
+            axis = a;
+            upper = true;
+          }
+        }
+        else if (d[a] < 0.0)
+        {
+          const double t = (s.min[a] - o[a]) / d[a];
+          if (t < best)
+          {
+            best = t;
+            axis = a;
+            upper = false;
+          }
+        }
+      }
+      if (axis < 0 || !(best > 0.0))
+      {
+        return kInf;
+      }
+      const Eigen::Vector3d p = o + best * d - s.min;
+      *face = 2 * axis + (upper ? 1 : 0);
+      if (axis == 0)
+      {
+        *uv = Eigen::Vector2d(p.y(), p.z());
+      }
+      else if (axis == 1)
+      {
+        *uv = Eigen::Vector2d(p.x(), p.z());
+      }
+      else
+      {
+        *uv = Eigen::Vector2d(p.x(), p.y());
+      }
+      return best;
+    }
+    case Surface::Type::kCylinderInside:
+    {
+      const double cx = s.min.x(), cy = s.min.y(), r = s.max.x(), z0 = s.min.z(), z1 = s.max.z();
+      double best = kInf;
+      // wall: |o_xy + t d_xy - c|^2 = r^2, largest root (seen from inside)
+      const double ox = o.x() - cx, oy = o.y() - cy;
+      const double a = d.x() * d.x() + d.y() * d.y();
+      if (a > 1e-18)
+      {
+        const double b = ox * d.x() + oy * d.y();
+        const double c = ox * ox + oy * oy - r * r;
+        const double disc = b * b - a * c;
+        if (disc >= 0.0)
+        {
+          const double t = (-b + std::sqrt(disc)) / a;
+          const double z = o.z() + t * d.z();
+          if (t > 0.0 && z >= z0 && z <= z1)
+          {
+            best = t;
+            const double ang = std::atan2(oy + t * d.y(), ox + t * d.x()) + M_PI;
+            *face = 0;
+            *uv = Eigen::Vector2d(ang * r, z - z0);
+          }
+        }
+      }
+      if (d.z() != 0.0)
+      {
+        const bool up = d.z() > 0.0;
+        const double t = ((up ? z1 : z0) - o.z()) / d.z();
+        if (t > 0.0 && t < best)
+        {
+          const double x = ox + t * d.x(), y = oy + t * d.y();
+          if (x * x + y * y <= r * r * 1.0001)
+          {
+            best = t;
+            *face = up ? 2 : 1;
+            *uv = Eigen::Vector2d(x + r, y + r);
+          }
+        }
+      }
+      return best;
+    }
+    case Surface::Type::kRectangle:
+    {
+      const Eigen::Vector3d n = s.T_scene_surface.linear().col(2);
+      const double den = n.dot(d);
+      if (std::abs(den) < 1e-15)
+      {
+        return kInf;
+      }
+      const double t = n.dot(s.T_scene_surface.translation() - o) / den;
+      if (!(t > 0.0))
+      {
+        return kInf;
+      }
+      const Eigen::Vector3d local =
+          s.T_scene_surface.linear().transpose() * (o + t * d - s.T_scene_surface.translation());
+      if (std::abs(local.x()) > 0.5 * s.size.x() || std::abs(local.y()) > 0.5 * s.size.y())
+      {
+        return kInf;
+      }
+      *face = 0;
+      *uv = Eigen::Vector2d(local.x() + 0.5 * s.size.x(), local.y() + 0.5 * s.size.y());
+      return t;
+    }
+  }
+  return kInf;
+}
+
+/// Extent (metres) of a face's texture and the scene height z of a texel (for the height gradient).
+struct FaceGeometry
+{
+  double U = 0, V = 0;
+};
+
+std::vector<FaceGeometry> facesOf(const Surface& s)
+{
+  switch (s.type)
+  {
+    case Surface::Type::kBoxInside:
+    {
+      const Eigen::Vector3d L = s.max - s.min;
+      return {{L.y(), L.z()}, {L.y(), L.z()}, {L.x(), L.z()}, {L.x(), L.z()}, {L.x(), L.y()}, {L.x(), L.y()}};
+    }
+    case Surface::Type::kCylinderInside:
+    {
+      const double r = s.max.x(), h = s.max.z() - s.min.z();
+      return {{kTwoPi * r, h}, {2 * r, 2 * r}, {2 * r, 2 * r}};
+    }
+    case Surface::Type::kRectangle:
+      return {{s.size.x(), s.size.y()}};
+  }
+  return {};
+}
+
+double faceHeight(const Surface& s, int face, double u, double v)
+{
+  switch (s.type)
+  {
+    case Surface::Type::kBoxInside:
+      return face < 4 ? s.min.z() + v : (face == 4 ? s.min.z() : s.max.z());
+    case Surface::Type::kCylinderInside:
+      return face == 0 ? s.min.z() + v : (face == 1 ? s.min.z() : s.max.z());
+    case Surface::Type::kRectangle:
+      return (s.T_scene_surface * Eigen::Vector3d(u - 0.5 * s.size.x(), v - 0.5 * s.size.y(), 0.0)).z();
+  }
+  return 0.0;
+}
+
+/// Smooth random field in [-1, 1] of a given size with features about `cells_u` x `cells_v` across.
+cv::Mat smoothNoise(int rows, int cols, int cells_u, int cells_v, std::mt19937& rng)
+{
+  cv::Mat coarse(std::max(2, cells_v), std::max(2, cells_u), CV_32F);
+  std::uniform_real_distribution<float> uni(-1.0f, 1.0f);
+  for (int r = 0; r < coarse.rows; ++r)
+  {
+    for (int c = 0; c < coarse.cols; ++c)
+    {
+      coarse.at<float>(r, c) = uni(rng);
+    }
+  }
+  cv::Mat fine;
+  cv::resize(coarse, fine, cv::Size(cols, rows), 0, 0, cv::INTER_CUBIC);
+  return fine;
+}
+
+/// Rank-1 lattice of n points in the unit square with the largest minimum (toroidal) distance.
+std::vector<Eigen::Vector2d> latticeSamples(int n)
+{
+  if (n <= 1)
+  {
+    return {Eigen::Vector2d(0.5, 0.5)};
+  }
+  int best_g = 1;
+  double best_d = -1.0;
+  for (int g = 1; g < n; ++g)
+  {
+    if (std::gcd(g, n) != 1)
+    {
+      continue;
+    }
+    double dmin = kInf;
+    for (int i = 1; i < n; ++i)
+    {
+      double dx = static_cast<double>(i) / n;
+      double dy = static_cast<double>((static_cast<long>(i) * g) % n) / n;
+      dx = std::min(dx, 1.0 - dx);
+      dy = std::min(dy, 1.0 - dy);
+      dmin = std::min(dmin, dx * dx + dy * dy);
+    }
+    if (dmin > best_d)
+    {
+      best_d = dmin;
+      best_g = g;
+    }
+  }
+  std::vector<Eigen::Vector2d> pts;
+  for (int i = 0; i < n; ++i)
+  {
+    pts.emplace_back((i + 0.5) / n, ((static_cast<long>(i) * best_g) % n + 0.5) / n);
+  }
+  return pts;
+}
+}  // namespace
+
+SurfaceHit castRay(const std::vector<Surface>& surfaces, const Eigen::Vector3d& origin_scene,
+                   const Eigen::Vector3d& direction_scene)
+{
+  SurfaceHit hit;
+  hit.t = kInf;
+  for (std::size_t i = 0; i < surfaces.size(); ++i)
+  {
+    int face = -1;
+    Eigen::Vector2d uv;
+    const double t = hitSurface(surfaces[i], origin_scene, direction_scene, &face, &uv);
+    if (t < hit.t)
+    {
+      hit.t = t;
+      hit.surface = static_cast<int>(i);
+      hit.face = face;
+      hit.uv = uv;
+    }
+  }
+  return hit;
+}
+
+Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
+{
+  W_ = camera_.width();
+  H_ = camera_.height();
+  // Rays of the pixel corners.
+  corner_x_.resize(static_cast<std::size_t>(W_ + 1) * (H_ + 1));
+  corner_y_.resize(corner_x_.size());
+  for (int j = 0; j <= H_; ++j)
+  {
+    for (int i = 0; i <= W_; ++i)
+    {
+      const Eigen::Vector2d xy = camera_.undistortToNormalised(Eigen::Vector2d(i - 0.5, j - 0.5));
+      corner_x_[j * (W_ + 1) + i] = static_cast<float>(xy.x());
+      corner_y_[j * (W_ + 1) + i] = static_cast<float>(xy.y());
+    }
+  }
+  // Half-resolution background grid: sample (i, j) at pixel position (2i + 0.5, 2j + 0.5) = corner (2i+1, 2j+1).
+  W2_ = W_ / 2 + 1;
+  H2_ = H_ / 2 + 1;
+  half_x_.resize(static_cast<std::size_t>(W2_) * H2_);
+  half_y_.resize(half_x_.size());
+  for (int j = 0; j < H2_; ++j)
+  {
+    for (int i = 0; i < W2_; ++i)
+    {
+      const int ci = std::min(2 * i + 1, W_), cj = std::min(2 * j + 1, H_);
+      half_x_[j * W2_ + i] = corner_x_[cj * (W_ + 1) + ci];
+      half_y_[j * W2_ + i] = corner_y_[cj * (W_ + 1) + ci];
+    }
+  }
+  auto upTable = [](int n, int n2, std::vector<int>* i0, std::vector<int>* i1, std::vector<float>* w)
+  {
+    i0->resize(n);
+    i1->resize(n);
+    w->resize(n);
+    for (int u = 0; u < n; ++u)
+    {
+      const double s = 0.5 * u - 0.25;
+      const int a = static_cast<int>(std::floor(s));
+      (*w)[u] = static_cast<float>(s - a);
+      (*i0)[u] = std::clamp(a, 0, n2 - 1);
+      (*i1)[u] = std::clamp(a + 1, 0, n2 - 1);
+    }
+  };
+  upTable(W_, W2_, &up_i0_, &up_i1_, &up_wx_);
+  upTable(H_, H2_, &up_j0_, &up_j1_, &up_wy_);
+  // Range factor and vignetting per pixel (from the pixel-centre ray = mean of its corners).
+  range_factor_.resize(static_cast<std::size_t>(W_) * H_);
+  vignette_.resize(range_factor_.size());
+  const double rmax2 = 0.25 * (static_cast<double>(W_) * W_ + static_cast<double>(H_) * H_);
+  for (int v = 0; v < H_; ++v)
+  {
+    for (int u = 0; u < W_; ++u)
+    {
+      const int k = v * (W_ + 1) + u;
+      const double x = 0.25 * (corner_x_[k] + corner_x_[k + 1] + corner_x_[k + W_ + 1] + corner_x_[k + W_ + 2]);
+      const double y = 0.25 * (corner_y_[k] + corner_y_[k + 1] + corner_y_[k + W_ + 1] + corner_y_[k + W_ + 2]);
+      range_factor_[v * W_ + u] = static_cast<float>(std::sqrt(x * x + y * y + 1.0));
+      const double du = u - 0.5 * (W_ - 1), dv = v - 0.5 * (H_ - 1);
+      const double r2 = (du * du + dv * dv) / rmax2;
+      vignette_[v * W_ + u] = static_cast<float>(1.0 - scene_.effects.vignetting * r2 * (2.0 - r2));
+    }
+  }
+  // Noise table.
+  std::mt19937_64 rng(0x5eed0000ull + scene_.seed);
+  std::normal_distribution<float> normal(0.0f, 1.0f);
+  noise_.resize((1u << 20) + W_);
+  for (auto& n : noise_)
+  {
+    n = normal(rng);
+  }
+  // Sub-samples.
+  for (const auto& p : latticeSamples(scene_.effects.supersample))
+  {
+    const float a = static_cast<float>(p.x()), b = static_cast<float>(p.y());
+    sample_weights_.push_back({(1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b});
+  }
+  // Tags.
+  const double ratio = familyTotalWidthRatio(scene_.family);
+  for (const auto& t : scene_.tags)
+  {
+    const cv::Mat bitmap = tagBitmap(scene_.family, t.id);
+    if (bitmap.empty() || bitmap.rows != bitmap.cols)
+    {
+      continue;
+    }
+    TagTexture tex;
+    tex.tag = &t;
+    tex.cells = bitmap.cols;
+    tex.cell = t.size * ratio / bitmap.cols;
+    for (int r = 0; r < bitmap.rows; ++r)
+    {
+      for (int c = 0; c < bitmap.cols; ++c)
+      {
+        tex.reflectance.push_back(
+            static_cast<float>(bitmap.at<uint8_t>(r, c) > 127 ? scene_.effects.paper : scene_.effects.ink));
+      }
+    }
+    tag_textures_.push_back(std::move(tex));
+  }
+  // tex.tag points into scene_.tags, which does not move any more.
+  buildTextures();
+  for (const auto& surf : scene_.surfaces)
+  {
+    FastSurface f;
+    if (surf.type == Surface::Type::kBoxInside)
+    {
+      f.type = 0;
+    }
+    else if (surf.type == Surface::Type::kCylinderInside)
+    {
+      f.type = 1;
+    }
+    else
+    {
+      f.type = 2;
+    }
+    for (int k = 0; k < 3; ++k)
+    {
+      f.a[k] = static_cast<float>(surf.type == Surface::Type::kRectangle ? surf.T_scene_surface.translation()[k]
+                                                                         : surf.min[k]);
+      f.b[k] = static_cast<float>(surf.max[k]);
+      f.ex[k] = static_cast<float>(surf.T_scene_surface.linear()(k, 0));
+      f.ey[k] = static_cast<float>(surf.T_scene_surface.linear()(k, 1));
+      f.n[k] = static_cast<float>(surf.T_scene_surface.linear()(k, 2));
+    }
+    f.hx = static_cast<float>(0.5 * surf.size.x());
+    f.hy = static_cast<float>(0.5 * surf.size.y());
+    fast_surfaces_.push_back(f);
+  }
+  half_radiance_.create(H2_, W2_, CV_32F);
+  half_depth_.create(H2_, W2_, CV_32F);
+  radiance_.create(H_, W_, CV_32F);
+  depth_.create(H_, W_, CV_32F);
+  accum_.create(H_, W_, CV_32F);
+}
+
+void Renderer::buildTextures()
+{
+  face_textures_.clear();
+  for (std::size_t si = 0; si < scene_.surfaces.size(); ++si)
+  {
+    const Surface& s = scene_.surfaces[si];
+    std::mt19937 rng(scene_.seed * 7919u + static_cast<unsigned>(si) * 104729u + 17u);
+    const auto faces = facesOf(s);
+    double total_area = 0.0;
+    for (const auto& f : faces)
+    {
+      total_area += f.U * f.V;
+    }
+    std::vector<FaceTexture> out;
+    for (std::size_t fi = 0; fi < faces.size(); ++fi)
+    {
+      const FaceGeometry& f = faces[fi];
+      FaceTexture ft;
+      ft.texel = std::max(s.texel, std::sqrt(f.U * f.V / 4.0e6));
+      const int cols = static_cast<int>(std::ceil(f.U / ft.texel)) + 2;
+      const int rows = static_cast<int>(std::ceil(f.V / ft.texel)) + 2;
+      cv::Mat a(rows, cols, CV_32F, cv::Scalar(s.albedo));
+      if (s.texture > 0.0)
+      {
+        const cv::Mat n1 =
+            smoothNoise(rows, cols, static_cast<int>(f.U / 0.6) + 2, static_cast<int>(f.V / 0.6) + 2, rng);
+        const cv::Mat n2 =
+            smoothNoise(rows, cols, static_cast<int>(f.U / 0.15) + 2, static_cast<int>(f.V / 0.15) + 2, rng);
+        const cv::Mat n3 =
+            smoothNoise(rows, cols, static_cast<int>(f.U / 0.03) + 2, static_cast<int>(f.V / 0.03) + 2, rng);
+        a += s.texture * (0.55 * n1 + 0.3 * n2 + 0.15 * n3);
+      }
+      // clutter: rectangles (posters, boxes, doors) and lines (cables, seams)
+      const int items = total_area > 0 ? static_cast<int>(std::round(s.clutter * f.U * f.V / total_area)) : 0;
+      std::uniform_real_distribution<double> uni(0.0, 1.0);
+      for (int k = 0; k < items; ++k)
+      {
+        const double cu = uni(rng) * f.U, cv_ = uni(rng) * f.V;
+        const float value = static_cast<float>(0.05 + 0.9 * uni(rng));
+        if (uni(rng) < 0.7)
+        {
+          const double w = 0.05 + 0.6 * uni(rng) * uni(rng) * 2.0, h = 0.05 + 0.6 * uni(rng) * uni(rng) * 2.0;
+          const double ang = (uni(rng) < 0.7 ? 0.0 : (uni(rng) - 0.5) * 0.6);
+          const cv::RotatedRect rr(cv::Point2f(static_cast<float>(cu / ft.texel), static_cast<float>(cv_ / ft.texel)),
+                                   cv::Size2f(static_cast<float>(w / ft.texel), static_cast<float>(h / ft.texel)),
+                                   static_cast<float>(ang * 180.0 / M_PI));
+          cv::Point2f pts[4];
+          rr.points(pts);
+          std::vector<cv::Point> poly;
+          for (const auto& p : pts)
+          {
+            poly.emplace_back(cvRound(p.x), cvRound(p.y));
+          }
+          cv::fillConvexPoly(a, poly, cv::Scalar(value), cv::LINE_AA);
+          if (uni(rng) < 0.4)  // a poster with stripes of text
+          {
+            const float ink = static_cast<float>(0.05 + 0.3 * uni(rng));
+            for (double y = 0.2; y < 0.9; y += 0.12)
+            {
+              cv::line(a, cv::Point(cvRound((cu - 0.35 * w) / ft.texel), cvRound((cv_ + (y - 0.5) * h) / ft.texel)),
+                       cv::Point(cvRound((cu + (0.1 + 0.25 * uni(rng)) * w) / ft.texel),
+                                 cvRound((cv_ + (y - 0.5) * h) / ft.texel)),
+                       cv::Scalar(ink), std::max(1, cvRound(0.012 / ft.texel)), cv::LINE_AA);
+            }
+          }
+        }
+        else
+        {
+          const double len = 0.3 + 2.0 * uni(rng), ang = uni(rng) * M_PI;
+          cv::line(a, cv::Point(cvRound(cu / ft.texel), cvRound(cv_ / ft.texel)),
+                   cv::Point(cvRound((cu + len * std::cos(ang)) / ft.texel),
+                             cvRound((cv_ + len * std::sin(ang)) / ft.texel)),
+                   cv::Scalar(value * 0.4), std::max(1, cvRound((0.006 + 0.02 * uni(rng)) / ft.texel)), cv::LINE_AA);
+        }
+      }
+      if (s.mesh > 0.0)
+      {
+        const int thick = std::max(1, cvRound(0.012 / ft.texel));
+        for (double u = 0.0; u < f.U; u += s.mesh)
+        {
+          cv::line(a, cv::Point(cvRound(u / ft.texel), 0), cv::Point(cvRound(u / ft.texel), rows - 1), cv::Scalar(0.06),
+                   thick, cv::LINE_AA);
+        }
+        for (double v = 0.0; v < f.V; v += s.mesh)
+        {
+          cv::line(a, cv::Point(0, cvRound(v / ft.texel)), cv::Point(cols - 1, cvRound(v / ft.texel)), cv::Scalar(0.06),
+                   thick, cv::LINE_AA);
+        }
+      }
+      if (s.gradient != 0.0)
+      {
+        for (int r = 0; r < rows; ++r)
+        {
+          for (int c = 0; c < cols; ++c)
+          {
+            a.at<float>(r, c) +=
+                static_cast<float>(s.gradient * faceHeight(s, static_cast<int>(fi), c * ft.texel, r * ft.texel));
+          }
+        }
+      }
+      cv::max(a, 0.005, a);
+      cv::min(a, 1.0, a);
+      ft.albedo = a;
+      ft.inv_texel = static_cast<float>(1.0 / ft.texel);
+      out.push_back(ft);
+    }
+    face_textures_.push_back(std::move(out));
+  }
+}
+
+double Renderer::sampleTexture(int surface, int face, const Eigen::Vector2d& uv) const
+{
+  const FaceTexture& ft = face_textures_[surface][face];
+  const cv::Mat& a = ft.albedo;
+  const double x = std::clamp(uv.x() / ft.texel, 0.0, a.cols - 1.001);
+  const double y = std::clamp(uv.y() / ft.texel, 0.0, a.rows - 1.001);
+  const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+  const double fx = x - x0, fy = y - y0;
+  const float* r0 = a.ptr<float>(y0);
+  const float* r1 = a.ptr<float>(y0 + 1);
+  return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x0 + 1]) + fy * ((1 - fx) * r1[x0] + fx * r1[x0 + 1]);
+}
+
+void Renderer::renderBackground(const Eigen::Isometry3d& T_scene_cam)
+{
+  const Eigen::Matrix3f R = T_scene_cam.linear().cast<float>();
+  const float ox = static_cast<float>(T_scene_cam.translation().x());
+  const float oy = static_cast<float>(T_scene_cam.translation().y());
+  const float oz = static_cast<float>(T_scene_cam.translation().z());
+  const float E = static_cast<float>(scene_.effects.exposure_gain);
+  const std::size_t ns = fast_surfaces_.size();
+  for (int j = 0; j < H2_; ++j)
+  {
+    float* rad = half_radiance_.ptr<float>(j);
+    float* dep = half_depth_.ptr<float>(j);
+    const float* hx = &half_x_[j * W2_];
+    const float* hy = &half_y_[j * W2_];
+    for (int i = 0; i < W2_; ++i)
+    {
+      const float dx = R(0, 0) * hx[i] + R(0, 1) * hy[i] + R(0, 2);
+      const float dy = R(1, 0) * hx[i] + R(1, 1) * hy[i] + R(1, 2);
+      const float dz = R(2, 0) * hx[i] + R(2, 1) * hy[i] + R(2, 2);
+      float best = 3e38f, bu = 0.0f, bv = 0.0f;
+      int bs = -1, bf = 0;
+      for (std::size_t k = 0; k < ns; ++k)
+      {
+        const FastSurface& s = fast_surfaces_[k];
+        if (s.type == 0)
+        {
+          // box from inside: the exit face
+          const float tx = ((dx > 0.0f ? s.b[0] : s.a[0]) - ox) / dx;
+          const float ty = ((dy > 0.0f ? s.b[1] : s.a[1]) - oy) / dy;
+          const float tz = ((dz > 0.0f ? s.b[2] : s.a[2]) - oz) / dz;
+          float t = tx;
+          int axis = 0;
+          if (!(t > 0.0f) || (ty > 0.0f && ty < t))
+          {
+            t = ty;
+            axis = 1;
+          }
+          if (!(t > 0.0f) || (tz > 0.0f && tz < t))
+          {
+            t = tz;
+            axis = 2;
+          }
+          if (t > 0.0f && t < best)
+          {
+            best = t;
+            bs = static_cast<int>(k);
+            const float px = ox + t * dx - s.a[0], py = oy + t * dy - s.a[1], pz = oz + t * dz - s.a[2];
+            if (axis == 0)
+            {
+              bf = dx > 0.0f ? 1 : 0;
+              bu = py;
+              bv = pz;
+            }
+            else if (axis == 1)
+            {
+              bf = dy > 0.0f ? 3 : 2;
+              bu = px;
+              bv = pz;
+            }
+            else
+            {
+              bf = dz > 0.0f ? 5 : 4;
+              bu = px;
+              bv = py;
+            }
+          }
+        }
+        else if (s.type == 2)
+        {
+          const float den = s.n[0] * dx + s.n[1] * dy + s.n[2] * dz;
+          const float t = (s.n[0] * (s.a[0] - ox) + s.n[1] * (s.a[1] - oy) + s.n[2] * (s.a[2] - oz)) / den;
+          if (t > 0.0f && t < best)
+          {
+            const float px = ox + t * dx - s.a[0], py = oy + t * dy - s.a[1], pz = oz + t * dz - s.a[2];
+            const float lu = s.ex[0] * px + s.ex[1] * py + s.ex[2] * pz;
+            const float lv = s.ey[0] * px + s.ey[1] * py + s.ey[2] * pz;
+            if (std::abs(lu) <= s.hx && std::abs(lv) <= s.hy)
+            {
+              best = t;
+              bs = static_cast<int>(k);
+              bf = 0;
+              bu = lu + s.hx;
+              bv = lv + s.hy;
+            }
+          }
+        }
+        else
+        {
+          int face = -1;
+          Eigen::Vector2d uv;
+          const double t =
+              hitSurface(scene_.surfaces[k], T_scene_cam.translation(), Eigen::Vector3d(dx, dy, dz), &face, &uv);
+          if (t < best)
+          {
+            best = static_cast<float>(t);
+            bs = static_cast<int>(k);
+            bf = face;
+            bu = static_cast<float>(uv.x());
+            bv = static_cast<float>(uv.y());
+          }
+        }
+      }
+      if (bs < 0)
+      {
+        rad[i] = 0.0f;
+        dep[i] = 1e6f;
+        continue;
+      }
+      const FaceTexture& ft = face_textures_[bs][bf];
+      const cv::Mat& a = ft.albedo;
+      const float x = std::min(std::max(bu * ft.inv_texel, 0.0f), a.cols - 1.001f);
+      const float y = std::min(std::max(bv * ft.inv_texel, 0.0f), a.rows - 1.001f);
+      const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+      const float fx = x - x0, fy = y - y0;
+      const float* r0 = a.ptr<float>(y0) + x0;
+      const float* r1 = a.ptr<float>(y0 + 1) + x0;
+      const float top = r0[0] + fx * (r0[1] - r0[0]), bot = r1[0] + fx * (r1[1] - r1[0]);
+      rad[i] = E * (top + fy * (bot - top));
+      dep[i] = best;  // ray (x, y, 1): t is the camera-frame z
+    }
+  }
+  // upsample: bilinear radiance, nearest depth
+  for (int v = 0; v < H_; ++v)
+  {
+    const float* r0 = half_radiance_.ptr<float>(up_j0_[v]);
+    const float* r1 = half_radiance_.ptr<float>(up_j1_[v]);
+    const float* dn = half_depth_.ptr<float>(up_wy_[v] < 0.5f ? up_j0_[v] : up_j1_[v]);
+    const float wy = up_wy_[v];
+    float* out = radiance_.ptr<float>(v);
+    float* dout = depth_.ptr<float>(v);
+    for (int u = 0; u < W_; ++u)
+    {
+      const int a = up_i0_[u], b = up_i1_[u];
+      const float wx = up_wx_[u];
+      const float top = r0[a] + wx * (r0[b] - r0[a]);
+      const float bot = r1[a] + wx * (r1[b] - r1[a]);
+      out[u] = top + wy * (bot - top);
+      dout[u] = dn[wx < 0.5f ? a : b];
+    }
+  }
+}
+
+void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam)
+{
+  const Eigen::Isometry3d T_cam_tag = invert(T_scene_cam) * tex.tag->T_scene_tag;
+  const Eigen::Isometry3d T_tag_cam = invert(T_cam_tag);
+  if (!(T_tag_cam.translation().z() > 1e-6))
+  {
+    return;  // the camera sees the back of the tag
+  }
+  Eigen::Matrix3d M;
+  M.col(0) = T_cam_tag.linear().col(0);
+  M.col(1) = T_cam_tag.linear().col(1);
+  M.col(2) = T_cam_tag.translation();
+  if (std::abs(M.determinant()) < 1e-12)
+  {
+    return;  // camera in the tag plane
+  }
+  const Eigen::Matrix3d Mi = M.inverse();
+  const float m00 = Mi(0, 0), m01 = Mi(0, 1), m02 = Mi(0, 2);
+  const float m10 = Mi(1, 0), m11 = Mi(1, 1), m12 = Mi(1, 2);
+  const float m20 = Mi(2, 0), m21 = Mi(2, 1), m22 = Mi(2, 2);
+  const float half = static_cast<float>(0.5 * tex.cells * tex.cell);
+  const float inv_cell = static_cast<float>(1.0 / tex.cell);
+  const int cells = tex.cells;
+  const float E = static_cast<float>(scene_.effects.exposure_gain);
+  const float gain = static_cast<float>(tex.tag->illumination.gain);
+  const float grad = static_cast<float>(tex.tag->illumination.gradient / (0.5 * tex.tag->size));
+  const float offset = static_cast<float>(tex.tag->illumination.offset);
+  const float* refl = tex.reflectance.data();
+  auto shade = [&](int code, float X) { return E * refl[code] * (gain + grad * X) + offset; };
+  auto cellCode = [&](float X, float Y) -> int
+  {
+    const float cf = (X + half) * inv_cell, rf = (half - Y) * inv_cell;
+    if (!(cf >= 0.0f) || !(rf >= 0.0f) || cf >= cells || rf >= cells)
+    {
+      return -1;
+    }
+    return static_cast<int>(rf) * cells + static_cast<int>(cf);
+  };
+
+  const int stride = W_ + 1;
+  const int tiles_x = (W_ + kTile - 1) / kTile, tiles_y = (H_ + kTile - 1) / kTile;
+  // corner grid of one tile
+  const int gn = (kTile + 1) * (kTile + 1);
+  std::vector<float> gq0(gn), gq1(gn), gq2(gn), gX(gn), gY(gn);
+  std::vector<int> gcode(gn), gflags(gn);
+  const std::size_t ns = sample_weights_.size();
+  for (int ty = 0; ty < tiles_y; ++ty)
+  {
+    for (int tx = 0; tx < tiles_x; ++tx)
+    {
+      const int u0 = tx * kTile, v0 = ty * kTile;
+      const int u1 = std::min(u0 + kTile, W_), v1 = std::min(v0 + kTile, H_);
+      // cull the tile by its corner rays
+      {
+        int n_front = 0;
+        float xmin = 1e30f, xmax = -1e30f, ymin = 1e30f, ymax = -1e30f;
+        for (int c = 0; c < 4; ++c)
+        {
+          const int ci = (c & 1) ? u1 : u0, cj = (c & 2) ? v1 : v0;
+          const float x = corner_x_[cj * stride + ci], y = corner_y_[cj * stride + ci];
+          const float q2 = m20 * x + m21 * y + m22;
+          if (q2 > 0.0f)
+          {
+            ++n_front;
+            const float X = (m00 * x + m01 * y + m02) / q2, Y = (m10 * x + m11 * y + m12) / q2;
+            xmin = std::min(xmin, X);
+            xmax = std::max(xmax, X);
+            ymin = std::min(ymin, Y);
+            ymax = std::max(ymax, Y);
+          }
+        }
+        if (n_front == 0)
+        {
+          continue;
+        }
+        if (n_front == 4)
+        {
+          const float m = 0.25f * std::max(xmax - xmin, ymax - ymin) + 1e-4f;
+          if (xmin - m > half || xmax + m < -half || ymin - m > half || ymax + m < -half)
+          {
+            continue;
+          }
+        }
+      }
+      // tag-plane coordinates of the tile's pixel corners
+      const int nx = u1 - u0 + 1, ny = v1 - v0 + 1;
+      for (int j = 0; j < ny; ++j)
+      {
+        for (int i = 0; i < nx; ++i)
+        {
+          const int k = j * nx + i;
+          const float x = corner_x_[(v0 + j) * stride + u0 + i], y = corner_y_[(v0 + j) * stride + u0 + i];
+          const float q0 = m00 * x + m01 * y + m02, q1 = m10 * x + m11 * y + m12, q2 = m20 * x + m21 * y + m22;
+          gq0[k] = q0;
+          gq1[k] = q1;
+          gq2[k] = q2;
+          if (q2 > 0.0f)
+          {
+            const float X = q0 / q2, Y = q1 / q2;
+            gX[k] = X;
+            gY[k] = Y;
+            gcode[k] = cellCode(X, Y);
+            gflags[k] = (X < -half ? 1 : 0) | (X > half ? 2 : 0) | (Y < -half ? 4 : 0) | (Y > half ? 8 : 0);
+          }
+          else
+          {
+            gcode[k] = -2;  // behind the camera
+            gflags[k] = 0;
+          }
+        }
+      }
+      for (int j = 0; j < ny - 1; ++j)
+      {
+        float* rad = radiance_.ptr<float>(v0 + j);
+        float* dep = depth_.ptr<float>(v0 + j);
+        for (int i = 0; i < nx - 1; ++i)
+        {
+          const int k00 = j * nx + i, k10 = k00 + 1, k01 = k00 + nx, k11 = k01 + 1;
+          const int c00 = gcode[k00];
+          if ((gflags[k00] & gflags[k10] & gflags[k01] & gflags[k11]) != 0)
+          {
+            continue;  // the pixel lies entirely outside one edge of the printed square
+          }
+          const float q2c = 0.25f * (gq2[k00] + gq2[k10] + gq2[k01] + gq2[k11]);
+          if (!(q2c > 0.0f))
+          {
+            continue;
+          }
+          const float depth = 1.0f / q2c;
+          const int u = u0 + i;
+          if (depth > dep[u] * 1.02f + 0.01f)
+          {
+            continue;  // occluded by a background surface
+          }
+          if (c00 >= 0 && c00 == gcode[k10] && c00 == gcode[k01] && c00 == gcode[k11])
+          {
+            const float Xc = 0.25f * (gX[k00] + gX[k10] + gX[k01] + gX[k11]);
+            rad[u] = shade(c00, Xc);
+            dep[u] = depth;
+            continue;
+          }
+          // supersample the pixel square
+          float sum = 0.0f;
+          int on = 0;
+          for (std::size_t s = 0; s < ns; ++s)
+          {
+            const auto& w = sample_weights_[s];
+            const float q2 = w[0] * gq2[k00] + w[1] * gq2[k10] + w[2] * gq2[k01] + w[3] * gq2[k11];
+            if (!(q2 > 0.0f))
+            {
+              continue;
+            }
+            const float q0 = w[0] * gq0[k00] + w[1] * gq0[k10] + w[2] * gq0[k01] + w[3] * gq0[k11];
+            const float q1 = w[0] * gq1[k00] + w[1] * gq1[k10] + w[2] * gq1[k01] + w[3] * gq1[k11];
+            const float X = q0 / q2, Y = q1 / q2;
+            const int code = cellCode(X, Y);
+            if (code >= 0)
+            {
+              sum += shade(code, X);
+              ++on;
+            }
+          }
+          if (on == 0)
+          {
+            continue;
+          }
+          const float cov = static_cast<float>(on) / static_cast<float>(ns);
+          rad[u] = sum / static_cast<float>(ns) + (1.0f - cov) * rad[u];
+          if (cov >= 0.5f)
+          {
+            dep[u] = depth;
+          }
+        }
+      }
+    }
+  }
+}
+
+cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std::uint64_t frame_seed)
+{
+  cv::Mat out(H_, W_, CV_8UC1);
+  if (T_scene_cam.empty())
+  {
+    out.setTo(0);
+    return out;
+  }
+  const Effects& fx = scene_.effects;
+  const bool water = fx.water.attenuation > 0.0 || fx.water.backscatter > 0.0;
+  // transmission table over range, 2 mm steps
+  std::vector<float> transmission;
+  const float range_step = 0.002f;
+  if (water)
+  {
+    transmission.resize(40000);
+    for (std::size_t k = 0; k < transmission.size(); ++k)
+    {
+      transmission[k] = static_cast<float>(std::exp(-fx.water.attenuation * k * range_step));
+    }
+  }
+  // draw order: far tags first
+  const std::size_t n = T_scene_cam.size();
+  for (std::size_t p = 0; p < n; ++p)
+  {
+    const Eigen::Isometry3d& T = T_scene_cam[p];
+    renderBackground(T);
+    std::vector<std::pair<double, const TagTexture*>> order;
+    for (const auto& tex : tag_textures_)
+    {
+      order.emplace_back(-(tex.tag->T_scene_tag.translation() - T.translation()).norm(), &tex);
+    }
+    std::sort(order.begin(), order.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    for (const auto& o : order)
+    {
+      drawTag(*o.second, T);
+    }
+    if (water)
+    {
+      const float B = static_cast<float>(fx.water.backscatter);
+      const float inv_step = 1.0f / range_step;
+      const int last = static_cast<int>(transmission.size()) - 1;
+      for (int v = 0; v < H_; ++v)
+      {
+        float* rad = radiance_.ptr<float>(v);
+        const float* dep = depth_.ptr<float>(v);
+        const float* rf = &range_factor_[v * W_];
+        for (int u = 0; u < W_; ++u)
+        {
+          const int k = std::min(last, static_cast<int>(dep[u] * rf[u] * inv_step));
+          const float t = transmission[k];
+          rad[u] = rad[u] * t + B * (1.0f - t);
+        }
+      }
+    }
+    if (n > 1)
+    {
+      if (p == 0)
+      {
+        radiance_.copyTo(accum_);
+      }
+      else
+      {
+        accum_ += radiance_;
+      }
+    }
+  }
+  cv::Mat& img = n > 1 ? accum_ : radiance_;
+  if (n > 1)
+  {
+    img *= 1.0 / static_cast<double>(n);
+  }
+  if (water && fx.water.turbidity > 0.0)
+  {
+    cv::Mat blurred;
+    cv::GaussianBlur(img, blurred, cv::Size(0, 0), fx.water.scatter_sigma);
+    for (int v = 0; v < H_; ++v)
+    {
+      float* rad = img.ptr<float>(v);
+      const float* bl = blurred.ptr<float>(v);
+      const float* dep = depth_.ptr<float>(v);
+      const float* rf = &range_factor_[v * W_];
+      for (int u = 0; u < W_; ++u)
+      {
+        const float w = 1.0f - std::exp(-static_cast<float>(fx.water.turbidity) * dep[u] * rf[u]);
+        rad[u] += w * (bl[u] - rad[u]);
+      }
+    }
+  }
+  if (fx.blur_sigma > 0.0)
+  {
+    cv::GaussianBlur(img, img, cv::Size(0, 0), fx.blur_sigma);
+  }
+  // vignetting, noise, quantisation
+  std::mt19937_64 rng(frame_seed * 0x9E3779B97F4A7C15ull + scene_.seed);
+  const std::size_t table = noise_.size() - W_;
+  const float sigma = static_cast<float>(fx.noise_sigma);
+  for (int v = 0; v < H_; ++v)
+  {
+    const float* rad = img.ptr<float>(v);
+    const float* vig = &vignette_[v * W_];
+    const float* nz = &noise_[rng() % table];
+    uint8_t* o = out.ptr<uint8_t>(v);
+    for (int u = 0; u < W_; ++u)
+    {
+      const float x = rad[u] * vig[u] + sigma * nz[u] + 0.5f;
+      o[u] = static_cast<uint8_t>(std::min(std::max(x, 0.0f), 255.0f));
+    }
+  }
+  return out;
+}
+
+}  // namespace sim
+}  // namespace tagloc

@@ -1,0 +1,266 @@
+/**
+ * tagloc_make_bags: writes the synthetic sequences of a scene as rosbags, plus the ground-truth map.
+ *
+ *   tagloc_make_bags --scene lab --out DIR [--fps N | --full-rate] [--seconds S] [--only registration|localisation]
+ *                    [--compression none|lz4|bz2]
+ *
+ * Files: DIR/<scene>_registration.bag, DIR/<scene>_localisation.bag, DIR/<scene>_truth_map.yaml (tagloc_map/1, world
+ * frame = the reference tag's frame), DIR/<scene>_scene.yaml (copy of the scene). Frame rates default to the scene's
+ * fixtures (small test bags); --full-rate uses the camera's fps. No ROS master is needed.
+ */
+#include <ros/time.h>
+#include <rosbag/bag.h>
+
+#include <sys/stat.h>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <iostream>
+#include <string>
+
+#include "sim_messages.h"
+#include "tagloc_bringup/renderer.h"
+#include "tagloc_bringup/scene.h"
+#include "tagloc_bringup/trajectory.h"
+#include "tagloc_localisation/tag_map.h"
+
+using namespace tagloc;
+using namespace tagloc::sim;
+
+namespace
+{
+void usage()
+{
+  std::cerr << "usage: tagloc_make_bags --scene NAME|FILE.yaml --out DIR [--fps N | --full-rate] [--seconds S]\n"
+               "                        [--only registration|localisation] [--compression none|lz4|bz2]\n"
+               "  bundled scenes: lab, tank, netpen_frame (in "
+            << bundledScenesDir() << ")\n";
+}
+
+struct Stats
+{
+  unsigned frames = 0;
+  unsigned by_count[3] = {0, 0, 0};  // frames with 0, 1, >= 2 tags fully visible
+  unsigned settled = 0;
+  double render_s = 0.0;
+};
+
+bool writeSequence(const Scene& scene, Renderer& renderer, const Trajectory& traj, const RegistrationSequence* reg,
+                   double fps, double seconds, const std::string& path, rosbag::compression::CompressionType comp,
+                   std::uint64_t seed_offset, Stats* stats)
+{
+  rosbag::Bag bag;
+  try
+  {
+    bag.open(path, rosbag::bagmode::Write);
+    bag.setCompression(comp);
+    bag.setChunkThreshold(8 * 1024 * 1024);
+  }
+  catch (const rosbag::BagException& e)
+  {
+    std::cerr << "tagloc_make_bags: cannot write " << path << ": " << e.what() << "\n";
+    return false;
+  }
+  const CameraModel& camera = renderer.camera();
+  const sensor_msgs::CameraInfo info = cameraInfoOf(scene);
+  const double duration = seconds > 0.0 ? std::min(seconds, traj.duration()) : traj.duration();
+  const unsigned n = static_cast<unsigned>(std::floor(duration * fps + 1e-9)) + 1;
+  for (unsigned k = 0; k < n; ++k)
+  {
+    const double t = k / fps;
+    const double stamp = scene.start_time + t;
+    const auto poses = exposurePoses(traj, t, scene.exposure, camera, scene.effects.motion_blur);
+    const auto t0 = std::chrono::steady_clock::now();
+    const cv::Mat image = renderer.render(poses, seed_offset + k);
+    stats->render_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const Eigen::Isometry3d T_scene_cam = traj.cameraPose(t);
+    const auto views = tagViews(scene, camera, T_scene_cam);
+    const PairState pair = reg ? reg->pairAt(t) : PairState();
+    const FrameMessages m = frameMessages(scene, info, image, stamp, k, T_scene_cam, views, pair);
+    const ros::Time time(stamp);
+    bag.write(kTopicClock, time, m.clock);
+    bag.write(kTopicCameraInfo, time, m.camera_info);
+    bag.write(kTopicImage, time, m.image);
+    bag.write(kTopicBasePose, time, m.base_pose);
+    bag.write(kTopicBasePoseScene, time, m.base_pose_scene);
+    bag.write(kTopicTruthDetections, time, m.truth_detections);
+    if (reg)
+    {
+      bag.write(kTopicPairInView, time, m.pair);
+      stats->settled += pair.settled ? 1 : 0;
+    }
+    stats->frames++;
+    stats->by_count[std::min<std::size_t>(2, m.truth_detections.detections.size())]++;
+  }
+  bag.close();
+  return true;
+}
+
+bool makeDir(const std::string& dir)
+{
+  std::string partial;
+  for (std::size_t i = 0; i <= dir.size(); ++i)
+  {
+    if (i == dir.size() || dir[i] == '/')
+    {
+      if (!partial.empty())
+      {
+        mkdir(partial.c_str(), 0755);
+      }
+    }
+    if (i < dir.size())
+    {
+      partial += dir[i];
+    }
+  }
+  struct stat st;
+  return stat(dir.c_str(), &st) == 0 && S_ISDIR(st.st_mode);
+}
+}  // namespace
+
+int main(int argc, char** argv)
+{
+  std::string scene_arg, out, only, compression = "none";
+  double fps = 0.0, seconds = 0.0;
+  bool full_rate = false;
+  for (int i = 1; i < argc; ++i)
+  {
+    const std::string a = argv[i];
+    auto value = [&](const char* name) -> std::string
+    {
+      if (i + 1 >= argc)
+      {
+        std::cerr << "tagloc_make_bags: " << name << " needs a value\n";
+        usage();
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (a == "--scene")
+      scene_arg = value("--scene");
+    else if (a == "--out")
+      out = value("--out");
+    else if (a == "--fps")
+      fps = std::atof(value("--fps").c_str());
+    else if (a == "--full-rate")
+      full_rate = true;
+    else if (a == "--seconds")
+      seconds = std::atof(value("--seconds").c_str());
+    else if (a == "--only")
+      only = value("--only");
+    else if (a == "--compression")
+      compression = value("--compression");
+    else if (a == "-h" || a == "--help")
+    {
+      usage();
+      return 0;
+    }
+    else
+    {
+      std::cerr << "tagloc_make_bags: unknown argument " << a << "\n";
+      usage();
+      return 2;
+    }
+  }
+  if (scene_arg.empty() || out.empty() || (!only.empty() && only != "registration" && only != "localisation") ||
+      fps < 0.0 || seconds < 0.0)
+  {
+    usage();
+    return 2;
+  }
+  rosbag::compression::CompressionType comp = rosbag::compression::Uncompressed;
+  if (compression == "lz4")
+    comp = rosbag::compression::LZ4;
+  else if (compression == "bz2")
+    comp = rosbag::compression::BZ2;
+  else if (compression != "none")
+  {
+    usage();
+    return 2;
+  }
+  ros::Time::init();
+  Scene scene;
+  std::string error;
+  if (!loadScene(resolveScenePath(scene_arg), &scene, &error))
+  {
+    std::cerr << "tagloc_make_bags: " << error << "\n";
+    return 1;
+  }
+  if (!makeDir(out))
+  {
+    std::cerr << "tagloc_make_bags: cannot create the folder " << out << "\n";
+    return 1;
+  }
+  const std::string prefix = out + "/" + scene.name;
+  const auto wall0 = std::chrono::steady_clock::now();
+  Renderer renderer(scene);
+  std::printf("tagloc_make_bags: scene %s (%s), %dx%d, %zu tags; renderer set up in %.2f s\n", scene.name.c_str(),
+              scene.source.c_str(), scene.width, scene.height, scene.tags.size(),
+              std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count());
+
+  if (!saveTagMap(prefix + "_truth_map.yaml", scene.truthMap(), &error))
+  {
+    std::cerr << "tagloc_make_bags: " << error << "\n";
+    return 1;
+  }
+  if (!writeFileAtomically(prefix + "_scene.yaml", scene.text, &error))
+  {
+    std::cerr << "tagloc_make_bags: " << error << "\n";
+    return 1;
+  }
+  std::printf("  wrote %s_truth_map.yaml and %s_scene.yaml\n", prefix.c_str(), prefix.c_str());
+
+  if (only.empty() || only == "registration")
+  {
+    auto reg = RegistrationSequence::create(scene, &error);
+    if (!reg)
+    {
+      std::cerr << "tagloc_make_bags: " << error << "\n";
+      return 1;
+    }
+    const double rate = fps > 0 ? fps : (full_rate ? scene.fps : scene.registration_fps);
+    for (std::size_t k = 0; k < reg->viewpoints().size(); ++k)
+    {
+      const Viewpoint& v = reg->viewpoints()[k];
+      const Eigen::Vector3d p = v.T_scene_cam.translation();
+      const auto d = reg->dwell(k);
+      std::printf(
+          "  pair %d-%d: dwell %.2f-%.2f s, camera at (%.2f, %.2f, %.2f), smaller tag %.0f px, max view "
+          "angle %.0f deg\n",
+          v.parent, v.child, d.first, d.second, p.x(), p.y(), p.z(), v.min_size_px, v.max_viewing_angle * 180.0 / M_PI);
+    }
+    Stats st;
+    const std::string path = prefix + "_registration.bag";
+    if (!writeSequence(scene, renderer, *reg, &*reg, rate, seconds, path, comp, 0, &st))
+    {
+      return 1;
+    }
+    std::printf("  wrote %s: %u frames at %.1f Hz (%.2f s), %u settled; render %.1f ms/frame\n", path.c_str(),
+                st.frames, rate, (st.frames - 1) / rate, st.settled, 1e3 * st.render_s / st.frames);
+  }
+  if (only.empty() || only == "localisation")
+  {
+    auto loc = LocalisationPath::create(scene, &error);
+    if (!loc)
+    {
+      std::cerr << "tagloc_make_bags: " << error << "\n";
+      return 1;
+    }
+    const double rate = fps > 0 ? fps : (full_rate ? scene.fps : scene.localisation_fps);
+    Stats st;
+    const std::string path = prefix + "_localisation.bag";
+    if (!writeSequence(scene, renderer, *loc, nullptr, rate, seconds, path, comp, 1000000, &st))
+    {
+      return 1;
+    }
+    std::printf(
+        "  wrote %s: %u frames at %.1f Hz (%.2f s); tags fully visible: 0 in %u, 1 in %u, >= 2 in %u "
+        "frames; render %.1f ms/frame\n",
+        path.c_str(), st.frames, rate, (st.frames - 1) / rate, st.by_count[0], st.by_count[1], st.by_count[2],
+        1e3 * st.render_s / st.frames);
+  }
+  std::printf("tagloc_make_bags: done in %.1f s\n",
+              std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count());
+  return 0;
+}

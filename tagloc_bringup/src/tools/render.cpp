@@ -1,0 +1,184 @@
+/**
+ * tagloc_render: renders frames of a scene's sequences to PNG and measures the renderer's speed.
+ *
+ *   tagloc_render --scene lab [--sequence registration|localisation] [--time T ...] [--out PREFIX]
+ *                 [--bench N] [--no-motion-blur]
+ *
+ * Writes PREFIX_<sequence>_<T>.png for every --time (seconds from the sequence start; default: the middle of the
+ * sequence) and, with --bench N, renders N frames spread over the sequence on one thread and prints frames/s.
+ */
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <iostream>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "tagloc_bringup/renderer.h"
+#include "tagloc_bringup/scene.h"
+#include "tagloc_bringup/trajectory.h"
+#include "tagloc_localisation/detector.h"
+#include "tagloc_localisation/tag_pose.h"
+
+using namespace tagloc;
+using namespace tagloc::sim;
+
+int main(int argc, char** argv)
+{
+  std::string scene_arg, sequence = "localisation", out;
+  std::vector<double> times;
+  int bench = 0;
+  bool motion_blur = true;
+  double detect_decimate = 0.0;
+  for (int i = 1; i < argc; ++i)
+  {
+    const std::string a = argv[i];
+    const bool has = i + 1 < argc;
+    if (a == "--scene" && has)
+      scene_arg = argv[++i];
+    else if (a == "--sequence" && has)
+      sequence = argv[++i];
+    else if (a == "--time" && has)
+      times.push_back(std::atof(argv[++i]));
+    else if (a == "--out" && has)
+      out = argv[++i];
+    else if (a == "--bench" && has)
+      bench = std::atoi(argv[++i]);
+    else if (a == "--no-motion-blur")
+      motion_blur = false;
+    else if (a == "--detect" && has)
+      detect_decimate = std::atof(argv[++i]);
+    else
+    {
+      std::cerr << "usage: tagloc_render --scene NAME|FILE [--sequence registration|localisation] [--time T ...]\n"
+                   "                     [--out PREFIX] [--bench N] [--no-motion-blur] [--detect DECIMATE]\n";
+      return 2;
+    }
+  }
+  if (scene_arg.empty() || (sequence != "registration" && sequence != "localisation"))
+  {
+    std::cerr << "tagloc_render: give --scene and a --sequence of registration or localisation\n";
+    return 2;
+  }
+  cv::setNumThreads(1);  // one core, as the speed target says
+  Scene scene;
+  std::string error;
+  if (!loadScene(resolveScenePath(scene_arg), &scene, &error))
+  {
+    std::cerr << "tagloc_render: " << error << "\n";
+    return 1;
+  }
+  std::unique_ptr<Trajectory> traj;
+  if (sequence == "registration")
+  {
+    auto r = RegistrationSequence::create(scene, &error);
+    if (r)
+      traj = std::make_unique<RegistrationSequence>(*r);
+  }
+  else
+  {
+    auto l = LocalisationPath::create(scene, &error);
+    if (l)
+      traj = std::make_unique<LocalisationPath>(*l);
+  }
+  if (!traj)
+  {
+    std::cerr << "tagloc_render: " << error << "\n";
+    return 1;
+  }
+  const auto s0 = std::chrono::steady_clock::now();
+  Renderer renderer(scene);
+  const double setup = std::chrono::duration<double>(std::chrono::steady_clock::now() - s0).count();
+  if (times.empty() && !out.empty())
+  {
+    times.push_back(0.5 * traj->duration());
+  }
+  for (double t : times)
+  {
+    const auto poses =
+        exposurePoses(*traj, t, scene.exposure, renderer.camera(), motion_blur && scene.effects.motion_blur);
+    const cv::Mat img = renderer.render(poses, static_cast<std::uint64_t>(t * 1000));
+    char name[64];
+    std::snprintf(name, sizeof(name), "_%s_%.2f.png", sequence.c_str(), t);
+    const std::string path = (out.empty() ? scene.name : out) + name;
+    cv::imwrite(path, img);
+    int visible = 0;
+    for (const auto& v : tagViews(scene, renderer.camera(), traj->cameraPose(t)))
+    {
+      visible += v.fully_visible ? 1 : 0;
+    }
+    std::printf("tagloc_render: wrote %s (t = %.2f s, %zu sub-frame poses, %d tags fully visible)\n", path.c_str(), t,
+                poses.size(), visible);
+    if (detect_decimate >= 1.0)
+    {
+      DetectorParams params;
+      params.family = scene.family;
+      params.quad_decimate = detect_decimate;
+      auto detector = Detector::create(params, &error);
+      if (!detector)
+      {
+        std::cerr << "tagloc_render: " << error << "\n";
+        return 1;
+      }
+      const auto views = tagViews(scene, renderer.camera(), traj->cameraPose(t));
+      for (const auto& d : detector->detect(img))
+      {
+        const SceneTag* tag = scene.tag(d.id);
+        const auto obs = tag ? estimateTagPose(d, tag->size, renderer.camera()) : std::nullopt;
+        for (const auto& v : views)
+        {
+          if (v.id == d.id && obs)
+          {
+            double corner = 0.0;
+            for (int k = 0; k < 4; ++k)
+            {
+              corner = std::max(corner, (d.corners[k] - v.corners[k]).norm());
+            }
+            std::printf(
+                "  detected tag %d: margin %.0f, max corner error %.2f px, position error %.1f mm, distance "
+                "%.2f m\n",
+                d.id, d.decision_margin, corner,
+                1e3 * (obs->T_cam_tag.translation() - v.T_cam_tag.translation()).norm(), v.distance);
+          }
+        }
+      }
+      for (const auto& v : views)
+      {
+        if (v.fully_visible)
+        {
+          std::printf("  visible tag %d: %.0f px, %.0f deg off its normal, %.2f m\n", v.id, v.size_px,
+                      v.viewing_angle * 180 / M_PI, v.distance);
+        }
+      }
+    }
+  }
+  if (bench > 0)
+  {
+    double total = 0.0, total_single = 0.0;
+    std::size_t subframes = 0;
+    for (int k = 0; k < bench; ++k)
+    {
+      const double t = traj->duration() * (k + 0.5) / bench;
+      const auto poses =
+          exposurePoses(*traj, t, scene.exposure, renderer.camera(), motion_blur && scene.effects.motion_blur);
+      subframes += poses.size();
+      auto a = std::chrono::steady_clock::now();
+      renderer.render(poses, k);
+      total += std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count();
+      a = std::chrono::steady_clock::now();
+      renderer.render(poses.front(), k);
+      total_single += std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count();
+    }
+    std::printf(
+        "tagloc_render: scene %s %dx%d, %s sequence, %d frames on one thread: %.1f frames/s with motion blur "
+        "(%.2f sub-frames/frame, %.2f ms/frame), %.1f frames/s without (%.2f ms/frame); set-up %.2f s\n",
+        scene.name.c_str(), scene.width, scene.height, sequence.c_str(), bench, bench / total,
+        static_cast<double>(subframes) / bench, 1e3 * total / bench, bench / total_single, 1e3 * total_single / bench,
+        setup);
+  }
+  return 0;
+}
