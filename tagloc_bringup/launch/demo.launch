@@ -1,0 +1,69 @@
+<?xml version="1.0"?>
+<!-- tagloc demo: the whole pipeline on a bundled synthetic scene, no camera needed. In one ROS graph (sim time from
+     the bags): registration of every tag pair by tagloc_operator while the registration bag plays, save_map, then
+     localisation with that map while the localisation bag plays. tagloc_demo.py runs the phases and records the
+     results in out_dir; the launch ends when it is done. `make demo` makes the bags, runs this and prints the tables.
+       roslaunch tagloc_bringup demo.launch fixtures:=<folder with <scene>_registration.bag ...> scene:=lab -->
+<launch>
+  <arg name="camera_ns" default="/camera"/>
+  <arg name="image" default="image_raw"/>
+  <arg name="tag_family" default="tag36h11"/>
+  <arg name="tag_size" default="0.224"/>
+  <arg name="world_frame" default="map"/>
+  <arg name="base_frame" default="base_link"/>
+  <arg name="camera_frame" default="camera_optical_frame"/>
+  <arg name="camera_mount" default="0 0 0 -1.5708 0 -1.5708"/>
+  <arg name="reference_tag" default="0"/>
+  <arg name="rviz" default="false"/>
+  <!-- beyond the common args -->
+  <arg name="scene" default="lab" doc="bundled scene name: lab, tank, netpen_frame"/>
+  <arg name="fixtures" doc="folder holding the scene's bags (tagloc_make_bags --out)"/>
+  <arg name="out_dir" default="$(arg fixtures)/demo_$(arg scene)" doc="where the map and the results go"/>
+  <arg name="map_path" default="$(arg out_dir)/tagloc_map.yaml"/>
+  <arg name="rate" default="1.0" doc="bag play rate"/>
+  <arg name="estimator" default="fused"/>
+  <arg name="output" default="log"/>
+
+  <param name="/use_sim_time" value="true"/>
+
+  <node pkg="tf2_ros" type="static_transform_publisher" name="tagloc_camera_mount"
+        args="$(arg camera_mount) $(arg base_frame) $(arg camera_frame)"/>
+  <node pkg="nodelet" type="nodelet" name="tagloc_manager" args="manager" output="$(arg output)"/>
+
+  <node pkg="nodelet" type="nodelet" name="tagloc_registration" output="$(arg output)"
+        args="load tagloc_registration/RegistrationNodelet tagloc_manager">
+    <rosparam command="load" file="$(find tagloc_registration)/config/registration.yaml"/>
+    <param name="tag_family" value="$(arg tag_family)"/>
+    <param name="tag_size" value="$(arg tag_size)"/>
+    <param name="map_path" value="$(arg map_path)"/>
+    <param name="world_frame" value="$(arg world_frame)"/>
+    <param name="base_frame" value="$(arg base_frame)"/>
+    <param name="camera_frame" value="$(arg camera_frame)"/>
+    <param name="reference_tag" value="$(arg reference_tag)"/>
+    <remap from="camera/image_raw" to="$(arg camera_ns)/$(arg image)"/>
+  </node>
+
+  <node pkg="nodelet" type="nodelet" name="tagloc_localisation" output="$(arg output)"
+        args="load tagloc_localisation/LocalisationNodelet tagloc_manager">
+    <rosparam command="load" file="$(find tagloc_localisation)/config/localisation.yaml"/>
+    <param name="tag_family" value="$(arg tag_family)"/>
+    <param name="tag_size" value="$(arg tag_size)"/>
+    <param name="map_path" value="$(arg map_path)"/>
+    <param name="world_frame" value="$(arg world_frame)"/>
+    <param name="base_frame" value="$(arg base_frame)"/>
+    <param name="camera_frame" value="$(arg camera_frame)"/>
+    <param name="reference_tag" value="$(arg reference_tag)"/>
+    <param name="estimator" value="$(arg estimator)"/>
+    <remap from="image" to="$(arg camera_ns)/$(arg image)"/>
+  </node>
+
+  <node pkg="tagloc_bringup" type="tagloc_demo.py" name="tagloc_demo" required="true" output="screen">
+    <param name="registration_bag" value="$(arg fixtures)/$(arg scene)_registration.bag"/>
+    <param name="localisation_bag" value="$(arg fixtures)/$(arg scene)_localisation.bag"/>
+    <param name="map_path" value="$(arg map_path)"/>
+    <param name="out_dir" value="$(arg out_dir)"/>
+    <param name="rate" value="$(arg rate)"/>
+  </node>
+
+  <node if="$(arg rviz)" pkg="rviz" type="rviz" name="tagloc_rviz" args="-d $(find tagloc_bringup)/rviz/demo.rviz"/>
+</launch>

@@ -1,0 +1,50 @@
+<?xml version="1.0"?>
+<!-- tagloc localisation: loads the map written by registration, broadcasts every tag as static tf and publishes the
+     vehicle pose (/tagloc_localisation/pose, tf world_frame -> base_frame, ~path, ~detections) for every image.
+     Starts the nodelet manager tagloc_manager (or a standalone nodelet with standalone:=true), the camera-mount
+     static tf and, with rviz:=true, rviz. -->
+<launch>
+  <arg name="camera_ns" default="/camera"/>
+  <arg name="image" default="image_raw"/>
+  <arg name="tag_family" default="tag36h11"/>
+  <arg name="tag_size" default="0.224"/>
+  <arg name="map_path" default="$(env HOME)/.ros/tagloc_map.yaml"/>
+  <arg name="world_frame" default="map"/>
+  <arg name="base_frame" default="base_link"/>
+  <arg name="camera_frame" default="camera_optical_frame"/>
+  <arg name="camera_mount" default="0 0 0 -1.5708 0 -1.5708"/>
+  <arg name="reference_tag" default="0"/>
+  <arg name="rviz" default="true"/>
+  <!-- beyond the common args -->
+  <arg name="estimator" default="fused" doc="fused (all visible map tags) or best_tag (paper Eq. 6)"/>
+  <arg name="odom_frame" default="" doc="set to publish world_frame -> odom_frame (REP-105) instead of -> base_frame"/>
+  <arg name="publish_tf" default="true"/>
+  <arg name="standalone" default="false" doc="run the nodelet in its own process instead of tagloc_manager"/>
+  <arg name="config" default="$(find tagloc_localisation)/config/localisation.yaml" doc="parameter file"/>
+  <arg name="output" default="screen"/>
+
+  <node pkg="tf2_ros" type="static_transform_publisher" name="tagloc_camera_mount"
+        args="$(arg camera_mount) $(arg base_frame) $(arg camera_frame)"/>
+
+  <node unless="$(arg standalone)" pkg="nodelet" type="nodelet" name="tagloc_manager" args="manager"
+        output="$(arg output)"/>
+
+  <node pkg="nodelet" type="nodelet" name="tagloc_localisation" output="$(arg output)"
+        args="$(eval ('standalone' if arg('standalone') else 'load') + ' tagloc_localisation/LocalisationNodelet' + ('' if arg('standalone') else ' tagloc_manager'))">
+    <rosparam command="load" file="$(arg config)"/>
+    <param name="tag_family" value="$(arg tag_family)"/>
+    <param name="tag_size" value="$(arg tag_size)"/>
+    <param name="map_path" value="$(arg map_path)"/>
+    <param name="world_frame" value="$(arg world_frame)"/>
+    <param name="base_frame" value="$(arg base_frame)"/>
+    <param name="camera_frame" value="$(arg camera_frame)"/>
+    <param name="reference_tag" value="$(arg reference_tag)"/>
+    <param name="estimator" value="$(arg estimator)"/>
+    <param name="odom_frame" value="$(arg odom_frame)"/>
+    <param name="publish_tf" value="$(arg publish_tf)"/>
+    <remap from="image" to="$(arg camera_ns)/$(arg image)"/>
+    <remap from="camera_info" to="$(arg camera_ns)/camera_info"/>
+  </node>
+
+  <node if="$(arg rviz)" pkg="rviz" type="rviz" name="tagloc_rviz" args="-d $(find tagloc_bringup)/rviz/localisation.rviz"/>
+</launch>

@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# make demo: the whole tagloc pipeline on a bundled synthetic scene, unattended.
+#   tagloc_bringup/scripts/demo.sh [SCENE] [extra roslaunch args, e.g. rviz:=true]
+# Renders the scene's bags, runs demo.launch (registration with an operator script, save_map, localisation with
+# that map), then prints the paper's Table 3, the per-tag errors, the trajectory error and writes plots.
+set -euo pipefail
+export PATH=/usr/bin:/bin:/usr/sbin:/sbin:$PATH
+here=$(cd "$(dirname "$0")/.." && pwd)
+root=$(cd "$here/.." && pwd)
+scene=${1:-lab}
+shift || true
+scene_file="$here/scenes/$scene.yaml"
+[ -f "$scene_file" ] || { echo "demo: no scene '$scene' (have: $(cd "$here/scenes" && ls *.yaml | sed 's/.yaml//' | tr '\n' ' '))" >&2; exit 2; }
+out="$root/build/tagloc_demo/$scene"
+mkdir -p "$out"
+# A private ROS master so that the demo does not disturb (or get disturbed by) a running one.
+export ROS_MASTER_URI=http://localhost:${TAGLOC_DEMO_PORT:-11411}
+export ROS_HOME="$out/ros_home"
+
+echo "== tagloc demo: scene '$scene' =="
+echo "-- 1/3 rendering the synthetic bags into $out"
+start=$(date +%s)
+rosrun tagloc_bringup tagloc_make_bags --scene "$scene_file" --out "$out"
+echo "   done in $(( $(date +%s) - start )) s"
+
+echo "-- 2/3 registration, then localisation (roslaunch tagloc_bringup demo.launch)"
+rm -f "$out/demo_$scene/tagloc_map.yaml"
+roslaunch -p "${ROS_MASTER_URI##*:}" tagloc_bringup demo.launch fixtures:="$out" scene:="$scene" "$@" 2>&1 \
+  | grep --line-buffered -E "phase|register_pair|save_map|reload_map|localisation:|registration:|FATAL|ERROR" || true
+[ -f "$out/demo_$scene/tagloc_map.yaml" ] || { echo "demo: no map was saved; see $ROS_HOME/log" >&2; exit 1; }
+[ -f "$out/demo_$scene/trajectory.csv" ] || { echo "demo: localisation recorded nothing; see $ROS_HOME/log" >&2; exit 1; }
+
+echo "-- 3/3 results against the ground truth"
+/usr/bin/python3 "$here/scripts/tagloc_evaluate.py" --map "$out/demo_$scene/tagloc_map.yaml" \
+  --truth "$out/${scene}_truth_map.yaml" --scene "$out/${scene}_scene.yaml" \
+  --trajectory "$out/demo_$scene/trajectory.csv" --plots "$out/demo_$scene/plots"
+echo
+echo "map:     $out/demo_$scene/tagloc_map.yaml"
+echo "results: $out/demo_$scene/ (registration.csv, trajectory.csv)"
+echo "plots:   $out/demo_$scene/plots/ (top_view.png, error_over_time.png)"
