@@ -30,6 +30,7 @@ class Operator:
         self.timeout = timeout
         self.log = log
         self.results = []  # (parent, child, response)
+        self.skipped = []  # (parent, child) dwells missed because a call was still running
         self._queue = queue.Queue()
         self._last_key = None
         self._busy = threading.Event()
@@ -54,6 +55,11 @@ class Operator:
             try:
                 parent, child = self._queue.get(timeout=0.2)
             except queue.Empty:
+                continue
+            if self._last_key != (parent, child):
+                # The camera has moved on while an earlier call was running: a call now would only time out.
+                self.log("register_pair %d -> %d: skipped, the pair is no longer in view" % (parent, child))
+                self.skipped.append((parent, child))
                 continue
             self._busy.set()
             try:
