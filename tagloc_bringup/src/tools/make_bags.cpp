@@ -46,9 +46,13 @@ struct Stats
   double render_s = 0.0;
 };
 
+/// The localisation bag starts this long after the registration bag, so that both play in one ROS graph one after
+/// the other (demo.launch, the pipeline test) without ROS time jumping back (which clears tf buffers).
+constexpr double kLocalisationStartOffset = 1000.0;
+
 bool writeSequence(const Scene& scene, Renderer& renderer, const Trajectory& traj, const RegistrationSequence* reg,
                    double fps, double seconds, const std::string& path, rosbag::compression::CompressionType comp,
-                   std::uint64_t seed_offset, Stats* stats)
+                   std::uint64_t seed_offset, double start_offset, Stats* stats)
 {
   rosbag::Bag bag;
   try
@@ -69,7 +73,7 @@ bool writeSequence(const Scene& scene, Renderer& renderer, const Trajectory& tra
   for (unsigned k = 0; k < n; ++k)
   {
     const double t = k / fps;
-    const double stamp = scene.start_time + t;
+    const double stamp = scene.start_time + start_offset + t;
     const auto poses = exposurePoses(traj, t, scene.exposure, camera, scene.effects.motion_blur);
     const auto t0 = std::chrono::steady_clock::now();
     const cv::Mat image = renderer.render(poses, seed_offset + k);
@@ -232,7 +236,7 @@ int main(int argc, char** argv)
     }
     Stats st;
     const std::string path = prefix + "_registration.bag";
-    if (!writeSequence(scene, renderer, *reg, &*reg, rate, seconds, path, comp, 0, &st))
+    if (!writeSequence(scene, renderer, *reg, &*reg, rate, seconds, path, comp, 0, 0.0, &st))
     {
       return 1;
     }
@@ -250,7 +254,7 @@ int main(int argc, char** argv)
     const double rate = fps > 0 ? fps : (full_rate ? scene.fps : scene.localisation_fps);
     Stats st;
     const std::string path = prefix + "_localisation.bag";
-    if (!writeSequence(scene, renderer, *loc, nullptr, rate, seconds, path, comp, 1000000, &st))
+    if (!writeSequence(scene, renderer, *loc, nullptr, rate, seconds, path, comp, 1000000, kLocalisationStartOffset, &st))
     {
       return 1;
     }
