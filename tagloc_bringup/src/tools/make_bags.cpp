@@ -254,7 +254,8 @@ int main(int argc, char** argv)
     const double rate = fps > 0 ? fps : (full_rate ? scene.fps : scene.localisation_fps);
     Stats st;
     const std::string path = prefix + "_localisation.bag";
-    if (!writeSequence(scene, renderer, *loc, nullptr, rate, seconds, path, comp, 1000000, kLocalisationStartOffset, &st))
+    if (!writeSequence(scene, renderer, *loc, nullptr, rate, seconds, path, comp, 1000000, kLocalisationStartOffset,
+                       &st))
     {
       return 1;
     }
