@@ -32,7 +32,7 @@ APT_PACKAGES := \
   libapriltag-dev libceres-dev libopencv-dev libyaml-cpp-dev libeigen3-dev \
   googletest libgtest-dev libbenchmark-dev \
   python3-numpy python3-yaml python3-matplotlib python3-opencv \
-  xvfb xauth clang-format
+  tf2-tools xvfb xauth clang-format
 
 CATKIN := catkin_make --source $(ROOT) --build $(ROOT)/build -DCMAKE_BUILD_TYPE=$(BUILD_TYPE) -j$(JOBS)
 
@@ -54,6 +54,7 @@ test: build
 	@rm -rf build/test_results
 	source devel/setup.bash && $(CATKIN) run_tests -j1
 	source devel/setup.bash && catkin_test_results --verbose build/test_results
+	@/usr/bin/python3 .ci/test_summary.py build/test_results
 
 demo: build
 	source devel/setup.bash && tagloc_bringup/scripts/demo.sh $(SCENE)
