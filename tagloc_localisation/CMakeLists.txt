@@ -95,7 +95,7 @@ if(CATKIN_ENABLE_TESTING)
   # target exists; without it (no sim yet) the tests are still registered and fail at run time for want of the bag.
   find_package(rostest REQUIRED)
   set(TAGLOC_FIXTURES_DIR ${CMAKE_BINARY_DIR}/tagloc_fixtures)
-  foreach(t localisation_bag_fused localisation_bag_best_tag localisation_reload)
+  foreach(t localisation_bag_fused localisation_bag_best_tag localisation_reload localisation_inputs)
     add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
   endforeach()
   function(tagloc_localisation_depend_on_fixtures dir)
