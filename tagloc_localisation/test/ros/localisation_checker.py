@@ -14,6 +14,7 @@ ground truth by stamp (exactly), and asserts against tolerances given as private
 Also asserts that no pose is published for frames in which no map tag is visible at all.
 """
 import json
+import threading
 import math
 import sys
 import time
@@ -81,7 +82,10 @@ def key(stamp):
 
 class LocalisationChecker(unittest.TestCase):
     def setUp(self):
+        self.lock = threading.Lock()  # subscriber threads vs the test thread
         self.poses = {}
+        self.last_pose_wall = 0.0
+        self.frozen = False
         self.duplicates = 0
         rospy.Subscriber(rospy.get_param('~pose_topic', '/tagloc_localisation/pose'), PoseWithCovarianceStamped,
                          self.on_pose, queue_size=10000)
@@ -97,17 +101,25 @@ class LocalisationChecker(unittest.TestCase):
             if st.name.endswith('localisation'):
                 values = {kv.key: kv.value for kv in st.values}
                 if 'per-frame time mean (ms)' in values and float(values.get('frames in', 0)) > 0:
-                    self.frame_times.append((float(values['per-frame time mean (ms)']),
-                                             float(values['per-frame time max (ms)'])))
+                    with self.lock:
+                        if not self.frozen:
+                            self.frame_times.append((float(values['per-frame time mean (ms)']),
+                                                     float(values['per-frame time max (ms)'])))
 
     def on_detections(self, msg):
-        self.detections[key(msg.header.stamp)] = msg
+        with self.lock:
+            if not self.frozen:
+                self.detections[key(msg.header.stamp)] = msg
 
     def on_pose(self, msg):
         k = key(msg.header.stamp)
-        if k in self.poses:
-            self.duplicates += 1
-        self.poses[k] = (msg, time.time())
+        with self.lock:
+            if self.frozen:
+                return
+            if k in self.poses:
+                self.duplicates += 1
+            self.poses[k] = (msg, time.time())
+            self.last_pose_wall = time.time()
 
     def corner_errors(self, k):
         """{id: (used, max corner error px)} of the nodelet's detections in frame k against the exact corners."""
@@ -198,10 +210,13 @@ class LocalisationChecker(unittest.TestCase):
         start = time.time()
         while time.time() - start < timeout and not rospy.is_shutdown():
             now = rospy.Time.now().to_sec()
-            newest = max((w for _, w in self.poses.values()), default=start)
+            with self.lock:
+                newest = self.last_pose_wall
             if now >= last_stamp and time.time() - max(newest, start) > idle:
                 break
             time.sleep(0.2)
+        with self.lock:  # from here on the callbacks drop their messages: the test thread reads alone
+            self.frozen = True
         self.assertGreaterEqual(rospy.Time.now().to_sec(), last_stamp, 'the bag did not play to its end in time')
 
         # Errors, by number of fully visible tags.
