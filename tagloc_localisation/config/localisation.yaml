@@ -29,6 +29,7 @@ min_decision_margin: 0.0      # double: AprilTag decision margin below this = no
 max_tag_reprojection_error: 3.0  # double, pixels: RMS error of the tag's own best pose above this = not used
 max_distance: 0.0             # double, m
 max_viewing_angle: 0.0        # double, rad (0 = frontal)
+min_border_distance: 3.0      # double, pixels: a corner nearer the image border = not used (tag cut by the border)
 
 # --- detector (libapriltag) ---
 quad_decimate: 2.0            # double >= 1: quads found on an image decimated by this (corners refined at full size)

@@ -220,6 +220,7 @@ bool LocalisationRos::readParameters()
   nonNegative("max_tag_reprojection_error", &l.max_tag_reprojection_px);
   nonNegative("max_distance", &l.max_distance);
   nonNegative("max_viewing_angle", &l.max_viewing_angle);
+  nonNegative("min_border_distance", &l.min_border_distance_px);
   positive("outlier_threshold", &l.outlier_threshold_px);
   positive("hypothesis_gate", &l.hypothesis_gate_px);
   nonNegative("prior_max_age", &l.prior_max_age);
@@ -419,7 +420,10 @@ void LocalisationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
     return;
   }
 
+  const auto t_detect = std::chrono::steady_clock::now();
   const std::vector<Detection> detections = detector_->detect(gray->image);
+  const auto t_detected = std::chrono::steady_clock::now();
+  detect_sum_ms_ += std::chrono::duration<double, std::milli>(t_detected - t_detect).count();
   std::vector<TagObservation> observations;
   std::vector<int> observation_of(detections.size(), -1);
   std::vector<std::optional<TagObservation>> poses(detections.size());
@@ -471,6 +475,8 @@ void LocalisationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
       }
     }
   }
+
+  estimate_sum_ms_ += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_detected).count();
 
   // ~detections: every tag seen, in the map or not.
   tagloc_msgs::TagDetectionArray array;
@@ -603,9 +609,14 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   stat.add("tags used (last frame)", last_tags_used_);
   stat.add("per-frame time mean (ms)", time_count_ ? time_sum_ms_ / static_cast<double>(time_count_) : 0.0);
   stat.add("per-frame time max (ms)", time_max_ms_);
+  stat.add("detection time mean (ms)", time_count_ ? detect_sum_ms_ / static_cast<double>(time_count_) : 0.0);
+  stat.add("tag poses + estimator time mean (ms)",
+           time_count_ ? estimate_sum_ms_ / static_cast<double>(time_count_) : 0.0);
   stat.add("last problem", last_problem_);
   time_sum_ms_ = 0.0;
   time_max_ms_ = 0.0;
+  detect_sum_ms_ = 0.0;
+  estimate_sum_ms_ = 0.0;
   time_count_ = 0;
 }
 

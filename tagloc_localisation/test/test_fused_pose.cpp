@@ -63,7 +63,7 @@ Eigen::Isometry3d mount()
 }
 
 /// Observations of the tags of `truth` (pose placement) seen from T_world_cam, corners + N(0, sigma) noise;
-/// the map passed to the estimator may differ from `truth` (moved tags). Tags not fully in the image are skipped.
+/// the map passed to the estimator may differ from `truth` (moved tags). Tags not 5 px inside the image are skipped.
 std::vector<TagObservation> observe(const TagMap& truth, const std::vector<int>& ids,
                                     const Eigen::Isometry3d& T_world_cam, const CameraModel& camera, double sigma,
                                     std::mt19937* rng)
@@ -88,8 +88,9 @@ std::vector<TagObservation> observe(const TagMap& truth, const std::vector<int>&
         break;
       }
       d.corners[k] = camera.project(p) + sigma * Eigen::Vector2d(noise(*rng), noise(*rng));
-      inside = inside && d.corners[k].x() >= 0 && d.corners[k].y() >= 0 && d.corners[k].x() < camera.width() - 1 &&
-               d.corners[k].y() < camera.height() - 1;
+      // 5 px from the border: a detector finds no reliable corner nearer (and the estimator's gate is 3 px).
+      inside = inside && d.corners[k].x() >= 5 && d.corners[k].y() >= 5 && d.corners[k].x() <= camera.width() - 6 &&
+               d.corners[k].y() <= camera.height() - 6;
     }
     if (!inside)
     {
@@ -250,6 +251,12 @@ TEST(FusedPose, QualityGates)
   EXPECT_EQ(est.tags[1].status, TagStatus::kGated);
   EXPECT_NE(est.tags[1].reason.find("decision margin"), std::string::npos);
   EXPECT_EQ(est.num_used, 2);
+  // A tag touching the image border is not used.
+  auto cut = obs;
+  cut[2].detection.corners[1].x() = camera.width() - 2.0;
+  const PoseEstimate est_cut = loc.estimate(cut, map, camera, mount(), 0.0);
+  EXPECT_EQ(est_cut.tags[2].status, TagStatus::kGated);
+  EXPECT_NE(est_cut.tags[2].reason.find("border"), std::string::npos);
   // A pose computed with a size other than the map's is not used.
   auto wrong = obs;
   wrong[0].size = 0.15;

@@ -53,6 +53,9 @@ struct LocaliserParams
   double max_tag_reprojection_px = 3.0;  ///< RMS corner error of the tag's own best single-tag solution, pixels
   double max_distance = 0.0;             ///< camera-to-tag distance, metres
   double max_viewing_angle = 0.0;        ///< radians (0 = frontal)
+  /// A detection with a corner closer than this to the image border is not used (a tag cut by the border is found
+  /// with a corner pulled onto the border), pixels; 0 disables.
+  double min_border_distance_px = 3.0;
   /// Fused: a tag whose RMS corner error under the fused pose exceeds this is dropped (moved or damaged tag), pixels.
   double outlier_threshold_px = 3.0;
   /// Fused: a tag counts as consistent with a single-tag hypothesis when its RMS corner error under it is below

@@ -114,7 +114,7 @@ private:
   unsigned long frames_in_ = 0, frames_with_pose_ = 0, frames_without_pose_ = 0, frames_with_map_tag_no_pose_ = 0;
   unsigned long outliers_ = 0, ambiguous_ = 0;
   int last_tags_seen_ = 0, last_tags_used_ = 0;
-  double time_sum_ms_ = 0.0, time_max_ms_ = 0.0;
+  double time_sum_ms_ = 0.0, time_max_ms_ = 0.0, detect_sum_ms_ = 0.0, estimate_sum_ms_ = 0.0;
   unsigned long time_count_ = 0;
   std::string last_problem_;
 };

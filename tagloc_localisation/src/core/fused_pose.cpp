@@ -217,6 +217,17 @@ double tagRms(const Eigen::Isometry3d& T_world_cam, const MapTag& tag, const Det
   return reprojectionError(invert(T_world_cam) * tag.T_world_tag, tag.size, camera, detection.corners);
 }
 
+/// Smallest distance of a corner to the image border (pixel centres at 0 .. width-1), pixels.
+double borderDistance(const Detection& d, const CameraModel& camera)
+{
+  double m = std::numeric_limits<double>::infinity();
+  for (const Eigen::Vector2d& c : d.corners)
+  {
+    m = std::min({m, c.x(), c.y(), camera.width() - 1.0 - c.x(), camera.height() - 1.0 - c.y()});
+  }
+  return m;
+}
+
 std::string fmt(double v, int precision = 2)
 {
   std::ostringstream s;
@@ -362,6 +373,12 @@ PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations
     {
       r.reason = "own reprojection error " + fmt(o.reprojection_error) + " px > " +
                  fmt(params_.max_tag_reprojection_px) + " px";
+    }
+    else if (params_.min_border_distance_px > 0.0 &&
+             borderDistance(o.detection, camera) < params_.min_border_distance_px)
+    {
+      r.reason = "a corner " + fmt(borderDistance(o.detection, camera)) + " px from the image border (< " +
+                 fmt(params_.min_border_distance_px) + " px): the tag may be cut by it";
     }
     else if (params_.max_distance > 0.0 && o.distance > params_.max_distance)
     {

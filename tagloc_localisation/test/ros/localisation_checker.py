@@ -104,7 +104,9 @@ class LocalisationChecker(unittest.TestCase):
                     with self.lock:
                         if not self.frozen:
                             self.frame_times.append((float(values['per-frame time mean (ms)']),
-                                                     float(values['per-frame time max (ms)'])))
+                                                     float(values['per-frame time max (ms)']),
+                                                     float(values.get('detection time mean (ms)', 'nan')),
+                                                     float(values.get('tag poses + estimator time mean (ms)', 'nan'))))
 
     def on_detections(self, msg):
         with self.lock:
@@ -275,8 +277,9 @@ class LocalisationChecker(unittest.TestCase):
             report[name + ' localised'] = [n_ok, n, (n_ok / n) if n else None]
         busy = [t for t in self.frame_times if t[0] > 0]
         if busy:
-            report['per-frame callback ms (diagnostics windows: mean of means, max)'] = [
-                float(np.mean([t[0] for t in busy])), float(np.max([t[1] for t in busy]))]
+            report['per-frame callback ms (diagnostics windows: mean of means, max; detection, poses+estimator)'] = [
+                float(np.mean([t[0] for t in busy])), float(np.max([t[1] for t in busy])),
+                float(np.mean([t[2] for t in busy])), float(np.mean([t[3] for t in busy]))]
         report['worst rotation frames (deg, m, t, tags, nees)'] = sorted(worst, reverse=True)[:10]
         # Corner error of the detector against the exact projected corners the bag carries (when it does).
         errs = []
