@@ -604,6 +604,11 @@ TEST(FusedPose, StalePriorIsIgnored)
   const Eigen::Isometry3d T_b = lookAt({1.2, 0.3, 1.7}, {0.6, 0.0, 0.0});
   Localiser loc(params(Estimator::kFused));
   ASSERT_TRUE(loc.estimate(observe(map, {0, 1, 2}, T_a, camera, 0.0, &rng), map, camera, mount(), 5.0).valid);
+  Eigen::Isometry3d T_prev;
+  double t_prev = 0.0;
+  ASSERT_TRUE(loc.previousPose(&T_prev, &t_prev));
+  EXPECT_EQ(t_prev, 5.0);
+  EXPECT_LT(translationError(T_prev, T_a), 1e-6);
   const auto obs_b = observe(map, {0, 1, 2}, T_b, camera, 0.3, &rng);
   for (const double stamp : {7.0, 4.0})
   {
@@ -613,6 +618,8 @@ TEST(FusedPose, StalePriorIsIgnored)
     ASSERT_TRUE(est.valid && ref.valid);
     EXPECT_LT(translationError(est.T_world_base, ref.T_world_base), 1e-9);
   }
+  loc.reset();
+  EXPECT_FALSE(loc.previousPose(&T_prev, &t_prev));
 }
 
 }  // namespace

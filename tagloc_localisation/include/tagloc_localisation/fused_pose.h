@@ -163,6 +163,21 @@ public:
   /// Forget the previous pose (e.g. after a new map is loaded).
   void reset();
 
+  /**
+   * @brief The camera pose of the last image that got a pose, and that image's time (s): the prior of the fused
+   * estimator, and what a tracking detector can predict tag positions from. False when there is none.
+   */
+  bool previousPose(Eigen::Isometry3d* T_world_cam, double* stamp) const
+  {
+    if (!has_prior_)
+    {
+      return false;
+    }
+    *T_world_cam = prior_T_world_cam_;
+    *stamp = prior_stamp_;
+    return true;
+  }
+
 private:
   PoseEstimate estimateBestTag(const std::vector<TagObservation>& observations, const std::vector<int>& usable,
                                const TagMap& map, const CameraModel& camera, const Eigen::Isometry3d& T_base_cam,

@@ -405,9 +405,12 @@ PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations
   }
   if (params_.estimator == Estimator::kBestTag)
   {
-    return estimateBestTag(observations, usable, map, camera, T_base_cam, std::move(result));
+    result = estimateBestTag(observations, usable, map, camera, T_base_cam, std::move(result));
   }
-  result = estimateFused(observations, usable, map, camera, T_base_cam, stamp, std::move(result));
+  else
+  {
+    result = estimateFused(observations, usable, map, camera, T_base_cam, stamp, std::move(result));
+  }
   if (result.valid)
   {
     has_prior_ = true;
