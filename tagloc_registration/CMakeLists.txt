@@ -3,10 +3,73 @@ project(tagloc_registration)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
 set(TAGLOC_WARNINGS -Wall -Wextra -Werror)
 
 set(CATKIN_DEPS tagloc_localisation tagloc_msgs roscpp nodelet pluginlib tf2_ros tf2_eigen sensor_msgs geometry_msgs
     std_srvs visualization_msgs cv_bridge image_transport diagnostic_updater)
 find_package(catkin REQUIRED COMPONENTS ${CATKIN_DEPS})
+find_package(Eigen3 REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc)
+find_package(Ceres REQUIRED)
 
-catkin_package(CATKIN_DEPENDS ${CATKIN_DEPS})
+catkin_package(
+  INCLUDE_DIRS include
+  LIBRARIES tagloc_registration_core tagloc_registration_ros
+  CATKIN_DEPENDS ${CATKIN_DEPS}
+)
+
+# ---- ROS-free core: pair estimation, pose graph, registration state ----------------------------------------------
+# tagloc_core (tagloc_localisation) comes through catkin; no ROS header is used here.
+add_library(tagloc_registration_core
+  src/core/pair_estimator.cpp
+  src/core/pose_graph.cpp
+  src/core/registrar.cpp
+)
+target_include_directories(tagloc_registration_core PUBLIC include ${catkin_INCLUDE_DIRS} ${EIGEN3_INCLUDE_DIR}
+  PRIVATE ${CERES_INCLUDE_DIRS})
+target_link_libraries(tagloc_registration_core PUBLIC ${catkin_LIBRARIES} PRIVATE ${CERES_LIBRARIES})
+target_compile_options(tagloc_registration_core PRIVATE ${TAGLOC_WARNINGS})
+add_dependencies(tagloc_registration_core ${catkin_EXPORTED_TARGETS})
+
+# ---- ROS wrapper --------------------------------------------------------------------------------------------------
+add_library(tagloc_registration_ros src/registration_ros.cpp)
+target_include_directories(tagloc_registration_ros PUBLIC include ${catkin_INCLUDE_DIRS})
+target_link_libraries(tagloc_registration_ros PUBLIC tagloc_registration_core ${catkin_LIBRARIES})
+target_compile_options(tagloc_registration_ros PRIVATE ${TAGLOC_WARNINGS})
+add_dependencies(tagloc_registration_ros ${catkin_EXPORTED_TARGETS})
+
+# ---- nodelet plugin -----------------------------------------------------------------------------------------------
+add_library(tagloc_registration_nodelet src/nodelets/registration_nodelet.cpp)
+target_link_libraries(tagloc_registration_nodelet tagloc_registration_ros ${catkin_LIBRARIES})
+target_compile_options(tagloc_registration_nodelet PRIVATE ${TAGLOC_WARNINGS})
+
+install(TARGETS tagloc_registration_core tagloc_registration_ros tagloc_registration_nodelet
+  ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  RUNTIME DESTINATION ${CATKIN_GLOBAL_BIN_DESTINATION})
+install(DIRECTORY include/${PROJECT_NAME}/ DESTINATION ${CATKIN_PACKAGE_INCLUDE_DESTINATION})
+install(FILES nodelet_plugins.xml DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+install(DIRECTORY config test DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+
+# ---- tests --------------------------------------------------------------------------------------------------------
+if(CATKIN_ENABLE_TESTING)
+  catkin_add_gtest(tagloc_registration_core-test
+    test/test_main.cpp
+    test/test_pair_estimator.cpp
+    test/test_pose_graph.cpp
+    test/test_registrar.cpp
+  )
+  target_link_libraries(tagloc_registration_core-test tagloc_registration_core)
+  target_compile_options(tagloc_registration_core-test PRIVATE ${TAGLOC_WARNINGS})
+
+  find_package(rostest REQUIRED)
+  if(TARGET tagloc_fixtures)
+    add_rostest(test/registration_lab.test DEPENDENCIES tagloc_fixtures tagloc_registration_nodelet
+      ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures)
+  else()
+    message(STATUS "tagloc_registration: no tagloc_fixtures target (sim not built): the lab rostest is skipped")
+  endif()
+endif()

@@ -1,0 +1,119 @@
+/**
+ * @file pair_estimator.h
+ * @brief ROS-free estimation of one registered tag pair (the paper's Eq. 3 over many frames): per-frame quality
+ * gates, the choice of planar-pose solution, robust averaging, spread and a Cramer-Rao bound.
+ *
+ * Naming: T_a_b is the pose of frame b in frame a (H_b^a). Lengths in metres, angles in radians, pixels in the
+ * OpenCV convention. Covariances of a pose are over a right perturbation T * fromVector(delta), delta = [t, rotvec]
+ * expressed in the pose's own (child) frame.
+ */
+#pragma once
+
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
+#include <string>
+#include <vector>
+
+#include "tagloc_localisation/camera_model.h"
+#include "tagloc_localisation/se3.h"
+#include "tagloc_localisation/tag_pose.h"
+
+namespace tagloc
+{
+/// Per-tag, per-frame acceptance thresholds.
+struct QualityGates
+{
+  int max_hamming = 0;                  ///< corrected bits
+  double min_decision_margin = 30.0;    ///< AprilTag decoder margin
+  double max_reprojection_error = 1.5;  ///< RMS corner error of the chosen solution, pixels
+  double max_ambiguity_ratio = 0.95;    ///< best/alt reprojection error; near 1 = the two planar solutions tie
+  double max_viewing_angle = 1.2217;    ///< radians (70 deg) between tag normal and the ray to the camera
+  double min_distance = 0.2;            ///< metres
+  double max_distance = 6.0;            ///< metres
+  double image_border = 2.0;            ///< every corner at least this many pixels inside the image
+};
+
+enum class GateResult
+{
+  kPass,
+  kHamming,
+  kDecisionMargin,
+  kReprojectionError,
+  kAmbiguity,
+  kViewingAngle,
+  kDistance,
+  kOutsideImage,
+};
+constexpr int kNumGateResults = 8;
+
+/// Short human name of a gate ("reprojection error > 1.5 px", ...) with the threshold it compares against.
+std::string describeGate(GateResult result, const QualityGates& gates);
+
+/// First gate an observation fails, or kPass.
+GateResult checkGates(const TagObservation& obs, const CameraModel& camera, const QualityGates& gates);
+
+/// One frame in which both tags of the pair passed the gates (parent and child as the pair is oriented).
+struct PairFrame
+{
+  double stamp = 0.0;  ///< seconds
+  TagObservation parent;
+  TagObservation child;
+  CameraModel camera = CameraModel::pinhole(1, 1, 1, 1, 0, 0);  ///< the camera the frame was seen with
+};
+
+/// The same frame with parent and child exchanged (for the inverted pair).
+PairFrame swapped(const PairFrame& frame);
+
+struct PairEstimatorParams
+{
+  unsigned min_inliers = 5;                ///< fewer frames left after outlier rejection fail
+  double min_inlier_fraction = 0.5;        ///< and fewer than this fraction of the frames fail too
+  double max_translation_std = 0.10;       ///< metres: per-frame spread above this fails (views disagree)
+  double max_rotation_std = 0.0524;        ///< radians (3 deg)
+  double outlier_mad_k = 4.0;              ///< reject frames beyond k * 1.4826 * MAD from the median
+  double outlier_min_translation = 0.005;  ///< never reject closer than this (metres)
+  double outlier_min_rotation = 0.01;      ///< radians
+  double consensus_translation = 0.15;     ///< metres: frames within this agree (solution choice)
+  double consensus_rotation = 0.15;        ///< radians
+  double corner_sigma = 0.0;               ///< pixel noise of a corner for the bound; 0 = estimated from the residuals
+};
+
+struct PairEstimate
+{
+  bool ok = false;
+  std::string error;  ///< why not ok (what to do)
+  Eigen::Isometry3d T_parent_child = Eigen::Isometry3d::Identity();
+  unsigned frames_total = 0;                     ///< frames given
+  unsigned frames_used = 0;                      ///< inliers averaged
+  std::vector<bool> inlier;                      ///< per input frame
+  std::vector<int> solution;                     ///< per frame: 0 best/best, 1 alt parent, 2 alt child, 3 both alt
+  unsigned alternative_solutions_used = 0;       ///< inlier frames that needed a non-best planar solution
+  PoseSpread spread;                             ///< of the inlier frames about the result
+  double corner_sigma = 0.0;                     ///< pixels, used for the bound (given or estimated)
+  Matrix6d covariance_bound = Matrix6d::Zero();  ///< Cramer-Rao bound of the averaged T_parent_child
+  double bound_translation = 0.0;                ///< sqrt(trace) of its translation block, metres
+  double bound_rotation = 0.0;                   ///< sqrt(trace) of its rotation block, radians
+  double frame_bound_translation = 0.0;          ///< RMS single-frame bound (compare with spread.translation_std)
+  double frame_bound_rotation = 0.0;
+};
+
+/**
+ * @brief Fisher information of one tag's pose from its four corners (right perturbation of T_cam_tag),
+ * corner pixels with independent isotropic noise corner_sigma (pixels).
+ */
+Matrix6d tagPoseInformation(const Eigen::Isometry3d& T_cam_tag, double size, const CameraModel& camera,
+                            double corner_sigma);
+
+/// Single-frame covariance of T_parent_child = inv(T_cam_parent) T_cam_child from the two tags' covariances.
+Matrix6d relativePoseCovariance(const Eigen::Isometry3d& T_cam_parent, const Matrix6d& cov_parent,
+                                const Eigen::Isometry3d& T_cam_child, const Matrix6d& cov_child);
+
+/**
+ * @brief Robust T_parent_child from frames: for every frame the four combinations of the two planar solutions
+ * are candidates; the candidate most frames agree with fixes the solution of each frame; frames beyond
+ * outlier_mad_k MADs of the median are dropped; the rest are averaged (averagePoses). Fails (ok = false, error
+ * says what to do) on too few frames left or a spread above the limits.
+ */
+PairEstimate estimatePair(const std::vector<PairFrame>& frames, const PairEstimatorParams& params);
+
+}  // namespace tagloc

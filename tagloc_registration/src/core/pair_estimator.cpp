@@ -1,0 +1,403 @@
+#include "tagloc_registration/pair_estimator.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include "tagloc_localisation/tag_graph.h"
+
+namespace tagloc
+{
+namespace
+{
+constexpr double kRadToDeg = 180.0 / M_PI;
+
+std::string fmt(double v, int precision = 2)
+{
+  std::ostringstream s;
+  s.setf(std::ios::fixed);
+  s.precision(precision);
+  s << v;
+  return s.str();
+}
+
+double median(std::vector<double> v)
+{
+  if (v.empty())
+  {
+    return 0.0;
+  }
+  const std::size_t n = v.size() / 2;
+  std::nth_element(v.begin(), v.begin() + n, v.end());
+  double m = v[n];
+  if (v.size() % 2 == 0)
+  {
+    m = 0.5 * (m + *std::max_element(v.begin(), v.begin() + n));
+  }
+  return m;
+}
+
+/// Local difference of two poses: [translation distance, rotation angle].
+struct PoseDistance
+{
+  double translation;
+  double rotation;
+};
+PoseDistance distanceOf(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b)
+{
+  return {(a.translation() - b.translation()).norm(), rotationDistance(a, b)};
+}
+
+Eigen::Matrix<double, 8, 6> cornerJacobian(const Eigen::Isometry3d& T_cam_tag, double size, const CameraModel& camera)
+{
+  const auto corners = tagCornersInTagFrame(size);
+  Eigen::Matrix<double, 8, 6> J;
+  const double h = 1e-6;
+  for (int k = 0; k < 6; ++k)
+  {
+    Vector6d d = Vector6d::Zero();
+    d(k) = h;
+    const Eigen::Isometry3d Tp = T_cam_tag * fromVector(d);
+    const Eigen::Isometry3d Tm = T_cam_tag * fromVector(-d);
+    for (int c = 0; c < 4; ++c)
+    {
+      J.block<2, 1>(2 * c, k) = (camera.project(Tp * corners[c]) - camera.project(Tm * corners[c])) / (2.0 * h);
+    }
+  }
+  return J;
+}
+
+Matrix6d safeInverse(const Matrix6d& M)
+{
+  const Eigen::SelfAdjointEigenSolver<Matrix6d> solver(0.5 * (M + M.transpose()));
+  Eigen::Matrix<double, 6, 1> inv = Eigen::Matrix<double, 6, 1>::Zero();
+  const double max_ev = solver.eigenvalues().cwiseAbs().maxCoeff();
+  for (int i = 0; i < 6; ++i)
+  {
+    const double ev = solver.eigenvalues()(i);
+    inv(i) = ev > 1e-12 * max_ev ? 1.0 / ev : 0.0;
+  }
+  return solver.eigenvectors() * inv.asDiagonal() * solver.eigenvectors().transpose();
+}
+
+const Eigen::Isometry3d& solutionOf(const TagObservation& obs, bool alt)
+{
+  return alt ? obs.T_cam_tag_alt : obs.T_cam_tag;
+}
+}  // namespace
+
+std::string describeGate(GateResult result, const QualityGates& gates)
+{
+  switch (result)
+  {
+    case GateResult::kPass:
+      return "passed";
+    case GateResult::kHamming:
+      return "hamming > " + std::to_string(gates.max_hamming);
+    case GateResult::kDecisionMargin:
+      return "decision margin < " + fmt(gates.min_decision_margin, 1);
+    case GateResult::kReprojectionError:
+      return "reprojection error > " + fmt(gates.max_reprojection_error) + " px";
+    case GateResult::kAmbiguity:
+      return "ambiguity ratio > " + fmt(gates.max_ambiguity_ratio);
+    case GateResult::kViewingAngle:
+      return "viewing angle > " + fmt(gates.max_viewing_angle * kRadToDeg, 1) + " deg";
+    case GateResult::kDistance:
+      return "distance outside [" + fmt(gates.min_distance) + ", " + fmt(gates.max_distance) + "] m";
+    case GateResult::kOutsideImage:
+      return "tag not fully inside the image (" + fmt(gates.image_border, 1) + " px border)";
+  }
+  return "unknown";
+}
+
+GateResult checkGates(const TagObservation& obs, const CameraModel& camera, const QualityGates& gates)
+{
+  if (obs.detection.hamming > gates.max_hamming)
+  {
+    return GateResult::kHamming;
+  }
+  if (obs.detection.decision_margin < gates.min_decision_margin)
+  {
+    return GateResult::kDecisionMargin;
+  }
+  for (const auto& c : obs.detection.corners)
+  {
+    if (!(c.x() >= gates.image_border && c.y() >= gates.image_border &&
+          c.x() <= camera.width() - 1 - gates.image_border && c.y() <= camera.height() - 1 - gates.image_border))
+    {
+      return GateResult::kOutsideImage;
+    }
+  }
+  if (!(obs.viewing_angle <= gates.max_viewing_angle))
+  {
+    return GateResult::kViewingAngle;
+  }
+  if (!(obs.distance >= gates.min_distance && obs.distance <= gates.max_distance))
+  {
+    return GateResult::kDistance;
+  }
+  if (!(obs.reprojection_error <= gates.max_reprojection_error))
+  {
+    return GateResult::kReprojectionError;
+  }
+  if (!(obs.ambiguity_ratio <= gates.max_ambiguity_ratio))
+  {
+    return GateResult::kAmbiguity;
+  }
+  return GateResult::kPass;
+}
+
+PairFrame swapped(const PairFrame& frame)
+{
+  PairFrame s = frame;
+  std::swap(s.parent, s.child);
+  return s;
+}
+
+Matrix6d tagPoseInformation(const Eigen::Isometry3d& T_cam_tag, double size, const CameraModel& camera,
+                            double corner_sigma)
+{
+  const Eigen::Matrix<double, 8, 6> J = cornerJacobian(T_cam_tag, size, camera);
+  return J.transpose() * J / (corner_sigma * corner_sigma);
+}
+
+Matrix6d relativePoseCovariance(const Eigen::Isometry3d& T_cam_parent, const Matrix6d& cov_parent,
+                                const Eigen::Isometry3d& T_cam_child, const Matrix6d& cov_child)
+{
+  // T_parent_child(dp, dc) = inv(T_cam_parent * exp(dp)) * T_cam_child * exp(dc), differentiated numerically
+  // in the right perturbation of the result.
+  const Eigen::Isometry3d T0 = relativeTagPose(T_cam_parent, T_cam_child);
+  const Eigen::Isometry3d T0_inv = invert(T0);
+  Matrix6d Gp, Gc;
+  const double h = 1e-6;
+  for (int k = 0; k < 6; ++k)
+  {
+    Vector6d d = Vector6d::Zero();
+    d(k) = h;
+    Gp.col(k) = (toVector(T0_inv * relativeTagPose(T_cam_parent * fromVector(d), T_cam_child)) -
+                 toVector(T0_inv * relativeTagPose(T_cam_parent * fromVector(-d), T_cam_child))) /
+                (2.0 * h);
+    Gc.col(k) = (toVector(T0_inv * relativeTagPose(T_cam_parent, T_cam_child * fromVector(d))) -
+                 toVector(T0_inv * relativeTagPose(T_cam_parent, T_cam_child * fromVector(-d)))) /
+                (2.0 * h);
+  }
+  return Gp * cov_parent * Gp.transpose() + Gc * cov_child * Gc.transpose();
+}
+
+PairEstimate estimatePair(const std::vector<PairFrame>& frames, const PairEstimatorParams& params)
+{
+  PairEstimate est;
+  est.frames_total = static_cast<unsigned>(frames.size());
+  est.inlier.assign(frames.size(), false);
+  est.solution.assign(frames.size(), 0);
+  if (frames.empty())
+  {
+    est.error = "no frames with both tags passing the quality gates";
+    return est;
+  }
+
+  // Candidates per frame: the four combinations of the planar solutions (an alternative only when it is a
+  // plausible fit: finite and not worse than 3x the best or 2 px).
+  struct Candidate
+  {
+    Eigen::Isometry3d T;
+    int combo;
+    double cost;  // squared reprojection errors, px^2
+  };
+  std::vector<std::vector<Candidate>> candidates(frames.size());
+  for (std::size_t i = 0; i < frames.size(); ++i)
+  {
+    const PairFrame& f = frames[i];
+    const auto plausible = [](const TagObservation& o)
+    {
+      return std::isfinite(o.reprojection_error_alt) &&
+             o.reprojection_error_alt <= std::max(2.0, 3.0 * o.reprojection_error) &&
+             !(o.T_cam_tag_alt.isApprox(o.T_cam_tag, 1e-12));
+    };
+    const bool alt_p = plausible(f.parent), alt_c = plausible(f.child);
+    for (int combo = 0; combo < 4; ++combo)
+    {
+      const bool ap = combo & 1, ac = combo & 2;
+      if ((ap && !alt_p) || (ac && !alt_c))
+      {
+        continue;
+      }
+      const double ep = ap ? f.parent.reprojection_error_alt : f.parent.reprojection_error;
+      const double ec = ac ? f.child.reprojection_error_alt : f.child.reprojection_error;
+      candidates[i].push_back(
+          {relativeTagPose(solutionOf(f.parent, ap), solutionOf(f.child, ac)), combo, ep * ep + ec * ec});
+    }
+  }
+
+  // Consensus: the candidate that agrees with the most frames (ties: lower total reprojection cost).
+  const auto agrees = [&](const Eigen::Isometry3d& a, const Eigen::Isometry3d& b)
+  {
+    const PoseDistance d = distanceOf(a, b);
+    return d.translation <= params.consensus_translation && d.rotation <= params.consensus_rotation;
+  };
+  int best_support = -1;
+  double best_cost = std::numeric_limits<double>::infinity();
+  Eigen::Isometry3d consensus = Eigen::Isometry3d::Identity();
+  for (std::size_t i = 0; i < frames.size(); ++i)
+  {
+    for (const Candidate& c : candidates[i])
+    {
+      int support = 0;
+      double cost = 0.0;
+      for (std::size_t j = 0; j < frames.size(); ++j)
+      {
+        double frame_cost = std::numeric_limits<double>::infinity();
+        for (const Candidate& o : candidates[j])
+        {
+          if (agrees(c.T, o.T))
+          {
+            frame_cost = std::min(frame_cost, o.cost);
+          }
+        }
+        if (std::isfinite(frame_cost))
+        {
+          ++support;
+          cost += frame_cost;
+        }
+      }
+      if (support > best_support || (support == best_support && cost < best_cost))
+      {
+        best_support = support;
+        best_cost = cost;
+        consensus = c.T;
+      }
+    }
+  }
+
+  // Each frame takes its candidate nearest to the consensus.
+  std::vector<Eigen::Isometry3d> chosen(frames.size());
+  for (std::size_t i = 0; i < frames.size(); ++i)
+  {
+    double best = std::numeric_limits<double>::infinity();
+    for (const Candidate& c : candidates[i])
+    {
+      const PoseDistance d = distanceOf(c.T, consensus);
+      const double score = d.translation / params.consensus_translation + d.rotation / params.consensus_rotation;
+      if (score < best)
+      {
+        best = score;
+        chosen[i] = c.T;
+        est.solution[i] = c.combo;
+      }
+    }
+  }
+
+  // Median-based outlier rejection about a robust centre (component-wise median translation, average rotation of
+  // the frames that agree with the consensus).
+  Eigen::Vector3d t_med;
+  for (int k = 0; k < 3; ++k)
+  {
+    std::vector<double> v;
+    for (const auto& T : chosen)
+    {
+      v.push_back(T.translation()(k));
+    }
+    t_med(k) = median(v);
+  }
+  std::vector<Eigen::Isometry3d> agreeing;
+  for (const auto& T : chosen)
+  {
+    if (agrees(T, consensus))
+    {
+      agreeing.push_back(T);
+    }
+  }
+  Eigen::Isometry3d centre = averagePoses(agreeing.empty() ? chosen : agreeing);
+  centre.translation() = t_med;
+  std::vector<double> dt, dr;
+  for (const auto& T : chosen)
+  {
+    const PoseDistance d = distanceOf(T, centre);
+    dt.push_back(d.translation);
+    dr.push_back(d.rotation);
+  }
+  const double tol_t = std::max(params.outlier_min_translation, params.outlier_mad_k * 1.4826 * median(dt));
+  const double tol_r = std::max(params.outlier_min_rotation, params.outlier_mad_k * 1.4826 * median(dr));
+  std::vector<Eigen::Isometry3d> inliers;
+  std::vector<std::size_t> inlier_index;
+  for (std::size_t i = 0; i < frames.size(); ++i)
+  {
+    if (dt[i] <= tol_t && dr[i] <= tol_r)
+    {
+      est.inlier[i] = true;
+      inliers.push_back(chosen[i]);
+      inlier_index.push_back(i);
+      if (est.solution[i] != 0)
+      {
+        ++est.alternative_solutions_used;
+      }
+    }
+  }
+  est.frames_used = static_cast<unsigned>(inliers.size());
+  const unsigned needed = std::max<unsigned>(
+      params.min_inliers, static_cast<unsigned>(std::ceil(params.min_inlier_fraction * frames.size())));
+  if (inliers.size() < needed)
+  {
+    est.error = "only " + std::to_string(inliers.size()) + " of " + std::to_string(frames.size()) +
+                " frames agree (need " + std::to_string(needed) +
+                "): the views are inconsistent (motion blur, a flipped pose, a tag moving); hold the camera still "
+                "on both tags, closer or less oblique, and call again";
+    return est;
+  }
+  est.T_parent_child = averagePoses(inliers);
+  est.spread = poseSpread(inliers, est.T_parent_child);
+
+  // Cramer-Rao bound: corner noise through each tag's pose Jacobian, to the pair, over the inlier frames.
+  double sigma = params.corner_sigma;
+  if (!(sigma > 0.0))
+  {
+    // 8 corner coordinates, 6 pose parameters: 2 degrees of freedom per tag; residual sum = 4 * rms^2.
+    double sum = 0.0;
+    for (std::size_t i : inlier_index)
+    {
+      const auto& f = frames[i];
+      const bool ap = est.solution[i] & 1, ac = est.solution[i] & 2;
+      const double ep = ap ? f.parent.reprojection_error_alt : f.parent.reprojection_error;
+      const double ec = ac ? f.child.reprojection_error_alt : f.child.reprojection_error;
+      sum += 4.0 * (ep * ep + ec * ec);
+    }
+    sigma = std::sqrt(sum / (4.0 * inlier_index.size()));
+    sigma = std::max(sigma, 1e-3);
+  }
+  est.corner_sigma = sigma;
+  Matrix6d information = Matrix6d::Zero();
+  double ft = 0.0, fr = 0.0;
+  for (std::size_t i : inlier_index)
+  {
+    const auto& f = frames[i];
+    const bool ap = est.solution[i] & 1, ac = est.solution[i] & 2;
+    const Eigen::Isometry3d& Tp = solutionOf(f.parent, ap);
+    const Eigen::Isometry3d& Tc = solutionOf(f.child, ac);
+    const Matrix6d cov_p = safeInverse(tagPoseInformation(Tp, f.parent.size, f.camera, sigma));
+    const Matrix6d cov_c = safeInverse(tagPoseInformation(Tc, f.child.size, f.camera, sigma));
+    const Matrix6d cov = relativePoseCovariance(Tp, cov_p, Tc, cov_c);
+    ft += cov.topLeftCorner<3, 3>().trace();
+    fr += cov.bottomRightCorner<3, 3>().trace();
+    information += safeInverse(cov);
+  }
+  est.covariance_bound = safeInverse(information);
+  est.bound_translation = std::sqrt(est.covariance_bound.topLeftCorner<3, 3>().trace());
+  est.bound_rotation = std::sqrt(est.covariance_bound.bottomRightCorner<3, 3>().trace());
+  est.frame_bound_translation = std::sqrt(ft / inlier_index.size());
+  est.frame_bound_rotation = std::sqrt(fr / inlier_index.size());
+
+  if (est.spread.translation_std > params.max_translation_std || est.spread.rotation_std > params.max_rotation_std)
+  {
+    est.error = "the " + std::to_string(inliers.size()) + " frames disagree: spread " +
+                fmt(est.spread.translation_std * 100.0) + " cm, " + fmt(est.spread.rotation_std * kRadToDeg) +
+                " deg (limits " + fmt(params.max_translation_std * 100.0) + " cm, " +
+                fmt(params.max_rotation_std * kRadToDeg) +
+                " deg); hold the camera steadier, closer to the tags, and call again";
+    return est;
+  }
+  est.ok = true;
+  return est;
+}
+
+}  // namespace tagloc
