@@ -21,5 +21,15 @@
   <depend>cv_bridge</depend>
   <depend>image_transport</depend>
   <depend>diagnostic_updater</depend>
+  <depend>eigen</depend>
+  <depend>libceres-dev</depend>
+
   <test_depend>rostest</test_depend>
+  <test_depend>rosbag</test_depend>
+  <test_depend>rospy</test_depend>
+  <test_depend>tf2_ros</test_depend>
+
+  <export>
+    <nodelet plugin="${prefix}/nodelet_plugins.xml"/>
+  </export>
 </package>

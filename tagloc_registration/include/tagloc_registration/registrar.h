@@ -50,6 +50,7 @@ struct AddPairResult
   bool repeat = false;    ///< the pair (either order) was registered before
   bool inverted_repeat = false;
   unsigned edge_frames = 0;             ///< frames averaged into the edge after this call
+  unsigned frames_used = 0;             ///< frames of this call averaged (inliers of the new frames)
   bool closes_loop = false;             ///< parent and child were already connected before this pair
   double loop_translation_error = 0.0;  ///< |t| of the new measurement against the previous graph, metres
   double loop_rotation_error = 0.0;     ///< radians

@@ -307,6 +307,7 @@ AddPairResult Registrar::addPair(int parent, int child, const std::vector<PairFr
         invertedCovariance(candidate.estimate.T_parent_child, candidate.estimate.covariance_bound);
   }
   result.edge_frames = candidate.estimate.frames_used;
+  result.frames_used = fresh.frames_used;
 
   std::ostringstream m;
   m << "registered " << parent << " -> " << child << " from " << fresh.frames_used << " of " << fresh.frames_total

@@ -1,0 +1,44 @@
+# tagloc registration nodelet parameters (private namespace /tagloc_registration).
+# Schema: every key optional; value = default. Units: metres, seconds (ROS time: sim time when /clock is
+# played), radians, pixels. A missing key takes the default shown; a key of the wrong type or out of range stops the
+# nodelet with a FATAL message naming it (no subscription is made).
+
+# --- tags and map --------------------------------------------------------------------------------------------------
+tag_family: tag36h11          # AprilTag family (tag36h11, tag25h9, tag16h5, tagStandard41h12, ...)
+tag_size: 0.224               # m, outer edge of the black border, every tag
+reference_tag: 0              # id whose frame is the world frame (H_ref^world = identity)
+world_frame: map              # tf parent of the tag_<id> frames and of ~markers
+# map_path: ~/.ros/tagloc_map.yaml   # file written by ~save_map with an empty path (default $HOME/.ros/tagloc_map.yaml)
+
+# --- register_pair -------------------------------------------------------------------------------------------------
+min_frames: 15                # frames with both tags passing the gates averaged per call (request 0 = this)
+timeout: 5.0                  # s of ROS time a call waits for them (request 0 = this)
+clock_stall_timeout: 10.0     # s of wall time with ROS time standing still (paused bag) before a call gives up
+queue_size: 2                 # image subscriber queue (images are only processed while a call collects frames)
+
+# --- per-frame quality gates (each tag of the pair, each frame) ------------------------------------------------------
+max_hamming: 0                # corrected bits accepted (0..3); also the detector's limit
+min_decision_margin: 30.0     # AprilTag decoder margin
+max_reprojection_error: 1.5   # px, RMS corner error of the chosen planar solution
+max_ambiguity_ratio: 0.95     # best/alternative planar-solution error (near 1: the two solutions tie)
+max_viewing_angle: 1.2217     # rad (70 deg) between the tag normal and the ray to the camera
+min_distance: 0.2             # m, camera to tag centre
+max_distance: 6.0             # m
+image_border: 2.0             # px, every corner at least this far inside the image
+
+# --- pair estimate ---------------------------------------------------------------------------------------------------
+max_translation_std: 0.10     # m, per-frame spread of T_parent_child above this fails the call
+max_rotation_std: 0.0524      # rad (3 deg), same for rotation
+outlier_mad_k: 4.0            # frames beyond k * 1.4826 * MAD of the median are dropped
+min_inlier_fraction: 0.5      # fewer inliers than this fraction of min_frames fails the call
+corner_sigma: 0.0             # px, corner noise for the Cramer-Rao bound; 0 = estimated from the residuals
+repeat_max_mahalanobis: 6.0   # a repeat whose new frames differ from the edge by more std devs fails
+pose_graph: true              # least squares over all edges when they form loops (else Eq. 4 chain only)
+
+# --- detector (libapriltag) ------------------------------------------------------------------------------------------
+quad_decimate: 2.0            # >= 1; 2 costs ~16 ms per 720p frame, 1 ~80-190 ms
+quad_sigma: 0.0               # px, Gaussian blur before quad finding
+refine_edges: true
+decode_sharpening: 0.25
+detector_threads: 1           # >= 1
+# image_transport: raw        # transport of camera/image_raw (TransportHints read from this private namespace)
