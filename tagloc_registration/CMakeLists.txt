@@ -9,7 +9,7 @@ endif()
 set(TAGLOC_WARNINGS -Wall -Wextra -Werror)
 
 set(CATKIN_DEPS tagloc_localisation tagloc_msgs roscpp nodelet pluginlib tf2_ros tf2_eigen sensor_msgs geometry_msgs
-    std_srvs visualization_msgs cv_bridge image_transport diagnostic_updater)
+    std_msgs std_srvs visualization_msgs cv_bridge image_transport diagnostic_updater)
 find_package(catkin REQUIRED COMPONENTS ${CATKIN_DEPS})
 find_package(Eigen3 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc)
@@ -66,10 +66,13 @@ if(CATKIN_ENABLE_TESTING)
   target_compile_options(tagloc_registration_core-test PRIVATE ${TAGLOC_WARNINGS})
 
   find_package(rostest REQUIRED)
-  if(TARGET tagloc_fixtures)
+  add_rostest(test/registration_services.test DEPENDENCIES tagloc_registration_nodelet)
+  # The lab bag comes from the sim part of tagloc_bringup (target tagloc_fixtures, possibly configured after this
+  # package: target dependencies are resolved when the build system is generated).
+  if(TARGET tagloc_fixtures OR EXISTS ${CMAKE_SOURCE_DIR}/tagloc_bringup/scenes/lab.yaml)
     add_rostest(test/registration_lab.test DEPENDENCIES tagloc_fixtures tagloc_registration_nodelet
       ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures)
   else()
-    message(STATUS "tagloc_registration: no tagloc_fixtures target (sim not built): the lab rostest is skipped")
+    message(STATUS "tagloc_registration: no tagloc_fixtures (sim not merged yet): the lab rostest is skipped")
   endif()
 endif()

@@ -4,6 +4,7 @@
 #include <geometry_msgs/TransformStamped.h>
 #include <nodelet/nodelet.h>
 #include <sensor_msgs/image_encodings.h>
+#include <std_msgs/String.h>
 #include <visualization_msgs/MarkerArray.h>
 
 #include <algorithm>
@@ -254,6 +255,7 @@ bool RegistrationRos::start()
   registrar_ = std::make_unique<Registrar>(registrar_params_);
 
   markers_pub_ = pnh_.advertise<visualization_msgs::MarkerArray>("markers", 1, true);
+  report_pub_ = pnh_.advertise<std_msgs::String>("report", 1, true);
   ros::NodeHandle srv_nh(pnh_);
   srv_nh.setCallbackQueue(&service_queue_);
   register_srv_ = srv_nh.advertiseService("register_pair", &RegistrationRos::registerPairCallback, this);
@@ -605,6 +607,11 @@ bool RegistrationRos::registerPairCallback(tagloc_msgs::RegisterPair::Request& r
     res.translation_std = result.edge.translation_std;
     res.rotation_std = result.edge.rotation_std;
     NODELET_INFO_STREAM(res.message);
+    if (result.closes_loop)
+    {
+      std::lock_guard<std::mutex> lock(map_mutex_);
+      last_loop_ = result;
+    }
     publishMap();
   }
   else
@@ -664,6 +671,7 @@ bool RegistrationRos::resetCallback(std_srvs::Trigger::Request&, std_srvs::Trigg
   {
     std::lock_guard<std::mutex> lock(map_mutex_);
     registrar_->reset();
+    last_loop_ = AddPairResult();
   }
   publishMap();
   res.success = true;
@@ -677,10 +685,14 @@ void RegistrationRos::publishMap()
 {
   TagMap map;
   std::vector<PairEstimate> estimates;
+  std::map<int, TagBound> bounds;
+  AddPairResult loop;
   {
     std::lock_guard<std::mutex> lock(map_mutex_);
     map = registrar_->map();
     estimates = registrar_->estimates();
+    bounds = registrar_->bounds();
+    loop = last_loop_;
   }
   const ros::Time stamp = ros::Time::now();
   std::vector<geometry_msgs::TransformStamped> transforms;
@@ -769,7 +781,46 @@ void RegistrationRos::publishMap()
   }
   tf_broadcaster_.sendTransform(transforms);
   markers_pub_.publish(markers);
-  (void)estimates;
+
+  // ~report: the figures behind the map (YAML), for operators and tests.
+  std::ostringstream y;
+  y.precision(9);
+  y << "# tagloc registration report. Lengths m, angles rad; bounds are Cramer-Rao style (1 sigma) for the views "
+       "used.\n";
+  y << "reference_tag: " << map.reference_tag << "\nworld_frame: " << map.world_frame << "\ntags:\n";
+  for (const auto& [id, tag] : map.tags)
+  {
+    const Eigen::Vector3d t = tag.T_world_tag.translation();
+    y << "  - {id: " << id << ", position: [" << t.x() << ", " << t.y() << ", " << t.z() << "]";
+    if (bounds.count(id))
+    {
+      y << ", bound_translation: " << bounds.at(id).translation << ", bound_rotation: " << bounds.at(id).rotation;
+    }
+    y << "}\n";
+  }
+  y << "edges:\n";
+  for (std::size_t i = 0; i < map.edges.size() && i < estimates.size(); ++i)
+  {
+    const MapEdge& e = map.edges[i];
+    const PairEstimate& p = estimates[i];
+    y << "  - {parent: " << e.parent << ", child: " << e.child << ", frames: " << p.frames_used
+      << ", frames_given: " << p.frames_total << ", distance: " << e.T_parent_child.translation().norm()
+      << ", translation_std: " << p.spread.translation_std << ", rotation_std: " << p.spread.rotation_std
+      << ", bound_translation: " << p.bound_translation << ", bound_rotation: " << p.bound_rotation
+      << ", frame_bound_translation: " << p.frame_bound_translation
+      << ", frame_bound_rotation: " << p.frame_bound_rotation << ", corner_sigma: " << p.corner_sigma
+      << ", alternative_solutions: " << p.alternative_solutions_used << "}\n";
+  }
+  if (loop.closes_loop)
+  {
+    y << "loop_closure: {parent: " << loop.edge.parent << ", child: " << loop.edge.child
+      << ", translation_error: " << loop.loop_translation_error << ", rotation_error: " << loop.loop_rotation_error
+      << ", translation_bound: " << loop.loop_translation_bound << ", rotation_bound: " << loop.loop_rotation_bound
+      << "}\n";
+  }
+  std_msgs::String report;
+  report.data = y.str();
+  report_pub_.publish(report);
 }
 
 }  // namespace tagloc

@@ -90,7 +90,7 @@ private:
   bool resetCallback(std_srvs::Trigger::Request& req, std_srvs::Trigger::Response& res);
   /// Message explaining why a request collected too few frames.
   std::string explainFailure(const Request& r, double timeout) const;
-  /// tf world_frame -> tag_<id> (one static broadcaster, one vector) and ~markers from the registrar's map.
+  /// tf world_frame -> tag_<id> (one static broadcaster, one vector), ~markers and ~report from the registrar.
   void publishMap();
 
   ros::NodeHandle nh_;
@@ -134,6 +134,8 @@ private:
   std::unique_ptr<ros::AsyncSpinner> service_spinner_;
   ros::ServiceServer register_srv_, save_srv_, reset_srv_;
   ros::Publisher markers_pub_;
+  ros::Publisher report_pub_;
+  AddPairResult last_loop_;  ///< the last accepted pair that closed a loop (closes_loop false: none yet)
   tf2_ros::StaticTransformBroadcaster tf_broadcaster_;
 };
 

@@ -1,0 +1,331 @@
+#!/usr/bin/env python3
+"""rostest operator for the lab registration bag.
+
+Plays the operator of the paper's step 2: watches /sim/pair_in_view and calls ~register_pair once per dwell when a
+pair is settled in view, then ~save_map, and compares the saved map with the ground truth (`~truth_map`). Also
+checks: a pair not in view fails within its timeout, an unwritable path keeps the previous map, a repeated
+(inverted) pair is accepted and refines its edge. Prints the paper's Table 3 for our map, per-tag 6-DoF errors
+relative to the reference tag, the loop-closure error and the Cramer-Rao style bounds.
+
+Parameters (private, tolerances as <test> params):
+  ~truth_map (str), ~map_path (str, where save_map writes), ~service_ns (str, /tagloc_registration)
+  ~distance_tolerance (m, 0.005): every consecutive tag-to-tag distance vs the truth
+  ~max_tag_translation_error (m, 0.05), ~max_tag_rotation_error (rad, 0.035): per-tag 6-DoF error
+  ~max_registration_bag_time (s, 30.0): first call to the last accepted pair, in bag time
+  ~expected_pairs (int, 10): dwells to register (consecutive pairs and the loop)
+  ~absent_pair ([int, int], [2, 7]) and ~absent_timeout (s, 0.5): the pair never in view
+  ~repeat_min_frames (int, 5): frames of the inverted repeat of the first pair, in the same dwell
+  ~wall_timeout (s, 180): bound on the whole session in wall time
+"""
+import math
+import os
+import shutil
+import sys
+import tempfile
+import threading
+import time
+import unittest
+
+import numpy as np
+import rospy
+import rostest
+import yaml
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+from tagloc_msgs.msg import PairInView
+from tagloc_msgs.srv import RegisterPair, RegisterPairRequest, SaveMap, SaveMapRequest
+
+PKG = "tagloc_registration"
+
+
+def quat_to_matrix(q):
+    x, y, z, w = q
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def pose_matrix(entry):
+    T = np.eye(4)
+    p, o = entry["position"], entry["orientation"]
+    T[:3, :3] = quat_to_matrix((o["x"], o["y"], o["z"], o["w"]))
+    T[:3, 3] = (p["x"], p["y"], p["z"])
+    return T
+
+
+def rotation_angle(R):
+    return math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0)))
+
+
+def invert(T):
+    Ti = np.eye(4)
+    Ti[:3, :3] = T[:3, :3].T
+    Ti[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return Ti
+
+
+def load_map(path):
+    with open(path) as f:
+        data = yaml.safe_load(f)
+    tags = {int(t["id"]): pose_matrix(t) for t in data["tags"]}
+    edges = [(int(e["parent"]), int(e["child"]), int(e.get("frames", 0)), pose_matrix(e)) for e in data["edges"]]
+    return data, tags, edges
+
+
+class Session:
+    """Runs the operator once (bag playback is one-shot) and keeps what the tests check."""
+
+    def __init__(self):
+        self.ns = rospy.get_param("~service_ns", "/tagloc_registration")
+        self.map_path = rospy.get_param("~map_path")
+        self.expected_pairs = int(rospy.get_param("~expected_pairs", 10))
+        self.absent_pair = [int(i) for i in rospy.get_param("~absent_pair", [2, 7])]
+        self.absent_timeout = float(rospy.get_param("~absent_timeout", 0.5))
+        self.repeat_min_frames = int(rospy.get_param("~repeat_min_frames", 5))
+        self.wall_timeout = float(rospy.get_param("~wall_timeout", 180.0))
+        self.lock = threading.Lock()
+        self.latest = None
+        self.clock = None
+        self.report = None
+        self.calls = []  # (pair, response, bag start, bag end)
+        self.absent = None
+        self.repeat = None
+        self.unwritable = None
+        self.first_save = None
+        self.final_save = None
+        self.errors = []
+        rospy.Subscriber("/sim/pair_in_view", PairInView, self.on_pair, queue_size=10)
+        rospy.Subscriber("/clock", Clock, self.on_clock, queue_size=10)
+        rospy.Subscriber(self.ns + "/report", String, self.on_report, queue_size=1)
+
+    def on_pair(self, msg):
+        with self.lock:
+            self.latest = msg
+
+    def on_clock(self, msg):
+        with self.lock:
+            self.clock = msg.clock.to_sec()
+
+    def on_report(self, msg):
+        with self.lock:
+            self.report = msg.data
+
+    def now(self):
+        with self.lock:
+            return self.clock
+
+    def wait(self, predicate, deadline, what):
+        while time.monotonic() < deadline and not rospy.is_shutdown():
+            if predicate():
+                return True
+            time.sleep(0.005)
+        self.errors.append("timed out (wall) waiting for " + what)
+        return False
+
+    def call_register(self, parent, child, min_frames=0, timeout=0.0):
+        t0 = self.now()
+        res = self.register(RegisterPairRequest(parent_id=parent, child_id=child, min_frames=min_frames,
+                                                timeout=timeout))
+        return res, t0, self.now()
+
+    def run(self):
+        deadline = time.monotonic() + self.wall_timeout
+        try:
+            rospy.wait_for_service(self.ns + "/register_pair", timeout=30.0)
+            rospy.wait_for_service(self.ns + "/save_map", timeout=30.0)
+        except rospy.ROSException as ex:
+            self.errors.append(str(ex))
+            return
+        self.register = rospy.ServiceProxy(self.ns + "/register_pair", RegisterPair)
+        self.save = rospy.ServiceProxy(self.ns + "/save_map", SaveMap)
+        if not self.wait(lambda: self.now() is not None and self.latest is not None, deadline, "the bag (/clock)"):
+            return
+
+        done_dwells = set()
+        current = None
+        registered = set()
+        while len(self.calls) < self.expected_pairs and time.monotonic() < deadline and not rospy.is_shutdown():
+            with self.lock:
+                msg = self.latest
+            if msg is None or msg.child_id < 0 or not msg.settled:
+                current = None
+                time.sleep(0.002)
+                continue
+            dwell = (msg.parent_id, msg.child_id, round(msg.header.stamp.to_sec() + msg.dwell_remaining, 1))
+            key = (msg.parent_id, msg.child_id)
+            if current == key or dwell in done_dwells:
+                time.sleep(0.002)
+                continue
+            current = key
+            done_dwells.add(dwell)
+            res, t0, t1 = self.call_register(msg.parent_id, msg.child_id)
+            self.calls.append((key, res, t0, t1))
+            rospy.loginfo("register_pair %d -> %d: %s %s", key[0], key[1], res.success, res.message)
+            if res.success:
+                registered.add(key)
+            if len(self.calls) == 1 and res.success:
+                # Register the first pair again, inverted, in the same dwell: accepted, refines the edge.
+                self.first_save = self.save(SaveMapRequest(path=self.map_path))
+                with open(self.map_path) as f:
+                    self.first_map_text = f.read()
+                rres, r0, r1 = self.call_register(key[1], key[0], min_frames=self.repeat_min_frames)
+                self.repeat = (rres, r1 - r0)
+                rospy.loginfo("repeat %d -> %d: %s %s", key[1], key[0], rres.success, rres.message)
+            if len(self.calls) == 1:
+                # A pair never in view fails within its timeout (while the camera moves to the next pair).
+                ares, a0, a1 = self.call_register(self.absent_pair[0], self.absent_pair[1],
+                                                  timeout=self.absent_timeout)
+                self.absent = (ares, a1 - a0)
+                rospy.loginfo("absent pair %s: %s %s", self.absent_pair, ares.success, ares.message)
+        if len(self.calls) < self.expected_pairs:
+            self.errors.append("only %d of %d pairs were in view before the bag ended" %
+                               (len(self.calls), self.expected_pairs))
+
+        # An unwritable path: the save fails, says why, the previous map stays.
+        if os.geteuid() == 0:
+            bad = "/proc/tagloc_unwritable/map.yaml"  # root ignores permissions: /proc refuses new files
+        else:
+            self.readonly = tempfile.mkdtemp(prefix="tagloc_ro_")
+            os.chmod(self.readonly, 0o555)
+            bad = os.path.join(self.readonly, "map.yaml")
+        self.unwritable = self.save(SaveMapRequest(path=bad))
+        self.unwritable_path = bad
+        with open(self.map_path) as f:
+            self.after_unwritable_text = f.read()
+        self.final_save = self.save(SaveMapRequest(path=self.map_path))
+        self.wait(lambda: self.report is not None and "tags:" in self.report, time.monotonic() + 5.0, "~report")
+
+
+SESSION = None
+
+
+def session():
+    global SESSION
+    if SESSION is None:
+        SESSION = Session()
+        SESSION.run()
+    return SESSION
+
+
+class LabRegistration(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.s = session()
+        cls.truth_path = rospy.get_param("~truth_map")
+        _, cls.truth, _ = load_map(cls.truth_path)
+
+    def test_0_session(self):
+        self.assertEqual(self.s.errors, [])
+
+    def test_1_absent_pair_fails_within_timeout(self):
+        self.assertIsNotNone(self.s.absent, "the session did not get that far")
+        res, elapsed = self.s.absent
+        self.assertFalse(res.success, res.message)
+        self.assertIn("not seen", res.message)
+        self.assertGreaterEqual(elapsed, self.s.absent_timeout - 0.15)
+        self.assertLess(elapsed, self.s.absent_timeout + 0.5)  # bag time, one frame period or so after it
+
+    def test_2_all_pairs_registered(self):
+        failed = [(k, r.message) for k, r, _, _ in self.s.calls if not r.success]
+        self.assertEqual(failed, [])
+        self.assertEqual(len(self.s.calls), self.s.expected_pairs)
+        for _, r, _, _ in self.s.calls:
+            self.assertGreaterEqual(r.frames_used, 5)
+        # The last pair closes the loop and says by how much it disagrees.
+        self.assertIn("loop closed", self.s.calls[-1][1].message)
+
+    def test_3_repeat_refines_the_edge(self):
+        self.assertIsNotNone(self.s.repeat, "the first pair was not registered")
+        res, _ = self.s.repeat
+        self.assertTrue(res.success, res.message)
+        self.assertIn("repeat (inverted)", res.message)
+        first = self.s.calls[0]
+        _, _, edges = load_map(self.s.map_path)
+        e = [e for e in edges if {e[0], e[1]} == set(first[0])]
+        self.assertEqual(len(e), 1, "the repeat must not add an edge")
+        self.assertGreater(e[0][2], first[1].frames_used)  # more frames averaged
+
+    def test_4_unwritable_path_keeps_the_old_map(self):
+        self.assertTrue(self.s.first_save.success, self.s.first_save.message)
+        self.assertFalse(self.s.unwritable.success)
+        self.assertIn(self.s.unwritable_path, self.s.unwritable.message)
+        self.assertFalse(os.path.exists(self.s.unwritable_path))
+        # The file saved before is untouched by the failed save.
+        self.assertEqual(self.s.after_unwritable_text, self.s.first_map_text)
+
+    def test_5_registration_time(self):
+        ok = [c for c in self.s.calls if c[1].success]
+        self.assertTrue(ok)
+        limit = float(rospy.get_param("~max_registration_bag_time", 30.0))
+        span = ok[-1][3] - self.s.calls[0][2]
+        print("\nwhole registration (first call to last accepted pair): %.2f s of bag time" % span)
+        self.assertLess(span, limit)
+
+    def test_6_map_matches_truth(self):
+        self.assertTrue(self.s.final_save.success, self.s.final_save.message)
+        data, tags, edges = load_map(self.s.map_path)
+        ref = int(data["reference_tag"])
+        truth = self.truth
+        report = yaml.safe_load(self.s.report) if self.s.report else {}
+        bounds = {int(t["id"]): t for t in report.get("tags", [])}
+        ebounds = {(int(e["parent"]), int(e["child"])): e for e in report.get("edges", [])}
+        dist_tol = float(rospy.get_param("~distance_tolerance", 0.005))
+        max_t = float(rospy.get_param("~max_tag_translation_error", 0.05))
+        max_r = float(rospy.get_param("~max_tag_rotation_error", 0.035))
+
+        lines = ["", "Table 3 (tagloc, bundled lab scene): relative position between consecutive registered tags",
+                 "%-12s %12s %12s %14s %8s %9s %10s" % ("IDs", "truth [m]", "ours [m]", "|diff| [cm]", "e [%]",
+                                                     "frames", "bound [cm]")]
+        failures = []
+        for key, res, _, _ in self.s.calls:
+            i, j = key
+            if i not in tags or j not in tags:
+                failures.append("pair %d-%d not in the map" % key)
+                continue
+            lam_true = np.linalg.norm(truth[j][:3, 3] - truth[i][:3, 3])
+            lam = np.linalg.norm(tags[j][:3, 3] - tags[i][:3, 3])
+            eb = ebounds.get((i, j)) or ebounds.get((j, i)) or {}
+            lines.append("%-12s %12.5f %12.5f %14.5f %8.2f %9s %10.3f" % (
+                "%d to %d" % (i, j), lam_true, lam, abs(lam - lam_true) * 100, abs(lam - lam_true) / lam_true * 100,
+                eb.get("frames", "?"), eb.get("bound_translation", float("nan")) * 100))
+            if abs(lam - lam_true) > dist_tol:
+                failures.append("distance %d-%d off by %.2f cm" % (i, j, abs(lam - lam_true) * 100))
+        lines += ["", "Per-tag 6-DoF error relative to the reference tag %d (after the loop and the pose graph)" % ref,
+                  "%-5s %14s %14s %18s %16s" % ("tag", "transl. [cm]", "rot. [deg]", "bound transl [cm]",
+                                               "bound rot [deg]")]
+        for tid in sorted(truth):
+            if tid not in tags:
+                failures.append("tag %d missing from the map" % tid)
+                continue
+            E = invert(truth[tid]) @ tags[tid]
+            et = np.linalg.norm(tags[tid][:3, 3] - truth[tid][:3, 3])
+            er = rotation_angle(E[:3, :3])
+            b = bounds.get(tid, {})
+            lines.append("%-5d %14.3f %14.3f %18.3f %16.3f" % (
+                tid, et * 100, math.degrees(er), b.get("bound_translation", 0.0) * 100,
+                math.degrees(b.get("bound_rotation", 0.0))))
+            if et > max_t or er > max_r:
+                failures.append("tag %d off by %.2f cm / %.2f deg" % (tid, et * 100, math.degrees(er)))
+        # Loop closure: the loop edge against the product of the other edges around the cycle.
+        loop = report.get("loop_closure")
+        if loop:
+            lines += ["", "Loop closure %d -> %d: %.3f cm, %.3f deg (expected about %.3f cm, %.3f deg)" % (
+                loop["parent"], loop["child"], loop["translation_error"] * 100, math.degrees(loop["rotation_error"]),
+                loop["translation_bound"] * 100, math.degrees(loop["rotation_bound"]))]
+        else:
+            failures.append("no loop closure reported")
+        sig = [e.get("corner_sigma", 0.0) for e in report.get("edges", [])]
+        if sig:
+            lines.append("corner noise estimated from the residuals: %.3f .. %.3f px" % (min(sig), max(sig)))
+        print("\n".join(lines))
+        sys.stdout.flush()
+        self.assertEqual(failures, [])
+
+
+if __name__ == "__main__":
+    rospy.init_node("registration_operator")
+    rostest.rosrun(PKG, "registration_lab", LabRegistration, sys.argv)
