@@ -14,13 +14,14 @@ world_frame: map              # tf parent of the tag_<id> frames and of ~markers
 min_frames: 15                # frames with both tags passing the gates averaged per call (request 0 = this)
 timeout: 5.0                  # s of ROS time a call waits for them (request 0 = this)
 clock_stall_timeout: 10.0     # s of wall time with ROS time standing still (paused bag) before a call gives up
-queue_size: 2                 # image subscriber queue (images are only processed while a call collects frames)
+queue_size: 5                 # image subscriber queue (images are only processed while a call collects frames)
 
 # --- per-frame quality gates (each tag of the pair, each frame) ------------------------------------------------------
 max_hamming: 0                # corrected bits accepted (0..3); also the detector's limit
 min_decision_margin: 30.0     # AprilTag decoder margin
 max_reprojection_error: 1.5   # px, RMS corner error of the chosen planar solution
-max_ambiguity_ratio: 0.95     # best/alternative planar-solution error (near 1: the two solutions tie)
+max_ambiguity_ratio: 1.0      # best/alt planar-solution error; near 1 the two solutions tie. 1.0 keeps ambiguous views:
+                              # the planar solution of each frame is then chosen by the consensus of all frames
 max_viewing_angle: 1.2217     # rad (70 deg) between the tag normal and the ray to the camera
 min_distance: 0.2             # m, camera to tag centre
 max_distance: 6.0             # m

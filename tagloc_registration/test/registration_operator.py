@@ -14,7 +14,10 @@ Parameters (private, tolerances as <test> params):
   ~max_registration_bag_time (s, 30.0): first call to the last accepted pair, in bag time
   ~expected_pairs (int, 10): dwells to register (consecutive pairs and the loop)
   ~absent_pair ([int, int], [2, 7]) and ~absent_timeout (s, 0.5): the pair never in view
-  ~repeat_min_frames (int, 5): frames of the inverted repeat of the first pair, in the same dwell
+  ~first_min_frames (int, 10) and ~repeat_min_frames (int, 8): the first pair is registered with fewer frames than
+      the default so that its inverted repeat fits in the same dwell (22 frames at the fixture's 10 Hz)
+  Every call's timeout is the dwell time left plus ~timeout_margin (s, 0.3), so a failed call cannot eat the next
+  dwell.
   ~wall_timeout (s, 180): bound on the whole session in wall time
 """
 import math
@@ -85,7 +88,10 @@ class Session:
         self.expected_pairs = int(rospy.get_param("~expected_pairs", 10))
         self.absent_pair = [int(i) for i in rospy.get_param("~absent_pair", [2, 7])]
         self.absent_timeout = float(rospy.get_param("~absent_timeout", 0.5))
-        self.repeat_min_frames = int(rospy.get_param("~repeat_min_frames", 5))
+        self.repeat_min_frames = int(rospy.get_param("~repeat_min_frames", 8))
+        self.first_min_frames = int(rospy.get_param("~first_min_frames", 10))
+        self.timeout_margin = float(rospy.get_param("~timeout_margin", 0.3))
+        self.last_pair_wall = None
         self.wall_timeout = float(rospy.get_param("~wall_timeout", 180.0))
         self.lock = threading.Lock()
         self.latest = None
@@ -105,6 +111,7 @@ class Session:
     def on_pair(self, msg):
         with self.lock:
             self.latest = msg
+            self.last_pair_wall = time.monotonic()
 
     def on_clock(self, msg):
         with self.lock:
@@ -151,6 +158,9 @@ class Session:
         while len(self.calls) < self.expected_pairs and time.monotonic() < deadline and not rospy.is_shutdown():
             with self.lock:
                 msg = self.latest
+                quiet = time.monotonic() - self.last_pair_wall
+            if quiet > 3.0:
+                break  # the bag has ended
             if msg is None or msg.child_id < 0 or not msg.settled:
                 current = None
                 time.sleep(0.002)
@@ -162,7 +172,10 @@ class Session:
                 continue
             current = key
             done_dwells.add(dwell)
-            res, t0, t1 = self.call_register(msg.parent_id, msg.child_id)
+            first = not self.calls
+            res, t0, t1 = self.call_register(msg.parent_id, msg.child_id,
+                                             min_frames=self.first_min_frames if first else 0,
+                                             timeout=msg.dwell_remaining + self.timeout_margin)
             self.calls.append((key, res, t0, t1))
             rospy.loginfo("register_pair %d -> %d: %s %s", key[0], key[1], res.success, res.message)
             if res.success:
@@ -172,7 +185,10 @@ class Session:
                 self.first_save = self.save(SaveMapRequest(path=self.map_path))
                 with open(self.map_path) as f:
                     self.first_map_text = f.read()
-                rres, r0, r1 = self.call_register(key[1], key[0], min_frames=self.repeat_min_frames)
+                with self.lock:
+                    left = self.latest.dwell_remaining if self.latest.settled else 0.0
+                rres, r0, r1 = self.call_register(key[1], key[0], min_frames=self.repeat_min_frames,
+                                                  timeout=left + self.timeout_margin)
                 self.repeat = (rres, r1 - r0)
                 rospy.loginfo("repeat %d -> %d: %s %s", key[1], key[0], rres.success, rres.message)
             if len(self.calls) == 1:

@@ -106,7 +106,7 @@ private:
   int min_frames_ = 15;
   double timeout_ = 5.0;
   double clock_stall_timeout_ = 10.0;
-  int queue_size_ = 2;
+  int queue_size_ = 5;
   QualityGates gates_;
   DetectorParams detector_params_;
   RegistrarParams registrar_params_;
