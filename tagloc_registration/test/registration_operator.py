@@ -10,7 +10,9 @@ relative to the reference tag, the loop-closure error and the Cramer-Rao style b
 Parameters (private, tolerances as <test> params):
   ~truth_map (str), ~map_path (str, where save_map writes), ~service_ns (str, /tagloc_registration)
   ~distance_tolerance (m, 0.005): every consecutive tag-to-tag distance vs the truth
-  ~max_tag_translation_error (m, 0.05), ~max_tag_rotation_error (rad, 0.035): per-tag 6-DoF error
+  ~max_tag_translation_error (m, 0.03), ~max_tag_rotation_error (rad, 0.0175): per-tag 6-DoF error
+  ~max_error_over_bound (4.0) and ~bound_floor_translation (m, 0.002), ~bound_floor_rotation (rad, 0.001): every
+      tag's error must stay below this many Cramer-Rao sigmas plus the floor (the bound must mean something)
   ~max_registration_bag_time (s, 30.0): first call to the last accepted pair, in bag time
   ~expected_pairs (int, 10): dwells to register (consecutive pairs and the loop)
   ~absent_pair ([int, int], [2, 7]) and ~absent_timeout (s, 0.5): the pair never in view
@@ -290,12 +292,16 @@ class LabRegistration(unittest.TestCase):
         bounds = {int(t["id"]): t for t in report.get("tags", [])}
         ebounds = {(int(e["parent"]), int(e["child"])): e for e in report.get("edges", [])}
         dist_tol = float(rospy.get_param("~distance_tolerance", 0.005))
-        max_t = float(rospy.get_param("~max_tag_translation_error", 0.05))
-        max_r = float(rospy.get_param("~max_tag_rotation_error", 0.035))
+        max_t = float(rospy.get_param("~max_tag_translation_error", 0.03))
+        max_r = float(rospy.get_param("~max_tag_rotation_error", 0.0175))
+        k_bound = float(rospy.get_param("~max_error_over_bound", 4.0))
+        floor_t = float(rospy.get_param("~bound_floor_translation", 0.002))
+        floor_r = float(rospy.get_param("~bound_floor_rotation", 0.001))
 
         lines = ["", "Table 3 (tagloc, bundled lab scene): relative position between consecutive registered tags",
-                 "%-12s %12s %12s %14s %8s %9s %10s" % ("IDs", "truth [m]", "ours [m]", "|diff| [cm]", "e [%]",
-                                                     "frames", "bound [cm]")]
+                 "%-12s %12s %12s %14s %8s %7s %5s %11s %12s %12s" % (
+                     "IDs", "truth [m]", "ours [m]", "|diff| [cm]", "e [%]", "frames", "alt", "bound [cm]",
+                     "spread [cm]", "1-frame CRB")]
         failures = []
         for key, res, _, _ in self.s.calls:
             i, j = key
@@ -305,9 +311,11 @@ class LabRegistration(unittest.TestCase):
             lam_true = np.linalg.norm(truth[j][:3, 3] - truth[i][:3, 3])
             lam = np.linalg.norm(tags[j][:3, 3] - tags[i][:3, 3])
             eb = ebounds.get((i, j)) or ebounds.get((j, i)) or {}
-            lines.append("%-12s %12.5f %12.5f %14.5f %8.2f %9s %10.3f" % (
+            lines.append("%-12s %12.5f %12.5f %14.5f %8.2f %7s %5s %11.3f %12.3f %12.3f" % (
                 "%d to %d" % (i, j), lam_true, lam, abs(lam - lam_true) * 100, abs(lam - lam_true) / lam_true * 100,
-                eb.get("frames", "?"), eb.get("bound_translation", float("nan")) * 100))
+                eb.get("frames", "?"), eb.get("alternative_solutions", "?"),
+                eb.get("bound_translation", float("nan")) * 100, eb.get("translation_std", float("nan")) * 100,
+                eb.get("frame_bound_translation", float("nan")) * 100))
             if abs(lam - lam_true) > dist_tol:
                 failures.append("distance %d-%d off by %.2f cm" % (i, j, abs(lam - lam_true) * 100))
         lines += ["", "Per-tag 6-DoF error relative to the reference tag %d (after the loop and the pose graph)" % ref,
@@ -326,6 +334,11 @@ class LabRegistration(unittest.TestCase):
                 math.degrees(b.get("bound_rotation", 0.0))))
             if et > max_t or er > max_r:
                 failures.append("tag %d off by %.2f cm / %.2f deg" % (tid, et * 100, math.degrees(er)))
+            if tid != ref and (et > k_bound * b.get("bound_translation", 0.0) + floor_t or
+                               er > k_bound * b.get("bound_rotation", 0.0) + floor_r):
+                failures.append("tag %d error %.2f cm / %.3f deg beyond %.0f x its bound %.2f cm / %.3f deg" % (
+                    tid, et * 100, math.degrees(er), k_bound, b.get("bound_translation", 0.0) * 100,
+                    math.degrees(b.get("bound_rotation", 0.0))))
         # Loop closure: the loop edge against the product of the other edges around the cycle.
         loop = report.get("loop_closure")
         if loop:
