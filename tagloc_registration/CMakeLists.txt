@@ -22,7 +22,10 @@ catkin_package(
 )
 
 # ---- ROS-free core: pair estimation, pose graph, registration state ----------------------------------------------
-# tagloc_core (tagloc_localisation) comes through catkin; no ROS header is used here.
+# tagloc_core (tagloc_localisation) comes through catkin; no ROS header is used here and only tagloc_core (plus
+# Ceres) is linked, not the ROS libraries in catkin_LIBRARIES.
+set(TAGLOC_CORE_LIBRARIES ${catkin_LIBRARIES})
+list(FILTER TAGLOC_CORE_LIBRARIES INCLUDE REGEX "tagloc_core")
 add_library(tagloc_registration_core
   src/core/pair_estimator.cpp
   src/core/pose_graph.cpp
@@ -30,7 +33,7 @@ add_library(tagloc_registration_core
 )
 target_include_directories(tagloc_registration_core PUBLIC include ${catkin_INCLUDE_DIRS} ${EIGEN3_INCLUDE_DIR}
   PRIVATE ${CERES_INCLUDE_DIRS})
-target_link_libraries(tagloc_registration_core PUBLIC ${catkin_LIBRARIES} PRIVATE ${CERES_LIBRARIES})
+target_link_libraries(tagloc_registration_core PUBLIC ${TAGLOC_CORE_LIBRARIES} ${OpenCV_LIBS} PRIVATE ${CERES_LIBRARIES})
 target_compile_options(tagloc_registration_core PRIVATE ${TAGLOC_WARNINGS})
 add_dependencies(tagloc_registration_core ${catkin_EXPORTED_TARGETS})
 

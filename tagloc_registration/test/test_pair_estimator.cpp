@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <iostream>
 #include <random>
 
 #include "synthetic.h"
@@ -142,6 +143,9 @@ TEST(PairEstimator, ErrorMatchesTheCramerRaoBound)
   }
   const double rms_t = std::sqrt(sum_t / trials), rms_r = std::sqrt(sum_r / trials);
   const double b_t = std::sqrt(bound_t / trials), b_r = std::sqrt(bound_r / trials);
+  std::cout << "[ figures  ] " << trials << " dwells of 15 frames, corner sigma " << sigma << " px: RMS error "
+            << rms_t * 100.0 << " cm / " << rms_r * 180.0 / M_PI << " deg, Cramer-Rao bound " << b_t * 100.0 << " cm / "
+            << b_r * 180.0 / M_PI << " deg\n";
   EXPECT_GT(b_t, 1e-5);
   EXPECT_GT(rms_t, 0.7 * b_t);
   EXPECT_LT(rms_t, 1.6 * b_t);
