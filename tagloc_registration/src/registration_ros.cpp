@@ -50,7 +50,7 @@ std::string defaultMapPath()
 }  // namespace
 
 RegistrationRos::RegistrationRos(const ros::NodeHandle& nh, const ros::NodeHandle& pnh, const std::string& name)
-    : nh_(nh), pnh_(pnh), name_(name)
+    : nh_(nh), pnh_(pnh), name_(name), diagnostics_(nh, pnh, name)
 {
 }
 
@@ -269,6 +269,9 @@ bool RegistrationRos::start()
   camera_sub_ = it_->subscribeCamera("camera/image_raw", static_cast<uint32_t>(queue_size_),
                                      &RegistrationRos::imageCallback, this, hints);
   image_topic_ = camera_sub_.getTopic();
+  diagnostics_.setHardwareID("camera " + image_topic_);
+  diagnostics_.add("registration", this, &RegistrationRos::diagnose);
+  diagnostics_timer_ = pnh_.createTimer(ros::Duration(1.0), [this](const ros::TimerEvent&) { diagnostics_.update(); });
   publishMap();
   NODELET_INFO_STREAM("registering " << tag_family_ << " tags of " << tag_size_ << " m from " << image_topic_
                                      << " (reference tag " << reference_tag_ << ", world frame " << world_frame_
@@ -320,6 +323,7 @@ void RegistrationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
   int parent = -1, child = -1;
   {
     std::lock_guard<std::mutex> lock(mutex_);
+    camera_problem_ = camera_error;
     if (!request_.active || request_.done)
     {
       return;
@@ -589,6 +593,11 @@ bool RegistrationRos::registerPairCallback(tagloc_msgs::RegisterPair::Request& r
   if (timed_out || finished.frames.size() < min_frames)
   {
     res.message = explainFailure(finished, timeout);
+    {
+      std::lock_guard<std::mutex> lock(map_mutex_);
+      last_call_ = res.message;
+      last_call_ok_ = false;
+    }
     NODELET_WARN_STREAM("register_pair " << req.parent_id << " -> " << req.child_id << " failed: " << res.message);
     return true;
   }
@@ -600,6 +609,11 @@ bool RegistrationRos::registerPairCallback(tagloc_msgs::RegisterPair::Request& r
   }
   res.success = result.ok;
   res.message = result.message;
+  {
+    std::lock_guard<std::mutex> lock(map_mutex_);
+    last_call_ = result.message;
+    last_call_ok_ = result.ok;
+  }
   if (result.ok)
   {
     res.frames_used = result.frames_used;
@@ -622,6 +636,44 @@ bool RegistrationRos::registerPairCallback(tagloc_msgs::RegisterPair::Request& r
     NODELET_WARN_STREAM("register_pair " << req.parent_id << " -> " << req.child_id << " failed: " << res.message);
   }
   return true;
+}
+
+void RegistrationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& status)
+{
+  std::size_t tags = 0, edges = 0, unconnected = 0;
+  std::string last;
+  bool last_ok = true;
+  {
+    std::lock_guard<std::mutex> lock(map_mutex_);
+    tags = registrar_->map().tags.size();
+    edges = registrar_->map().edges.size();
+    unconnected = registrar_->unreachable().size();
+    last = last_call_;
+    last_ok = last_call_ok_;
+  }
+  std::string camera_error;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    camera_error = camera_problem_;
+  }
+  if (!camera_error.empty())
+  {
+    status.summary(diagnostic_msgs::DiagnosticStatus::ERROR, camera_error);
+  }
+  else if (!last_ok)
+  {
+    status.summary(diagnostic_msgs::DiagnosticStatus::WARN, "last register_pair failed: " + last);
+  }
+  else
+  {
+    status.summary(diagnostic_msgs::DiagnosticStatus::OK, std::to_string(tags) + " tags connected to the reference");
+  }
+  status.add("tags connected", tags);
+  status.add("edges", edges);
+  status.add("registered but not connected", unconnected);
+  status.add("last register_pair", last.empty() ? "none" : last);
+  status.add("reference tag", reference_tag_);
+  status.add("world frame", world_frame_);
 }
 
 bool RegistrationRos::saveMapCallback(tagloc_msgs::SaveMap::Request& req, tagloc_msgs::SaveMap::Response& res)

@@ -5,9 +5,12 @@ import sys
 import time
 import unittest
 
+import threading
+
 import rospy
 import rostest
 import yaml
+from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 from tagloc_msgs.srv import RegisterPair, RegisterPairRequest, SaveMap, SaveMapRequest
 
@@ -61,6 +64,37 @@ class Services(unittest.TestCase):
         self.assertIn(bad, res.message)
         with open(self.path) as f:
             self.assertEqual(f.read(), text)
+
+    def test_uncalibrated_camera_is_a_clear_error(self):
+        # Images with a camera_info whose K is all zero: the call fails and says the camera is uncalibrated.
+        img_pub = rospy.Publisher("/camera/image_raw", Image, queue_size=2)
+        info_pub = rospy.Publisher("/camera/camera_info", CameraInfo, queue_size=2)
+        stop = threading.Event()
+
+        def publish():
+            while not stop.is_set() and not rospy.is_shutdown():
+                stamp = rospy.Time.now()
+                img = Image(height=48, width=64, encoding="mono8", step=64, data=bytes(64 * 48))
+                img.header.stamp = stamp
+                img.header.frame_id = "camera_optical_frame"
+                info = CameraInfo(height=48, width=64, distortion_model="plumb_bob", D=[0.0] * 5)
+                info.header = img.header
+                img_pub.publish(img)
+                info_pub.publish(info)
+                time.sleep(0.02)
+
+        thread = threading.Thread(target=publish)
+        thread.start()
+        try:
+            deadline = time.monotonic() + 10.0
+            while img_pub.get_num_connections() == 0 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            res = self.register(RegisterPairRequest(parent_id=0, child_id=1, min_frames=0, timeout=1.0))
+        finally:
+            stop.set()
+            thread.join(5.0)
+        self.assertFalse(res.success)
+        self.assertIn("K is all zero (uncalibrated camera)", res.message)
 
     def test_reset(self):
         res = self.reset()

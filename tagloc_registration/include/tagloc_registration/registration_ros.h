@@ -9,6 +9,7 @@
  */
 #pragma once
 
+#include <diagnostic_updater/diagnostic_updater.h>
 #include <image_transport/image_transport.h>
 #include <ros/callback_queue.h>
 #include <ros/ros.h>
@@ -90,6 +91,8 @@ private:
   bool resetCallback(std_srvs::Trigger::Request& req, std_srvs::Trigger::Response& res);
   /// Message explaining why a request collected too few frames.
   std::string explainFailure(const Request& r, double timeout) const;
+  /// Diagnostics: the map (tags, edges, unconnected tags), the last call, the camera.
+  void diagnose(diagnostic_updater::DiagnosticStatusWrapper& status);
   /// tf world_frame -> tag_<id> (one static broadcaster, one vector), ~markers and ~report from the registrar.
   void publishMap();
 
@@ -124,6 +127,7 @@ private:
   std::condition_variable frames_cv_;
   Request request_;
   bool shutting_down_ = false;
+  std::string camera_problem_;  ///< camera_info problem of the last image (diagnostics), empty when fine
   std::string image_topic_;
 
   std::mutex map_mutex_;  ///< registrar_ (services only, but publishMap may be called from either)
@@ -135,6 +139,10 @@ private:
   ros::ServiceServer register_srv_, save_srv_, reset_srv_;
   ros::Publisher markers_pub_;
   ros::Publisher report_pub_;
+  diagnostic_updater::Updater diagnostics_;
+  ros::Timer diagnostics_timer_;
+  std::string last_call_;  ///< outcome of the last register_pair (diagnostics)
+  bool last_call_ok_ = true;
   AddPairResult last_loop_;  ///< the last accepted pair that closed a loop (closes_loop false: none yet)
   tf2_ros::StaticTransformBroadcaster tf_broadcaster_;
 };
