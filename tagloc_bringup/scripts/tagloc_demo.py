@@ -87,6 +87,51 @@ class Recorder:
         return len(self.truth), len(self.est)
 
 
+def run_registration(reg_bag, rate, map_path, out_dir=None):
+    """Phase 1: plays the registration bag while the operator registers every pair in view, then saves the map.
+
+    Returns (operator, save_map response)."""
+    op = Operator()
+    play(reg_bag, rate, "registration")
+    deadline = time.time() + 30.0
+    while not op.idle() and time.time() < deadline and not rospy.is_shutdown():
+        time.sleep(0.2)
+    if out_dir:
+        with open(os.path.join(out_dir, "registration.csv"), "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["parent", "child", "success", "frames", "x", "y", "z", "qx", "qy", "qz", "qw",
+                        "translation_std", "rotation_std", "message"])
+            for parent, child, r in op.results:
+                p, q = r.child_in_parent.position, r.child_in_parent.orientation
+                w.writerow([parent, child, int(r.success), r.frames_used, p.x, p.y, p.z, q.x, q.y, q.z, q.w,
+                            r.translation_std, r.rotation_std, r.message])
+    return op, op.save(map_path)
+
+
+def run_localisation(loc_bag, rate, map_path, loc_ns="/tagloc_localisation"):
+    """Phase 2: loads map_path into the localisation nodelet (rosparam + ~reload_map), plays the localisation bag.
+
+    Returns (reload_map response, Recorder or None when the map did not load)."""
+    loc_ns = loc_ns.rstrip("/")
+    rospy.set_param(loc_ns + "/map_path", map_path)
+    rospy.wait_for_service(loc_ns + "/reload_map", timeout=30.0)
+    res = rospy.ServiceProxy(loc_ns + "/reload_map", Trigger)()
+    rospy.loginfo("reload_map: %s", res.message)
+    if not res.success:
+        return res, None
+    rec = Recorder(loc_ns)
+    play(loc_bag, rate, "localisation")
+    time.sleep(1.0)  # the last poses are still on their way
+    return res, rec
+
+
+def map_ids(map_path):
+    import yaml
+
+    with open(map_path) as f:
+        return {t["id"] for t in yaml.safe_load(f)["tags"]}
+
+
 def main():
     rospy.init_node("tagloc_demo")
     reg_bag = rospy.get_param("~registration_bag")
@@ -94,44 +139,20 @@ def main():
     map_path = rospy.get_param("~map_path")
     out_dir = rospy.get_param("~out_dir")
     rate = float(rospy.get_param("~rate", 1.0))
-    loc_ns = rospy.get_param("~localisation_ns", "/tagloc_localisation").rstrip("/")
+    loc_ns = rospy.get_param("~localisation_ns", "/tagloc_localisation")
     os.makedirs(out_dir, exist_ok=True)
 
     rospy.loginfo("phase 1/2: registration from %s", reg_bag)
-    op = Operator()
-    play(reg_bag, rate, "registration")
-    deadline = time.time() + 30.0
-    while not op.idle() and time.time() < deadline and not rospy.is_shutdown():
-        time.sleep(0.2)
-    with open(os.path.join(out_dir, "registration.csv"), "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["parent", "child", "success", "frames", "x", "y", "z", "qx", "qy", "qz", "qw", "translation_std",
-                    "rotation_std", "message"])
-        for parent, child, r in op.results:
-            p, q = r.child_in_parent.position, r.child_in_parent.orientation
-            w.writerow([parent, child, int(r.success), r.frames_used, p.x, p.y, p.z, q.x, q.y, q.z, q.w,
-                        r.translation_std, r.rotation_std, r.message])
-    saved = op.save(map_path)
+    _, saved = run_registration(reg_bag, rate, map_path, out_dir)
     if not saved.success:
         rospy.logfatal("the map was not saved: %s", saved.message)
         sys.exit(1)
-
     rospy.loginfo("phase 2/2: localisation from %s with %s", loc_bag, map_path)
-    rospy.set_param(loc_ns + "/map_path", map_path)
-    rospy.wait_for_service(loc_ns + "/reload_map", timeout=30.0)
-    res = rospy.ServiceProxy(loc_ns + "/reload_map", Trigger)()
-    rospy.loginfo("reload_map: %s", res.message)
-    if not res.success:
+    res, rec = run_localisation(loc_bag, rate, map_path, loc_ns)
+    if rec is None:
         rospy.logfatal("localisation could not load the map: %s", res.message)
         sys.exit(1)
-    import yaml  # the map's ids decide which visible tags count
-
-    with open(map_path) as f:
-        map_ids = {t["id"] for t in yaml.safe_load(f)["tags"]}
-    rec = Recorder(loc_ns)
-    play(loc_bag, rate, "localisation")
-    time.sleep(1.0)  # the last poses are still on their way
-    n_truth, n_est = rec.write(os.path.join(out_dir, "trajectory.csv"), map_ids)
+    n_truth, n_est = rec.write(os.path.join(out_dir, "trajectory.csv"), map_ids(map_path))
     rospy.loginfo("localisation: %d poses for %d images; results in %s", n_est, n_truth, out_dir)
     rospy.signal_shutdown("demo done")
 
