@@ -21,6 +21,7 @@
   <arg name="standalone" default="false" doc="run the nodelet in its own process instead of tagloc_manager"/>
   <arg name="config" default="$(find tagloc_registration)/config/registration.yaml" doc="parameter file"/>
   <arg name="output" default="screen"/>
+  <arg name="rviz_config" default="$(find tagloc_bringup)/rviz/registration.rviz"/>
 
   <node pkg="tf2_ros" type="static_transform_publisher" name="tagloc_camera_mount"
         args="$(arg camera_mount) $(arg base_frame) $(arg camera_frame)"/>
@@ -42,5 +43,5 @@
     <remap from="camera/camera_info" to="$(arg camera_ns)/camera_info"/>
   </node>
 
-  <node if="$(arg rviz)" pkg="rviz" type="rviz" name="tagloc_rviz" args="-d $(find tagloc_bringup)/rviz/registration.rviz"/>
+  <node if="$(arg rviz)" pkg="rviz" type="rviz" name="tagloc_rviz" args="-d $(arg rviz_config)"/>
 </launch>
