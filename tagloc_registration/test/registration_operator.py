@@ -37,6 +37,8 @@ import rostest
 import yaml
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import Marker, MarkerArray
 from tagloc_msgs.msg import PairInView
 from tagloc_msgs.srv import RegisterPair, RegisterPairRequest, SaveMap, SaveMapRequest
 
@@ -90,7 +92,7 @@ class Session:
         self.expected_pairs = int(rospy.get_param("~expected_pairs", 10))
         self.absent_pair = [int(i) for i in rospy.get_param("~absent_pair", [2, 7])]
         self.absent_timeout = float(rospy.get_param("~absent_timeout", 0.5))
-        self.repeat_min_frames = int(rospy.get_param("~repeat_min_frames", 8))
+        self.repeat_min_frames = int(rospy.get_param("~repeat_min_frames", 6))
         self.first_min_frames = int(rospy.get_param("~first_min_frames", 10))
         self.timeout_margin = float(rospy.get_param("~timeout_margin", 0.3))
         self.last_pair_wall = None
@@ -216,6 +218,19 @@ class Session:
             self.after_unwritable_text = f.read()
         self.final_save = self.save(SaveMapRequest(path=self.map_path))
         self.wait(lambda: self.report is not None and "tags:" in self.report, time.monotonic() + 5.0, "~report")
+        # The live view, as a late subscriber sees it (both latched).
+        self.tf_static = None
+        self.markers = None
+        received = []  # /tf_static has several latched publishers (the camera mount too): keep every message
+        sub = rospy.Subscriber("/tf_static", TFMessage, lambda m: received.append(m), queue_size=10)
+        self.wait(lambda: any(t.child_frame_id.startswith("tag_") for m in list(received) for t in m.transforms),
+                  time.monotonic() + 5.0, "tag frames on /tf_static")
+        sub.unregister()
+        self.tf_static = [m for m in received if any(t.child_frame_id.startswith("tag_") for t in m.transforms)]
+        try:
+            self.markers = rospy.wait_for_message(self.ns + "/markers", MarkerArray, timeout=5.0)
+        except rospy.ROSException as ex:
+            self.errors.append("live view: " + str(ex))
 
 
 SESSION = None
@@ -282,6 +297,25 @@ class LabRegistration(unittest.TestCase):
         span = ok[-1][3] - self.s.calls[0][2]
         print("\nwhole registration (first call to last accepted pair): %.2f s of bag time" % span)
         self.assertLess(span, limit)
+
+    def test_7_live_view(self):
+        _, tags, edges = load_map(self.s.map_path)
+        # One message (one broadcaster, one vector) carries every tag.
+        self.assertEqual(len(self.s.tf_static), 1)
+        mine = [t for t in self.s.tf_static[0].transforms if t.child_frame_id.startswith("tag_")]
+        self.assertEqual(sorted(t.child_frame_id for t in mine), sorted("tag_%d" % i for i in tags))
+        for t in mine:
+            self.assertEqual(t.header.frame_id, "map")
+            T = tags[int(t.child_frame_id[4:])]
+            p = t.transform.translation
+            self.assertAlmostEqual(p.x, T[0, 3], places=6)
+            self.assertAlmostEqual(p.y, T[1, 3], places=6)
+            self.assertAlmostEqual(p.z, T[2, 3], places=6)
+        self.assertIsNotNone(self.s.markers)
+        kinds = [m.type for m in self.s.markers.markers if m.action == Marker.ADD]
+        self.assertEqual(kinds.count(Marker.CUBE), len(tags))
+        self.assertEqual(kinds.count(Marker.TEXT_VIEW_FACING), len(tags))
+        self.assertEqual(kinds.count(Marker.LINE_LIST), len(edges))
 
     def test_6_map_matches_truth(self):
         self.assertTrue(self.s.final_save.success, self.s.final_save.message)

@@ -335,8 +335,10 @@ PairEstimate estimatePair(const std::vector<PairFrame>& frames, const PairEstima
     }
   }
   est.frames_used = static_cast<unsigned>(inliers.size());
-  const unsigned needed = std::max<unsigned>(
-      params.min_inliers, static_cast<unsigned>(std::ceil(params.min_inlier_fraction * frames.size())));
+  // A caller asking for fewer frames than min_inliers gets what it asked for (all of them must agree then).
+  const unsigned needed =
+      std::max<unsigned>(std::min<unsigned>(params.min_inliers, static_cast<unsigned>(frames.size())),
+                         static_cast<unsigned>(std::ceil(params.min_inlier_fraction * frames.size())));
   if (inliers.size() < needed)
   {
     est.error = "only " + std::to_string(inliers.size()) + " of " + std::to_string(frames.size()) +
