@@ -368,7 +368,16 @@ void RegistrationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
     return;
   }
 
-  const std::vector<Detection> detections = detector_->detect(gray->image);
+  std::vector<Detection> detections;
+  try
+  {
+    detections = detector_->detect(gray->image);
+  }
+  catch (const std::exception& ex)  // never let an exception out of a nodelet callback
+  {
+    NODELET_ERROR_STREAM_THROTTLE(5.0, "tag detection failed: " << ex.what());
+    return;
+  }
   std::optional<TagObservation> obs[2];
   GateResult gate[2] = {GateResult::kPass, GateResult::kPass};
   bool seen[2] = {false, false};
@@ -603,9 +612,15 @@ bool RegistrationRos::registerPairCallback(tagloc_msgs::RegisterPair::Request& r
   }
 
   AddPairResult result;
+  try
   {
     std::lock_guard<std::mutex> lock(map_mutex_);
     result = registrar_->addPair(req.parent_id, req.child_id, finished.frames);
+  }
+  catch (const std::exception& ex)  // addPair commits only at its end: the map is unchanged
+  {
+    result = AddPairResult();
+    result.message = std::string("internal error while estimating the pair (map unchanged): ") + ex.what();
   }
   res.success = result.ok;
   res.message = result.message;
@@ -693,7 +708,16 @@ bool RegistrationRos::saveMapCallback(tagloc_msgs::SaveMap::Request& req, tagloc
     unreachable = registrar_->unreachable();
   }
   std::string error;
-  if (!saveTagMap(path, map, &error))
+  bool saved = false;
+  try
+  {
+    saved = saveTagMap(path, map, &error);
+  }
+  catch (const std::exception& ex)
+  {
+    error = ex.what();
+  }
+  if (!saved)
   {
     res.success = false;
     res.num_tags = 0;
