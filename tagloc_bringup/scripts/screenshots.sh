@@ -20,7 +20,11 @@ export LIBGL_ALWAYS_SOFTWARE=1
 shot() {  # shot NAME LAUNCH BAG SECONDS [launch args...]
   local name=$1 launch=$2 bag=$3 secs=$4
   shift 4
-  sed 's/Fixed Frame: map/Fixed Frame: scene/' "$here/rviz/$name.rviz" > "$work/$name.rviz"
+  # The scene frame is z up with the room's south-west floor corner at the origin: look from the south, above.
+  sed -e 's/Fixed Frame: map/Fixed Frame: scene/' -e 's/^      Distance: .*/      Distance: 11.5/' -e 's/Pitch: .*/Pitch: 0.95/' \
+      -e 's/Yaw: .*/Yaw: 4.45/' -e 's/Focal Point: .*/Focal Point: {X: 2.9, Y: 4.0, Z: 0.3}/' \
+      -e '0,/Offset: {X: 0, Y: 0, Z: 0}/s//Offset: {X: 2.9, Y: 4.3, Z: 0}/' \
+      "$here/rviz/$name.rviz" > "$work/$name.rviz"
   xvfb-run -a -s "-screen 0 1500x900x24" bash -c "
     roscore -p ${ROS_MASTER_URI##*:} > '$work/roscore.log' 2>&1 &
     sleep 3
