@@ -9,7 +9,8 @@ settled. When no new pair has come for ~idle_save seconds (ROS time) after at le
 Parameters (private):
   ~registration_ns  string  /tagloc_registration   namespace of the registration services
   ~min_frames       int     0                      request field (0 = the nodelet's ~min_frames)
-  ~timeout          double  0.0                    request field, s (0 = the nodelet's ~timeout)
+  ~timeout          double  0.0                    request field, s (0 = the dwell time left + 0.3 s, as announced
+                                                   by /sim/pair_in_view, or the nodelet's ~timeout without one)
   ~idle_save        double  4.0                    s of ROS time without a new pair before saving (0 = never save)
   ~map_path         string  ''                     where to save ('' = the nodelet's ~map_path)
 """
@@ -45,15 +46,16 @@ class Operator:
     def _on_view(self, msg):
         key = (msg.parent_id, msg.child_id) if (msg.settled and msg.parent_id >= 0) else None
         if key is not None and key != self._last_key:
-            # A new dwell: one call for it (a call still running for the previous dwell keeps it).
-            self._queue.put(key)
+            # A new dwell: one call for it (a call still running for the previous dwell keeps it), bounded by the
+            # dwell time left so that a failing call cannot eat the next dwell.
+            self._queue.put((key, msg.dwell_remaining))
             self.last_activity = rospy.Time.now()
         self._last_key = key
 
     def _run(self):
         while not rospy.is_shutdown():
             try:
-                parent, child = self._queue.get(timeout=0.2)
+                (parent, child), dwell_left = self._queue.get(timeout=0.2)
             except queue.Empty:
                 continue
             if self._last_key != (parent, child):
@@ -63,8 +65,11 @@ class Operator:
                 continue
             self._busy.set()
             try:
+                timeout = self.timeout
+                if timeout <= 0.0 and dwell_left > 0.0:
+                    timeout = dwell_left + 0.3
                 req = RegisterPairRequest(parent_id=parent, child_id=child, min_frames=self.min_frames,
-                                          timeout=self.timeout)
+                                          timeout=timeout)
                 res = self._register(req)
                 self.results.append((parent, child, res))
                 t = res.child_in_parent.position
