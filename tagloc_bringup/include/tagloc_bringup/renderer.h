@@ -71,6 +71,11 @@ public:
   {
     return scene_;
   }
+  /// Pixel corners without a ray (the distortion polynomial folds back there); rendered dark.
+  int invalidRays() const
+  {
+    return invalid_rays_;
+  }
 
 private:
   struct TagTexture
@@ -103,6 +108,7 @@ private:
   Scene scene_;
   CameraModel camera_;
   int W_ = 0, H_ = 0;
+  int invalid_rays_ = 0;
   // normalised undistorted rays (x/z, y/z) of the pixel corners: (W+1) x (H+1), corner (i, j) at pixel (i-0.5, j-0.5)
   std::vector<float> corner_x_, corner_y_;
   // half resolution background grid

@@ -270,7 +270,15 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
   {
     for (int i = 0; i <= W_; ++i)
     {
-      const Eigen::Vector2d xy = camera_.undistortToNormalised(Eigen::Vector2d(i - 0.5, j - 0.5));
+      const Eigen::Vector2d px(i - 0.5, j - 0.5);
+      Eigen::Vector2d xy = camera_.undistortToNormalised(px);
+      // A distortion polynomial that folds back inside the image has no ray for some pixels: leave them dark.
+      if (camera_.model() != DistortionModel::kNone &&
+          (!xy.allFinite() || (camera_.distortNormalised(xy) - px).norm() > 1e-3))
+      {
+        xy = Eigen::Vector2d::Constant(std::numeric_limits<double>::quiet_NaN());
+        ++invalid_rays_;
+      }
       corner_x_[j * (W_ + 1) + i] = static_cast<float>(xy.x());
       corner_y_[j * (W_ + 1) + i] = static_cast<float>(xy.y());
     }
@@ -316,7 +324,7 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
       const int k = v * (W_ + 1) + u;
       const double x = 0.25 * (corner_x_[k] + corner_x_[k + 1] + corner_x_[k + W_ + 1] + corner_x_[k + W_ + 2]);
       const double y = 0.25 * (corner_y_[k] + corner_y_[k + 1] + corner_y_[k + W_ + 1] + corner_y_[k + W_ + 2]);
-      range_factor_[v * W_ + u] = static_cast<float>(std::sqrt(x * x + y * y + 1.0));
+      range_factor_[v * W_ + u] = std::isfinite(x + y) ? static_cast<float>(std::sqrt(x * x + y * y + 1.0)) : 1.0f;
       const double du = u - 0.5 * (W_ - 1), dv = v - 0.5 * (H_ - 1);
       const double r2 = (du * du + dv * dv) / rmax2;
       vignette_[v * W_ + u] = static_cast<float>(1.0 - scene_.effects.vignetting * r2 * (2.0 - r2));
@@ -888,7 +896,8 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
         const float* rf = &range_factor_[v * W_];
         for (int u = 0; u < W_; ++u)
         {
-          const int k = std::min(last, static_cast<int>(dep[u] * rf[u] * inv_step));
+          const float range = dep[u] * rf[u];
+          const int k = range < last * range_step ? static_cast<int>(range * inv_step) : last;
           const float t = transmission[k];
           rad[u] = rad[u] * t + B * (1.0f - t);
         }
