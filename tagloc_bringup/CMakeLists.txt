@@ -42,6 +42,11 @@ target_include_directories(tagloc_make_bags PRIVATE src/ros)
 target_link_libraries(tagloc_make_bags tagloc_sim_ros)
 target_compile_options(tagloc_make_bags PRIVATE ${TAGLOC_WARNINGS})
 
+add_executable(tagloc_sim_camera src/nodes/sim_camera.cpp)
+target_include_directories(tagloc_sim_camera PRIVATE src/ros)
+target_link_libraries(tagloc_sim_camera tagloc_sim_ros)
+target_compile_options(tagloc_sim_camera PRIVATE ${TAGLOC_WARNINGS})
+
 # ---- fixtures for the rostests: the small lab bags, written into the build folder (never committed) -------------
 set(TAGLOC_FIXTURES_DIR ${CMAKE_BINARY_DIR}/tagloc_fixtures)
 set(TAGLOC_FIXTURE_FILES
@@ -57,7 +62,7 @@ add_custom_command(
   VERBATIM)
 add_custom_target(tagloc_fixtures DEPENDS ${TAGLOC_FIXTURE_FILES})
 
-install(TARGETS tagloc_sim tagloc_sim_ros tagloc_make_bags
+install(TARGETS tagloc_sim tagloc_sim_ros tagloc_make_bags tagloc_sim_camera
   ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})

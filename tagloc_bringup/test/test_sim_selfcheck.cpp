@@ -150,16 +150,18 @@ TEST(SimSelfCheck, FrontalTagFrameConvention)
   }
 }
 
-// Every lab pair's registration viewpoint shows both tags; the detector finds them and the relative pose
-// T_parent_child from one frame agrees with the truth.
-TEST(SimSelfCheck, LabRegistrationViewsShowBothTags)
+namespace
+{
+/// Every pair of a bundled scene's registration sequence: its viewpoint (mid-dwell frame, with the scene's effects)
+/// shows both tags to the detector at decimate 2, and T_parent_child from that one frame is close to the truth.
+void checkRegistrationViews(const std::string& name, std::size_t pairs)
 {
   Scene scene;
   std::string error;
-  ASSERT_TRUE(loadScene(resolveScenePath("lab"), &scene, &error)) << error;
+  ASSERT_TRUE(loadScene(resolveScenePath(name), &scene, &error)) << error;
   auto reg = RegistrationSequence::create(scene, &error);
   ASSERT_TRUE(reg) << error;
-  ASSERT_EQ(reg->viewpoints().size(), 10u);
+  ASSERT_EQ(reg->viewpoints().size(), pairs);
   Renderer renderer(scene);
   auto det = makeDetector(2.0);
   for (std::size_t k = 0; k < reg->viewpoints().size(); ++k)
@@ -176,19 +178,37 @@ TEST(SimSelfCheck, LabRegistrationViewsShowBothTags)
     const auto dets = det->detect(img);
     const Detection* a = findId(dets, vp.parent);
     const Detection* b = findId(dets, vp.child);
-    ASSERT_TRUE(a && b) << "pair " << vp.parent << "-" << vp.child << ": " << dets.size() << " detections";
-    const auto oa = estimateTagPose(*a, scene.tag_size, renderer.camera());
-    const auto ob = estimateTagPose(*b, scene.tag_size, renderer.camera());
+    ASSERT_TRUE(a && b) << name << " pair " << vp.parent << "-" << vp.child << ": " << dets.size() << " detections";
+    const auto oa = estimateTagPose(*a, scene.tag(vp.parent)->size, renderer.camera());
+    const auto ob = estimateTagPose(*b, scene.tag(vp.child)->size, renderer.camera());
     ASSERT_TRUE(oa && ob);
     const Eigen::Isometry3d measured = invert(oa->T_cam_tag) * ob->T_cam_tag;
     const Eigen::Isometry3d truth = invert(scene.tag(vp.parent)->T_scene_tag) * scene.tag(vp.child)->T_scene_tag;
     const double terr = (measured.translation() - truth.translation()).norm();
     const double rerr = rotationDistance(measured, truth);
-    std::printf("pair %d-%d: |t| truth %.3f m, single-frame error %.1f mm, %.2f deg\n", vp.parent, vp.child,
-                truth.translation().norm(), 1e3 * terr, rerr * 180 / M_PI);
+    std::printf("%s pair %d-%d: |t| truth %.3f m, tags %.0f px, single-frame error %.1f mm, %.2f deg\n", name.c_str(),
+                vp.parent, vp.child, truth.translation().norm(), vp.min_size_px, 1e3 * terr, rerr * 180 / M_PI);
     EXPECT_LT(terr, 0.05);
     EXPECT_LT(rerr, 0.05);
   }
+}
+}  // namespace
+
+// Every pair's registration viewpoint shows both tags; the detector finds them and the relative pose
+// T_parent_child from one frame agrees with the truth.
+TEST(SimSelfCheck, LabRegistrationViewsShowBothTags)
+{
+  checkRegistrationViews("lab", 10);
+}
+
+TEST(SimSelfCheck, TankRegistrationViewsShowBothTags)
+{
+  checkRegistrationViews("tank", 12);
+}
+
+TEST(SimSelfCheck, NetpenRegistrationViewsShowBothTags)
+{
+  checkRegistrationViews("netpen_frame", 12);
 }
 
 namespace
@@ -517,6 +537,107 @@ TEST(SimSelfCheck, DistortionIsExactCellByCell)
     EXPECT_GE(views, 6);
     EXPECT_EQ(wrong, 0) << cam.first;
   }
+}
+
+// Underwater image formation: the grey of a white and a black cell is J exp(-c d) + B (1 - exp(-c d)) with d the range
+// to the cell, so the contrast decays with distance and both tend to the backscatter level.
+TEST(SimSelfCheck, WaterAttenuationAndBackscatter)
+{
+  std::string yaml = oneTagScene(0.0, 0.0);
+  yaml.replace(yaml.find("supersample: 32}"), 16, "supersample: 32, water: {attenuation: 0.3, backscatter: 80}}");
+  const Scene scene = parse(yaml);
+  Renderer renderer(scene);
+  const cv::Mat bitmap = tagBitmap("tag36h11", 0);
+  const double cell = 0.224 / 8.0;
+  double last_contrast = 1e9;
+  for (const double d : {1.0, 2.0, 4.0, 6.0})
+  {
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    T.linear() = Eigen::Vector3d(1, -1, -1).asDiagonal();
+    T.translation() = Eigen::Vector3d(0, 0, d);
+    const cv::Mat img = renderer.render(T, 3);
+    double white = -1, black = -1;
+    for (int r = 1; r < 9 && (white < 0 || black < 0); ++r)
+    {
+      for (int c = 1; c < 9; ++c)
+      {
+        const Eigen::Vector3d p_tag((c + 0.5) * cell - 5 * cell, 5 * cell - (r + 0.5) * cell, 0.0);
+        const Eigen::Vector3d p_cam = invert(T) * p_tag;
+        const Eigen::Vector2d px = renderer.camera().project(p_cam);
+        const double t = std::exp(-0.3 * p_cam.norm());
+        const bool is_white = bitmap.at<uint8_t>(r, c) > 127;
+        const double J = 255.0 * (is_white ? scene.effects.paper : scene.effects.ink);
+        const double expected = J * t + 80.0 * (1.0 - t);
+        const double got =
+            img.at<uint8_t>(static_cast<int>(std::lround(px.y())), static_cast<int>(std::lround(px.x())));
+        EXPECT_NEAR(got, expected, 1.5) << "distance " << d << " cell " << r << "," << c;
+        (is_white ? white : black) = got;
+      }
+    }
+    ASSERT_GE(white, 0.0);
+    ASSERT_GE(black, 0.0);
+    const double contrast = white - black;
+    std::printf("water c = 0.3/m, B = 80: at %.0f m white %.0f, black %.0f, contrast %.0f (exp(-c d) = %.3f)\n", d,
+                white, black, contrast, std::exp(-0.3 * d));
+    EXPECT_LT(contrast, last_contrast);
+    last_contrast = contrast;
+  }
+}
+
+namespace
+{
+/// Camera sliding sideways past the tag at `speed` m/s, 1 m in front of it.
+class Slide : public Trajectory
+{
+public:
+  explicit Slide(double speed) : speed_(speed) {}
+  Eigen::Isometry3d cameraPose(double t) const override
+  {
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    T.linear() = Eigen::Vector3d(1, -1, -1).asDiagonal();
+    T.translation() = Eigen::Vector3d(speed_ * (t - 1.0), 0, 1.0);
+    return T;
+  }
+  double duration() const override
+  {
+    return 2.0;
+  }
+
+private:
+  double speed_;
+};
+
+double maxHorizontalGradient(const cv::Mat& img)
+{
+  double best = 0.0;
+  for (int v = 0; v < img.rows; ++v)
+  {
+    for (int u = 1; u < img.cols; ++u)
+    {
+      best = std::max(best, std::abs(static_cast<double>(img.at<uint8_t>(v, u)) - img.at<uint8_t>(v, u - 1)));
+    }
+  }
+  return best;
+}
+}  // namespace
+
+// Motion blur comes from the camera's motion during the exposure: a fast slide smears the vertical edges (the
+// steepest horizontal step drops) and splits the exposure into sub-frames; a still camera gets one pose.
+TEST(SimSelfCheck, MotionBlurFromCameraMotion)
+{
+  Scene scene = parse(oneTagScene(0.0, 0.0));
+  Renderer renderer(scene);
+  const Slide still(0.0), fast(1.0);  // 1 m/s at 1 m over 8 ms: ~4 px of smear
+  const auto p_still = exposurePoses(still, 1.0, 0.008, renderer.camera(), true);
+  const auto p_fast = exposurePoses(fast, 1.0, 0.008, renderer.camera(), true);
+  EXPECT_EQ(p_still.size(), 1u);
+  EXPECT_GE(p_fast.size(), 2u);  // motion measured at a 1.5 m reference depth: 2.8 px
+  EXPECT_EQ(exposurePoses(fast, 1.0, 0.008, renderer.camera(), false).size(), 1u);
+  const double g_still = maxHorizontalGradient(renderer.render(p_still, 1));
+  const double g_fast = maxHorizontalGradient(renderer.render(p_fast, 1));
+  std::printf("steepest horizontal step: still %.0f, sliding at 1 m/s %.0f grey levels (%zu sub-frames)\n", g_still,
+              g_fast, p_fast.size());
+  EXPECT_LT(g_fast, 0.6 * g_still);
 }
 
 // Same scene, poses and seed give the same image; another seed changes only the noise.

@@ -142,6 +142,30 @@ double hitSurface(const Surface& s, const Eigen::Vector3d& o, const Eigen::Vecto
   return kInf;
 }
 
+/// atan2 to ~1e-5 rad (texture coordinates only).
+inline float fastAtan2(float y, float x)
+{
+  const float ax = std::abs(x), ay = std::abs(y);
+  const float mx = std::max(ax, ay), mn = std::min(ax, ay);
+  if (mx == 0.0f)
+  {
+    return 0.0f;
+  }
+  const float a = mn / mx, s = a * a;
+  // minimax polynomial of atan on [0, 1]
+  float r = ((((-0.0117212f * s + 0.05265332f) * s - 0.11643287f) * s + 0.19354346f) * s - 0.33262347f) * s * a +
+            0.99997726f * a;
+  if (ay > ax)
+  {
+    r = 1.57079637f - r;
+  }
+  if (x < 0.0f)
+  {
+    r = 3.14159274f - r;
+  }
+  return y < 0.0f ? -r : r;
+}
+
 /// Extent (metres) of a face's texture and the scene height z of a texel (for the height gradient).
 struct FaceGeometry
 {
@@ -535,117 +559,227 @@ void Renderer::renderBackground(const Eigen::Isometry3d& T_scene_cam)
   const float oz = static_cast<float>(T_scene_cam.translation().z());
   const float E = static_cast<float>(scene_.effects.exposure_gain);
   const std::size_t ns = fast_surfaces_.size();
-  for (int j = 0; j < H2_; ++j)
+  // Rectangles are culled per tile of 16 x 16 half-resolution samples through their plane homography (as the tags).
+  const Eigen::Isometry3d T_cam_scene = invert(T_scene_cam);
+  std::vector<Eigen::Matrix3f> rect_inv(ns, Eigen::Matrix3f::Zero());
+  std::vector<bool> rect_ok(ns, false);
+  for (std::size_t k = 0; k < ns; ++k)
   {
-    float* rad = half_radiance_.ptr<float>(j);
-    float* dep = half_depth_.ptr<float>(j);
-    const float* hx = &half_x_[j * W2_];
-    const float* hy = &half_y_[j * W2_];
-    for (int i = 0; i < W2_; ++i)
+    const Surface& surf = scene_.surfaces[k];
+    if (surf.type != Surface::Type::kRectangle)
     {
-      const float dx = R(0, 0) * hx[i] + R(0, 1) * hy[i] + R(0, 2);
-      const float dy = R(1, 0) * hx[i] + R(1, 1) * hy[i] + R(1, 2);
-      const float dz = R(2, 0) * hx[i] + R(2, 1) * hy[i] + R(2, 2);
-      float best = 3e38f, bu = 0.0f, bv = 0.0f;
-      int bs = -1, bf = 0;
+      continue;
+    }
+    const Eigen::Isometry3d T_cam_rect = T_cam_scene * surf.T_scene_surface;
+    Eigen::Matrix3d M;
+    M.col(0) = T_cam_rect.linear().col(0);
+    M.col(1) = T_cam_rect.linear().col(1);
+    M.col(2) = T_cam_rect.translation();
+    if (std::abs(M.determinant()) > 1e-12)
+    {
+      rect_inv[k] = M.inverse().cast<float>();
+      rect_ok[k] = true;
+    }
+  }
+  constexpr int kBgTile = 16;
+  std::vector<int> active;
+  active.reserve(ns);
+  for (int tj = 0; tj < H2_; tj += kBgTile)
+  {
+    for (int ti = 0; ti < W2_; ti += kBgTile)
+    {
+      const int tj1 = std::min(tj + kBgTile, H2_) - 1, ti1 = std::min(ti + kBgTile, W2_) - 1;
+      active.clear();
       for (std::size_t k = 0; k < ns; ++k)
       {
-        const FastSurface& s = fast_surfaces_[k];
-        if (s.type == 0)
+        if (fast_surfaces_[k].type != 2)
         {
-          // box from inside: the exit face
-          const float tx = ((dx > 0.0f ? s.b[0] : s.a[0]) - ox) / dx;
-          const float ty = ((dy > 0.0f ? s.b[1] : s.a[1]) - oy) / dy;
-          const float tz = ((dz > 0.0f ? s.b[2] : s.a[2]) - oz) / dz;
-          float t = tx;
-          int axis = 0;
-          if (!(t > 0.0f) || (ty > 0.0f && ty < t))
+          active.push_back(static_cast<int>(k));
+          continue;
+        }
+        if (!rect_ok[k])
+        {
+          continue;
+        }
+        const Eigen::Matrix3f& Mi = rect_inv[k];
+        int n_front = 0;
+        float xmin = 1e30f, xmax = -1e30f, ymin = 1e30f, ymax = -1e30f;
+        for (int c = 0; c < 4; ++c)
+        {
+          const int idx = ((c & 2) ? tj1 : tj) * W2_ + ((c & 1) ? ti1 : ti);
+          const Eigen::Vector3f q = Mi * Eigen::Vector3f(half_x_[idx], half_y_[idx], 1.0f);
+          if (q.z() > 0.0f)
           {
-            t = ty;
-            axis = 1;
+            ++n_front;
+            xmin = std::min(xmin, q.x() / q.z());
+            xmax = std::max(xmax, q.x() / q.z());
+            ymin = std::min(ymin, q.y() / q.z());
+            ymax = std::max(ymax, q.y() / q.z());
           }
-          if (!(t > 0.0f) || (tz > 0.0f && tz < t))
+        }
+        if (n_front == 0)
+        {
+          continue;
+        }
+        const FastSurface& f = fast_surfaces_[k];
+        if (n_front == 4)
+        {
+          const float m = 0.25f * std::max(xmax - xmin, ymax - ymin) + 1e-3f;
+          if (xmin - m > f.hx || xmax + m < -f.hx || ymin - m > f.hy || ymax + m < -f.hy)
           {
-            t = tz;
-            axis = 2;
+            continue;
           }
-          if (t > 0.0f && t < best)
+        }
+        active.push_back(static_cast<int>(k));
+      }
+      for (int j = tj; j <= tj1; ++j)
+      {
+        float* rad = half_radiance_.ptr<float>(j);
+        float* dep = half_depth_.ptr<float>(j);
+        const float* hx = &half_x_[j * W2_];
+        const float* hy = &half_y_[j * W2_];
+        for (int i = ti; i <= ti1; ++i)
+        {
+          const float dx = R(0, 0) * hx[i] + R(0, 1) * hy[i] + R(0, 2);
+          const float dy = R(1, 0) * hx[i] + R(1, 1) * hy[i] + R(1, 2);
+          const float dz = R(2, 0) * hx[i] + R(2, 1) * hy[i] + R(2, 2);
+          float best = 3e38f, bu = 0.0f, bv = 0.0f;
+          int bs = -1, bf = 0;
+          for (const int k : active)
           {
-            best = t;
-            bs = static_cast<int>(k);
-            const float px = ox + t * dx - s.a[0], py = oy + t * dy - s.a[1], pz = oz + t * dz - s.a[2];
-            if (axis == 0)
+            const FastSurface& s = fast_surfaces_[k];
+            if (s.type == 0)
             {
-              bf = dx > 0.0f ? 1 : 0;
-              bu = py;
-              bv = pz;
+              // box from inside: the exit face
+              const float tx = ((dx > 0.0f ? s.b[0] : s.a[0]) - ox) / dx;
+              const float ty = ((dy > 0.0f ? s.b[1] : s.a[1]) - oy) / dy;
+              const float tz = ((dz > 0.0f ? s.b[2] : s.a[2]) - oz) / dz;
+              float t = tx;
+              int axis = 0;
+              if (!(t > 0.0f) || (ty > 0.0f && ty < t))
+              {
+                t = ty;
+                axis = 1;
+              }
+              if (!(t > 0.0f) || (tz > 0.0f && tz < t))
+              {
+                t = tz;
+                axis = 2;
+              }
+              if (t > 0.0f && t < best)
+              {
+                best = t;
+                bs = k;
+                const float px = ox + t * dx - s.a[0], py = oy + t * dy - s.a[1], pz = oz + t * dz - s.a[2];
+                if (axis == 0)
+                {
+                  bf = dx > 0.0f ? 1 : 0;
+                  bu = py;
+                  bv = pz;
+                }
+                else if (axis == 1)
+                {
+                  bf = dy > 0.0f ? 3 : 2;
+                  bu = px;
+                  bv = pz;
+                }
+                else
+                {
+                  bf = dz > 0.0f ? 5 : 4;
+                  bu = px;
+                  bv = py;
+                }
+              }
             }
-            else if (axis == 1)
+            else if (s.type == 2)
             {
-              bf = dy > 0.0f ? 3 : 2;
-              bu = px;
-              bv = pz;
+              const float den = s.n[0] * dx + s.n[1] * dy + s.n[2] * dz;
+              const float t = (s.n[0] * (s.a[0] - ox) + s.n[1] * (s.a[1] - oy) + s.n[2] * (s.a[2] - oz)) / den;
+              if (t > 0.0f && t < best)
+              {
+                const float px = ox + t * dx - s.a[0], py = oy + t * dy - s.a[1], pz = oz + t * dz - s.a[2];
+                const float lu = s.ex[0] * px + s.ex[1] * py + s.ex[2] * pz;
+                const float lv = s.ey[0] * px + s.ey[1] * py + s.ey[2] * pz;
+                if (std::abs(lu) <= s.hx && std::abs(lv) <= s.hy)
+                {
+                  best = t;
+                  bs = k;
+                  bf = 0;
+                  bu = lu + s.hx;
+                  bv = lv + s.hy;
+                }
+              }
             }
             else
             {
-              bf = dz > 0.0f ? 5 : 4;
-              bu = px;
-              bv = py;
+              // vertical cylinder from inside: wall (far root), then the floor or the top
+              const float cx = s.a[0], cy = s.a[1], z0 = s.a[2], r = s.b[0], z1 = s.b[2];
+              const float qx = ox - cx, qy = oy - cy;
+              const float a2 = dx * dx + dy * dy;
+              float t = 3e38f;
+              int face = -1;
+              float fu = 0.0f, fv = 0.0f;
+              if (a2 > 1e-12f)
+              {
+                const float b = qx * dx + qy * dy, c = qx * qx + qy * qy - r * r;
+                const float disc = b * b - a2 * c;
+                if (disc >= 0.0f)
+                {
+                  const float tw = (-b + std::sqrt(disc)) / a2;
+                  const float z = oz + tw * dz;
+                  if (tw > 0.0f && z >= z0 && z <= z1)
+                  {
+                    t = tw;
+                    face = 0;
+                    fu = (fastAtan2(qy + tw * dy, qx + tw * dx) + static_cast<float>(M_PI)) * r;
+                    fv = z - z0;
+                  }
+                }
+              }
+              if (dz != 0.0f)
+              {
+                const float tp = ((dz > 0.0f ? z1 : z0) - oz) / dz;
+                if (tp > 0.0f && tp < t)
+                {
+                  const float x = qx + tp * dx, y = qy + tp * dy;
+                  if (x * x + y * y <= r * r * 1.0001f)
+                  {
+                    t = tp;
+                    face = dz > 0.0f ? 2 : 1;
+                    fu = x + r;
+                    fv = y + r;
+                  }
+                }
+              }
+              if (face >= 0 && t < best)
+              {
+                best = t;
+                bs = k;
+                bf = face;
+                bu = fu;
+                bv = fv;
+              }
             }
           }
-        }
-        else if (s.type == 2)
-        {
-          const float den = s.n[0] * dx + s.n[1] * dy + s.n[2] * dz;
-          const float t = (s.n[0] * (s.a[0] - ox) + s.n[1] * (s.a[1] - oy) + s.n[2] * (s.a[2] - oz)) / den;
-          if (t > 0.0f && t < best)
+          if (bs < 0)
           {
-            const float px = ox + t * dx - s.a[0], py = oy + t * dy - s.a[1], pz = oz + t * dz - s.a[2];
-            const float lu = s.ex[0] * px + s.ex[1] * py + s.ex[2] * pz;
-            const float lv = s.ey[0] * px + s.ey[1] * py + s.ey[2] * pz;
-            if (std::abs(lu) <= s.hx && std::abs(lv) <= s.hy)
-            {
-              best = t;
-              bs = static_cast<int>(k);
-              bf = 0;
-              bu = lu + s.hx;
-              bv = lv + s.hy;
-            }
+            rad[i] = 0.0f;
+            dep[i] = 1e6f;
+            continue;
           }
-        }
-        else
-        {
-          int face = -1;
-          Eigen::Vector2d uv;
-          const double t =
-              hitSurface(scene_.surfaces[k], T_scene_cam.translation(), Eigen::Vector3d(dx, dy, dz), &face, &uv);
-          if (t < best)
-          {
-            best = static_cast<float>(t);
-            bs = static_cast<int>(k);
-            bf = face;
-            bu = static_cast<float>(uv.x());
-            bv = static_cast<float>(uv.y());
-          }
+          const FaceTexture& ft = face_textures_[bs][bf];
+          const cv::Mat& a = ft.albedo;
+          const float x = std::min(std::max(bu * ft.inv_texel, 0.0f), a.cols - 1.001f);
+          const float y = std::min(std::max(bv * ft.inv_texel, 0.0f), a.rows - 1.001f);
+          const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+          const float fx = x - x0, fy = y - y0;
+          const float* r0 = a.ptr<float>(y0) + x0;
+          const float* r1 = a.ptr<float>(y0 + 1) + x0;
+          const float top = r0[0] + fx * (r0[1] - r0[0]), bot = r1[0] + fx * (r1[1] - r1[0]);
+          rad[i] = E * (top + fy * (bot - top));
+          dep[i] = best;  // ray (x, y, 1): t is the camera-frame z
         }
       }
-      if (bs < 0)
-      {
-        rad[i] = 0.0f;
-        dep[i] = 1e6f;
-        continue;
-      }
-      const FaceTexture& ft = face_textures_[bs][bf];
-      const cv::Mat& a = ft.albedo;
-      const float x = std::min(std::max(bu * ft.inv_texel, 0.0f), a.cols - 1.001f);
-      const float y = std::min(std::max(bv * ft.inv_texel, 0.0f), a.rows - 1.001f);
-      const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
-      const float fx = x - x0, fy = y - y0;
-      const float* r0 = a.ptr<float>(y0) + x0;
-      const float* r1 = a.ptr<float>(y0 + 1) + x0;
-      const float top = r0[0] + fx * (r0[1] - r0[0]), bot = r1[0] + fx * (r1[1] - r1[0]);
-      rad[i] = E * (top + fy * (bot - top));
-      dep[i] = best;  // ray (x, y, 1): t is the camera-frame z
     }
   }
   // upsample: bilinear radiance, nearest depth
@@ -922,8 +1056,18 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
   }
   if (water && fx.water.turbidity > 0.0)
   {
-    cv::Mat blurred;
-    cv::GaussianBlur(img, blurred, cv::Size(0, 0), fx.water.scatter_sigma);
+    // forward scatter is a wide, smooth blur: compute it at half resolution
+    cv::Mat half, blurred;
+    cv::resize(img, half, cv::Size(), 0.5, 0.5, cv::INTER_AREA);
+    cv::GaussianBlur(half, half, cv::Size(0, 0), 0.5 * fx.water.scatter_sigma);
+    cv::resize(half, blurred, img.size(), 0, 0, cv::INTER_LINEAR);
+    std::vector<float> scatter(transmission.size());
+    for (std::size_t k = 0; k < scatter.size(); ++k)
+    {
+      scatter[k] = static_cast<float>(1.0 - std::exp(-fx.water.turbidity * k * range_step));
+    }
+    const float inv_step = 1.0f / range_step;
+    const int last = static_cast<int>(scatter.size()) - 1;
     for (int v = 0; v < H_; ++v)
     {
       float* rad = img.ptr<float>(v);
@@ -932,7 +1076,8 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
       const float* rf = &range_factor_[v * W_];
       for (int u = 0; u < W_; ++u)
       {
-        const float w = 1.0f - std::exp(-static_cast<float>(fx.water.turbidity) * dep[u] * rf[u]);
+        const float range = dep[u] * rf[u];
+        const float w = scatter[range < last * range_step ? static_cast<int>(range * inv_step) : last];
         rad[u] += w * (bl[u] - rad[u]);
       }
     }

@@ -13,6 +13,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <iostream>
 #include <memory>
 #include <string>
@@ -26,6 +27,17 @@
 
 using namespace tagloc;
 using namespace tagloc::sim;
+
+namespace
+{
+/// CPU time of this thread, s: the renderer's cost on one core, whatever else the machine runs.
+double threadCpuSeconds()
+{
+  timespec ts;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+}  // namespace
 
 int main(int argc, char** argv)
 {
@@ -158,7 +170,7 @@ int main(int argc, char** argv)
   }
   if (bench > 0)
   {
-    double total = 0.0, total_single = 0.0;
+    double total = 0.0, total_single = 0.0, wall = 0.0;
     std::size_t subframes = 0;
     for (int k = 0; k < bench; ++k)
     {
@@ -166,18 +178,21 @@ int main(int argc, char** argv)
       const auto poses =
           exposurePoses(*traj, t, scene.exposure, renderer.camera(), motion_blur && scene.effects.motion_blur);
       subframes += poses.size();
-      auto a = std::chrono::steady_clock::now();
+      const auto w0 = std::chrono::steady_clock::now();
+      double c0 = threadCpuSeconds();
       renderer.render(poses, k);
-      total += std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count();
-      a = std::chrono::steady_clock::now();
+      total += threadCpuSeconds() - c0;
+      wall += std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count();
+      c0 = threadCpuSeconds();
       renderer.render(poses.front(), k);
-      total_single += std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count();
+      total_single += threadCpuSeconds() - c0;
     }
     std::printf(
-        "tagloc_render: scene %s %dx%d, %s sequence, %d frames on one thread: %.1f frames/s with motion blur "
-        "(%.2f sub-frames/frame, %.2f ms/frame), %.1f frames/s without (%.2f ms/frame); set-up %.2f s\n",
-        scene.name.c_str(), scene.width, scene.height, sequence.c_str(), bench, bench / total,
-        static_cast<double>(subframes) / bench, 1e3 * total / bench, bench / total_single, 1e3 * total_single / bench,
+        "tagloc_render: scene %s %dx%d, %s sequence, %d frames, one thread (CPU time): %.1f frames/s "
+        "(%.2f ms/frame) with motion blur, %.2f sub-frames/frame; %.1f frames/s (%.2f ms/frame) one pose per "
+        "frame; wall-clock %.2f ms/frame with motion blur; set-up %.2f s\n",
+        scene.name.c_str(), scene.width, scene.height, sequence.c_str(), bench, bench / total, 1e3 * total / bench,
+        static_cast<double>(subframes) / bench, bench / total_single, 1e3 * total_single / bench, 1e3 * wall / bench,
         setup);
   }
   return 0;
