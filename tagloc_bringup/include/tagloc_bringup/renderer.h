@@ -101,8 +101,13 @@ private:
   };
 
   void buildTextures();
-  void renderBackground(const Eigen::Isometry3d& T_scene_cam);
-  void drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam);
+  /// Ray-casts the background at half resolution into half_radiance_ / half_depth_.
+  void castBackground(const Eigen::Isometry3d& T_scene_cam);
+  /// Half resolution -> radiance_ (bilinear) and depth_ (nearest).
+  void upsampleBackground();
+  /// Draws a tag into radiance_: weight <= 0 replaces the pixels (and their depth); weight > 0 adds weight times the
+  /// change the tag makes over the background bg_ (one sub-frame of a motion-blurred exposure).
+  void drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam, float weight);
   double sampleTexture(int surface, int face, const Eigen::Vector2d& uv) const;
 
   Scene scene_;
@@ -124,8 +129,9 @@ private:
   std::vector<FastSurface> fast_surfaces_;
   std::vector<std::vector<FaceTexture>> face_textures_;  ///< per surface, per face
   // buffers
-  cv::Mat half_radiance_, half_depth_;  ///< CV_32F, H2 x W2 (depth = camera z)
-  cv::Mat radiance_, depth_, accum_;    ///< CV_32F, H x W
+  cv::Mat half_radiance_, half_depth_;   ///< CV_32F, H2 x W2 (depth = camera z)
+  cv::Mat half_accum_, half_depth_mid_;  ///< CV_32F, H2 x W2 (motion blur)
+  cv::Mat radiance_, depth_, bg_;        ///< CV_32F, H x W
 };
 
 }  // namespace sim

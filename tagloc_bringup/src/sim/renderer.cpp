@@ -425,7 +425,7 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
   half_depth_.create(H2_, W2_, CV_32F);
   radiance_.create(H_, W_, CV_32F);
   depth_.create(H_, W_, CV_32F);
-  accum_.create(H_, W_, CV_32F);
+  bg_.create(H_, W_, CV_32F);
 }
 
 void Renderer::buildTextures()
@@ -551,7 +551,7 @@ double Renderer::sampleTexture(int surface, int face, const Eigen::Vector2d& uv)
   return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x0 + 1]) + fy * ((1 - fx) * r1[x0] + fx * r1[x0 + 1]);
 }
 
-void Renderer::renderBackground(const Eigen::Isometry3d& T_scene_cam)
+void Renderer::castBackground(const Eigen::Isometry3d& T_scene_cam)
 {
   const Eigen::Matrix3f R = T_scene_cam.linear().cast<float>();
   const float ox = static_cast<float>(T_scene_cam.translation().x());
@@ -782,7 +782,11 @@ void Renderer::renderBackground(const Eigen::Isometry3d& T_scene_cam)
       }
     }
   }
-  // upsample: bilinear radiance, nearest depth
+}
+
+void Renderer::upsampleBackground()
+{
+  // bilinear radiance, nearest depth
   for (int v = 0; v < H_; ++v)
   {
     const float* r0 = half_radiance_.ptr<float>(up_j0_[v]);
@@ -803,8 +807,9 @@ void Renderer::renderBackground(const Eigen::Isometry3d& T_scene_cam)
   }
 }
 
-void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam)
+void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam, float weight)
 {
+  const bool add = weight > 0.0f;
   const Eigen::Isometry3d T_cam_tag = invert(T_scene_cam) * tex.tag->T_scene_tag;
   const Eigen::Isometry3d T_tag_cam = invert(T_cam_tag);
   if (!(T_tag_cam.translation().z() > 1e-6))
@@ -918,6 +923,7 @@ void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_c
       {
         float* rad = radiance_.ptr<float>(v0 + j);
         float* dep = depth_.ptr<float>(v0 + j);
+        const float* bg = bg_.ptr<float>(v0 + j);
         for (int i = 0; i < nx - 1; ++i)
         {
           const int k00 = j * nx + i, k10 = k00 + 1, k01 = k00 + nx, k11 = k01 + 1;
@@ -940,8 +946,15 @@ void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_c
           if (c00 >= 0 && c00 == gcode[k10] && c00 == gcode[k01] && c00 == gcode[k11])
           {
             const float Xc = 0.25f * (gX[k00] + gX[k10] + gX[k01] + gX[k11]);
-            rad[u] = shade(c00, Xc);
-            dep[u] = depth;
+            if (add)
+            {
+              rad[u] += weight * (shade(c00, Xc) - bg[u]);
+            }
+            else
+            {
+              rad[u] = shade(c00, Xc);
+              dep[u] = depth;
+            }
             continue;
           }
           // supersample the pixel square
@@ -970,6 +983,11 @@ void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_c
             continue;
           }
           const float cov = static_cast<float>(on) / static_cast<float>(ns);
+          if (add)
+          {
+            rad[u] += weight * (sum / static_cast<float>(ns) - cov * bg[u]);
+            continue;
+          }
           rad[u] = sum / static_cast<float>(ns) + (1.0f - cov) * rad[u];
           if (cov >= 0.5f)
           {
@@ -1002,12 +1020,10 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
       transmission[k] = static_cast<float>(std::exp(-fx.water.attenuation * k * range_step));
     }
   }
-  // draw order: far tags first
   const std::size_t n = T_scene_cam.size();
-  for (std::size_t p = 0; p < n; ++p)
+  auto drawTags = [&](const Eigen::Isometry3d& T, float weight)
   {
-    const Eigen::Isometry3d& T = T_scene_cam[p];
-    renderBackground(T);
+    // far tags first
     std::vector<std::pair<double, const TagTexture*>> order;
     for (const auto& tex : tag_textures_)
     {
@@ -1016,44 +1032,67 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
     std::sort(order.begin(), order.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
     for (const auto& o : order)
     {
-      drawTag(*o.second, T);
+      drawTag(*o.second, T, weight);
     }
-    if (water)
+  };
+  if (n == 1)
+  {
+    castBackground(T_scene_cam[0]);
+    upsampleBackground();
+    drawTags(T_scene_cam[0], 0.0f);
+  }
+  else
+  {
+    // Motion blur. The background (smooth, low contrast) is averaged over half as many sub-frame poses as the tags
+    // (3 px of image motion apart instead of 1.5); each tag sub-frame adds its share of the change it makes over
+    // that averaged background.
+    const std::size_t n_bg = (n + 1) / 2;
+    for (std::size_t b = 0; b < n_bg; ++b)
     {
-      const float B = static_cast<float>(fx.water.backscatter);
-      const float inv_step = 1.0f / range_step;
-      const int last = static_cast<int>(transmission.size()) - 1;
-      for (int v = 0; v < H_; ++v)
+      const std::size_t idx = std::min(n - 1, ((2 * b + 1) * n) / (2 * n_bg));
+      castBackground(T_scene_cam[idx]);
+      if (b == 0)
       {
-        float* rad = radiance_.ptr<float>(v);
-        const float* dep = depth_.ptr<float>(v);
-        const float* rf = &range_factor_[v * W_];
-        for (int u = 0; u < W_; ++u)
-        {
-          const float range = dep[u] * rf[u];
-          const int k = range < last * range_step ? static_cast<int>(range * inv_step) : last;
-          const float t = transmission[k];
-          rad[u] = rad[u] * t + B * (1.0f - t);
-        }
-      }
-    }
-    if (n > 1)
-    {
-      if (p == 0)
-      {
-        radiance_.copyTo(accum_);
+        half_radiance_.copyTo(half_accum_);
       }
       else
       {
-        accum_ += radiance_;
+        half_accum_ += half_radiance_;
+      }
+      if (b == n_bg / 2)
+      {
+        half_depth_.copyTo(half_depth_mid_);
+      }
+    }
+    half_accum_.convertTo(half_radiance_, CV_32F, 1.0 / static_cast<double>(n_bg));
+    half_depth_mid_.copyTo(half_depth_);
+    upsampleBackground();
+    radiance_.copyTo(bg_);
+    for (std::size_t p = 0; p < n; ++p)
+    {
+      drawTags(T_scene_cam[p], 1.0f / static_cast<float>(n));
+    }
+  }
+  if (water)
+  {
+    const float B = static_cast<float>(fx.water.backscatter);
+    const float inv_step = 1.0f / range_step;
+    const int last = static_cast<int>(transmission.size()) - 1;
+    for (int v = 0; v < H_; ++v)
+    {
+      float* rad = radiance_.ptr<float>(v);
+      const float* dep = depth_.ptr<float>(v);
+      const float* rf = &range_factor_[v * W_];
+      for (int u = 0; u < W_; ++u)
+      {
+        const float range = dep[u] * rf[u];
+        const int k = range < last * range_step ? static_cast<int>(range * inv_step) : last;
+        const float t = transmission[k];
+        rad[u] = rad[u] * t + B * (1.0f - t);
       }
     }
   }
-  cv::Mat& img = n > 1 ? accum_ : radiance_;
-  if (n > 1)
-  {
-    img *= 1.0 / static_cast<double>(n);
-  }
+  cv::Mat& img = radiance_;
   if (water && fx.water.turbidity > 0.0)
   {
     // forward scatter is a wide, smooth blur: compute it at half resolution
