@@ -23,8 +23,9 @@
 #   fixtures: registration_fps, localisation_fps (frame rates of the small test bags; --fps overrides)
 #
 # The paper's lab (Table 2, Section 5): a 5.79 x 8.67 x 2.30 m room, ten 0.224 m tag36h11 tags on the walls and the
-# floor, ZED 2i left lens at 1280x720. Consecutive tag distances equal the paper's Table 3 measured column to 1 mm:
-# 0-1 2.82, 1-2 3.73, 2-3 2.62, 3-4 3.40, 4-5 2.60, 5-6 3.56, 6-7 2.43, 7-8 1.91, 8-9 1.29, 9-0 1.97 m.
+# floor, ZED 2i left lens at 1280x720. Consecutive tag distances follow the paper's Table 3 measured column
+# (0-1 2.82, 1-2 3.73, 2-3 2.62, 3-4 3.40, 4-5 2.60, 5-6 3.56, 6-7 2.43, 7-8 1.91, 8-9 1.29, 9-0 1.97 m) within 1 cm;
+# the exact truth is in the generated <scene>_truth_map.yaml (tag centres sit 5 mm proud of the walls and the floor).
 # Scene frame: origin at the floor's south-west corner, x east (5.79 m), y north (8.67 m), z up.
 format: tagloc_scene/1
 name: lab

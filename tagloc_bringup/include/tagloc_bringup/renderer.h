@@ -8,9 +8,9 @@
  * pixel corners through the tag plane's homography into tag-plane coordinates and sampling the tag bitmap
  * (tagBitmap(), the printed square is familyTotalWidthRatio() * size wide). Pixels whose footprint crosses a bit
  * edge are supersampled (rank-1 lattice, Effects::supersample samples: a box filter over the pixel area).
- * Then: motion blur (average of the sub-frame poses given), underwater attenuation and backscatter, forward
- * scatter, optical blur, vignetting and sensor noise. Deterministic: the same scene, poses and frame seed give the
- * same image.
+ * Then: motion blur (tags composited at every sub-frame pose given, the smooth background averaged over half as
+ * many), underwater attenuation and backscatter, forward scatter, optical blur, vignetting and sensor noise.
+ * Deterministic: the same scene, poses and frame seed give the same image.
  */
 #pragma once
 
