@@ -10,7 +10,8 @@
  *   ~rate (double, 0 = the scene's camera fps)  frames per second of sequence time
  *   ~time_scale (double, 1.0)            sequence seconds per wall second (0.25 = four times slower than real time)
  *   ~loop (bool, true)                   start again at the end; false: shut down at the end
- *   ~publish_clock (bool, false)         publish /clock with the sequence time (start_time + t) and stamp with it
+ *   ~publish_clock (bool, false)         publish /clock with the bags' stamps (start_time [+ 1000 s for localisation]
+ *                                        + t) and stamp with them
  *                                        (set /use_sim_time true for the consumers); false: stamps are ros::Time::now()
  * Frames that cannot be rendered in time are skipped (the stamps stay on the frame grid).
  */
@@ -137,7 +138,8 @@ int main(int argc, char** argv)
       ros::WallDuration(due - now).sleep();
     }
     const double t = k / rate;
-    const double sim_stamp = scene.start_time + pass * (traj->duration() + 1.0 / rate) + t;
+    const double sim_stamp =
+        scene.start_time + (reg ? 0.0 : kLocalisationStartOffset) + pass * (traj->duration() + 1.0 / rate) + t;
     const double stamp = publish_clock ? sim_stamp : ros::Time::now().toSec();
     if (publish_clock)
     {

@@ -36,6 +36,11 @@ constexpr const char* kTopicBasePose = "/ground_truth/base_pose";
 constexpr const char* kTopicBasePoseScene = "/ground_truth/base_pose_scene";
 constexpr const char* kTopicTruthDetections = "/ground_truth/detections";
 
+/// The localisation sequence starts this long after the registration sequence (stamps start_time + 1000 s + t), so
+/// that both bags play in one ROS graph one after the other (demo.launch, the pipeline test) without ROS time
+/// jumping back (which clears tf buffers). The live node uses the same stamps with ~publish_clock.
+constexpr double kLocalisationStartOffset = 1000.0;
+
 /// Everything published for one frame.
 struct FrameMessages
 {

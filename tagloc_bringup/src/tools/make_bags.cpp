@@ -46,10 +46,6 @@ struct Stats
   double render_s = 0.0;
 };
 
-/// The localisation bag starts this long after the registration bag, so that both play in one ROS graph one after
-/// the other (demo.launch, the pipeline test) without ROS time jumping back (which clears tf buffers).
-constexpr double kLocalisationStartOffset = 1000.0;
-
 bool writeSequence(const Scene& scene, Renderer& renderer, const Trajectory& traj, const RegistrationSequence* reg,
                    double fps, double seconds, const std::string& path, rosbag::compression::CompressionType comp,
                    std::uint64_t seed_offset, double start_offset, Stats* stats)
