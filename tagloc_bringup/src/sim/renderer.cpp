@@ -1073,72 +1073,87 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
       drawTags(T_scene_cam[p], 1.0f / static_cast<float>(n));
     }
   }
-  if (water)
-  {
-    const float B = static_cast<float>(fx.water.backscatter);
-    const float inv_step = 1.0f / range_step;
-    const int last = static_cast<int>(transmission.size()) - 1;
-    for (int v = 0; v < H_; ++v)
-    {
-      float* rad = radiance_.ptr<float>(v);
-      const float* dep = depth_.ptr<float>(v);
-      const float* rf = &range_factor_[v * W_];
-      for (int u = 0; u < W_; ++u)
-      {
-        const float range = dep[u] * rf[u];
-        const int k = range < last * range_step ? static_cast<int>(range * inv_step) : last;
-        const float t = transmission[k];
-        rad[u] = rad[u] * t + B * (1.0f - t);
-      }
-    }
-  }
   cv::Mat& img = radiance_;
-  if (water && fx.water.turbidity > 0.0)
-  {
-    // forward scatter is a wide, smooth blur: compute it at half resolution
-    cv::Mat half, blurred;
-    cv::resize(img, half, cv::Size(), 0.5, 0.5, cv::INTER_AREA);
-    cv::GaussianBlur(half, half, cv::Size(0, 0), 0.5 * fx.water.scatter_sigma);
-    cv::resize(half, blurred, img.size(), 0, 0, cv::INTER_LINEAR);
-    std::vector<float> scatter(transmission.size());
-    for (std::size_t k = 0; k < scatter.size(); ++k)
-    {
-      scatter[k] = static_cast<float>(1.0 - std::exp(-fx.water.turbidity * k * range_step));
-    }
-    const float inv_step = 1.0f / range_step;
-    const int last = static_cast<int>(scatter.size()) - 1;
-    for (int v = 0; v < H_; ++v)
-    {
-      float* rad = img.ptr<float>(v);
-      const float* bl = blurred.ptr<float>(v);
-      const float* dep = depth_.ptr<float>(v);
-      const float* rf = &range_factor_[v * W_];
-      for (int u = 0; u < W_; ++u)
-      {
-        const float range = dep[u] * rf[u];
-        const float w = scatter[range < last * range_step ? static_cast<int>(range * inv_step) : last];
-        rad[u] += w * (bl[u] - rad[u]);
-      }
-    }
-  }
+  // Optical blur. It is applied to the scene radiance before the water terms: the transmission and the backscatter
+  // vary slowly across the image, so blurring before or after them differs only at depth edges, by a fraction of
+  // the blur.
   if (fx.blur_sigma > 0.0)
   {
     cv::GaussianBlur(img, img, cv::Size(0, 0), fx.blur_sigma);
   }
-  // vignetting, noise, quantisation
+  const float B = static_cast<float>(fx.water.backscatter);
+  const float inv_step = 1.0f / range_step;
+  const int last = static_cast<int>(transmission.size()) - 1;
+  const float max_range = last * range_step;
+  // Forward scatter: a wide, smooth blur of the underwater image I = J T + B (1 - T), computed at half resolution
+  // from 2 x 2 block means of the radiance and the range.
+  const bool turbid = water && fx.water.turbidity > 0.0;
+  cv::Mat blurred;
+  std::vector<float> scatter;
+  if (turbid)
+  {
+    const int hw = W_ / 2, hh = H_ / 2;
+    cv::Mat half(hh, hw, CV_32F);
+    for (int j = 0; j < hh; ++j)
+    {
+      const float* r0 = img.ptr<float>(2 * j);
+      const float* r1 = img.ptr<float>(2 * j + 1);
+      const float* d0 = depth_.ptr<float>(2 * j);
+      const float* d1 = depth_.ptr<float>(2 * j + 1);
+      const float* f0 = &range_factor_[2 * j * W_];
+      float* h = half.ptr<float>(j);
+      for (int i = 0; i < hw; ++i)
+      {
+        const float J = 0.25f * (r0[2 * i] + r0[2 * i + 1] + r1[2 * i] + r1[2 * i + 1]);
+        const float range = 0.25f * (d0[2 * i] + d0[2 * i + 1] + d1[2 * i] + d1[2 * i + 1]) * f0[2 * i];
+        const float t = transmission[range < max_range ? static_cast<int>(range * inv_step) : last];
+        h[i] = J * t + B * (1.0f - t);
+      }
+    }
+    cv::GaussianBlur(half, half, cv::Size(0, 0), 0.5 * fx.water.scatter_sigma);
+    cv::resize(half, blurred, img.size(), 0, 0, cv::INTER_LINEAR);
+    scatter.resize(transmission.size());
+    for (std::size_t k = 0; k < scatter.size(); ++k)
+    {
+      scatter[k] = static_cast<float>(1.0 - std::exp(-fx.water.turbidity * k * range_step));
+    }
+  }
+  // one pass: water, forward scatter, vignetting, noise, quantisation
   std::mt19937_64 rng(frame_seed * 0x9E3779B97F4A7C15ull + scene_.seed);
   const std::size_t table = noise_.size() - W_;
   const float sigma = static_cast<float>(fx.noise_sigma);
   for (int v = 0; v < H_; ++v)
   {
-    const float* rad = img.ptr<float>(v);
-    const float* vig = &vignette_[v * W_];
-    const float* nz = &noise_[rng() % table];
-    uint8_t* o = out.ptr<uint8_t>(v);
-    for (int u = 0; u < W_; ++u)
+    const float* __restrict rad = img.ptr<float>(v);
+    const float* __restrict vig = &vignette_[v * W_];
+    const float* __restrict nz = &noise_[rng() % table];
+    uint8_t* __restrict o = out.ptr<uint8_t>(v);
+    if (water)
     {
-      const float x = rad[u] * vig[u] + sigma * nz[u] + 0.5f;
-      o[u] = static_cast<uint8_t>(std::min(std::max(x, 0.0f), 255.0f));
+      const float* dep = depth_.ptr<float>(v);
+      const float* rf = &range_factor_[v * W_];
+      const float* bl = turbid ? blurred.ptr<float>(v) : nullptr;
+      for (int u = 0; u < W_; ++u)
+      {
+        const float range = dep[u] * rf[u];
+        const int k = range < max_range ? static_cast<int>(range * inv_step) : last;
+        const float t = transmission[k];
+        float I = rad[u] * t + B * (1.0f - t);
+        if (turbid)
+        {
+          I += scatter[k] * (bl[u] - I);
+        }
+        const float x = I * vig[u] + sigma * nz[u] + 0.5f;
+        o[u] = static_cast<uint8_t>(std::min(std::max(x, 0.0f), 255.0f));
+      }
+    }
+    else
+    {
+      for (int u = 0; u < W_; ++u)
+      {
+        const float x = rad[u] * vig[u] + sigma * nz[u] + 0.5f;
+        o[u] = static_cast<uint8_t>(std::min(std::max(x, 0.0f), 255.0f));
+      }
     }
   }
   return out;
