@@ -108,7 +108,6 @@ private:
   /// Draws a tag into radiance_: weight <= 0 replaces the pixels (and their depth); weight > 0 adds weight times the
   /// change the tag makes over the background bg_ (one sub-frame of a motion-blurred exposure).
   void drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam, float weight);
-  double sampleTexture(int surface, int face, const Eigen::Vector2d& uv) const;
 
   Scene scene_;
   CameraModel camera_;

@@ -538,19 +538,6 @@ void Renderer::buildTextures()
   }
 }
 
-double Renderer::sampleTexture(int surface, int face, const Eigen::Vector2d& uv) const
-{
-  const FaceTexture& ft = face_textures_[surface][face];
-  const cv::Mat& a = ft.albedo;
-  const double x = std::clamp(uv.x() / ft.texel, 0.0, a.cols - 1.001);
-  const double y = std::clamp(uv.y() / ft.texel, 0.0, a.rows - 1.001);
-  const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
-  const double fx = x - x0, fy = y - y0;
-  const float* r0 = a.ptr<float>(y0);
-  const float* r1 = a.ptr<float>(y0 + 1);
-  return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x0 + 1]) + fy * ((1 - fx) * r1[x0] + fx * r1[x0 + 1]);
-}
-
 void Renderer::castBackground(const Eigen::Isometry3d& T_scene_cam)
 {
   const Eigen::Matrix3f R = T_scene_cam.linear().cast<float>();
