@@ -2,10 +2,12 @@
  * tagloc_render: renders frames of a scene's sequences to PNG and measures the renderer's speed.
  *
  *   tagloc_render --scene lab [--sequence registration|localisation] [--time T ...] [--out PREFIX]
- *                 [--bench N] [--no-motion-blur]
+ *                 [--bench N] [--no-motion-blur] [--detect DECIMATE] [--look-from X Y Z --look-at X Y Z]
  *
  * Writes PREFIX_<sequence>_<T>.png for every --time (seconds from the sequence start; default: the middle of the
- * sequence) and, with --bench N, renders N frames spread over the sequence on one thread and prints frames/s.
+ * sequence), or PREFIX_view_0.00.png for a still camera at --look-from looking at --look-at (scene frame). With
+ * --detect it runs the core detector on each image and compares with the truth; with --bench N it renders N frames
+ * spread over the sequence on one thread and prints frames/s in thread CPU time.
  */
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -30,6 +32,24 @@ using namespace tagloc::sim;
 
 namespace
 {
+/// A still camera at `from` looking at `at` (scene frame).
+class FixedView : public Trajectory
+{
+public:
+  FixedView(const Eigen::Vector3d& from, const Eigen::Vector3d& at) : T_(lookAt(from, at)) {}
+  Eigen::Isometry3d cameraPose(double) const override
+  {
+    return T_;
+  }
+  double duration() const override
+  {
+    return 0.0;
+  }
+
+private:
+  Eigen::Isometry3d T_;
+};
+
 /// CPU time of this thread, s: the renderer's cost on one core, whatever else the machine runs.
 double threadCpuSeconds()
 {
@@ -46,6 +66,7 @@ int main(int argc, char** argv)
   int bench = 0;
   bool motion_blur = true;
   double detect_decimate = 0.0;
+  std::vector<double> look_from, look_at;
   for (int i = 1; i < argc; ++i)
   {
     const std::string a = argv[i];
@@ -64,14 +85,24 @@ int main(int argc, char** argv)
       motion_blur = false;
     else if (a == "--detect" && has)
       detect_decimate = std::atof(argv[++i]);
+    else if ((a == "--look-from" || a == "--look-at") && i + 3 < argc)
+    {
+      auto& v = a == "--look-from" ? look_from : look_at;
+      for (int k = 0; k < 3; ++k)
+      {
+        v.push_back(std::atof(argv[++i]));
+      }
+    }
     else
     {
       std::cerr << "usage: tagloc_render --scene NAME|FILE [--sequence registration|localisation] [--time T ...]\n"
-                   "                     [--out PREFIX] [--bench N] [--no-motion-blur] [--detect DECIMATE]\n";
+                   "                     [--out PREFIX] [--bench N] [--no-motion-blur] [--detect DECIMATE]\n"
+                   "                     [--look-from X Y Z --look-at X Y Z]  (a still camera, scene frame)\n";
       return 2;
     }
   }
-  if (scene_arg.empty() || (sequence != "registration" && sequence != "localisation"))
+  if (scene_arg.empty() || (sequence != "registration" && sequence != "localisation") ||
+      look_from.size() != look_at.size())
   {
     std::cerr << "tagloc_render: give --scene and a --sequence of registration or localisation\n";
     return 2;
@@ -85,7 +116,17 @@ int main(int argc, char** argv)
     return 1;
   }
   std::unique_ptr<Trajectory> traj;
-  if (sequence == "registration")
+  if (look_from.size() == 3 && look_at.size() == 3)
+  {
+    traj = std::make_unique<FixedView>(Eigen::Vector3d(look_from[0], look_from[1], look_from[2]),
+                                       Eigen::Vector3d(look_at[0], look_at[1], look_at[2]));
+    sequence = "view";
+    if (times.empty())
+    {
+      times.push_back(0.0);
+    }
+  }
+  else if (sequence == "registration")
   {
     auto r = RegistrationSequence::create(scene, &error);
     if (r)
