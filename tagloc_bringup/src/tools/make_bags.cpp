@@ -2,11 +2,13 @@
  * tagloc_make_bags: writes the synthetic sequences of a scene as rosbags, plus the ground-truth map.
  *
  *   tagloc_make_bags --scene lab --out DIR [--fps N | --full-rate] [--seconds S] [--only registration|localisation]
- *                    [--compression none|lz4|bz2]
+ *                    [--compression none|lz4|bz2] [--move-tag ID DX DY DZ]
  *
  * Files: DIR/<scene>_registration.bag, DIR/<scene>_localisation.bag, DIR/<scene>_truth_map.yaml (tagloc_map/1, world
  * frame = the reference tag's frame), DIR/<scene>_scene.yaml (copy of the scene). Frame rates default to the scene's
- * fixtures (small test bags); --full-rate uses the camera's fps. No ROS master is needed.
+ * fixtures (small test bags); --full-rate uses the camera's fps. --move-tag renders tag ID displaced by (DX, DY, DZ) m
+ * in the scene frame while the truth map stays the original one (a moved tag; files <scene>_moved<ID>_*).
+ * No ROS master is needed.
  */
 #include <ros/time.h>
 #include <rosbag/bag.h>
@@ -34,6 +36,7 @@ void usage()
 {
   std::cerr << "usage: tagloc_make_bags --scene NAME|FILE.yaml --out DIR [--fps N | --full-rate] [--seconds S]\n"
                "                        [--only registration|localisation] [--compression none|lz4|bz2]\n"
+               "                        [--move-tag ID DX DY DZ]\n"
                "  bundled scenes: lab, tank, netpen_frame (in "
             << bundledScenesDir() << ")\n";
 }
@@ -75,7 +78,7 @@ bool writeSequence(const Scene& scene, Renderer& renderer, const Trajectory& tra
     const cv::Mat image = renderer.render(poses, seed_offset + k);
     stats->render_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const Eigen::Isometry3d T_scene_cam = traj.cameraPose(t);
-    const auto views = tagViews(scene, camera, T_scene_cam);
+    const auto views = tagViews(renderer.scene(), camera, T_scene_cam);  // what the images show
     const PairState pair = reg ? reg->pairAt(t) : PairState();
     const FrameMessages m = frameMessages(scene, info, image, stamp, k, T_scene_cam, views, pair);
     const ros::Time time(stamp);
@@ -122,6 +125,8 @@ bool makeDir(const std::string& dir)
 int main(int argc, char** argv)
 {
   std::string scene_arg, out, only, compression = "none";
+  int move_tag = -1;
+  Eigen::Vector3d move_by = Eigen::Vector3d::Zero();
   double fps = 0.0, seconds = 0.0;
   bool full_rate = false;
   for (int i = 1; i < argc; ++i)
@@ -151,6 +156,14 @@ int main(int argc, char** argv)
       only = value("--only");
     else if (a == "--compression")
       compression = value("--compression");
+    else if (a == "--move-tag")
+    {
+      move_tag = std::atoi(value("--move-tag").c_str());
+      for (int k = 0; k < 3; ++k)
+      {
+        move_by[k] = std::atof(value("--move-tag").c_str());
+      }
+    }
     else if (a == "-h" || a == "--help")
     {
       usage();
@@ -192,9 +205,31 @@ int main(int argc, char** argv)
     std::cerr << "tagloc_make_bags: cannot create the folder " << out << "\n";
     return 1;
   }
-  const std::string prefix = out + "/" + scene.name;
+  // --move-tag: the images show the tag displaced; the truth map, the scene copy and the base-pose truth stay the
+  // original scene's (a map made before the tag moved).
+  Scene render_scene = scene;
+  std::string suffix;
+  if (move_tag >= 0)
+  {
+    bool found = false;
+    for (auto& t : render_scene.tags)
+    {
+      if (t.id == move_tag)
+      {
+        t.T_scene_tag.translation() += move_by;
+        found = true;
+      }
+    }
+    if (!found)
+    {
+      std::cerr << "tagloc_make_bags: --move-tag " << move_tag << ": no such tag in " << scene.source << "\n";
+      return 1;
+    }
+    suffix = "_moved" + std::to_string(move_tag);
+  }
+  const std::string prefix = out + "/" + scene.name + suffix;
   const auto wall0 = std::chrono::steady_clock::now();
-  Renderer renderer(scene);
+  Renderer renderer(render_scene);
   std::printf("tagloc_make_bags: scene %s (%s), %dx%d, %zu tags; renderer set up in %.2f s\n", scene.name.c_str(),
               scene.source.c_str(), scene.width, scene.height, scene.tags.size(),
               std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count());
