@@ -80,4 +80,11 @@ if(CATKIN_ENABLE_TESTING)
   catkin_add_gtest(tagloc_sim-test test/test_sim_selfcheck.cpp)
   target_link_libraries(tagloc_sim-test tagloc_sim)
   target_compile_options(tagloc_sim-test PRIVATE ${TAGLOC_WARNINGS})
+
+  find_package(roslaunch REQUIRED)
+  find_package(rostest REQUIRED)
+  # Every launch file parses, names existing packages/nodes and sets every arg (demo.launch's `fixtures` has none).
+  roslaunch_add_file_check(launch USE_TEST_DEPENDENCIES IGNORE_UNSET_ARGS)
+  # End to end: registration then localisation from the lab bags through save_map and the saved file.
+  add_rostest(test/pipeline.test DEPENDENCIES tagloc_fixtures ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
 endif()

@@ -21,6 +21,18 @@
   <depend>libopencv-dev</depend>
   <depend>yaml-cpp</depend>
   <exec_depend>tagloc_registration</exec_depend>
+  <exec_depend>nodelet</exec_depend>
+  <exec_depend>tf2_ros</exec_depend>
+  <exec_depend>rviz</exec_depend>
+  <exec_depend>rospy</exec_depend>
+  <exec_depend>cv_bridge</exec_depend>
+  <exec_depend>message_filters</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <test_depend>rostest</test_depend>
+  <test_depend>roslaunch</test_depend>
   <test_depend>rosunit</test_depend>
 </package>
