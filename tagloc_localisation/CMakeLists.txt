@@ -59,3 +59,57 @@ if(CATKIN_ENABLE_TESTING)
   target_link_libraries(tagloc_core-test tagloc_core apriltag::apriltag)
   target_compile_options(tagloc_core-test PRIVATE ${TAGLOC_WARNINGS})
 endif()
+
+# ---- localisation: per-image estimators (ROS-free, part of tagloc_core), ROS wrapper, nodelet, node -------------
+target_sources(tagloc_core PRIVATE src/core/fused_pose.cpp)
+
+# ROS wrapper (one library), nodelet plugin, standalone node.
+add_library(tagloc_localisation_ros src/localisation_ros.cpp)
+target_include_directories(tagloc_localisation_ros PUBLIC include ${catkin_INCLUDE_DIRS})
+target_link_libraries(tagloc_localisation_ros tagloc_core ${catkin_LIBRARIES})
+add_dependencies(tagloc_localisation_ros ${catkin_EXPORTED_TARGETS})
+target_compile_options(tagloc_localisation_ros PRIVATE ${TAGLOC_WARNINGS})
+
+add_library(tagloc_localisation_nodelet src/nodelets/localisation_nodelet.cpp)
+target_link_libraries(tagloc_localisation_nodelet tagloc_localisation_ros ${catkin_LIBRARIES})
+target_compile_options(tagloc_localisation_nodelet PRIVATE ${TAGLOC_WARNINGS})
+
+add_executable(tagloc_localisation_node src/localisation_node.cpp)
+target_link_libraries(tagloc_localisation_node tagloc_localisation_ros ${catkin_LIBRARIES})
+target_compile_options(tagloc_localisation_node PRIVATE ${TAGLOC_WARNINGS})
+
+install(TARGETS tagloc_localisation_ros tagloc_localisation_nodelet tagloc_localisation_node
+  ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+install(FILES nodelet_plugins.xml DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+install(DIRECTORY config DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+
+if(CATKIN_ENABLE_TESTING)
+  catkin_add_gtest(tagloc_fused_pose-test test/test_fused_pose.cpp)
+  target_link_libraries(tagloc_fused_pose-test tagloc_core)
+  target_compile_options(tagloc_fused_pose-test PRIVATE ${TAGLOC_WARNINGS})
+
+  # rostests on the synthetic lab bags, written into the build folder by the target tagloc_fixtures (tagloc_bringup,
+  # configured after this package). The dependency on it is added at the end of the workspace's configure, when the
+  # target exists; without it (no sim yet) the tests are still registered and fail at run time for want of the bag.
+  find_package(rostest REQUIRED)
+  set(TAGLOC_FIXTURES_DIR ${CMAKE_BINARY_DIR}/tagloc_fixtures)
+  foreach(t localisation_bag_fused localisation_bag_best_tag localisation_reload localisation_inputs)
+    add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
+  endforeach()
+  function(tagloc_localisation_depend_on_fixtures dir)
+    if(NOT TARGET tagloc_fixtures)
+      message(WARNING "tagloc_localisation: no target tagloc_fixtures; the localisation rostests will miss their bags")
+      return()
+    endif()
+    get_property(targets DIRECTORY ${dir} PROPERTY BUILDSYSTEM_TARGETS)
+    foreach(target ${targets})
+      if(target MATCHES "^_?run_tests_tagloc_localisation_rostest_localisation_")
+        add_dependencies(${target} tagloc_fixtures)
+      endif()
+    endforeach()
+  endfunction()
+  cmake_language(DEFER DIRECTORY ${CMAKE_SOURCE_DIR} CALL tagloc_localisation_depend_on_fixtures
+    ${CMAKE_CURRENT_SOURCE_DIR})
+endif()
