@@ -17,7 +17,8 @@
   <arg name="rviz" default="false"/>
   <!-- beyond the common args -->
   <arg name="scene" default="lab" doc="bundled scene name: lab, tank, netpen_frame"/>
-  <arg name="fixtures" doc="folder holding the scene's bags (tagloc_make_bags --out)"/>
+  <arg name="fixtures" default="$(find tagloc_bringup)/../build/tagloc_demo/$(arg scene)"
+       doc="folder holding the scene's bags (tagloc_make_bags --out; make demo writes them there)"/>
   <arg name="out_dir" default="$(arg fixtures)/demo_$(arg scene)" doc="where the map and the results go"/>
   <arg name="map_path" default="$(arg out_dir)/tagloc_map.yaml"/>
   <arg name="rate" default="1.0" doc="bag play rate"/>
