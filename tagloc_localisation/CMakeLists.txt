@@ -91,25 +91,12 @@ if(CATKIN_ENABLE_TESTING)
   target_compile_options(tagloc_fused_pose-test PRIVATE ${TAGLOC_WARNINGS})
 
   # rostests on the synthetic lab bags, written into the build folder by the target tagloc_fixtures (tagloc_bringup,
-  # configured after this package). The dependency on it is added at the end of the workspace's configure, when the
-  # target exists; without it (no sim yet) the tests are still registered and fail at run time for want of the bag.
+  # configured after this package: target dependencies are resolved when the build system is generated, so naming it
+  # here works; cmake_language(DEFER) would need CMake 3.19, newer than Noetic's 3.16).
   find_package(rostest REQUIRED)
   set(TAGLOC_FIXTURES_DIR ${CMAKE_BINARY_DIR}/tagloc_fixtures)
   foreach(t localisation_bag_fused localisation_bag_best_tag localisation_reload localisation_inputs)
-    add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
+    add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet tagloc_fixtures
+      ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
   endforeach()
-  function(tagloc_localisation_depend_on_fixtures dir)
-    if(NOT TARGET tagloc_fixtures)
-      message(WARNING "tagloc_localisation: no target tagloc_fixtures; the localisation rostests will miss their bags")
-      return()
-    endif()
-    get_property(targets DIRECTORY ${dir} PROPERTY BUILDSYSTEM_TARGETS)
-    foreach(target ${targets})
-      if(target MATCHES "^_?run_tests_tagloc_localisation_rostest_localisation_")
-        add_dependencies(${target} tagloc_fixtures)
-      endif()
-    endforeach()
-  endfunction()
-  cmake_language(DEFER DIRECTORY ${CMAKE_SOURCE_DIR} CALL tagloc_localisation_depend_on_fixtures
-    ${CMAKE_CURRENT_SOURCE_DIR})
 endif()
