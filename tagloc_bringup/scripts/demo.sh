@@ -25,7 +25,21 @@ echo "   done in $(( $(date +%s) - start )) s"
 
 echo "-- 2/3 registration, then localisation (roslaunch tagloc_bringup demo.launch)"
 rm -f "$out/demo_$scene/tagloc_map.yaml"
-roslaunch -p "${ROS_MASTER_URI##*:}" tagloc_bringup demo.launch fixtures:="$out" scene:="$scene" "$@" 2>&1 \
+# The scene's tag family, size, reference tag and camera mount, as a user would pass them for their own setup.
+scene_args=$(/usr/bin/python3 - "$scene_file" <<'PY'
+import sys, yaml
+s = yaml.safe_load(open(sys.argv[1]))
+mount = " ".join(str(v) for v in s.get("camera_mount", [0, 0, 0, -1.5708, 0, -1.5708]))
+print("tag_family:=%s tag_size:=%s reference_tag:=%s" % (s.get("family", "tag36h11"), s["tag_size"],
+                                                          s.get("reference_tag", 0)))
+print("camera_mount:=%s" % mount)
+PY
+)
+mapfile -t scene_lines <<< "$scene_args"
+read -r -a scene_argv <<< "${scene_lines[0]}"
+echo "   ${scene_lines[0]} ${scene_lines[1]}"
+roslaunch -p "${ROS_MASTER_URI##*:}" tagloc_bringup demo.launch fixtures:="$out" scene:="$scene" "${scene_argv[@]}" \
+  "${scene_lines[1]}" "$@" 2>&1 \
   | grep --line-buffered -E "phase|register_pair|save_map|reload_map|localisation:|registration:|FATAL|ERROR" || true
 [ -f "$out/demo_$scene/tagloc_map.yaml" ] || { echo "demo: no map was saved; see $ROS_HOME/log" >&2; exit 1; }
 [ -f "$out/demo_$scene/trajectory.csv" ] || { echo "demo: localisation recorded nothing; see $ROS_HOME/log" >&2; exit 1; }
