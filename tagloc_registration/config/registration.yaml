@@ -14,7 +14,9 @@ world_frame: map              # tf parent of the tag_<id> frames and of ~markers
 min_frames: 15                # frames with both tags passing the gates averaged per call (request 0 = this)
 timeout: 5.0                  # s of ROS time a call waits for them (request 0 = this)
 clock_stall_timeout: 10.0     # s of wall time with ROS time standing still (paused bag) before a call gives up
-queue_size: 5                 # image subscriber queue (images are only processed while a call collects frames)
+queue_size: 5                 # image subscriber queue
+preview_rate: 5.0             # Hz (wall time), images processed for ~detections while no call runs (only while
+                              # ~detections has a subscriber); 0 = off. During a call every image is processed
 
 # --- per-frame quality gates (each tag of the pair, each frame) ------------------------------------------------------
 max_hamming: 0                # corrected bits accepted (0..3); also the detector's limit

@@ -5,6 +5,7 @@
 #include <nodelet/nodelet.h>
 #include <sensor_msgs/image_encodings.h>
 #include <std_msgs/String.h>
+#include <tagloc_msgs/TagDetectionArray.h>
 #include <visualization_msgs/MarkerArray.h>
 
 #include <algorithm>
@@ -103,6 +104,7 @@ bool RegistrationRos::readParameters()
   get("timeout", &timeout_);
   get("clock_stall_timeout", &clock_stall_timeout_);
   get("queue_size", &queue_size_);
+  get("preview_rate", &preview_rate_);
 
   const int max_id = familyMaxId(tag_family_);
   if (max_id < 0)
@@ -146,6 +148,10 @@ bool RegistrationRos::readParameters()
   if (queue_size_ < 1)
   {
     fail("queue_size", std::to_string(queue_size_), "must be >= 1");
+  }
+  if (!(preview_rate_ >= 0.0 && std::isfinite(preview_rate_)))
+  {
+    fail("preview_rate", std::to_string(preview_rate_), "must be >= 0 (Hz; 0 = no ~detections between calls)");
   }
 
   // Quality gates.
@@ -256,6 +262,7 @@ bool RegistrationRos::start()
 
   markers_pub_ = pnh_.advertise<visualization_msgs::MarkerArray>("markers", 1, true);
   report_pub_ = pnh_.advertise<std_msgs::String>("report", 1, true);
+  detections_pub_ = pnh_.advertise<tagloc_msgs::TagDetectionArray>("detections", 10);
   ros::NodeHandle srv_nh(pnh_);
   srv_nh.setCallbackQueue(&service_queue_);
   register_srv_ = srv_nh.advertiseService("register_pair", &RegistrationRos::registerPairCallback, this);
@@ -315,42 +322,73 @@ const CameraModel* RegistrationRos::cameraFor(const sensor_msgs::CameraInfo& inf
   return camera_ ? &*camera_ : nullptr;
 }
 
+bool RegistrationRos::previewDue()
+{
+  if (!(preview_rate_ > 0.0) || detections_pub_.getNumSubscribers() == 0)
+  {
+    return false;
+  }
+  const auto now = std::chrono::steady_clock::now();
+  if (now < next_preview_)
+  {
+    return false;
+  }
+  // Steady cadence (a frame a little late does not push the next one back); after a pause at least half a period.
+  const auto period = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+      std::chrono::duration<double>(1.0 / preview_rate_));
+  next_preview_ = std::max(next_preview_ + period, now + period / 2);
+  return true;
+}
+
+void RegistrationRos::countBadImage(unsigned long serial, const std::string& problem)
+{
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (request_.active && request_.serial == serial)
+  {
+    ++request_.bad_images;
+    request_.image_problem = problem;
+  }
+}
+
 void RegistrationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
                                     const sensor_msgs::CameraInfoConstPtr& info)
 {
   std::string camera_error;
   const CameraModel* camera = cameraFor(*info, &camera_error);
-  int parent = -1, child = -1;
+  // A frame of the running call is always processed; any other only for the preview, when one is due.
+  unsigned long call = 0;  // serial of the call this frame belongs to, 0 = none
   {
     std::lock_guard<std::mutex> lock(mutex_);
     camera_problem_ = camera_error;
-    if (!request_.active || request_.done)
+    if (request_.active && !request_.done)
     {
-      return;
+      if (image->header.stamp < request_.start)
+      {
+        ++request_.old_images;
+      }
+      else
+      {
+        call = request_.serial;
+        ++request_.images;
+        if (!camera)
+        {
+          ++request_.bad_images;
+          request_.image_problem = camera_error;
+        }
+      }
     }
-    if (image->header.stamp < request_.start)
-    {
-      ++request_.old_images;
-      return;
-    }
-    ++request_.images;
-    if (!camera)
-    {
-      ++request_.bad_images;
-      request_.image_problem = camera_error;
-      return;
-    }
-    parent = request_.parent;
-    child = request_.child;
+  }
+  if (!camera || (call == 0 && !previewDue()))
+  {
+    return;
   }
   if (camera->width() != static_cast<int>(image->width) || camera->height() != static_cast<int>(image->height))
   {
-    std::lock_guard<std::mutex> lock(mutex_);
-    ++request_.bad_images;
-    request_.image_problem = "the image is " + std::to_string(image->width) + "x" + std::to_string(image->height) +
-                             " but camera_info says " + std::to_string(camera->width()) + "x" +
-                             std::to_string(camera->height());
-    NODELET_ERROR_STREAM_THROTTLE(5.0, request_.image_problem);
+    const std::string problem = "the image is " + std::to_string(image->width) + "x" + std::to_string(image->height) +
+                                " but camera_info says " + std::to_string(camera->width()) + "x" +
+                                std::to_string(camera->height());
+    countBadImage(call, problem);
+    NODELET_ERROR_STREAM_THROTTLE(5.0, problem);
     return;
   }
   cv_bridge::CvImageConstPtr gray;
@@ -361,10 +399,10 @@ void RegistrationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
   }
   catch (const cv_bridge::Exception& ex)
   {
-    std::lock_guard<std::mutex> lock(mutex_);
-    ++request_.bad_images;
-    request_.image_problem = "image encoding '" + image->encoding + "' cannot be converted to mono8: " + ex.what();
-    NODELET_ERROR_STREAM_THROTTLE(5.0, request_.image_problem);
+    const std::string problem =
+        "image encoding '" + image->encoding + "' cannot be converted to mono8: " + std::string(ex.what());
+    countBadImage(call, problem);
+    NODELET_ERROR_STREAM_THROTTLE(5.0, problem);
     return;
   }
 
@@ -378,62 +416,110 @@ void RegistrationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
     NODELET_ERROR_STREAM_THROTTLE(5.0, "tag detection failed: " << ex.what());
     return;
   }
-  std::optional<TagObservation> obs[2];
-  GateResult gate[2] = {GateResult::kPass, GateResult::kPass};
-  bool seen[2] = {false, false};
-  const int ids[2] = {parent, child};
-  for (const Detection& d : detections)
+  // Every detected tag: best planar pose and the gates.
+  std::vector<std::optional<TagObservation>> obs(detections.size());
+  std::vector<GateResult> gate(detections.size(), GateResult::kPass);
+  for (std::size_t i = 0; i < detections.size(); ++i)
   {
-    for (int k = 0; k < 2; ++k)
+    obs[i] = estimateTagPose(detections[i], tag_size_, *camera);
+    gate[i] = obs[i] ? checkGates(*obs[i], *camera, gates_) : GateResult::kReprojectionError;
+  }
+
+  tagloc_msgs::TagDetectionArray array;
+  array.header = image->header;
+  array.detections.resize(detections.size());
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (std::size_t i = 0; i < detections.size(); ++i)
     {
-      if (d.id == ids[k] && !seen[k])
+      array.detections[i].in_map = connected_.count(detections[i].id) > 0;
+    }
+    // The running call takes the frame: its own frames, and a preview frame stamped after a call that started while
+    // it was processed. A call that ended (or was replaced) meanwhile takes nothing.
+    const bool joins = call == 0 && request_.active && !request_.done && image->header.stamp >= request_.start;
+    if (joins)
+    {
+      call = request_.serial;
+      ++request_.images;
+    }
+    if (call != 0 && request_.active && !request_.done && request_.serial == call)
+    {
+      // The first detection of each id of the pair (an id seen twice in one image: the first).
+      int index[2] = {-1, -1};
+      const int ids[2] = {request_.parent, request_.child};
+      for (std::size_t i = 0; i < detections.size(); ++i)
       {
-        seen[k] = true;
-        obs[k] = estimateTagPose(d, tag_size_, *camera);
-        gate[k] = obs[k] ? checkGates(*obs[k], *camera, gates_) : GateResult::kReprojectionError;
+        for (int k = 0; k < 2; ++k)
+        {
+          if (detections[i].id == ids[k] && index[k] < 0)
+          {
+            index[k] = static_cast<int>(i);
+          }
+        }
+      }
+      TagStats* stats[2] = {&request_.parent_stats, &request_.child_stats};
+      for (int k = 0; k < 2; ++k)
+      {
+        if (index[k] >= 0)
+        {
+          ++stats[k]->seen;
+          const GateResult g = gate[index[k]];
+          if (g == GateResult::kPass)
+          {
+            ++stats[k]->passed;
+          }
+          else
+          {
+            ++stats[k]->failed[static_cast<int>(g)];
+          }
+        }
+      }
+      if (index[0] >= 0 && index[1] >= 0)
+      {
+        ++request_.both_seen;
+        if (gate[index[0]] == GateResult::kPass && gate[index[1]] == GateResult::kPass)
+        {
+          PairFrame f;
+          f.stamp = image->header.stamp.toSec();
+          f.parent = *obs[index[0]];
+          f.child = *obs[index[1]];
+          f.camera = *camera;
+          request_.frames.push_back(f);
+          array.detections[index[0]].used = true;
+          array.detections[index[1]].used = true;
+          if (request_.frames.size() >= request_.min_frames)
+          {
+            request_.done = true;
+            frames_cv_.notify_all();
+          }
+        }
       }
     }
   }
 
-  std::lock_guard<std::mutex> lock(mutex_);
-  if (!request_.active || request_.done || request_.parent != parent || request_.child != child)
+  for (std::size_t i = 0; i < detections.size(); ++i)
   {
-    return;  // the request ended while this frame was processed
-  }
-  TagStats* stats[2] = {&request_.parent_stats, &request_.child_stats};
-  for (int k = 0; k < 2; ++k)
-  {
-    if (seen[k])
+    const Detection& det = detections[i];
+    tagloc_msgs::TagDetection& d = array.detections[i];
+    d.id = det.id;
+    d.size = tag_size_;
+    for (int k = 0; k < 4; ++k)
     {
-      ++stats[k]->seen;
-      if (gate[k] == GateResult::kPass)
-      {
-        ++stats[k]->passed;
-      }
-      else
-      {
-        ++stats[k]->failed[static_cast<int>(gate[k])];
-      }
+      d.corners[k].x = det.corners[k].x();
+      d.corners[k].y = det.corners[k].y();
+    }
+    d.decision_margin = det.decision_margin;
+    d.hamming = det.hamming;
+    if (obs[i])  // else (no pose could be computed) pose and its figures stay zero, quaternion included
+    {
+      d.pose = toPoseMsg(obs[i]->T_cam_tag);
+      d.reprojection_error = obs[i]->reprojection_error;
+      d.ambiguity_ratio = obs[i]->ambiguity_ratio;
+      d.distance = obs[i]->distance;
+      d.viewing_angle = obs[i]->viewing_angle;
     }
   }
-  if (seen[0] && seen[1])
-  {
-    ++request_.both_seen;
-  }
-  if (gate[0] == GateResult::kPass && gate[1] == GateResult::kPass && obs[0] && obs[1])
-  {
-    PairFrame f;
-    f.stamp = image->header.stamp.toSec();
-    f.parent = *obs[0];
-    f.child = *obs[1];
-    f.camera = *camera;
-    request_.frames.push_back(f);
-    if (request_.frames.size() >= request_.min_frames)
-    {
-      request_.done = true;
-      frames_cv_.notify_all();
-    }
-  }
+  detections_pub_.publish(array);
 }
 
 std::string RegistrationRos::explainFailure(const Request& r, double timeout) const
@@ -550,6 +636,7 @@ bool RegistrationRos::registerPairCallback(tagloc_msgs::RegisterPair::Request& r
     if (aborted.empty())
     {
       request_ = Request();
+      request_.serial = ++calls_;
       request_.parent = req.parent_id;
       request_.child = req.child_id;
       request_.min_frames = min_frames;
@@ -769,6 +856,14 @@ void RegistrationRos::publishMap()
     estimates = registrar_->estimates();
     bounds = registrar_->bounds();
     loop = last_loop_;
+  }
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    connected_.clear();
+    for (const auto& entry : map.tags)
+    {
+      connected_.insert(entry.first);
+    }
   }
   const ros::Time stamp = ros::Time::now();
   std::vector<geometry_msgs::TransformStamped> transforms;

@@ -21,6 +21,15 @@ Parameters (private, tolerances as <test> params):
   Every call's timeout is the dwell time left plus ~timeout_margin (s, 0.3), so a failed call cannot eat the next
   dwell.
   ~wall_timeout (s, 180): bound on the whole session in wall time
+  ~min_detections_fraction (0.3): ~detections must come for at least this fraction of the bag's images (every
+      frame during a call, ~preview_rate between calls)
+  ~min_settled_id_match (0.95): fraction of the frames with the camera settled on a pair whose detected ids are
+      exactly the fully visible ones of the ground truth (the moving frames are blurred: reported only)
+  ~in_map_lag (s, 0.5): in_map is checked on images stamped before the call that connects the tag or this long after
+  ~max_median_corner_error (px, 0.3), ~max_median_position_error (fraction of the distance, 0.005),
+      ~max_median_rotation_error (rad, 0.0087): ~detections corners and tag poses against the ground truth
+The live ~detections are recorded all along and checked against the images (stamps, frame) and the ground truth
+(/ground_truth/detections: the ids of the fully visible tags), and their used / in_map flags against the calls.
 """
 import math
 import os
@@ -39,7 +48,8 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
-from tagloc_msgs.msg import PairInView
+from sensor_msgs.msg import Image
+from tagloc_msgs.msg import PairInView, TagDetectionArray
 from tagloc_msgs.srv import RegisterPair, RegisterPairRequest, SaveMap, SaveMapRequest
 
 PKG = "tagloc_registration"
@@ -75,6 +85,13 @@ def invert(T):
     return Ti
 
 
+def detection_geometry(d):
+    """Corners (4x2 pixels), the tag's position in the camera (m) and its quaternion, of a TagDetection."""
+    o = d.pose.orientation
+    return (np.array([[c.x, c.y] for c in d.corners]), np.array([d.pose.position.x, d.pose.position.y,
+                                                                   d.pose.position.z]), (o.x, o.y, o.z, o.w))
+
+
 def load_map(path):
     with open(path) as f:
         data = yaml.safe_load(f)
@@ -102,12 +119,21 @@ class Session:
         self.clock = None
         self.report = None
         self.calls = []  # (pair, response, bag start, bag end)
+        self.all_calls = []  # every register_pair call: (parent, child, min_frames asked, response, bag start, end)
         self.absent = None
         self.repeat = None
         self.unwritable = None
         self.first_save = None
         self.final_save = None
         self.errors = []
+        # Live view: ~detections, the images and the ground truth, keyed by stamp (ns).
+        self.detections = []  # (stamp ns, frame_id, [(id, used, in_map)], {id: detection_geometry})
+        self.image_stamps = {}  # stamp ns -> frame_id
+        self.truth_ids = {}  # stamp ns -> {fully visible id: detection_geometry}
+        self.pair_at = {}  # stamp ns -> (parent, child, settled)
+        rospy.Subscriber(self.ns + "/detections", TagDetectionArray, self.on_detections, queue_size=1000)
+        rospy.Subscriber("/camera/image_raw", Image, self.on_image, queue_size=1000, buff_size=2 ** 26)
+        rospy.Subscriber("/ground_truth/detections", TagDetectionArray, self.on_truth, queue_size=1000)
         rospy.Subscriber("/sim/pair_in_view", PairInView, self.on_pair, queue_size=10)
         rospy.Subscriber("/clock", Clock, self.on_clock, queue_size=10)
         rospy.Subscriber(self.ns + "/report", String, self.on_report, queue_size=1)
@@ -116,6 +142,21 @@ class Session:
         with self.lock:
             self.latest = msg
             self.last_pair_wall = time.monotonic()
+            self.pair_at[msg.header.stamp.to_nsec()] = (msg.parent_id, msg.child_id, msg.settled)
+
+    def on_detections(self, msg):
+        with self.lock:
+            self.detections.append((msg.header.stamp.to_nsec(), msg.header.frame_id,
+                                    [(d.id, d.used, d.in_map) for d in msg.detections],
+                                    {d.id: detection_geometry(d) for d in msg.detections}))
+
+    def on_image(self, msg):
+        with self.lock:
+            self.image_stamps[msg.header.stamp.to_nsec()] = msg.header.frame_id
+
+    def on_truth(self, msg):
+        with self.lock:
+            self.truth_ids[msg.header.stamp.to_nsec()] = {d.id: detection_geometry(d) for d in msg.detections}
 
     def on_clock(self, msg):
         with self.lock:
@@ -141,7 +182,9 @@ class Session:
         t0 = self.now()
         res = self.register(RegisterPairRequest(parent_id=parent, child_id=child, min_frames=min_frames,
                                                 timeout=timeout))
-        return res, t0, self.now()
+        t1 = self.now()
+        self.all_calls.append((parent, child, min_frames, res, t0, t1))
+        return res, t0, t1
 
     def run(self):
         deadline = time.monotonic() + self.wall_timeout
@@ -316,6 +359,130 @@ class LabRegistration(unittest.TestCase):
         self.assertEqual(kinds.count(Marker.CUBE), len(tags))
         self.assertEqual(kinds.count(Marker.TEXT_VIEW_FACING), len(tags))
         self.assertEqual(kinds.count(Marker.LINE_LIST), len(edges))
+
+    def test_8_live_detections(self):
+        s = self.s
+        with s.lock:
+            detections = list(s.detections)
+            images = dict(s.image_stamps)
+            truth = dict(s.truth_ids)
+            pair_at = dict(s.pair_at)
+        self.assertTrue(images, "no images received by the test")
+        # Every message is the image of the same stamp, in its frame, and there are enough of them. (The test may
+        # connect to the bag after the nodelet: messages before its first image are left out.)
+        detections = [d for d in detections if min(images) <= d[0] <= max(images)]
+        stamps = [d[0] for d in detections]
+        self.assertEqual(sorted(set(stamps)), sorted(stamps), "one ~detections per image")
+        unknown = [st for st in stamps if st not in images]
+        self.assertEqual(unknown, [], "~detections stamps that are no image's stamp")
+        self.assertEqual([d for d in detections if d[1] != images.get(d[0], d[1])], [])
+        min_fraction = float(rospy.get_param("~min_detections_fraction", 0.3))
+        print("\n~detections: %d messages for %d images" % (len(detections), len(images)))
+        self.assertGreaterEqual(len(detections), min_fraction * len(images))
+
+        # Detected ids against the fully visible ones of the ground truth; the geometry of each against the truth.
+        stats = {"settled": [0, 0], "moving": [0, 0]}
+        mismatches = []
+        corner_err, position_err, rotation_err = [], [], []
+        for st, _, dets, geometry in detections:
+            if st not in truth:
+                continue
+            ids = set(d[0] for d in dets)
+            p = pair_at.get(st)
+            kind = "settled" if p and p[2] else "moving"
+            stats[kind][1] += 1
+            if ids == set(truth[st]):
+                stats[kind][0] += 1
+            else:
+                mismatches.append("%s %.1f s: detected %s, fully visible %s" % (kind, st * 1e-9, sorted(ids),
+                                                                                sorted(truth[st])))
+            if kind != "settled":
+                continue
+            for i in ids & set(truth[st]):
+                c, t, q = geometry[i]
+                tc, tt, tq = truth[st][i]
+                corner_err.append(np.max(np.linalg.norm(c - tc, axis=1)))
+                position_err.append(np.linalg.norm(t - tt) / np.linalg.norm(tt))
+                rotation_err.append(rotation_angle(quat_to_matrix(q).T @ quat_to_matrix(tq)))
+        print("ids == the fully visible ones of the ground truth: settled %d of %d frames, moving %d of %d" % (
+            stats["settled"][0], stats["settled"][1], stats["moving"][0], stats["moving"][1]))
+        for m in mismatches:
+            print("  " + m)
+        min_settled = float(rospy.get_param("~min_settled_id_match", 0.95))
+        self.assertGreater(stats["settled"][1], 0)
+        self.assertGreaterEqual(stats["settled"][0], min_settled * stats["settled"][1])
+        self.assertTrue(corner_err)
+        print("settled frames, %d detections: corner error median %.3f / max %.3f px, position error median %.2f / max "
+              "%.2f %% of the distance, rotation median %.2f / max %.2f deg" % (
+                  len(corner_err), np.median(corner_err), np.max(corner_err), 100 * np.median(position_err),
+                  100 * np.max(position_err), math.degrees(np.median(rotation_err)),
+                  math.degrees(np.max(rotation_err))))
+        self.assertLess(np.median(corner_err), float(rospy.get_param("~max_median_corner_error", 0.3)))
+        self.assertLess(np.median(position_err), float(rospy.get_param("~max_median_position_error", 0.005)))
+        self.assertLess(np.median(rotation_err), float(rospy.get_param("~max_median_rotation_error", 0.0087)))
+        # Between calls: the preview rate (bag time; the bag is played at its own speed).
+        windows = [(t0, t1) for _, _, _, _, t0, t1 in s.all_calls]
+        idle = [d for d in detections if not any(t0 <= d[0] * 1e-9 <= t1 for t0, t1 in windows)]
+        idle_images = [st for st in images if not any(t0 <= st * 1e-9 <= t1 for t0, t1 in windows)]
+        period = float(np.median(np.diff(sorted(images)))) * 1e-9 if len(images) > 1 else 0.0
+        if idle_images and period > 0.0:
+            print("between calls: %d ~detections for %d images (%.1f Hz over %.1f s of bag time)" % (
+                len(idle), len(idle_images), len(idle) / (len(idle_images) * period), len(idle_images) * period))
+
+        # used: exactly the two tags of a call, in as many frames as the calls collected.
+        min_frames_default = int(rospy.get_param(s.ns + "/min_frames", 15))
+        used_frames = {}
+        for st, _, dets, _ in detections:
+            used = frozenset(d[0] for d in dets if d[1])
+            if used:
+                used_frames[used] = used_frames.get(used, 0) + 1
+        expected, at_most = {}, {}
+        for parent, child, min_frames, res, _, _ in s.all_calls:
+            key = frozenset((parent, child))
+            n = min_frames if min_frames > 0 else min_frames_default
+            if res.success:
+                expected[key] = expected.get(key, 0) + n
+            else:
+                at_most[key] = at_most.get(key, 0) + n - 1  # a failed call may have collected a few frames
+        print("frames with the pair used: %s; the calls collected %s (+ at most %s from failed calls)" % (
+            {tuple(sorted(k)): v for k, v in used_frames.items()}, {tuple(sorted(k)): v for k, v in expected.items()},
+            {tuple(sorted(k)): v for k, v in at_most.items()}))
+        for key, n in used_frames.items():
+            self.assertEqual(len(key), 2, "used tags %s: not a pair" % sorted(key))
+            self.assertIn(key, set(expected) | set(at_most), "used tags %s: no call for them" % sorted(key))
+            self.assertGreaterEqual(n, expected.get(key, 0), "pair %s" % sorted(key))
+            self.assertLessEqual(n, expected.get(key, 0) + at_most.get(key, 0), "pair %s" % sorted(key))
+        for key, n in expected.items():
+            self.assertIn(key, used_frames, "pair %s: no frame flagged used" % sorted(key))
+
+        # in_map: a tag is in the map from the end of the call that connected it to the reference tag. The flag is
+        # computed when the image is processed, shortly after its stamp: images stamped during the call or less than
+        # ~in_map_lag (s of bag time) after it are not checked.
+        lag = float(rospy.get_param("~in_map_lag", 0.5))
+        ref = int(rospy.get_param(s.ns + "/reference_tag", 0))
+        connected, connected_by = {ref}, {}
+        for parent, child, _, res, t0, t1 in s.all_calls:
+            if res.success and (parent in connected) != (child in connected):
+                new = child if parent in connected else parent
+                connected.add(new)
+                connected_by[new] = (t0, t1)
+        wrong = []
+        for st, _, dets, _ in detections:
+            t = st * 1e-9
+            for i, _, in_map in dets:
+                if i == ref:
+                    should = True
+                elif i not in connected_by:
+                    should = False
+                elif t < connected_by[i][0]:
+                    should = False
+                elif t > connected_by[i][1] + lag:
+                    should = True
+                else:
+                    continue  # stamped during the call that connects it
+                if in_map != should:
+                    wrong.append("tag %d at %.1f s: in_map %s" % (i, t, in_map))
+        self.assertEqual(wrong, [])
 
     def test_6_map_matches_truth(self):
         self.assertTrue(self.s.final_save.success, self.s.final_save.message)

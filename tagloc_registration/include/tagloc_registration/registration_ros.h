@@ -1,11 +1,14 @@
 /**
  * @file registration_ros.h
  * @brief ROS skin of the registration: camera subscription, the ~register_pair / ~save_map / ~reset services,
- * tf world_frame -> tag_<id> and ~markers. The estimation itself is tagloc::Registrar (ROS-free).
+ * tf world_frame -> tag_<id>, ~markers and the live ~detections. The estimation itself is tagloc::Registrar
+ * (ROS-free).
  *
  * Threads: images arrive on the node handle's callback queue (the nodelet manager's); the services run on their own
  * queue with one AsyncSpinner thread, so a register_pair call can wait (bounded, in ROS time) for frames while the
- * image callback keeps running.
+ * image callback keeps running. While a call collects frames every image is processed; otherwise images are
+ * processed for the ~detections preview only, at most ~preview_rate per second (wall time) and only while someone
+ * subscribes.
  */
 #pragma once
 
@@ -21,10 +24,12 @@
 #include <tf2_ros/static_transform_broadcaster.h>
 
 #include <array>
+#include <chrono>
 #include <condition_variable>
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -67,6 +72,7 @@ private:
   };
   struct Request
   {
+    unsigned long serial = 0;  ///< tells a call from an earlier call of the same pair
     int parent = -1;
     int child = -1;
     unsigned min_frames = 0;
@@ -84,6 +90,10 @@ private:
 
   bool readParameters();
   void imageCallback(const sensor_msgs::ImageConstPtr& image, const sensor_msgs::CameraInfoConstPtr& info);
+  /// Counts an image the running call (serial) could not use: bad encoding, size or camera_info.
+  void countBadImage(unsigned long serial, const std::string& problem);
+  /// True when a frame no call needs should be processed for ~detections now (rate-bounded; image thread only).
+  bool previewDue();
   /// Camera from camera_info (cached while it does not change); nullptr and a reason when invalid.
   const CameraModel* cameraFor(const sensor_msgs::CameraInfo& info, std::string* error);
   bool registerPairCallback(tagloc_msgs::RegisterPair::Request& req, tagloc_msgs::RegisterPair::Response& res);
@@ -110,6 +120,7 @@ private:
   double timeout_ = 5.0;
   double clock_stall_timeout_ = 10.0;
   int queue_size_ = 5;
+  double preview_rate_ = 5.0;  ///< Hz (wall), 0 = off
   QualityGates gates_;
   DetectorParams detector_params_;
   RegistrarParams registrar_params_;
@@ -121,12 +132,15 @@ private:
   std::optional<CameraModel> camera_;
   sensor_msgs::CameraInfo camera_info_;
   std::string camera_error_;
+  std::chrono::steady_clock::time_point next_preview_;  ///< (image thread only)
 
   // Shared between the image thread and the service thread.
   std::mutex mutex_;
   std::condition_variable frames_cv_;
   Request request_;
+  unsigned long calls_ = 0;  ///< register_pair calls started (Request::serial)
   bool shutting_down_ = false;
+  std::set<int> connected_;     ///< tags connected to the reference in the current map (~detections in_map)
   std::string camera_problem_;  ///< camera_info problem of the last image (diagnostics), empty when fine
   std::string image_topic_;
 
@@ -139,6 +153,7 @@ private:
   ros::ServiceServer register_srv_, save_srv_, reset_srv_;
   ros::Publisher markers_pub_;
   ros::Publisher report_pub_;
+  ros::Publisher detections_pub_;
   diagnostic_updater::Updater diagnostics_;
   ros::Timer diagnostics_timer_;
   std::string last_call_;  ///< outcome of the last register_pair (diagnostics)
