@@ -8,6 +8,9 @@ tag_family: tag36h11          # AprilTag family (tag36h11, tag25h9, tag16h5, tag
 tag_size: 0.224               # m, outer edge of the black border, every tag
 reference_tag: 0              # id whose frame is the world frame (H_ref^world = identity)
 world_frame: map              # tf parent of the tag_<id> frames and of ~markers
+camera_frame: camera_optical_frame  # the images' expected header frame_id (the launch's camera_frame arg, child of
+                              # the camera-mount tf). Only checked: images in another frame are reported once (log
+                              # and diagnostics); "" = no check. (The launch also sets base_frame: not used here.)
 # map_path: ~/.ros/tagloc_map.yaml   # file written by ~save_map with an empty path (default $HOME/.ros/tagloc_map.yaml)
 
 # --- register_pair -------------------------------------------------------------------------------------------------
@@ -43,5 +46,5 @@ quad_decimate: 2.0            # >= 1; 2 costs ~16 ms per 720p frame, 1 ~80-190 m
 quad_sigma: 0.0               # px, Gaussian blur before quad finding
 refine_edges: true
 decode_sharpening: 0.25
-detector_threads: 1           # >= 1
+nthreads: 1                   # >= 1, detector threads (the name the localisation nodelet uses)
 # image_transport: raw        # transport of camera/image_raw (TransportHints read from this private namespace)

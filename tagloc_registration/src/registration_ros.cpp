@@ -105,6 +105,7 @@ bool RegistrationRos::readParameters()
   get("clock_stall_timeout", &clock_stall_timeout_);
   get("queue_size", &queue_size_);
   get("preview_rate", &preview_rate_);
+  get("camera_frame", &camera_frame_);
 
   const int max_id = familyMaxId(tag_family_);
   if (max_id < 0)
@@ -238,7 +239,7 @@ bool RegistrationRos::readParameters()
   get("quad_sigma", &detector_params_.quad_sigma);
   get("refine_edges", &detector_params_.refine_edges);
   get("decode_sharpening", &detector_params_.decode_sharpening);
-  get("detector_threads", &detector_params_.nthreads);
+  get("nthreads", &detector_params_.nthreads);
   detector_params_.max_hamming = gates_.max_hamming;
   if (ok)
   {
@@ -259,6 +260,7 @@ bool RegistrationRos::start()
     return false;
   }
   registrar_ = std::make_unique<Registrar>(registrar_params_);
+  image_topic_ = nh_.resolveName("camera/image_raw");  // before any callback can read it
 
   markers_pub_ = pnh_.advertise<visualization_msgs::MarkerArray>("markers", 1, true);
   report_pub_ = pnh_.advertise<std_msgs::String>("report", 1, true);
@@ -271,15 +273,14 @@ bool RegistrationRos::start()
   service_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &service_queue_);
   service_spinner_->start();
 
+  publishMap();  // also the connected tags for ~detections, before the first image
   it_ = std::make_unique<image_transport::ImageTransport>(nh_);
   const image_transport::TransportHints hints("raw", ros::TransportHints(), pnh_);
   camera_sub_ = it_->subscribeCamera("camera/image_raw", static_cast<uint32_t>(queue_size_),
                                      &RegistrationRos::imageCallback, this, hints);
-  image_topic_ = camera_sub_.getTopic();
   diagnostics_.setHardwareID("camera " + image_topic_);
   diagnostics_.add("registration", this, &RegistrationRos::diagnose);
   diagnostics_timer_ = pnh_.createTimer(ros::Duration(1.0), [this](const ros::TimerEvent&) { diagnostics_.update(); });
-  publishMap();
   NODELET_INFO_STREAM("registering " << tag_family_ << " tags of " << tag_size_ << " m from " << image_topic_
                                      << " (reference tag " << reference_tag_ << ", world frame " << world_frame_
                                      << "); call " << pnh_.resolveName("register_pair"));
@@ -322,6 +323,31 @@ const CameraModel* RegistrationRos::cameraFor(const sensor_msgs::CameraInfo& inf
   return camera_ ? &*camera_ : nullptr;
 }
 
+void RegistrationRos::checkCameraFrame(const std::string& frame_id)
+{
+  if (last_frame_id_ && *last_frame_id_ == frame_id)
+  {
+    return;
+  }
+  last_frame_id_ = frame_id;
+  std::string report;  // the diagnostics follow the frame; the log says it once
+  if (!camera_frame_.empty() && frame_id != camera_frame_)
+  {
+    report = "images on " + image_topic_ + " are in frame '" + frame_id +
+             "' but ~camera_frame (the launch's camera_frame arg, the child of the camera-mount tf) is '" +
+             camera_frame_ + "': ~detections carry the image's frame '" + frame_id +
+             "', which that tf does not reach; fix the camera_frame arg or the camera driver's frame_id (the "
+             "registration itself does not depend on it)";
+    if (!camera_frame_reported_)
+    {
+      camera_frame_reported_ = true;
+      NODELET_WARN_STREAM(report << ". Reported once");
+    }
+  }
+  std::lock_guard<std::mutex> lock(mutex_);
+  frame_mismatch_ = report;
+}
+
 bool RegistrationRos::previewDue()
 {
   if (!(preview_rate_ > 0.0) || detections_pub_.getNumSubscribers() == 0)
@@ -353,6 +379,7 @@ void RegistrationRos::countBadImage(unsigned long serial, const std::string& pro
 void RegistrationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
                                     const sensor_msgs::CameraInfoConstPtr& info)
 {
+  checkCameraFrame(image->header.frame_id);
   std::string camera_error;
   const CameraModel* camera = cameraFor(*info, &camera_error);
   // A frame of the running call is always processed; any other only for the preview, when one is due.
@@ -753,10 +780,11 @@ void RegistrationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
     last = last_call_;
     last_ok = last_call_ok_;
   }
-  std::string camera_error;
+  std::string camera_error, frame_mismatch;
   {
     std::lock_guard<std::mutex> lock(mutex_);
     camera_error = camera_problem_;
+    frame_mismatch = frame_mismatch_;
   }
   if (!camera_error.empty())
   {
@@ -765,6 +793,10 @@ void RegistrationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   else if (!last_ok)
   {
     status.summary(diagnostic_msgs::DiagnosticStatus::WARN, "last register_pair failed: " + last);
+  }
+  else if (!frame_mismatch.empty())
+  {
+    status.summary(diagnostic_msgs::DiagnosticStatus::WARN, frame_mismatch);
   }
   else
   {
@@ -776,6 +808,7 @@ void RegistrationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   status.add("last register_pair", last.empty() ? "none" : last);
   status.add("reference tag", reference_tag_);
   status.add("world frame", world_frame_);
+  status.add("camera frame", frame_mismatch.empty() ? camera_frame_ : frame_mismatch);
 }
 
 bool RegistrationRos::saveMapCallback(tagloc_msgs::SaveMap::Request& req, tagloc_msgs::SaveMap::Response& res)

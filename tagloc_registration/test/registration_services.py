@@ -10,11 +10,47 @@ import threading
 import rospy
 import rostest
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rosgraph_msgs.msg import Log
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 from tagloc_msgs.srv import RegisterPair, RegisterPairRequest, SaveMap, SaveMapRequest
 
 NS = "/tagloc_registration"
+
+
+class ImagePublisher:
+    """Publishes blank 64x48 mono8 images with a camera_info (K given) at about 50 Hz of wall time until stopped."""
+
+    def __init__(self, frame_id="camera_optical_frame", K=None):
+        self.img_pub = rospy.Publisher("/camera/image_raw", Image, queue_size=2)
+        self.info_pub = rospy.Publisher("/camera/camera_info", CameraInfo, queue_size=2)
+        self.frame_id = frame_id
+        self.K = K or [0.0] * 9
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.run)
+
+    def run(self):
+        while not self.stop.is_set() and not rospy.is_shutdown():
+            img = Image(height=48, width=64, encoding="mono8", step=64, data=bytes(64 * 48))
+            img.header.stamp = rospy.Time.now()
+            img.header.frame_id = self.frame_id
+            info = CameraInfo(height=48, width=64, distortion_model="plumb_bob", D=[0.0] * 5, K=self.K)
+            info.header = img.header
+            self.img_pub.publish(img)
+            self.info_pub.publish(info)
+            time.sleep(0.02)
+
+    def __enter__(self):
+        self.thread.start()
+        deadline = time.monotonic() + 10.0
+        while self.img_pub.get_num_connections() == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return self
+
+    def __exit__(self, *args):
+        self.stop.set()
+        self.thread.join(5.0)
 
 
 class Services(unittest.TestCase):
@@ -67,34 +103,36 @@ class Services(unittest.TestCase):
 
     def test_uncalibrated_camera_is_a_clear_error(self):
         # Images with a camera_info whose K is all zero: the call fails and says the camera is uncalibrated.
-        img_pub = rospy.Publisher("/camera/image_raw", Image, queue_size=2)
-        info_pub = rospy.Publisher("/camera/camera_info", CameraInfo, queue_size=2)
-        stop = threading.Event()
-
-        def publish():
-            while not stop.is_set() and not rospy.is_shutdown():
-                stamp = rospy.Time.now()
-                img = Image(height=48, width=64, encoding="mono8", step=64, data=bytes(64 * 48))
-                img.header.stamp = stamp
-                img.header.frame_id = "camera_optical_frame"
-                info = CameraInfo(height=48, width=64, distortion_model="plumb_bob", D=[0.0] * 5)
-                info.header = img.header
-                img_pub.publish(img)
-                info_pub.publish(info)
-                time.sleep(0.02)
-
-        thread = threading.Thread(target=publish)
-        thread.start()
-        try:
-            deadline = time.monotonic() + 10.0
-            while img_pub.get_num_connections() == 0 and time.monotonic() < deadline:
-                time.sleep(0.05)
+        with ImagePublisher(K=[0.0] * 9):
             res = self.register(RegisterPairRequest(parent_id=0, child_id=1, min_frames=0, timeout=1.0))
-        finally:
-            stop.set()
-            thread.join(5.0)
         self.assertFalse(res.success)
         self.assertIn("K is all zero (uncalibrated camera)", res.message)
+
+    def test_camera_frame_mismatch_reported_once(self):
+        # Images in another frame than ~camera_frame: one clear WARN naming both frames, and the diagnostics say it.
+        frame = "tagloc_test_other_frame"
+        logs, diagnostics = [], []
+        log_sub = rospy.Subscriber("/rosout", Log, lambda m: logs.append(m) if frame in m.msg else None,
+                                   queue_size=100)
+        diag_sub = rospy.Subscriber("/diagnostics", DiagnosticArray, lambda m: diagnostics.extend(
+            s for s in m.status if frame in s.message), queue_size=10)
+        K = [100.0, 0.0, 32.0, 0.0, 100.0, 24.0, 0.0, 0.0, 1.0]
+        with ImagePublisher(frame_id=frame, K=K):
+            deadline = time.monotonic() + 10.0
+            while not (logs and diagnostics) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            # Many more images in that frame are processed by a call (it fails: no tags in a blank image).
+            res = self.register(RegisterPairRequest(parent_id=0, child_id=1, min_frames=0, timeout=1.0))
+        log_sub.unregister()
+        diag_sub.unregister()
+        self.assertFalse(res.success)
+        self.assertIn("not seen", res.message)
+        self.assertEqual(len(logs), 1, [m.msg for m in logs])
+        self.assertEqual(logs[0].level, Log.WARN)
+        self.assertIn("'camera_optical_frame'", logs[0].msg)
+        self.assertIn("camera_frame", logs[0].msg)
+        self.assertTrue(diagnostics, "no diagnostics mention the frame")
+        self.assertEqual(diagnostics[0].level, DiagnosticStatus.WARN)
 
     def test_reset(self):
         res = self.reset()

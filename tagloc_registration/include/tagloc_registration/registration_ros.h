@@ -94,6 +94,9 @@ private:
   void countBadImage(unsigned long serial, const std::string& problem);
   /// True when a frame no call needs should be processed for ~detections now (rate-bounded; image thread only).
   bool previewDue();
+  /// Reports, once, images whose header frame_id differs from ~camera_frame; the diagnostics follow the frame
+  /// (image thread only).
+  void checkCameraFrame(const std::string& frame_id);
   /// Camera from camera_info (cached while it does not change); nullptr and a reason when invalid.
   const CameraModel* cameraFor(const sensor_msgs::CameraInfo& info, std::string* error);
   bool registerPairCallback(tagloc_msgs::RegisterPair::Request& req, tagloc_msgs::RegisterPair::Response& res);
@@ -120,7 +123,8 @@ private:
   double timeout_ = 5.0;
   double clock_stall_timeout_ = 10.0;
   int queue_size_ = 5;
-  double preview_rate_ = 5.0;  ///< Hz (wall), 0 = off
+  double preview_rate_ = 5.0;                          ///< Hz (wall), 0 = off
+  std::string camera_frame_ = "camera_optical_frame";  ///< expected image frame_id (only checked), "" = no check
   QualityGates gates_;
   DetectorParams detector_params_;
   RegistrarParams registrar_params_;
@@ -133,6 +137,8 @@ private:
   sensor_msgs::CameraInfo camera_info_;
   std::string camera_error_;
   std::chrono::steady_clock::time_point next_preview_;  ///< (image thread only)
+  bool camera_frame_reported_ = false;                  ///< (image thread only)
+  std::optional<std::string> last_frame_id_;            ///< (image thread only)
 
   // Shared between the image thread and the service thread.
   std::mutex mutex_;
@@ -141,6 +147,7 @@ private:
   unsigned long calls_ = 0;  ///< register_pair calls started (Request::serial)
   bool shutting_down_ = false;
   std::set<int> connected_;     ///< tags connected to the reference in the current map (~detections in_map)
+  std::string frame_mismatch_;  ///< the camera frame report (diagnostics), empty while the frames agree
   std::string camera_problem_;  ///< camera_info problem of the last image (diagnostics), empty when fine
   std::string image_topic_;
 
