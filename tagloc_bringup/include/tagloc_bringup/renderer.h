@@ -8,9 +8,9 @@
  * pixel corners through the tag plane's homography into tag-plane coordinates and sampling the tag bitmap
  * (tagBitmap(), the printed square is familyTotalWidthRatio() * size wide). Pixels whose footprint crosses a bit
  * edge are supersampled (rank-1 lattice, Effects::supersample samples: a box filter over the pixel area).
- * Then: motion blur (average of the sub-frame poses given), underwater attenuation and backscatter, forward
- * scatter, optical blur, vignetting and sensor noise. Deterministic: the same scene, poses and frame seed give the
- * same image.
+ * Then: motion blur (tags composited at every sub-frame pose given, the smooth background averaged over half as
+ * many), underwater attenuation and backscatter, forward scatter, optical blur, vignetting and sensor noise.
+ * Deterministic: the same scene, poses and frame seed give the same image.
  */
 #pragma once
 
@@ -71,6 +71,11 @@ public:
   {
     return scene_;
   }
+  /// Pixel corners without a ray (the distortion polynomial folds back there); rendered dark.
+  int invalidRays() const
+  {
+    return invalid_rays_;
+  }
 
 private:
   struct TagTexture
@@ -96,13 +101,18 @@ private:
   };
 
   void buildTextures();
-  void renderBackground(const Eigen::Isometry3d& T_scene_cam);
-  void drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam);
-  double sampleTexture(int surface, int face, const Eigen::Vector2d& uv) const;
+  /// Ray-casts the background at half resolution into half_radiance_ / half_depth_.
+  void castBackground(const Eigen::Isometry3d& T_scene_cam);
+  /// Half resolution -> radiance_ (bilinear) and depth_ (nearest).
+  void upsampleBackground();
+  /// Draws a tag into radiance_: weight <= 0 replaces the pixels (and their depth); weight > 0 adds weight times the
+  /// change the tag makes over the background bg_ (one sub-frame of a motion-blurred exposure).
+  void drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam, float weight);
 
   Scene scene_;
   CameraModel camera_;
   int W_ = 0, H_ = 0;
+  int invalid_rays_ = 0;
   // normalised undistorted rays (x/z, y/z) of the pixel corners: (W+1) x (H+1), corner (i, j) at pixel (i-0.5, j-0.5)
   std::vector<float> corner_x_, corner_y_;
   // half resolution background grid
@@ -118,8 +128,9 @@ private:
   std::vector<FastSurface> fast_surfaces_;
   std::vector<std::vector<FaceTexture>> face_textures_;  ///< per surface, per face
   // buffers
-  cv::Mat half_radiance_, half_depth_;  ///< CV_32F, H2 x W2 (depth = camera z)
-  cv::Mat radiance_, depth_, accum_;    ///< CV_32F, H x W
+  cv::Mat half_radiance_, half_depth_;   ///< CV_32F, H2 x W2 (depth = camera z)
+  cv::Mat half_accum_, half_depth_mid_;  ///< CV_32F, H2 x W2 (motion blur)
+  cv::Mat radiance_, depth_, bg_;        ///< CV_32F, H x W
 };
 
 }  // namespace sim

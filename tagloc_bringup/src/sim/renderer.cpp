@@ -142,6 +142,30 @@ double hitSurface(const Surface& s, const Eigen::Vector3d& o, const Eigen::Vecto
   return kInf;
 }
 
+/// atan2 to ~1e-5 rad (texture coordinates only).
+inline float fastAtan2(float y, float x)
+{
+  const float ax = std::abs(x), ay = std::abs(y);
+  const float mx = std::max(ax, ay), mn = std::min(ax, ay);
+  if (mx == 0.0f)
+  {
+    return 0.0f;
+  }
+  const float a = mn / mx, s = a * a;
+  // minimax polynomial of atan on [0, 1]
+  float r = ((((-0.0117212f * s + 0.05265332f) * s - 0.11643287f) * s + 0.19354346f) * s - 0.33262347f) * s * a +
+            0.99997726f * a;
+  if (ay > ax)
+  {
+    r = 1.57079637f - r;
+  }
+  if (x < 0.0f)
+  {
+    r = 3.14159274f - r;
+  }
+  return y < 0.0f ? -r : r;
+}
+
 /// Extent (metres) of a face's texture and the scene height z of a texel (for the height gradient).
 struct FaceGeometry
 {
@@ -270,7 +294,15 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
   {
     for (int i = 0; i <= W_; ++i)
     {
-      const Eigen::Vector2d xy = camera_.undistortToNormalised(Eigen::Vector2d(i - 0.5, j - 0.5));
+      const Eigen::Vector2d px(i - 0.5, j - 0.5);
+      Eigen::Vector2d xy = camera_.undistortToNormalised(px);
+      // A distortion polynomial that folds back inside the image has no ray for some pixels: leave them dark.
+      if (camera_.model() != DistortionModel::kNone &&
+          (!xy.allFinite() || (camera_.distortNormalised(xy) - px).norm() > 1e-3))
+      {
+        xy = Eigen::Vector2d::Constant(std::numeric_limits<double>::quiet_NaN());
+        ++invalid_rays_;
+      }
       corner_x_[j * (W_ + 1) + i] = static_cast<float>(xy.x());
       corner_y_[j * (W_ + 1) + i] = static_cast<float>(xy.y());
     }
@@ -316,7 +348,7 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
       const int k = v * (W_ + 1) + u;
       const double x = 0.25 * (corner_x_[k] + corner_x_[k + 1] + corner_x_[k + W_ + 1] + corner_x_[k + W_ + 2]);
       const double y = 0.25 * (corner_y_[k] + corner_y_[k + 1] + corner_y_[k + W_ + 1] + corner_y_[k + W_ + 2]);
-      range_factor_[v * W_ + u] = static_cast<float>(std::sqrt(x * x + y * y + 1.0));
+      range_factor_[v * W_ + u] = std::isfinite(x + y) ? static_cast<float>(std::sqrt(x * x + y * y + 1.0)) : 1.0f;
       const double du = u - 0.5 * (W_ - 1), dv = v - 0.5 * (H_ - 1);
       const double r2 = (du * du + dv * dv) / rmax2;
       vignette_[v * W_ + u] = static_cast<float>(1.0 - scene_.effects.vignetting * r2 * (2.0 - r2));
@@ -393,7 +425,7 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
   half_depth_.create(H2_, W2_, CV_32F);
   radiance_.create(H_, W_, CV_32F);
   depth_.create(H_, W_, CV_32F);
-  accum_.create(H_, W_, CV_32F);
+  bg_.create(H_, W_, CV_32F);
 }
 
 void Renderer::buildTextures()
@@ -506,20 +538,7 @@ void Renderer::buildTextures()
   }
 }
 
-double Renderer::sampleTexture(int surface, int face, const Eigen::Vector2d& uv) const
-{
-  const FaceTexture& ft = face_textures_[surface][face];
-  const cv::Mat& a = ft.albedo;
-  const double x = std::clamp(uv.x() / ft.texel, 0.0, a.cols - 1.001);
-  const double y = std::clamp(uv.y() / ft.texel, 0.0, a.rows - 1.001);
-  const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
-  const double fx = x - x0, fy = y - y0;
-  const float* r0 = a.ptr<float>(y0);
-  const float* r1 = a.ptr<float>(y0 + 1);
-  return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x0 + 1]) + fy * ((1 - fx) * r1[x0] + fx * r1[x0 + 1]);
-}
-
-void Renderer::renderBackground(const Eigen::Isometry3d& T_scene_cam)
+void Renderer::castBackground(const Eigen::Isometry3d& T_scene_cam)
 {
   const Eigen::Matrix3f R = T_scene_cam.linear().cast<float>();
   const float ox = static_cast<float>(T_scene_cam.translation().x());
@@ -527,120 +546,234 @@ void Renderer::renderBackground(const Eigen::Isometry3d& T_scene_cam)
   const float oz = static_cast<float>(T_scene_cam.translation().z());
   const float E = static_cast<float>(scene_.effects.exposure_gain);
   const std::size_t ns = fast_surfaces_.size();
-  for (int j = 0; j < H2_; ++j)
+  // Rectangles are culled per tile of 16 x 16 half-resolution samples through their plane homography (as the tags).
+  const Eigen::Isometry3d T_cam_scene = invert(T_scene_cam);
+  std::vector<Eigen::Matrix3f> rect_inv(ns, Eigen::Matrix3f::Zero());
+  std::vector<bool> rect_ok(ns, false);
+  for (std::size_t k = 0; k < ns; ++k)
   {
-    float* rad = half_radiance_.ptr<float>(j);
-    float* dep = half_depth_.ptr<float>(j);
-    const float* hx = &half_x_[j * W2_];
-    const float* hy = &half_y_[j * W2_];
-    for (int i = 0; i < W2_; ++i)
+    const Surface& surf = scene_.surfaces[k];
+    if (surf.type != Surface::Type::kRectangle)
     {
-      const float dx = R(0, 0) * hx[i] + R(0, 1) * hy[i] + R(0, 2);
-      const float dy = R(1, 0) * hx[i] + R(1, 1) * hy[i] + R(1, 2);
-      const float dz = R(2, 0) * hx[i] + R(2, 1) * hy[i] + R(2, 2);
-      float best = 3e38f, bu = 0.0f, bv = 0.0f;
-      int bs = -1, bf = 0;
+      continue;
+    }
+    const Eigen::Isometry3d T_cam_rect = T_cam_scene * surf.T_scene_surface;
+    Eigen::Matrix3d M;
+    M.col(0) = T_cam_rect.linear().col(0);
+    M.col(1) = T_cam_rect.linear().col(1);
+    M.col(2) = T_cam_rect.translation();
+    if (std::abs(M.determinant()) > 1e-12)
+    {
+      rect_inv[k] = M.inverse().cast<float>();
+      rect_ok[k] = true;
+    }
+  }
+  constexpr int kBgTile = 16;
+  std::vector<int> active;
+  active.reserve(ns);
+  for (int tj = 0; tj < H2_; tj += kBgTile)
+  {
+    for (int ti = 0; ti < W2_; ti += kBgTile)
+    {
+      const int tj1 = std::min(tj + kBgTile, H2_) - 1, ti1 = std::min(ti + kBgTile, W2_) - 1;
+      active.clear();
       for (std::size_t k = 0; k < ns; ++k)
       {
-        const FastSurface& s = fast_surfaces_[k];
-        if (s.type == 0)
+        if (fast_surfaces_[k].type != 2)
         {
-          // box from inside: the exit face
-          const float tx = ((dx > 0.0f ? s.b[0] : s.a[0]) - ox) / dx;
-          const float ty = ((dy > 0.0f ? s.b[1] : s.a[1]) - oy) / dy;
-          const float tz = ((dz > 0.0f ? s.b[2] : s.a[2]) - oz) / dz;
-          float t = tx;
-          int axis = 0;
-          if (!(t > 0.0f) || (ty > 0.0f && ty < t))
+          active.push_back(static_cast<int>(k));
+          continue;
+        }
+        if (!rect_ok[k])
+        {
+          continue;
+        }
+        const Eigen::Matrix3f& Mi = rect_inv[k];
+        int n_front = 0;
+        float xmin = 1e30f, xmax = -1e30f, ymin = 1e30f, ymax = -1e30f;
+        for (int c = 0; c < 4; ++c)
+        {
+          const int idx = ((c & 2) ? tj1 : tj) * W2_ + ((c & 1) ? ti1 : ti);
+          const Eigen::Vector3f q = Mi * Eigen::Vector3f(half_x_[idx], half_y_[idx], 1.0f);
+          if (q.z() > 0.0f)
           {
-            t = ty;
-            axis = 1;
+            ++n_front;
+            xmin = std::min(xmin, q.x() / q.z());
+            xmax = std::max(xmax, q.x() / q.z());
+            ymin = std::min(ymin, q.y() / q.z());
+            ymax = std::max(ymax, q.y() / q.z());
           }
-          if (!(t > 0.0f) || (tz > 0.0f && tz < t))
+        }
+        if (n_front == 0)
+        {
+          continue;
+        }
+        const FastSurface& f = fast_surfaces_[k];
+        if (n_front == 4)
+        {
+          const float m = 0.25f * std::max(xmax - xmin, ymax - ymin) + 1e-3f;
+          if (xmin - m > f.hx || xmax + m < -f.hx || ymin - m > f.hy || ymax + m < -f.hy)
           {
-            t = tz;
-            axis = 2;
+            continue;
           }
-          if (t > 0.0f && t < best)
+        }
+        active.push_back(static_cast<int>(k));
+      }
+      for (int j = tj; j <= tj1; ++j)
+      {
+        float* rad = half_radiance_.ptr<float>(j);
+        float* dep = half_depth_.ptr<float>(j);
+        const float* hx = &half_x_[j * W2_];
+        const float* hy = &half_y_[j * W2_];
+        for (int i = ti; i <= ti1; ++i)
+        {
+          const float dx = R(0, 0) * hx[i] + R(0, 1) * hy[i] + R(0, 2);
+          const float dy = R(1, 0) * hx[i] + R(1, 1) * hy[i] + R(1, 2);
+          const float dz = R(2, 0) * hx[i] + R(2, 1) * hy[i] + R(2, 2);
+          float best = 3e38f, bu = 0.0f, bv = 0.0f;
+          int bs = -1, bf = 0;
+          for (const int k : active)
           {
-            best = t;
-            bs = static_cast<int>(k);
-            const float px = ox + t * dx - s.a[0], py = oy + t * dy - s.a[1], pz = oz + t * dz - s.a[2];
-            if (axis == 0)
+            const FastSurface& s = fast_surfaces_[k];
+            if (s.type == 0)
             {
-              bf = dx > 0.0f ? 1 : 0;
-              bu = py;
-              bv = pz;
+              // box from inside: the exit face
+              const float tx = ((dx > 0.0f ? s.b[0] : s.a[0]) - ox) / dx;
+              const float ty = ((dy > 0.0f ? s.b[1] : s.a[1]) - oy) / dy;
+              const float tz = ((dz > 0.0f ? s.b[2] : s.a[2]) - oz) / dz;
+              float t = tx;
+              int axis = 0;
+              if (!(t > 0.0f) || (ty > 0.0f && ty < t))
+              {
+                t = ty;
+                axis = 1;
+              }
+              if (!(t > 0.0f) || (tz > 0.0f && tz < t))
+              {
+                t = tz;
+                axis = 2;
+              }
+              if (t > 0.0f && t < best)
+              {
+                best = t;
+                bs = k;
+                const float px = ox + t * dx - s.a[0], py = oy + t * dy - s.a[1], pz = oz + t * dz - s.a[2];
+                if (axis == 0)
+                {
+                  bf = dx > 0.0f ? 1 : 0;
+                  bu = py;
+                  bv = pz;
+                }
+                else if (axis == 1)
+                {
+                  bf = dy > 0.0f ? 3 : 2;
+                  bu = px;
+                  bv = pz;
+                }
+                else
+                {
+                  bf = dz > 0.0f ? 5 : 4;
+                  bu = px;
+                  bv = py;
+                }
+              }
             }
-            else if (axis == 1)
+            else if (s.type == 2)
             {
-              bf = dy > 0.0f ? 3 : 2;
-              bu = px;
-              bv = pz;
+              const float den = s.n[0] * dx + s.n[1] * dy + s.n[2] * dz;
+              const float t = (s.n[0] * (s.a[0] - ox) + s.n[1] * (s.a[1] - oy) + s.n[2] * (s.a[2] - oz)) / den;
+              if (t > 0.0f && t < best)
+              {
+                const float px = ox + t * dx - s.a[0], py = oy + t * dy - s.a[1], pz = oz + t * dz - s.a[2];
+                const float lu = s.ex[0] * px + s.ex[1] * py + s.ex[2] * pz;
+                const float lv = s.ey[0] * px + s.ey[1] * py + s.ey[2] * pz;
+                if (std::abs(lu) <= s.hx && std::abs(lv) <= s.hy)
+                {
+                  best = t;
+                  bs = k;
+                  bf = 0;
+                  bu = lu + s.hx;
+                  bv = lv + s.hy;
+                }
+              }
             }
             else
             {
-              bf = dz > 0.0f ? 5 : 4;
-              bu = px;
-              bv = py;
+              // vertical cylinder from inside: wall (far root), then the floor or the top
+              const float cx = s.a[0], cy = s.a[1], z0 = s.a[2], r = s.b[0], z1 = s.b[2];
+              const float qx = ox - cx, qy = oy - cy;
+              const float a2 = dx * dx + dy * dy;
+              float t = 3e38f;
+              int face = -1;
+              float fu = 0.0f, fv = 0.0f;
+              if (a2 > 1e-12f)
+              {
+                const float b = qx * dx + qy * dy, c = qx * qx + qy * qy - r * r;
+                const float disc = b * b - a2 * c;
+                if (disc >= 0.0f)
+                {
+                  const float tw = (-b + std::sqrt(disc)) / a2;
+                  const float z = oz + tw * dz;
+                  if (tw > 0.0f && z >= z0 && z <= z1)
+                  {
+                    t = tw;
+                    face = 0;
+                    fu = (fastAtan2(qy + tw * dy, qx + tw * dx) + static_cast<float>(M_PI)) * r;
+                    fv = z - z0;
+                  }
+                }
+              }
+              if (dz != 0.0f)
+              {
+                const float tp = ((dz > 0.0f ? z1 : z0) - oz) / dz;
+                if (tp > 0.0f && tp < t)
+                {
+                  const float x = qx + tp * dx, y = qy + tp * dy;
+                  if (x * x + y * y <= r * r * 1.0001f)
+                  {
+                    t = tp;
+                    face = dz > 0.0f ? 2 : 1;
+                    fu = x + r;
+                    fv = y + r;
+                  }
+                }
+              }
+              if (face >= 0 && t < best)
+              {
+                best = t;
+                bs = k;
+                bf = face;
+                bu = fu;
+                bv = fv;
+              }
             }
           }
-        }
-        else if (s.type == 2)
-        {
-          const float den = s.n[0] * dx + s.n[1] * dy + s.n[2] * dz;
-          const float t = (s.n[0] * (s.a[0] - ox) + s.n[1] * (s.a[1] - oy) + s.n[2] * (s.a[2] - oz)) / den;
-          if (t > 0.0f && t < best)
+          if (bs < 0)
           {
-            const float px = ox + t * dx - s.a[0], py = oy + t * dy - s.a[1], pz = oz + t * dz - s.a[2];
-            const float lu = s.ex[0] * px + s.ex[1] * py + s.ex[2] * pz;
-            const float lv = s.ey[0] * px + s.ey[1] * py + s.ey[2] * pz;
-            if (std::abs(lu) <= s.hx && std::abs(lv) <= s.hy)
-            {
-              best = t;
-              bs = static_cast<int>(k);
-              bf = 0;
-              bu = lu + s.hx;
-              bv = lv + s.hy;
-            }
+            rad[i] = 0.0f;
+            dep[i] = 1e6f;
+            continue;
           }
-        }
-        else
-        {
-          int face = -1;
-          Eigen::Vector2d uv;
-          const double t =
-              hitSurface(scene_.surfaces[k], T_scene_cam.translation(), Eigen::Vector3d(dx, dy, dz), &face, &uv);
-          if (t < best)
-          {
-            best = static_cast<float>(t);
-            bs = static_cast<int>(k);
-            bf = face;
-            bu = static_cast<float>(uv.x());
-            bv = static_cast<float>(uv.y());
-          }
+          const FaceTexture& ft = face_textures_[bs][bf];
+          const cv::Mat& a = ft.albedo;
+          const float x = std::min(std::max(bu * ft.inv_texel, 0.0f), a.cols - 1.001f);
+          const float y = std::min(std::max(bv * ft.inv_texel, 0.0f), a.rows - 1.001f);
+          const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+          const float fx = x - x0, fy = y - y0;
+          const float* r0 = a.ptr<float>(y0) + x0;
+          const float* r1 = a.ptr<float>(y0 + 1) + x0;
+          const float top = r0[0] + fx * (r0[1] - r0[0]), bot = r1[0] + fx * (r1[1] - r1[0]);
+          rad[i] = E * (top + fy * (bot - top));
+          dep[i] = best;  // ray (x, y, 1): t is the camera-frame z
         }
       }
-      if (bs < 0)
-      {
-        rad[i] = 0.0f;
-        dep[i] = 1e6f;
-        continue;
-      }
-      const FaceTexture& ft = face_textures_[bs][bf];
-      const cv::Mat& a = ft.albedo;
-      const float x = std::min(std::max(bu * ft.inv_texel, 0.0f), a.cols - 1.001f);
-      const float y = std::min(std::max(bv * ft.inv_texel, 0.0f), a.rows - 1.001f);
-      const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
-      const float fx = x - x0, fy = y - y0;
-      const float* r0 = a.ptr<float>(y0) + x0;
-      const float* r1 = a.ptr<float>(y0 + 1) + x0;
-      const float top = r0[0] + fx * (r0[1] - r0[0]), bot = r1[0] + fx * (r1[1] - r1[0]);
-      rad[i] = E * (top + fy * (bot - top));
-      dep[i] = best;  // ray (x, y, 1): t is the camera-frame z
     }
   }
-  // upsample: bilinear radiance, nearest depth
+}
+
+void Renderer::upsampleBackground()
+{
+  // bilinear radiance, nearest depth
   for (int v = 0; v < H_; ++v)
   {
     const float* r0 = half_radiance_.ptr<float>(up_j0_[v]);
@@ -661,8 +794,9 @@ void Renderer::renderBackground(const Eigen::Isometry3d& T_scene_cam)
   }
 }
 
-void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam)
+void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam, float weight)
 {
+  const bool add = weight > 0.0f;
   const Eigen::Isometry3d T_cam_tag = invert(T_scene_cam) * tex.tag->T_scene_tag;
   const Eigen::Isometry3d T_tag_cam = invert(T_cam_tag);
   if (!(T_tag_cam.translation().z() > 1e-6))
@@ -776,6 +910,7 @@ void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_c
       {
         float* rad = radiance_.ptr<float>(v0 + j);
         float* dep = depth_.ptr<float>(v0 + j);
+        const float* bg = bg_.ptr<float>(v0 + j);
         for (int i = 0; i < nx - 1; ++i)
         {
           const int k00 = j * nx + i, k10 = k00 + 1, k01 = k00 + nx, k11 = k01 + 1;
@@ -798,8 +933,15 @@ void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_c
           if (c00 >= 0 && c00 == gcode[k10] && c00 == gcode[k01] && c00 == gcode[k11])
           {
             const float Xc = 0.25f * (gX[k00] + gX[k10] + gX[k01] + gX[k11]);
-            rad[u] = shade(c00, Xc);
-            dep[u] = depth;
+            if (add)
+            {
+              rad[u] += weight * (shade(c00, Xc) - bg[u]);
+            }
+            else
+            {
+              rad[u] = shade(c00, Xc);
+              dep[u] = depth;
+            }
             continue;
           }
           // supersample the pixel square
@@ -828,6 +970,11 @@ void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_c
             continue;
           }
           const float cov = static_cast<float>(on) / static_cast<float>(ns);
+          if (add)
+          {
+            rad[u] += weight * (sum / static_cast<float>(ns) - cov * bg[u]);
+            continue;
+          }
           rad[u] = sum / static_cast<float>(ns) + (1.0f - cov) * rad[u];
           if (cov >= 0.5f)
           {
@@ -860,12 +1007,10 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
       transmission[k] = static_cast<float>(std::exp(-fx.water.attenuation * k * range_step));
     }
   }
-  // draw order: far tags first
   const std::size_t n = T_scene_cam.size();
-  for (std::size_t p = 0; p < n; ++p)
+  auto drawTags = [&](const Eigen::Isometry3d& T, float weight)
   {
-    const Eigen::Isometry3d& T = T_scene_cam[p];
-    renderBackground(T);
+    // far tags first
     std::vector<std::pair<double, const TagTexture*>> order;
     for (const auto& tex : tag_textures_)
     {
@@ -874,78 +1019,128 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
     std::sort(order.begin(), order.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
     for (const auto& o : order)
     {
-      drawTag(*o.second, T);
+      drawTag(*o.second, T, weight);
     }
-    if (water)
+  };
+  if (n == 1)
+  {
+    castBackground(T_scene_cam[0]);
+    upsampleBackground();
+    drawTags(T_scene_cam[0], 0.0f);
+  }
+  else
+  {
+    // Motion blur. The background (smooth, low contrast) is averaged over half as many sub-frame poses as the tags
+    // (3 px of image motion apart instead of 1.5); each tag sub-frame adds its share of the change it makes over
+    // that averaged background.
+    const std::size_t n_bg = (n + 1) / 2;
+    for (std::size_t b = 0; b < n_bg; ++b)
     {
-      const float B = static_cast<float>(fx.water.backscatter);
-      const float inv_step = 1.0f / range_step;
-      const int last = static_cast<int>(transmission.size()) - 1;
-      for (int v = 0; v < H_; ++v)
+      const std::size_t idx = std::min(n - 1, ((2 * b + 1) * n) / (2 * n_bg));
+      castBackground(T_scene_cam[idx]);
+      if (b == 0)
       {
-        float* rad = radiance_.ptr<float>(v);
-        const float* dep = depth_.ptr<float>(v);
-        const float* rf = &range_factor_[v * W_];
-        for (int u = 0; u < W_; ++u)
-        {
-          const int k = std::min(last, static_cast<int>(dep[u] * rf[u] * inv_step));
-          const float t = transmission[k];
-          rad[u] = rad[u] * t + B * (1.0f - t);
-        }
-      }
-    }
-    if (n > 1)
-    {
-      if (p == 0)
-      {
-        radiance_.copyTo(accum_);
+        half_radiance_.copyTo(half_accum_);
       }
       else
       {
-        accum_ += radiance_;
+        half_accum_ += half_radiance_;
       }
-    }
-  }
-  cv::Mat& img = n > 1 ? accum_ : radiance_;
-  if (n > 1)
-  {
-    img *= 1.0 / static_cast<double>(n);
-  }
-  if (water && fx.water.turbidity > 0.0)
-  {
-    cv::Mat blurred;
-    cv::GaussianBlur(img, blurred, cv::Size(0, 0), fx.water.scatter_sigma);
-    for (int v = 0; v < H_; ++v)
-    {
-      float* rad = img.ptr<float>(v);
-      const float* bl = blurred.ptr<float>(v);
-      const float* dep = depth_.ptr<float>(v);
-      const float* rf = &range_factor_[v * W_];
-      for (int u = 0; u < W_; ++u)
+      if (b == n_bg / 2)
       {
-        const float w = 1.0f - std::exp(-static_cast<float>(fx.water.turbidity) * dep[u] * rf[u]);
-        rad[u] += w * (bl[u] - rad[u]);
+        half_depth_.copyTo(half_depth_mid_);
       }
     }
+    half_accum_.convertTo(half_radiance_, CV_32F, 1.0 / static_cast<double>(n_bg));
+    half_depth_mid_.copyTo(half_depth_);
+    upsampleBackground();
+    radiance_.copyTo(bg_);
+    for (std::size_t p = 0; p < n; ++p)
+    {
+      drawTags(T_scene_cam[p], 1.0f / static_cast<float>(n));
+    }
   }
+  cv::Mat& img = radiance_;
+  // Optical blur. It is applied to the scene radiance before the water terms: the transmission and the backscatter
+  // vary slowly across the image, so blurring before or after them differs only at depth edges, by a fraction of
+  // the blur.
   if (fx.blur_sigma > 0.0)
   {
     cv::GaussianBlur(img, img, cv::Size(0, 0), fx.blur_sigma);
   }
-  // vignetting, noise, quantisation
+  const float B = static_cast<float>(fx.water.backscatter);
+  const float inv_step = 1.0f / range_step;
+  const int last = static_cast<int>(transmission.size()) - 1;
+  const float max_range = last * range_step;
+  // Forward scatter: a wide, smooth blur of the underwater image I = J T + B (1 - T), computed at half resolution
+  // from 2 x 2 block means of the radiance and the range.
+  const bool turbid = water && fx.water.turbidity > 0.0;
+  cv::Mat blurred;
+  std::vector<float> scatter;
+  if (turbid)
+  {
+    const int hw = W_ / 2, hh = H_ / 2;
+    cv::Mat half(hh, hw, CV_32F);
+    for (int j = 0; j < hh; ++j)
+    {
+      const float* r0 = img.ptr<float>(2 * j);
+      const float* r1 = img.ptr<float>(2 * j + 1);
+      const float* d0 = depth_.ptr<float>(2 * j);
+      const float* d1 = depth_.ptr<float>(2 * j + 1);
+      const float* f0 = &range_factor_[2 * j * W_];
+      float* h = half.ptr<float>(j);
+      for (int i = 0; i < hw; ++i)
+      {
+        const float J = 0.25f * (r0[2 * i] + r0[2 * i + 1] + r1[2 * i] + r1[2 * i + 1]);
+        const float range = 0.25f * (d0[2 * i] + d0[2 * i + 1] + d1[2 * i] + d1[2 * i + 1]) * f0[2 * i];
+        const float t = transmission[range < max_range ? static_cast<int>(range * inv_step) : last];
+        h[i] = J * t + B * (1.0f - t);
+      }
+    }
+    cv::GaussianBlur(half, half, cv::Size(0, 0), 0.5 * fx.water.scatter_sigma);
+    cv::resize(half, blurred, img.size(), 0, 0, cv::INTER_LINEAR);
+    scatter.resize(transmission.size());
+    for (std::size_t k = 0; k < scatter.size(); ++k)
+    {
+      scatter[k] = static_cast<float>(1.0 - std::exp(-fx.water.turbidity * k * range_step));
+    }
+  }
+  // one pass: water, forward scatter, vignetting, noise, quantisation
   std::mt19937_64 rng(frame_seed * 0x9E3779B97F4A7C15ull + scene_.seed);
   const std::size_t table = noise_.size() - W_;
   const float sigma = static_cast<float>(fx.noise_sigma);
   for (int v = 0; v < H_; ++v)
   {
-    const float* rad = img.ptr<float>(v);
-    const float* vig = &vignette_[v * W_];
-    const float* nz = &noise_[rng() % table];
-    uint8_t* o = out.ptr<uint8_t>(v);
-    for (int u = 0; u < W_; ++u)
+    const float* __restrict rad = img.ptr<float>(v);
+    const float* __restrict vig = &vignette_[v * W_];
+    const float* __restrict nz = &noise_[rng() % table];
+    uint8_t* __restrict o = out.ptr<uint8_t>(v);
+    if (water)
     {
-      const float x = rad[u] * vig[u] + sigma * nz[u] + 0.5f;
-      o[u] = static_cast<uint8_t>(std::min(std::max(x, 0.0f), 255.0f));
+      const float* dep = depth_.ptr<float>(v);
+      const float* rf = &range_factor_[v * W_];
+      const float* bl = turbid ? blurred.ptr<float>(v) : nullptr;
+      for (int u = 0; u < W_; ++u)
+      {
+        const float range = dep[u] * rf[u];
+        const int k = range < max_range ? static_cast<int>(range * inv_step) : last;
+        const float t = transmission[k];
+        float I = rad[u] * t + B * (1.0f - t);
+        if (turbid)
+        {
+          I += scatter[k] * (bl[u] - I);
+        }
+        const float x = I * vig[u] + sigma * nz[u] + 0.5f;
+        o[u] = static_cast<uint8_t>(std::min(std::max(x, 0.0f), 255.0f));
+      }
+    }
+    else
+    {
+      for (int u = 0; u < W_; ++u)
+      {
+        const float x = rad[u] * vig[u] + sigma * nz[u] + 0.5f;
+        o[u] = static_cast<uint8_t>(std::min(std::max(x, 0.0f), 255.0f));
+      }
     }
   }
   return out;
