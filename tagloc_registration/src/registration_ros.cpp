@@ -240,6 +240,10 @@ bool RegistrationRos::readParameters()
   get("refine_edges", &detector_params_.refine_edges);
   get("decode_sharpening", &detector_params_.decode_sharpening);
   get("nthreads", &detector_params_.nthreads);
+  if (detector_params_.nthreads < 1)
+  {
+    fail("nthreads", std::to_string(detector_params_.nthreads), "must be >= 1 (detector threads)");
+  }
   detector_params_.max_hamming = gates_.max_hamming;
   if (ok)
   {
