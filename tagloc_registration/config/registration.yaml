@@ -8,13 +8,18 @@ tag_family: tag36h11          # AprilTag family (tag36h11, tag25h9, tag16h5, tag
 tag_size: 0.224               # m, outer edge of the black border, every tag
 reference_tag: 0              # id whose frame is the world frame (H_ref^world = identity)
 world_frame: map              # tf parent of the tag_<id> frames and of ~markers
+camera_frame: camera_optical_frame  # the images' expected header frame_id (the launch's camera_frame arg, child of
+                              # the camera-mount tf). Only checked: images in another frame are reported once (log
+                              # and diagnostics); "" = no check. (The launch also sets base_frame: not used here.)
 # map_path: ~/.ros/tagloc_map.yaml   # file written by ~save_map with an empty path (default $HOME/.ros/tagloc_map.yaml)
 
 # --- register_pair -------------------------------------------------------------------------------------------------
 min_frames: 15                # frames with both tags passing the gates averaged per call (request 0 = this)
 timeout: 5.0                  # s of ROS time a call waits for them (request 0 = this)
 clock_stall_timeout: 10.0     # s of wall time with ROS time standing still (paused bag) before a call gives up
-queue_size: 5                 # image subscriber queue (images are only processed while a call collects frames)
+queue_size: 5                 # image subscriber queue
+preview_rate: 5.0             # Hz (wall time), images processed for ~detections while no call runs (only while
+                              # ~detections has a subscriber); 0 = off. During a call every image is processed
 
 # --- per-frame quality gates (each tag of the pair, each frame) ------------------------------------------------------
 max_hamming: 0                # corrected bits accepted (0..3); also the detector's limit
@@ -41,5 +46,5 @@ quad_decimate: 2.0            # >= 1; 2 costs ~16 ms per 720p frame, 1 ~80-190 m
 quad_sigma: 0.0               # px, Gaussian blur before quad finding
 refine_edges: true
 decode_sharpening: 0.25
-detector_threads: 1           # >= 1
+nthreads: 1                   # >= 1, detector threads (the name the localisation nodelet uses)
 # image_transport: raw        # transport of camera/image_raw (TransportHints read from this private namespace)
