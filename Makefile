@@ -27,7 +27,7 @@ APT_PACKAGES := \
   libcv-bridge-dev python3-cv-bridge libimage-transport-dev \
   libdiagnostic-updater-dev libstd-srvs-dev \
   python3-std-srvs python3-std-msgs python3-sensor-msgs python3-geometry-msgs python3-nav-msgs \
-  python3-visualization-msgs python3-tf2-ros python3-tf2-msgs python3-rosgraph-msgs \
+  python3-visualization-msgs python3-tf2-ros python3-tf2-msgs python3-rosgraph-msgs python3-diagnostic-msgs \
   rviz \
   libapriltag-dev libceres-dev libopencv-dev libyaml-cpp-dev libeigen3-dev \
   googletest libgtest-dev libbenchmark-dev \

@@ -66,5 +66,12 @@
     <param name="rate" value="$(arg rate)"/>
   </node>
 
+  <!-- rviz: the camera image with the detections drawn, the ground-truth path, and the scene frame (z up) -->
+  <node if="$(arg rviz)" pkg="tagloc_bringup" type="tagloc_overlay.py" name="tagloc_overlay">
+    <remap from="image" to="$(arg camera_ns)/$(arg image)"/>
+    <remap from="detections" to="/tagloc_localisation/detections"/>
+    <param name="scene_file" value="$(arg fixtures)/$(arg scene)_scene.yaml"/>
+    <param name="world_frame" value="$(arg world_frame)"/>
+  </node>
   <node if="$(arg rviz)" pkg="rviz" type="rviz" name="tagloc_rviz" args="-d $(find tagloc_bringup)/rviz/demo.rviz"/>
 </launch>

@@ -43,5 +43,10 @@
     <remap from="camera/camera_info" to="$(arg camera_ns)/camera_info"/>
   </node>
 
+  <!-- the camera image with the detections drawn, for rviz's Camera panel -->
+  <node if="$(arg rviz)" pkg="tagloc_bringup" type="tagloc_overlay.py" name="tagloc_overlay">
+    <remap from="image" to="$(arg camera_ns)/$(arg image)"/>
+    <remap from="detections" to="/tagloc_registration/detections"/>
+  </node>
   <node if="$(arg rviz)" pkg="rviz" type="rviz" name="tagloc_rviz" args="-d $(arg rviz_config)"/>
 </launch>

@@ -30,8 +30,9 @@ shot() {  # shot NAME LAUNCH BAG SECONDS [launch args...]
     sleep 3
     rosparam set /use_sim_time true
     roslaunch tagloc_bringup $launch rviz:=true rviz_config:='$work/$name.rviz' output:=log $* > '$work/$name.log' 2>&1 &
-    rosrun tagloc_bringup tagloc_overlay.py image:=/camera/image_raw detections:=/tagloc_$name/detections \
-      _scene_file:='$fix/lab_scene.yaml' > '$work/overlay.log' 2>&1 &
+    # The launch's own tagloc_overlay draws the image; this one only broadcasts scene -> map.
+    rosrun tagloc_bringup tagloc_overlay.py __name:=tagloc_scene_frame _scene_file:='$fix/lab_scene.yaml' \
+      > '$work/overlay.log' 2>&1 &
     sleep 8
     if [ $name = registration ]; then rosrun tagloc_bringup tagloc_operator.py _idle_save:=0 > '$work/op.log' 2>&1 & fi
     rosbag play --clock -q '$bag' -u $secs > '$work/play.log' 2>&1
