@@ -6,6 +6,7 @@
 #include <sensor_msgs/image_encodings.h>
 #include <std_msgs/String.h>
 #include <tagloc_msgs/TagDetectionArray.h>
+#include <tf2_eigen/tf2_eigen.h>
 #include <visualization_msgs/MarkerArray.h>
 
 #include <algorithm>
@@ -27,20 +28,6 @@ std::string fmt(double v, int precision = 1)
   s.precision(precision);
   s << v;
   return s.str();
-}
-
-geometry_msgs::Pose toPoseMsg(const Eigen::Isometry3d& T)
-{
-  geometry_msgs::Pose p;
-  p.position.x = T.translation().x();
-  p.position.y = T.translation().y();
-  p.position.z = T.translation().z();
-  const Eigen::Quaterniond q = quaternionOf(T);
-  p.orientation.x = q.x();
-  p.orientation.y = q.y();
-  p.orientation.z = q.z();
-  p.orientation.w = q.w();
-  return p;
 }
 
 std::string defaultMapPath()
@@ -543,7 +530,7 @@ void RegistrationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
     d.hamming = det.hamming;
     if (obs[i])  // else (no pose could be computed) pose and its figures stay zero, quaternion included
     {
-      d.pose = toPoseMsg(obs[i]->T_cam_tag);
+      d.pose = tf2::toMsg(obs[i]->T_cam_tag);
       d.reprojection_error = obs[i]->reprojection_error;
       d.ambiguity_ratio = obs[i]->ambiguity_ratio;
       d.distance = obs[i]->distance;
@@ -622,7 +609,7 @@ bool RegistrationRos::registerPairCallback(tagloc_msgs::RegisterPair::Request& r
 {
   res.success = false;
   res.frames_used = 0;
-  res.child_in_parent = toPoseMsg(Eigen::Isometry3d::Identity());
+  res.child_in_parent = tf2::toMsg(Eigen::Isometry3d::Identity());
   const int max_id = familyMaxId(tag_family_);
   if (req.parent_id == req.child_id)
   {
@@ -750,7 +737,7 @@ bool RegistrationRos::registerPairCallback(tagloc_msgs::RegisterPair::Request& r
   if (result.ok)
   {
     res.frames_used = result.frames_used;
-    res.child_in_parent = toPoseMsg(result.edge.T_parent_child);
+    res.child_in_parent = tf2::toMsg(result.edge.T_parent_child);
     res.translation_std = result.edge.translation_std;
     res.rotation_std = result.edge.rotation_std;
     NODELET_INFO_STREAM(res.message);
@@ -917,7 +904,7 @@ void RegistrationRos::publishMap()
     t.header.stamp = stamp;
     t.header.frame_id = world_frame_;
     t.child_frame_id = "tag_" + std::to_string(id);
-    const geometry_msgs::Pose p = toPoseMsg(tag.T_world_tag);
+    const geometry_msgs::Pose p = tf2::toMsg(tag.T_world_tag);
     t.transform.translation.x = p.position.x;
     t.transform.translation.y = p.position.y;
     t.transform.translation.z = p.position.z;
@@ -943,7 +930,7 @@ void RegistrationRos::publishMap()
     label.ns = "labels";
     label.id = marker_id++;
     label.type = visualization_msgs::Marker::TEXT_VIEW_FACING;
-    label.pose = toPoseMsg(tag.T_world_tag * Eigen::Translation3d(0.0, 0.75 * tag.size, 0.05));
+    label.pose = tf2::toMsg(tag.T_world_tag * Eigen::Translation3d(0.0, 0.75 * tag.size, 0.05));
     label.scale.x = label.scale.y = 0.0;
     label.scale.z = 0.12;
     label.color.r = label.color.g = label.color.b = 1.0f;

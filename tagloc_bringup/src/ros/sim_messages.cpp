@@ -1,4 +1,5 @@
 #include "sim_messages.h"
+#include <tf2_eigen/tf2_eigen.h>
 
 #include "tagloc_localisation/se3.h"
 
@@ -6,23 +7,6 @@ namespace tagloc
 {
 namespace sim
 {
-namespace
-{
-geometry_msgs::Pose poseMsg(const Eigen::Isometry3d& T)
-{
-  geometry_msgs::Pose p;
-  p.position.x = T.translation().x();
-  p.position.y = T.translation().y();
-  p.position.z = T.translation().z();
-  const Eigen::Quaterniond q = quaternionOf(T);
-  p.orientation.x = q.x();
-  p.orientation.y = q.y();
-  p.orientation.z = q.z();
-  p.orientation.w = q.w();
-  return p;
-}
-}  // namespace
-
 sensor_msgs::CameraInfo cameraInfoOf(const Scene& scene)
 {
   sensor_msgs::CameraInfo info;
@@ -71,10 +55,10 @@ FrameMessages frameMessages(const Scene& scene, const sensor_msgs::CameraInfo& i
   m.base_pose.header.seq = seq;
   m.base_pose.header.stamp = header.stamp;
   m.base_pose.header.frame_id = "map";
-  m.base_pose.pose = poseMsg(T_map_base);
+  m.base_pose.pose = tf2::toMsg(T_map_base);
   m.base_pose_scene.header = m.base_pose.header;
   m.base_pose_scene.header.frame_id = "scene";
-  m.base_pose_scene.pose = poseMsg(T_scene_base);
+  m.base_pose_scene.pose = tf2::toMsg(T_scene_base);
 
   m.truth_detections.header = header;
   for (const auto& v : views)
@@ -94,7 +78,7 @@ FrameMessages frameMessages(const Scene& scene, const sensor_msgs::CameraInfo& i
     }
     d.decision_margin = 0.0;
     d.hamming = 0;
-    d.pose = poseMsg(v.T_cam_tag);
+    d.pose = tf2::toMsg(v.T_cam_tag);
     d.reprojection_error = 0.0;
     d.ambiguity_ratio = 0.0;
     d.distance = v.distance;
