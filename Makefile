@@ -49,6 +49,9 @@ setup:
 build: setup
 	@mkdir -p build devel && touch build/CATKIN_IGNORE devel/CATKIN_IGNORE
 	$(CATKIN)
+	@# catkin snapshots the devel environment at configure time, and run_tests runs every test in that snapshot.
+	@# On a fresh workspace the devel Python folder (tagloc_msgs) did not exist yet at that time: configure once more.
+	@[ build/catkin_generated/setup_cached.sh -nt devel/lib/python3/dist-packages ] || cmake build > /dev/null
 
 test: build
 	@rm -rf build/test_results
