@@ -88,3 +88,22 @@ if(CATKIN_ENABLE_TESTING)
   # End to end: registration then localisation from the lab bags through save_map and the saved file.
   add_rostest(test/pipeline.test DEPENDENCIES tagloc_fixtures ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
 endif()
+
+# ---- benchmarks (make bench: target tagloc_bench, then scripts/bench.sh; docs/PERFORMANCE.md) ----------------------
+add_executable(tagloc_bench_localisation bench/bench_localisation.cpp)
+target_link_libraries(tagloc_bench_localisation tagloc_sim ${OpenCV_LIBS})
+target_include_directories(tagloc_bench_localisation PRIVATE ${catkin_INCLUDE_DIRS})
+target_compile_options(tagloc_bench_localisation PRIVATE ${TAGLOC_WARNINGS})
+add_executable(tagloc_bench_latency bench/bench_latency.cpp)
+target_link_libraries(tagloc_bench_latency ${catkin_LIBRARIES})
+target_include_directories(tagloc_bench_latency PRIVATE ${catkin_INCLUDE_DIRS})
+target_compile_options(tagloc_bench_latency PRIVATE ${TAGLOC_WARNINGS})
+add_dependencies(tagloc_bench_latency ${catkin_EXPORTED_TARGETS})
+add_custom_target(tagloc_bench DEPENDS tagloc_bench_localisation tagloc_bench_latency tagloc_render tagloc_make_bags
+  tagloc_fixtures tagloc_localisation_nodelet tagloc_registration_nodelet)
+if(CATKIN_ENABLE_TESTING)
+  # The tracking path's poses equal the full-frame path's where both see the same tags (rendered lab frames).
+  catkin_add_gtest(tagloc_tracking-test bench/test_tracking.cpp)
+  target_link_libraries(tagloc_tracking-test tagloc_sim)
+  target_compile_options(tagloc_tracking-test PRIVATE ${TAGLOC_WARNINGS})
+endif()

@@ -61,7 +61,7 @@ if(CATKIN_ENABLE_TESTING)
 endif()
 
 # ---- localisation: per-image estimators (ROS-free, part of tagloc_core), ROS wrapper, nodelet, node -------------
-target_sources(tagloc_core PRIVATE src/core/fused_pose.cpp)
+target_sources(tagloc_core PRIVATE src/core/fused_pose.cpp src/core/tag_tracker.cpp)
 
 # ROS wrapper (one library), nodelet plugin, standalone node.
 add_library(tagloc_localisation_ros src/localisation_ros.cpp)

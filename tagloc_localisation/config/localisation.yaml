@@ -36,5 +36,15 @@ quad_decimate: 2.0            # double >= 1: quads found on an image decimated b
 quad_sigma: 0.0               # double, pixels: Gaussian blur before quad finding
 refine_edges: true            # bool
 decode_sharpening: 0.25       # double
-nthreads: 1                   # int >= 1
+nthreads: 1                   # int >= 1 (2 threads measured no faster on this 2-core machine: docs/PERFORMANCE.md)
 max_hamming: 0                # int 0..3: corrected bits accepted
+
+# Tracking detector (tag_tracker.h, docs/PERFORMANCE.md): map tags are searched in windows around where they are
+# predicted from the last poses (constant velocity) and the map, at full resolution; the full frame (quad_decimate
+# above) runs when no recent pose is known, when the windows find no map tag, and every tracking_full_frame_every frames.
+tracking: true                # bool: false = every frame is a full-frame detection
+tracking_full_frame_every: 30 # int >= 0, frames (0 = full frame only on loss)
+tracking_quad_decimate: 1.0   # double >= 1: quad_decimate inside the windows
+tracking_margin: 0.5          # double >= 0: window = predicted box grown by this fraction of its size on each side
+tracking_min_margin: 16.0     # double >= 0, pixels: ... and by at least this
+tracking_max_age: 0.5         # double > 0, s: an older last pose is not used for prediction

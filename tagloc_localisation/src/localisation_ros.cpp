@@ -63,8 +63,8 @@ LocalisationRos::LocalisationRos(ros::NodeHandle nh, ros::NodeHandle pnh, const 
     return;
   }
   std::string error;
-  detector_ = Detector::create(params_.detector, &error);
-  if (!detector_)
+  tracker_ = TagTracker::create(params_.detector, params_.tracker, &error);
+  if (!tracker_)
   {
     NODELET_FATAL("tagloc localisation: detector parameters rejected: %s; nothing is subscribed", error.c_str());
     return;
@@ -191,6 +191,35 @@ bool LocalisationRos::readParameters()
     bad("max_hamming", std::to_string(d.max_hamming), "must be 0..3");
   }
 
+  // Tracking detector (tag_tracker.h).
+  TagTrackerParams& tr = p.tracker;
+  pnh_.param("tracking", tr.enabled, tr.enabled);
+  pnh_.param("tracking_full_frame_every", tr.full_frame_every, tr.full_frame_every);
+  pnh_.param("tracking_quad_decimate", tr.window_quad_decimate, tr.window_quad_decimate);
+  pnh_.param("tracking_margin", tr.margin_fraction, tr.margin_fraction);
+  pnh_.param("tracking_min_margin", tr.min_margin_px, tr.min_margin_px);
+  pnh_.param("tracking_max_age", tr.max_prediction_age, tr.max_prediction_age);
+  if (tr.full_frame_every < 0)
+  {
+    bad("tracking_full_frame_every", std::to_string(tr.full_frame_every), "must be >= 0 (0 = only on loss)");
+  }
+  if (!(tr.window_quad_decimate >= 1.0))
+  {
+    bad("tracking_quad_decimate", std::to_string(tr.window_quad_decimate), "must be >= 1");
+  }
+  if (!(tr.margin_fraction >= 0.0))
+  {
+    bad("tracking_margin", std::to_string(tr.margin_fraction), "must be >= 0");
+  }
+  if (!(tr.min_margin_px >= 0.0))
+  {
+    bad("tracking_min_margin", std::to_string(tr.min_margin_px), "must be >= 0 (pixels)");
+  }
+  if (!(tr.max_prediction_age > 0.0))
+  {
+    bad("tracking_max_age", std::to_string(tr.max_prediction_age), "must be > 0 (s)");
+  }
+
   // Estimator, corner noise, gates.
   LocaliserParams& l = p.localiser;
   std::string estimator = estimatorName(l.estimator);
@@ -280,6 +309,7 @@ bool LocalisationRos::loadMap(const std::string& path, std::string* message)
   map_file_ = path;
   map_error_.clear();
   localiser_.reset();
+  tracker_->setMap(*map_);
   broadcastMap();
   *message = "map " + path + " loaded: " + std::to_string(map_->tags.size()) + " tags";
   return true;
@@ -421,8 +451,11 @@ void LocalisationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
   }
 
   const auto t_detect = std::chrono::steady_clock::now();
-  const std::vector<Detection> detections = detector_->detect(gray->image);
+  const TrackedFrame tracked = tracker_->detect(gray->image, *camera, image->header.stamp.toSec());
+  const std::vector<Detection>& detections = tracked.detections;
   const auto t_detected = std::chrono::steady_clock::now();
+  full_frames_ += tracked.full_frame;
+  lost_frames_ += tracked.lost;
   detect_sum_ms_ += std::chrono::duration<double, std::milli>(t_detected - t_detect).count();
   std::vector<TagObservation> observations;
   std::vector<int> observation_of(detections.size(), -1);
@@ -467,7 +500,11 @@ void LocalisationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
     if (have_mount)
     {
       estimate = localiser_.estimate(observations, *map_, *camera, T_base_cam, image->header.stamp.toSec());
-      if (!estimate.valid)
+      if (estimate.valid)
+      {
+        tracker_->update(estimate.T_world_cam, image->header.stamp.toSec());
+      }
+      else
       {
         last_problem_ = estimate.message;
         ambiguous_ += estimate.ambiguous;
@@ -612,6 +649,9 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   stat.add("detection time mean (ms)", time_count_ ? detect_sum_ms_ / static_cast<double>(time_count_) : 0.0);
   stat.add("tag poses + estimator time mean (ms)",
            time_count_ ? estimate_sum_ms_ / static_cast<double>(time_count_) : 0.0);
+  stat.add("tracking", params_.tracker.enabled);
+  stat.add("full-frame detections", full_frames_);
+  stat.add("tracking losses (windows found no map tag)", lost_frames_);
   stat.add("last problem", last_problem_);
   time_sum_ms_ = 0.0;
   time_max_ms_ = 0.0;

@@ -28,6 +28,7 @@
 #include "tagloc_localisation/detector.h"
 #include "tagloc_localisation/fused_pose.h"
 #include "tagloc_localisation/tag_map.h"
+#include "tagloc_localisation/tag_tracker.h"
 
 namespace tagloc
 {
@@ -43,7 +44,8 @@ struct LocalisationRosParams
   double tag_size = 0.224;  ///< metres, for detected tags that are not in the map (reported only)
   int queue_size = 5;
   int path_max_length = 10000;  ///< poses kept in ~path (0 = unbounded)
-  DetectorParams detector;
+  DetectorParams detector;      ///< the full-frame detector
+  TagTrackerParams tracker;
   LocaliserParams localiser;
 };
 
@@ -85,7 +87,7 @@ private:
   LocalisationRosParams params_;
 
   std::mutex mutex_;  ///< guards everything below (image callbacks, service and diagnostics may run concurrently)
-  std::unique_ptr<Detector> detector_;
+  std::unique_ptr<TagTracker> tracker_;  ///< full-frame and window detectors
   Localiser localiser_;
   std::optional<TagMap> map_;
   std::string map_error_;
@@ -112,7 +114,7 @@ private:
   std::unique_ptr<diagnostic_updater::FrequencyStatus> input_rate_, output_rate_;
   ros::Timer diag_timer_;
   unsigned long frames_in_ = 0, frames_with_pose_ = 0, frames_without_pose_ = 0, frames_with_map_tag_no_pose_ = 0;
-  unsigned long outliers_ = 0, ambiguous_ = 0;
+  unsigned long outliers_ = 0, ambiguous_ = 0, full_frames_ = 0, lost_frames_ = 0;
   int last_tags_seen_ = 0, last_tags_used_ = 0;
   double time_sum_ms_ = 0.0, time_max_ms_ = 0.0, detect_sum_ms_ = 0.0, estimate_sum_ms_ = 0.0;
   unsigned long time_count_ = 0;

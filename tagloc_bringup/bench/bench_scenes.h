@@ -1,0 +1,51 @@
+/**
+ * @file bench_scenes.h
+ * @brief The benchmark's scenes (shared by the benchmark and the tracking test): the bundled lab room with its tags
+ * replaced by n tags on the south wall, and a slowly swaying camera 2.2 m in front of them.
+ */
+#pragma once
+
+#include <Eigen/Geometry>
+#include <cmath>
+
+#include "tagloc_bringup/scene.h"
+#include "tagloc_bringup/trajectory.h"
+
+namespace tagloc
+{
+namespace bench
+{
+/// The lab scene with `n` tags (ids 0..n-1) on the south wall, facing into the room, in a 3 x 2 grid.
+inline sim::Scene benchScene(const sim::Scene& lab, int n)
+{
+  sim::Scene s = lab;
+  s.tags.clear();
+  const double xs[3] = {2.2, 2.9, 3.6};
+  const double zs[2] = {0.85, 1.55};
+  for (int i = 0; i < n; ++i)
+  {
+    sim::SceneTag t;
+    t.id = i;
+    t.size = lab.tag_size;
+    Eigen::Vector3d p = n == 1   ? Eigen::Vector3d(2.9, 0.005, 1.2)
+                        : n <= 3 ? Eigen::Vector3d(xs[i], 0.005, 1.2)
+                                 : Eigen::Vector3d(xs[i % 3], 0.005, zs[i / 3]);
+    t.T_scene_tag = Eigen::Translation3d(p) * Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitZ()) *
+                    Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitX());
+    t.illumination = lab.tags[i % lab.tags.size()].illumination;
+    s.tags.push_back(t);
+  }
+  return s;
+}
+
+/// Camera pose of frame k of a sequence of `frames` at 60 FPS: a slow sway (periodic in `frames`).
+inline Eigen::Isometry3d cameraPose(int k, int frames)
+{
+  const double a = 2.0 * M_PI * k / frames;
+  const Eigen::Vector3d pos(2.9 + 0.25 * std::sin(a), 2.2 + 0.15 * std::sin(2 * a), 1.2 + 0.1 * std::cos(a));
+  const Eigen::Vector3d at(2.9 + 0.1 * std::sin(a + 1.0), 0.0, 1.2);
+  return sim::lookAt(pos, at);
+}
+
+}  // namespace bench
+}  // namespace tagloc

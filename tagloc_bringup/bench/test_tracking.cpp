@@ -1,0 +1,196 @@
+// The tracking detector (tagloc::TagTracker) against the plain full-frame detector on rendered 1280x720 lab frames:
+// where both see the same tags, the corners, the tag poses and the fused vehicle pose are the same (float noise).
+#include <gtest/gtest.h>
+
+#include "bench_scenes.h"
+#include "tagloc_bringup/renderer.h"
+#include "tagloc_localisation/fused_pose.h"
+#include "tagloc_localisation/se3.h"
+#include "tagloc_localisation/tag_pose.h"
+#include "tagloc_localisation/tag_tracker.h"
+
+using namespace tagloc;
+
+namespace
+{
+std::vector<TagObservation> observe(const std::vector<Detection>& detections, const TagMap& map,
+                                    const CameraModel& camera)
+{
+  std::vector<TagObservation> out;
+  for (const Detection& d : detections)
+  {
+    if (map.hasTag(d.id))
+    {
+      if (auto o = estimateTagPose(d, map.tags.at(d.id).size, camera))
+      {
+        out.push_back(*o);
+      }
+    }
+  }
+  return out;
+}
+
+class TrackingTest : public ::testing::Test
+{
+protected:
+  static void SetUpTestSuite()
+  {
+    std::string error;
+    ASSERT_TRUE(sim::loadScene(sim::resolveScenePath("lab"), &lab_, &error)) << error;
+    lab_.effects.motion_blur = false;
+  }
+  static sim::Scene lab_;
+};
+sim::Scene TrackingTest::lab_;
+}  // namespace
+
+// libapriltag's quad fit sorts the segmentation's boundary points, whose order (ties) depends on the image width:
+// a window and the full frame give the same tags with corners a few hundredths of a pixel apart (measured <= 0.05 px,
+// against a corner noise of 0.08 px on these frames). Bit-identical corners would need a change inside libapriltag.
+// The tolerances are therefore those of the detector's own crop dependence, not of float rounding.
+constexpr double kCornerTolerancePx = 0.1;
+constexpr double kFusedTolerance = 3e-3;  // m and rad (measured max 1.8 mm / 0.8 mrad)
+
+TEST_F(TrackingTest, WindowsGiveTheFullFramePoses)
+{
+  double max_corner = 0.0, max_tag_t = 0.0, max_tag_r = 0.0, max_t = 0.0, max_r = 0.0;
+  for (int n : {3, 6})
+  {
+    const sim::Scene scene = bench::benchScene(lab_, n);
+    sim::Renderer renderer(scene);
+    const CameraModel camera = scene.camera();
+    const TagMap map = scene.truthMap();
+    const Eigen::Isometry3d T_map_scene = invert(scene.T_scene_map());
+    // Same detector parameters in both paths (full resolution), so only the windows differ.
+    DetectorParams dp;
+    dp.quad_decimate = 1.0;
+    std::string error;
+    auto full = Detector::create(dp, &error);
+    ASSERT_TRUE(full) << error;
+    TagTrackerParams tp;
+    tp.full_frame_every = 0;
+    auto tracker = TagTracker::create(dp, tp, &error);
+    ASSERT_TRUE(tracker) << error;
+    tracker->setMap(map);
+    const int frames = 40;
+    int compared = 0;
+    for (int k : {0, 7})
+    {
+      // Two previous poses (truth) give the prediction; frame k is then searched in windows only.
+      const double stamp = 10.0 + k / 60.0;
+      tracker->reset();
+      tracker->update(T_map_scene * bench::cameraPose(k - 2, frames), stamp - 2.0 / 60.0);
+      tracker->update(T_map_scene * bench::cameraPose(k - 1, frames), stamp - 1.0 / 60.0);
+      const cv::Mat image = renderer.render(bench::cameraPose(k, frames), 77u + k);
+      const TrackedFrame tracked = tracker->detect(image, camera, stamp);
+      EXPECT_FALSE(tracked.full_frame) << n << " tags, frame " << k;
+      EXPECT_EQ(tracked.predicted, n);
+      const std::vector<Detection> reference = full->detect(image);
+      ASSERT_EQ(reference.size(), static_cast<std::size_t>(n)) << "the full frame must see every tag";
+      ASSERT_EQ(tracked.detections.size(), reference.size()) << n << " tags, frame " << k;
+      for (std::size_t i = 0; i < reference.size(); ++i)
+      {
+        ASSERT_EQ(tracked.detections[i].id, reference[i].id);
+        for (int c = 0; c < 4; ++c)
+        {
+          const double d = (tracked.detections[i].corners[c] - reference[i].corners[c]).norm();
+          max_corner = std::max(max_corner, d);
+          EXPECT_LT(d, kCornerTolerancePx) << "tag " << reference[i].id << " corner " << c;
+        }
+      }
+      // Tag poses and the fused vehicle pose.
+      const auto obs_track = observe(tracked.detections, map, camera);
+      const auto obs_full = observe(reference, map, camera);
+      ASSERT_EQ(obs_track.size(), obs_full.size());
+      for (std::size_t i = 0; i < obs_full.size(); ++i)
+      {
+        max_tag_t =
+            std::max(max_tag_t, (obs_track[i].T_cam_tag.translation() - obs_full[i].T_cam_tag.translation()).norm());
+        max_tag_r = std::max(max_tag_r, rotationDistance(obs_track[i].T_cam_tag, obs_full[i].T_cam_tag));
+      }
+      Localiser a, b;
+      const PoseEstimate ea = a.estimate(obs_track, map, camera, scene.T_base_cam, stamp);
+      const PoseEstimate eb = b.estimate(obs_full, map, camera, scene.T_base_cam, stamp);
+      ASSERT_TRUE(ea.valid && eb.valid);
+      EXPECT_EQ(ea.num_used, n);
+      const double dt = (ea.T_world_base.translation() - eb.T_world_base.translation()).norm();
+      const double dr = rotationDistance(ea.T_world_base, eb.T_world_base);
+      max_t = std::max(max_t, dt);
+      max_r = std::max(max_r, dr);
+      EXPECT_LT(dt, kFusedTolerance);
+      EXPECT_LT(dr, kFusedTolerance);
+      ++compared;
+    }
+    EXPECT_EQ(compared, 2);
+  }
+  std::printf(
+      "tracking vs full frame (decimate 1 both): max corner difference %.4f px, tag pose %.2e m / %.2e rad, "
+      "fused pose %.2e m / %.2e rad\n",
+      max_corner, max_tag_t, max_tag_r, max_t, max_r);
+}
+
+TEST_F(TrackingTest, LossFallsBackToTheFullFrame)
+{
+  const sim::Scene scene = bench::benchScene(lab_, 3);
+  sim::Renderer renderer(scene);
+  const CameraModel camera = scene.camera();
+  const TagMap map = scene.truthMap();
+  std::string error;
+  auto tracker = TagTracker::create(DetectorParams(), TagTrackerParams(), &error);
+  ASSERT_TRUE(tracker) << error;
+  tracker->setMap(map);
+  const cv::Mat image = renderer.render(bench::cameraPose(0, 40), 5u);
+  // No pose yet: full frame.
+  const TrackedFrame first = tracker->detect(image, camera, 1.0);
+  EXPECT_TRUE(first.full_frame);
+  EXPECT_EQ(first.detections.size(), 3u);
+  // A wrong last pose (turned away by 90 degrees): windows find no map tag, the full frame runs in the same call.
+  const Eigen::Isometry3d T_map_scene = invert(scene.T_scene_map());
+  const Eigen::Isometry3d wrong =
+      T_map_scene * bench::cameraPose(0, 40) * Eigen::AngleAxisd(0.5, Eigen::Vector3d::UnitY());
+  tracker->update(wrong, 1.0);
+  const TrackedFrame second = tracker->detect(image, camera, 1.02);
+  EXPECT_TRUE(second.full_frame);
+  EXPECT_EQ(second.detections.size(), 3u);
+  // A stale pose (older than max_prediction_age): full frame without trying windows.
+  tracker->update(T_map_scene * bench::cameraPose(0, 40), 2.0);
+  const TrackedFrame third = tracker->detect(image, camera, 2.0 + 2 * tracker->params().max_prediction_age);
+  EXPECT_TRUE(third.full_frame);
+  EXPECT_FALSE(third.lost);
+}
+
+TEST_F(TrackingTest, PredictionIgnoresTagsOutOfView)
+{
+  const sim::Scene scene = bench::benchScene(lab_, 6);
+  TagMap map = scene.truthMap();
+  // Tags behind the camera, facing away, and far too small: none gets a window.
+  const Eigen::Isometry3d T_map_scene = invert(scene.T_scene_map());
+  const Eigen::Isometry3d T_map_cam = T_map_scene * bench::cameraPose(0, 40);
+  for (int id = 6; id < 300; ++id)
+  {
+    MapTag t;
+    t.id = id;
+    t.size = 0.224;
+    const double side = (id % 3) - 1.0;
+    const Eigen::Vector3d p_cam = id % 2 ? Eigen::Vector3d(side, 0.2, -3.0)    // behind
+                                         : Eigen::Vector3d(side, 0.0, 300.0);  // in front, 1 px wide
+    t.T_world_tag = Eigen::Translation3d(T_map_cam * p_cam) * Eigen::Quaterniond(T_map_cam.linear()) *
+                    Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX());
+    map.tags[id] = t;
+  }
+  std::string error;
+  auto tracker = TagTracker::create(DetectorParams(), TagTrackerParams(), &error);
+  ASSERT_TRUE(tracker) << error;
+  tracker->setMap(map);
+  int predicted = 0, candidates = 0;
+  const auto windows = tracker->predictWindows(scene.camera(), T_map_cam, &predicted, &candidates);
+  EXPECT_EQ(predicted, 6);
+  EXPECT_EQ(candidates, 6);
+  EXPECT_GE(windows.size(), 1u);
+}
+
+int main(int argc, char** argv)
+{
+  ::testing::InitGoogleTest(&argc, argv);
+  return RUN_ALL_TESTS();
+}

@@ -1,0 +1,288 @@
+#include "tagloc_localisation/tag_tracker.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+#include "tagloc_localisation/se3.h"
+
+namespace tagloc
+{
+namespace
+{
+double msSince(const std::chrono::steady_clock::time_point& t0)
+{
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+int idOf(int id)
+{
+  return id;
+}
+template <typename T>
+int idOf(const T& tag)
+{
+  return tag.id;
+}
+
+// Merges overlapping rectangles until none overlap (a handful of windows: quadratic is fine).
+std::vector<cv::Rect> mergeOverlapping(std::vector<cv::Rect> rects)
+{
+  bool merged = true;
+  while (merged)
+  {
+    merged = false;
+    for (std::size_t i = 0; i < rects.size() && !merged; ++i)
+    {
+      for (std::size_t j = i + 1; j < rects.size(); ++j)
+      {
+        if ((rects[i] & rects[j]).area() > 0)
+        {
+          rects[i] |= rects[j];
+          rects.erase(rects.begin() + static_cast<long>(j));
+          merged = true;
+          break;
+        }
+      }
+    }
+  }
+  return rects;
+}
+}  // namespace
+
+std::unique_ptr<TagTracker> TagTracker::create(const DetectorParams& full_frame, const TagTrackerParams& params,
+                                               std::string* error)
+{
+  auto fail = [error](const std::string& msg) -> std::unique_ptr<TagTracker>
+  {
+    if (error)
+    {
+      *error = msg;
+    }
+    return nullptr;
+  };
+  if (params.full_frame_every < 0)
+  {
+    return fail("full_frame_every must be >= 0, got " + std::to_string(params.full_frame_every));
+  }
+  if (!(params.margin_fraction >= 0.0) || !(params.min_margin_px >= 0.0) || !(params.min_tag_px >= 0.0))
+  {
+    return fail("window margins and min_tag_px must be >= 0");
+  }
+  if (!(params.max_prediction_age > 0.0))
+  {
+    return fail("max_prediction_age must be > 0, got " + std::to_string(params.max_prediction_age));
+  }
+  std::unique_ptr<TagTracker> t(new TagTracker());
+  t->params_ = params;
+  t->full_ = Detector::create(full_frame, error);
+  if (!t->full_)
+  {
+    return nullptr;
+  }
+  DetectorParams w = full_frame;
+  w.quad_decimate = params.window_quad_decimate;
+  t->window_ = Detector::create(w, error);
+  if (!t->window_)
+  {
+    return nullptr;
+  }
+  t->family_ = full_frame.family;
+  return t;
+}
+
+void TagTracker::setMap(const TagMap& map)
+{
+  tags_.clear();
+  tags_.reserve(map.tags.size());
+  for (const auto& kv : map.tags)
+  {
+    TrackedTag t;
+    t.id = kv.first;
+    t.centre_world = kv.second.T_world_tag.translation();
+    t.normal_world = kv.second.T_world_tag.linear().col(2);
+    t.radius = kv.second.size * std::sqrt(0.5);
+    const auto corners = tagCornersInTagFrame(kv.second.size);
+    for (int k = 0; k < 4; ++k)
+    {
+      t.corners_world[k] = kv.second.T_world_tag * corners[k];
+    }
+    tags_.push_back(t);
+  }
+  reset();
+}
+
+void TagTracker::reset()
+{
+  history_ = 0;
+  frames_since_full_ = 0;
+}
+
+void TagTracker::update(const Eigen::Isometry3d& T_world_cam, double stamp)
+{
+  if (history_ > 0 && stamp <= stamp_last_)
+  {
+    history_ = 0;  // time went backwards (bag restarted): start again
+  }
+  T_world_cam_prev_ = T_world_cam_last_;
+  stamp_prev_ = stamp_last_;
+  T_world_cam_last_ = T_world_cam;
+  stamp_last_ = stamp;
+  history_ = std::min(history_ + 1, 2);
+}
+
+bool TagTracker::predictPose(double stamp, Eigen::Isometry3d* T_world_cam) const
+{
+  if (history_ == 0 || stamp < stamp_last_ || stamp - stamp_last_ > params_.max_prediction_age)
+  {
+    return false;
+  }
+  *T_world_cam = T_world_cam_last_;
+  const double dt_prev = stamp_last_ - stamp_prev_;
+  if (params_.constant_velocity && history_ >= 2 && dt_prev > 1e-6 &&
+      stamp_last_ - stamp_prev_ <= params_.max_prediction_age)
+  {
+    // Constant velocity in the camera frame: the last motion, scaled to the time since the last pose.
+    const Eigen::Isometry3d T_prev_last = invert(T_world_cam_prev_) * T_world_cam_last_;
+    const Vector6d v = toVector(T_prev_last) * ((stamp - stamp_last_) / dt_prev);
+    *T_world_cam = T_world_cam_last_ * fromVector(v);
+  }
+  return true;
+}
+
+std::vector<cv::Rect> TagTracker::predictWindows(const CameraModel& camera, const Eigen::Isometry3d& T_world_cam,
+                                                 int* predicted, int* candidates) const
+{
+  std::vector<cv::Rect> rects;
+  int n_pred = 0, n_cand = 0;
+  const Eigen::Isometry3d T_cam_world = invert(T_world_cam);
+  const Eigen::Matrix3d R = T_cam_world.linear();
+  const Eigen::Vector3d t = T_cam_world.translation();
+  const Eigen::Vector3d cam_world = T_world_cam.translation();
+  const double W = camera.width(), H = camera.height();
+  // Half-angle of a cone that holds the whole image (from the corner rays of the pinhole part), as a cosine.
+  const double tan_x = std::max(camera.cx(), W - camera.cx()) / camera.fx();
+  const double tan_y = std::max(camera.cy(), H - camera.cy()) / camera.fy();
+  const double tan_cone = std::sqrt(tan_x * tan_x + tan_y * tan_y) * 1.2;  // distortion and the tag's extent
+  const double f = std::max(camera.fx(), camera.fy());
+  const cv::Rect image(0, 0, camera.width(), camera.height());
+  for (const TrackedTag& tag : tags_)
+  {
+    // Cheap visibility test on the centre: in front, within the cone (grown by the tag's radius), facing the camera,
+    // big enough at its distance.
+    const Eigen::Vector3d c = R * tag.centre_world + t;
+    if (c.z() <= -tag.radius)
+    {
+      continue;
+    }
+    const double lateral = std::hypot(c.x(), c.y());
+    if (lateral > tan_cone * std::max(c.z(), 0.0) + tag.radius)
+    {
+      continue;
+    }
+    if (tag.normal_world.dot(cam_world - tag.centre_world) <= 0.0)
+    {
+      continue;  // seen from behind
+    }
+    const double range = c.norm();
+    if (2.0 * tag.radius * f / std::max(range, 1e-6) < params_.min_tag_px)
+    {
+      continue;
+    }
+    ++n_cand;
+    double umin = 1e18, vmin = 1e18, umax = -1e18, vmax = -1e18;
+    bool in_front = true;
+    for (int k = 0; k < 4; ++k)
+    {
+      const Eigen::Vector3d p = R * tag.corners_world[k] + t;
+      if (p.z() < 0.05)
+      {
+        in_front = false;
+        break;
+      }
+      const Eigen::Vector2d uv = camera.project(p);
+      umin = std::min(umin, uv.x());
+      umax = std::max(umax, uv.x());
+      vmin = std::min(vmin, uv.y());
+      vmax = std::max(vmax, uv.y());
+    }
+    if (!in_front || !std::isfinite(umin) || !std::isfinite(vmin) || !std::isfinite(umax) || !std::isfinite(vmax))
+    {
+      continue;
+    }
+    const double side = std::max(umax - umin, vmax - vmin);
+    if (side < params_.min_tag_px || umax < 0 || vmax < 0 || umin > W || vmin > H)
+    {
+      continue;
+    }
+    const double m = std::max(params_.min_margin_px, params_.margin_fraction * side);
+    // Origins on multiples of 8 pixels: the detector's threshold tiles then line up with the full frame's.
+    const int x0 = (static_cast<int>(std::floor(std::max(0.0, umin - m))) / 8) * 8;
+    const int y0 = (static_cast<int>(std::floor(std::max(0.0, vmin - m))) / 8) * 8;
+    const int x1 = static_cast<int>(std::ceil(std::min(W, umax + m)));
+    const int y1 = static_cast<int>(std::ceil(std::min(H, vmax + m)));
+    const cv::Rect r = cv::Rect(x0, y0, x1 - x0, y1 - y0) & image;
+    if (r.width >= 16 && r.height >= 16)
+    {
+      rects.push_back(r);
+      ++n_pred;
+    }
+  }
+  if (predicted)
+  {
+    *predicted = n_pred;
+  }
+  if (candidates)
+  {
+    *candidates = n_cand;
+  }
+  return mergeOverlapping(rects);
+}
+
+TrackedFrame TagTracker::detect(const cv::Mat& gray, const CameraModel& camera, double stamp)
+{
+  TrackedFrame out;
+  Eigen::Isometry3d T_world_cam;
+  const bool due = (params_.full_frame_every > 0 && frames_since_full_ + 1 >= params_.full_frame_every);
+  if (params_.enabled && !due && predictPose(stamp, &T_world_cam))
+  {
+    const auto t0 = std::chrono::steady_clock::now();
+    out.windows = predictWindows(camera, T_world_cam, &out.predicted, &out.candidates);
+    out.predict_ms = msSince(t0);
+    const auto t1 = std::chrono::steady_clock::now();
+    bool map_tag = false;
+    for (const cv::Rect& r : out.windows)
+    {
+      for (const Detection& d : window_->detect(gray, r))
+      {
+        const bool dup = std::any_of(out.detections.begin(), out.detections.end(),
+                                     [&d](const Detection& e) { return e.id == d.id; });
+        if (!dup)
+        {
+          // tags_ is sorted by id (from the map's std::map): a binary search, not a pass over the map.
+          map_tag = map_tag || std::binary_search(tags_.begin(), tags_.end(), d.id,
+                                                  [](const auto& a, const auto& b) { return idOf(a) < idOf(b); });
+          out.detections.push_back(d);
+        }
+      }
+    }
+    out.detect_ms = msSince(t1);
+    if (map_tag)
+    {
+      ++frames_since_full_;
+      std::sort(out.detections.begin(), out.detections.end(),
+                [](const Detection& a, const Detection& b) { return a.id < b.id; });
+      return out;
+    }
+    out.lost = true;
+    out.detections.clear();
+  }
+  const auto t1 = std::chrono::steady_clock::now();
+  out.detections = full_->detect(gray);
+  out.detect_ms += msSince(t1);
+  out.full_frame = true;
+  frames_since_full_ = 0;
+  return out;
+}
+
+}  // namespace tagloc
