@@ -6,6 +6,7 @@
   <arg name="map_path" default="$(arg fixtures)/lab_truth_map.yaml"/>
   <arg name="bag_rate" default="1.0"/>
   <arg name="quad_decimate" default="2.0"/>
+  <arg name="tracking" default="true"/>
   <!-- corner noise of the synthetic camera + detector, measured on this bag against its exact corners (0.08 px) -->
   <arg name="corner_sigma" default="0.1"/>
   <param name="use_sim_time" value="true"/>
@@ -19,6 +20,7 @@
     <param name="map_path" value="$(arg map_path)"/>
     <param name="estimator" value="$(arg estimator)"/>
     <param name="quad_decimate" value="$(arg quad_decimate)"/>
+    <param name="tracking" value="$(arg tracking)"/>
     <param name="corner_sigma" value="$(arg corner_sigma)"/>
     <param name="world_frame" value="map"/>
     <param name="base_frame" value="base_link"/>

@@ -1,0 +1,29 @@
+<!-- make bench: end-to-end latency of the localisation nodelet (image in -> ~pose out, wall clock) with a bag played
+     at its own rate (the 60 FPS lab bag of scripts/bench.sh). The probe ends the launch when the bag is over. -->
+<launch>
+  <arg name="bag"/>
+  <arg name="map_path"/>
+  <arg name="tracking" default="true"/>
+  <arg name="nthreads" default="1"/>
+  <arg name="out" default=""/>
+  <param name="use_sim_time" value="true"/>
+  <node pkg="tf2_ros" type="static_transform_publisher" name="camera_mount"
+        args="0 0 0 -1.5708 0 -1.5708 base_link camera_optical_frame"/>
+  <node pkg="nodelet" type="nodelet" name="tagloc_manager" args="manager"/>
+  <node pkg="nodelet" type="nodelet" name="tagloc_localisation"
+        args="load tagloc_localisation/LocalisationNodelet tagloc_manager">
+    <rosparam command="load" file="$(find tagloc_localisation)/config/localisation.yaml"/>
+    <param name="map_path" value="$(arg map_path)"/>
+    <param name="tracking" value="$(arg tracking)"/>
+    <param name="nthreads" value="$(arg nthreads)"/>
+    <param name="queue_size" value="1"/>
+    <remap from="image" to="/camera/image_raw"/>
+  </node>
+  <node pkg="tagloc_bringup" type="tagloc_bench_latency" name="latency_probe" required="true" output="screen">
+    <param name="out" value="$(arg out)"/>
+    <param name="label" value="tracking=$(arg tracking) nthreads=$(arg nthreads)"/>
+    <remap from="image" to="/camera/image_raw"/>
+    <remap from="pose" to="/tagloc_localisation/pose"/>
+  </node>
+  <node pkg="rosbag" type="play" name="bag" args="--clock -d 3 $(arg bag)"/>
+</launch>

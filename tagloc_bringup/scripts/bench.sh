@@ -1,0 +1,45 @@
+#!/bin/bash
+# make bench: the benchmarks of docs/PERFORMANCE.md (reports only; nothing is asserted). Run from the repository root
+# after `make build` and `catkin_make tagloc_bench` (the Makefile's bench target does both).
+#   tagloc_bringup/scripts/bench.sh [--quick]
+# Prints: the CPU; per-frame costs on rendered 1280x720 frames with 1, 3 and 6 tags (plain full-frame path and tracking
+# path, 1 and 2 threads); a 587-tag map against a 10-tag one; the 587-tag map's load time; the renderer's frames/s;
+# the nodelet's end-to-end latency with a 60 FPS lab bag; one registration call's duration.
+set -u
+export PATH=/usr/bin:/bin:$PATH
+ROOT=$(cd "$(dirname "$0")/../.." && pwd)
+source "$ROOT/devel/setup.bash"
+BIN=$ROOT/devel/lib/tagloc_bringup
+OUT=$ROOT/build/tagloc_bench
+FRAMES=40; REPEAT=3; SECONDS_60=6
+[ "${1:-}" = "--quick" ] && { FRAMES=20; REPEAT=2; SECONDS_60=3; }
+mkdir -p "$OUT"
+export ROS_MASTER_URI=http://localhost:${TAGLOC_BENCH_PORT:-11871}
+export ROS_LOG_DIR=$OUT/ros_log
+
+echo "== tagloc benchmark $(date -u +%FT%TZ), commit $(git -C "$ROOT" rev-parse --short HEAD 2>/dev/null)"
+echo "CPU: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ //'), $(nproc) cores; load: $(cut -d' ' -f1-3 /proc/loadavg)"
+echo
+echo "== per-frame work on rendered 1280x720 frames ($BIN/tagloc_bench_localisation --frames $FRAMES --repeat $REPEAT)"
+"$BIN/tagloc_bench_localisation" --frames "$FRAMES" --repeat "$REPEAT" --map-out "$OUT/map587.yaml"
+echo
+echo "== renderer, moving lab sequence with motion blur (tagloc_render --scene lab --sequence localisation --bench 20)"
+"$BIN/tagloc_render" --scene lab --sequence localisation --bench 20 --out "$OUT/render" 2>&1 | tail -2
+echo
+echo "== end-to-end latency, 60 FPS lab bag (tagloc_make_bags --fps 60 --seconds $SECONDS_60), image in -> ~pose out"
+if [ ! -f "$OUT/bag60/lab_localisation.bag" ] || [ "$SECONDS_60" != "$(cat "$OUT/bag60/seconds" 2>/dev/null)" ]; then
+  "$BIN/tagloc_make_bags" --scene lab --out "$OUT/bag60" --fps 60 --seconds "$SECONDS_60" --only localisation >/dev/null &&
+    echo "$SECONDS_60" > "$OUT/bag60/seconds"
+fi
+MAP=$ROOT/build/tagloc_fixtures/lab_truth_map.yaml
+rm -f "$OUT/latency.txt"
+for tracking in false true; do
+  timeout 180 roslaunch --screen tagloc_bringup latency.launch bag:="$OUT/bag60/lab_localisation.bag" \
+    map_path:="$MAP" tracking:=$tracking out:="$OUT/latency.txt" >"$OUT/latency_$tracking.log" 2>&1
+done
+cat "$OUT/latency.txt" 2>/dev/null || echo "latency: no result (see $OUT/latency_*.log)"
+echo
+echo "== one registration call (pair 0-1 of the lab registration bag, min_frames 15, frames at 10 Hz)"
+timeout 120 roslaunch tagloc_bringup registration_call.launch fixtures:="$ROOT/build/tagloc_fixtures" \
+  out:="$OUT/registration.txt" >"$OUT/registration.log" 2>&1
+cat "$OUT/registration.txt" 2>/dev/null || echo "registration: no result (see $OUT/registration.log)"
