@@ -23,6 +23,7 @@
 #include <numeric>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include "bench_scenes.h"
@@ -299,6 +300,9 @@ int main(int argc, char** argv)
       printRow(key + " / full d2", results[key + " / full"]);
       results[key + " / track"] = run(images[n], camera, map, T_base_cam, dp, tracking, repeat);
       printRow(key + " / tracking", results[key + " / track"]);
+      TagTrackerParams tracking_d1;
+      tracking_d1.window_quad_decimate = 1.0;
+      printRow(key + " / tracking d1", run(images[n], camera, map, T_base_cam, dp, tracking_d1, repeat));
     }
   }
   std::printf(
@@ -318,6 +322,27 @@ int main(int argc, char** argv)
           t.window_px / std::max(1, t.frames - t.full_frames),
           100.0 * t.window_px / std::max(1, t.frames - t.full_frames) / (1280.0 * 720.0),
           t.windows / std::max(1, t.frames - t.full_frames));
+    }
+  }
+
+  // Tracking parameters (the defaults are chosen from this table).
+  std::printf(
+      "\nTracking parameters (6-tag scene, 1 thread; default margin %.2f, min margin %.0f px, full frame every "
+      "%d)\n\n| tracking_margin / full_frame_every | detect p50 / p95 | pose/tag p50 | fused p50 | total p50 / "
+      "p95 | frames/s | tags found | full frames | predict us |\n|---|---|---|---|---|---|---|---|---|\n",
+      TagTrackerParams().margin_fraction, TagTrackerParams().min_margin_px, TagTrackerParams().full_frame_every);
+  {
+    const TagMap map = paddedMap(scenes[6], 10);
+    DetectorParams dp;
+    for (const auto& mf :
+         std::vector<std::pair<double, int>>{{0.15, 30}, {0.25, 30}, {0.5, 30}, {0.25, 15}, {0.25, 60}})
+    {
+      TagTrackerParams tp;
+      tp.margin_fraction = mf.first;
+      tp.full_frame_every = mf.second;
+      char label[64];
+      std::snprintf(label, sizeof(label), "margin %.2f / every %d", mf.first, mf.second);
+      printRow(label, run(images[6], camera, map, T_base_cam, dp, tp, repeat));
     }
   }
 

@@ -2,6 +2,9 @@
 // where both see the same tags, the corners, the tag poses and the fused vehicle pose are the same (float noise).
 #include <gtest/gtest.h>
 
+#include <utility>
+#include <vector>
+
 #include "bench_scenes.h"
 #include "tagloc_bringup/renderer.h"
 #include "tagloc_localisation/fused_pose.h"
@@ -47,14 +50,27 @@ sim::Scene TrackingTest::lab_;
 // libapriltag's quad fit sorts the segmentation's boundary points, whose order (ties) depends on the image width:
 // a window and the full frame give the same tags with corners a few hundredths of a pixel apart (measured <= 0.05 px,
 // against a corner noise of 0.08 px on these frames). Bit-identical corners would need a change inside libapriltag.
-// The tolerances are therefore those of the detector's own crop dependence, not of float rounding.
-constexpr double kCornerTolerancePx = 0.1;
-constexpr double kFusedTolerance = 3e-3;  // m and rad (measured max 1.8 mm / 0.8 mrad)
+// The tolerances are therefore those of the detector's own crop dependence, not of float rounding: corners within
+// a fraction of a pixel, and a fused pose whose difference is well inside its own uncertainty.
+constexpr double kCornerNoisePx = 0.08;  // corner noise of the synthetic lab camera (docs/accuracy/localisation.md)
+double cornerTolerancePx(double decimate)
+{
+  return decimate == 1.0 ? 0.1 : 0.25;  // measured max 0.06 px at 1, 0.15 px at 2
+}
+// Mahalanobis distance of the fused-pose difference under the full-frame pose's covariance (6 dof): at quad_decimate 1
+// the windows move the pose by at most half a standard deviation (measured 0.51); at 2 (the nodelet's default) the
+// crop dependence is larger, up to about two (measured 1.85 on a 3-tag row, a poorly conditioned view): a different
+// draw of the detector's own noise, no more (a 6-dof noise draw is typically 2.3). The lab bag's trajectory error is
+// what shows the accuracy is kept (docs/PERFORMANCE.md).
+double maxMahalanobis(double decimate)
+{
+  return decimate == 1.0 ? 1.0 : 2.5;
+}
 
 TEST_F(TrackingTest, WindowsGiveTheFullFramePoses)
 {
-  double max_corner = 0.0, max_tag_t = 0.0, max_tag_r = 0.0, max_t = 0.0, max_r = 0.0;
-  for (int n : {3, 6})
+  double max_corner = 0.0, max_tag_t = 0.0, max_tag_r = 0.0, max_t = 0.0, max_r = 0.0, max_chi = 0.0;
+  for (const auto& [n, decimate] : std::vector<std::pair<int, double>>{{3, 1.0}, {6, 1.0}, {3, 2.0}, {6, 2.0}})
   {
     const sim::Scene scene = bench::benchScene(lab_, n);
     sim::Renderer renderer(scene);
@@ -63,12 +79,13 @@ TEST_F(TrackingTest, WindowsGiveTheFullFramePoses)
     const Eigen::Isometry3d T_map_scene = invert(scene.T_scene_map());
     // Same detector parameters in both paths (full resolution), so only the windows differ.
     DetectorParams dp;
-    dp.quad_decimate = 1.0;
+    dp.quad_decimate = decimate;
     std::string error;
     auto full = Detector::create(dp, &error);
     ASSERT_TRUE(full) << error;
     TagTrackerParams tp;
     tp.full_frame_every = 0;
+    tp.window_quad_decimate = decimate;
     auto tracker = TagTracker::create(dp, tp, &error);
     ASSERT_TRUE(tracker) << error;
     tracker->setMap(map);
@@ -83,7 +100,7 @@ TEST_F(TrackingTest, WindowsGiveTheFullFramePoses)
       tracker->update(T_map_scene * bench::cameraPose(k - 1, frames), stamp - 1.0 / 60.0);
       const cv::Mat image = renderer.render(bench::cameraPose(k, frames), 77u + k);
       const TrackedFrame tracked = tracker->detect(image, camera, stamp);
-      EXPECT_FALSE(tracked.full_frame) << n << " tags, frame " << k;
+      EXPECT_FALSE(tracked.full_frame) << n << " tags, frame " << k << ", decimate " << decimate;
       EXPECT_EQ(tracked.predicted, n);
       const std::vector<Detection> reference = full->detect(image);
       ASSERT_EQ(reference.size(), static_cast<std::size_t>(n)) << "the full frame must see every tag";
@@ -95,7 +112,7 @@ TEST_F(TrackingTest, WindowsGiveTheFullFramePoses)
         {
           const double d = (tracked.detections[i].corners[c] - reference[i].corners[c]).norm();
           max_corner = std::max(max_corner, d);
-          EXPECT_LT(d, kCornerTolerancePx) << "tag " << reference[i].id << " corner " << c;
+          EXPECT_LT(d, cornerTolerancePx(decimate)) << "tag " << reference[i].id << " corner " << c;
         }
       }
       // Tag poses and the fused vehicle pose.
@@ -115,16 +132,31 @@ TEST_F(TrackingTest, WindowsGiveTheFullFramePoses)
       EXPECT_EQ(ea.num_used, n);
       const double dt = (ea.T_world_base.translation() - eb.T_world_base.translation()).norm();
       const double dr = rotationDistance(ea.T_world_base, eb.T_world_base);
+      std::printf(
+          "%d tags, decimate %.0f, frame %d: fused pose difference %.2f mm, %.3f mrad; error vs truth: windows "
+          "%.2f mm, full frame %.2f mm\n",
+          n, decimate, k, 1e3 * dt, 1e3 * dr,
+          1e3 * (ea.T_world_base.translation() -
+                 (T_map_scene * bench::cameraPose(k, frames) * invert(scene.T_base_cam)).translation())
+                    .norm(),
+          1e3 * (eb.T_world_base.translation() -
+                 (T_map_scene * bench::cameraPose(k, frames) * invert(scene.T_base_cam)).translation())
+                    .norm());
       max_t = std::max(max_t, dt);
       max_r = std::max(max_r, dr);
-      EXPECT_LT(dt, kFusedTolerance);
-      EXPECT_LT(dr, kFusedTolerance);
+      // The difference against the full-frame pose's own uncertainty (its covariance at the measured corner noise of
+      // these frames, 0.08 px): the two measurements differ by much less than either's error.
+      const Matrix6d cov = eb.covariance * std::pow(kCornerNoisePx / Localiser().params().corner_sigma_px, 2);
+      const double chi = std::sqrt(nees(poseError(eb.T_world_base, ea.T_world_base), cov));
+      std::printf("  Mahalanobis distance of the difference: %.3f\n", chi);
+      max_chi = std::max(max_chi, chi);
+      EXPECT_LT(chi, maxMahalanobis(decimate)) << n << " tags, decimate " << decimate << ", frame " << k;
       ++compared;
     }
     EXPECT_EQ(compared, 2);
   }
   std::printf(
-      "tracking vs full frame (decimate 1 both): max corner difference %.4f px, tag pose %.2e m / %.2e rad, "
+      "tracking vs full frame (same decimation, 1 and 2): max corner difference %.4f px, tag pose %.2e m / %.2e rad, "
       "fused pose %.2e m / %.2e rad\n",
       max_corner, max_tag_t, max_tag_r, max_t, max_r);
 }

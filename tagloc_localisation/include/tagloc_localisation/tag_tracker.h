@@ -27,9 +27,11 @@ namespace tagloc
 {
 struct TagTrackerParams
 {
-  bool enabled = true;              ///< false: every frame is a full-frame detection (the plain path)
-  int full_frame_every = 30;        ///< a full-frame detection at least every this many frames (0 = only on loss)
-  double window_quad_decimate = 1;  ///< quad_decimate inside the windows (1 = full resolution)
+  bool enabled = true;        ///< false: every frame is a full-frame detection (the plain path)
+  int full_frame_every = 30;  ///< a full-frame detection at least every this many frames (0 = only on loss)
+  /// quad_decimate inside the windows (1 = full resolution; 2, the default, measured more accurate on the lab bag and
+  /// faster: docs/PERFORMANCE.md)
+  double window_quad_decimate = 2;
   double margin_fraction = 0.5;     ///< window = predicted box grown by this fraction of its size on each side
   double min_margin_px = 16.0;      ///< ... and by at least this many pixels
   double min_tag_px = 8.0;          ///< a tag predicted smaller than this (box side, pixels) gets no window
