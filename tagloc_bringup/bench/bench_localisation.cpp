@@ -5,13 +5,14 @@
  *   tagloc_bench_localisation [--frames F] [--repeat R] [--map-out FILE]
  *
  * Scenes: the bundled lab room with its tags replaced by 1, 3 or 6 tags on the south wall, seen by a camera 2.2 m away
- * that sways slowly (a 60 FPS sequence of F frames, played R times back and forth). For each scene and 1 and 2
+ * that sways slowly (a periodic 60 FPS sequence of F frames, played R times in a row). For each scene and 1 and 2
  * detector threads it times, in the same run, the plain full-frame path (quad_decimate 2 on every frame) and the
- * tracking path (tagloc::TagTracker: windows at quad_decimate 1 around the predicted map tags, full frame every 30
- * frames and on loss): detection, pose per tag (tagloc::estimateTagPose), fused pose (tagloc::Localiser) and the
- * whole per-frame work (detection + tag poses + fused pose + prediction), p50/p95 and frames/s. Then the same with a
- * 587-tag map (the scene's tags plus 581 out of view) against a 10-tag map, the load time of a 587-tag map file, and
- * the renderer's frames/s. Reports only; asserts nothing.
+ * tracking path (tagloc::TagTracker at its defaults: windows around the predicted map tags at quad_decimate 2, full
+ * frame every 60 frames and on loss; "tracking d1": windows at quad_decimate 1): detection, pose per tag
+ * (tagloc::estimateTagPose), fused pose (tagloc::Localiser) and the whole per-frame work (detection + tag poses + fused
+ * pose + prediction), p50/p95 and frames/s. Then the same with a 587-tag map (the scene's tags plus 581 out of view)
+ * against a 10-tag map, the load time of a 587-tag map file, and the renderer's frames/s. Reports only; asserts
+ * nothing.
  */
 #include <algorithm>
 #include <chrono>
@@ -246,8 +247,7 @@ int main(int argc, char** argv)
   }
   lab.effects.motion_blur = false;
   std::printf("CPU: %s (%u hardware threads)\n", cpuModel().c_str(), std::thread::hardware_concurrency());
-  std::printf("frames: 1280x720 lab scene renders, %d-frame 60 FPS sway played %d times back and forth\n\n", frames,
-              repeat);
+  std::printf("frames: 1280x720 lab scene renders, %d-frame 60 FPS sway played %d times in a row\n\n", frames, repeat);
 
   // Render the sequences.
   std::map<int, std::vector<cv::Mat>> images;
@@ -334,8 +334,7 @@ int main(int argc, char** argv)
   {
     const TagMap map = paddedMap(scenes[6], 10);
     DetectorParams dp;
-    for (const auto& mf :
-         std::vector<std::pair<double, int>>{{0.15, 30}, {0.25, 30}, {0.5, 30}, {0.25, 15}, {0.25, 60}})
+    for (const auto& mf : std::vector<std::pair<double, int>>{{0.15, 60}, {0.25, 60}, {0.5, 60}, {0.5, 30}, {0.5, 120}})
     {
       TagTrackerParams tp;
       tp.margin_fraction = mf.first;

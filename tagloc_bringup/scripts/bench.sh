@@ -8,7 +8,7 @@
 set -u
 export PATH=/usr/bin:/bin:$PATH
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
-source "$ROOT/devel/setup.bash"
+set +u; source "$ROOT/devel/setup.bash"; set -u
 BIN=$ROOT/devel/lib/tagloc_bringup
 OUT=$ROOT/build/tagloc_bench
 FRAMES=40; REPEAT=3; SECONDS_60=6

@@ -43,7 +43,7 @@ max_hamming: 0                # int 0..3: corrected bits accepted
 # predicted from the last poses (constant velocity) and the map, at full resolution; the full frame (quad_decimate
 # above) runs when no recent pose is known, when the windows find no map tag, and every tracking_full_frame_every frames.
 tracking: true                # bool: false = every frame is a full-frame detection
-tracking_full_frame_every: 30 # int >= 0, frames (0 = full frame only on loss)
+tracking_full_frame_every: 60 # int >= 0, frames (0 = full frame only on loss); each costs a full detection (~20 ms)
 tracking_quad_decimate: 2.0   # double >= 1: quad_decimate inside the windows (1 = full resolution: slower, and less
                               # accurate on the lab bag than 2, docs/PERFORMANCE.md)
 tracking_margin: 0.5          # double >= 0: window = predicted box grown by this fraction of its size on each side

@@ -28,7 +28,7 @@ namespace tagloc
 struct TagTrackerParams
 {
   bool enabled = true;        ///< false: every frame is a full-frame detection (the plain path)
-  int full_frame_every = 30;  ///< a full-frame detection at least every this many frames (0 = only on loss)
+  int full_frame_every = 60;  ///< a full-frame detection at least every this many frames (0 = only on loss)
   /// quad_decimate inside the windows (1 = full resolution; 2, the default, measured more accurate on the lab bag and
   /// faster: docs/PERFORMANCE.md)
   double window_quad_decimate = 2;
