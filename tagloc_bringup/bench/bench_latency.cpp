@@ -4,7 +4,8 @@
  *
  * Subscribes to `image` (sensor_msgs/Image) and `pose` (geometry_msgs/PoseWithCovarianceStamped), notes the wall
  * time each arrives and matches them by stamp: latency = arrival of the pose - arrival of its image here (both
- * through the same ROS transport from the bag player, so the figure is the nodelet's queueing + callback + publish).
+ * through the same ROS transport from the bag player, so the figure is the nodelet's queueing + callback + publish +
+ * the pose's transport; the image's own transport and deserialisation, the same in both, cancel out).
  * Ends `~idle` s (wall) after the last message once one was seen, or after `~timeout` s, printing
  * "latency_ms n=.. p50=.. p95=.. max=.. dropped=.." (and writing it to `~out` when set). Reports only.
  */
@@ -16,10 +17,12 @@
 #include <cstdio>
 #include <fstream>
 #include <map>
+#include <mutex>
 #include <vector>
 
 namespace
 {
+std::mutex mutex;  // callbacks run on the spinner's threads
 std::map<ros::Time, double> image_arrival;
 std::vector<double> latencies;
 double last_message = 0.0;
@@ -50,6 +53,7 @@ int main(int argc, char** argv)
       "image", 1000,
       [](const sensor_msgs::ImageConstPtr& m)
       {
+        std::lock_guard<std::mutex> lock(mutex);
         last_message = ros::WallTime::now().toSec();
         image_arrival[m->header.stamp] = last_message;
         ++images;
@@ -60,6 +64,7 @@ int main(int argc, char** argv)
       [](const geometry_msgs::PoseWithCovarianceStampedConstPtr& m)
       {
         const double now = ros::WallTime::now().toSec();
+        std::lock_guard<std::mutex> lock(mutex);
         last_message = now;
         const auto it = image_arrival.find(m->header.stamp);
         if (it != image_arrival.end())
@@ -69,17 +74,25 @@ int main(int argc, char** argv)
       },
       ros::VoidConstPtr(), ros::TransportHints().tcpNoDelay());
   const double start = ros::WallTime::now().toSec();
-  ros::WallRate rate(200.0);
+  // Callbacks run as soon as a message is deserialised (two threads: an image being deserialised does not hold up
+  // a pose), not at a polling rate.
+  ros::AsyncSpinner spinner(2);
+  spinner.start();
+  ros::WallRate rate(20.0);
   while (ros::ok())
   {
-    ros::spinOnce();
     const double now = ros::WallTime::now().toSec();
-    if ((last_message > 0.0 && now - last_message > idle) || now - start > timeout)
     {
-      break;
+      std::lock_guard<std::mutex> lock(mutex);
+      if ((last_message > 0.0 && now - last_message > idle) || now - start > timeout)
+      {
+        break;
+      }
     }
     rate.sleep();
   }
+  spinner.stop();
+  std::lock_guard<std::mutex> lock(mutex);
   char line[256];
   std::snprintf(line, sizeof(line), "latency_ms %s images=%lu poses=%zu p50=%.2f p95=%.2f max=%.2f\n", label.c_str(),
                 images, latencies.size(), percentile(latencies, 0.5), percentile(latencies, 0.95),

@@ -39,6 +39,7 @@ for tracking in false true; do
 done
 cat "$OUT/latency.txt" 2>/dev/null || echo "latency: no result (see $OUT/latency_*.log)"
 echo
+rm -f "$OUT/registration.txt"
 echo "== one registration call (pair 0-1 of the lab registration bag, min_frames 15, frames at 10 Hz)"
 timeout 120 roslaunch tagloc_bringup registration_call.launch fixtures:="$ROOT/build/tagloc_fixtures" \
   out:="$OUT/registration.txt" >"$OUT/registration.log" 2>&1
