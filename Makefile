@@ -2,7 +2,7 @@
 #   make setup         install every Debian package the project needs (idempotent)
 #   make build         build the catkin workspace in place (source devel/setup.bash afterwards)
 #   make test          setup + build + every gtest and rostest, then catkin_test_results
-#   make demo          setup + build + the whole pipeline on a bundled synthetic scene
+#   make demo          setup + build + the whole pipeline on a bundled synthetic scene (SCENE=..., rviz:=true)
 #   make bench         setup + build + the benchmarks
 #   make format        clang-format in place; make format-check fails on any difference
 
@@ -59,8 +59,9 @@ test: build
 	source devel/setup.bash && catkin_test_results --verbose build/test_results
 	@/usr/bin/python3 .ci/test_summary.py build/test_results
 
+# make demo [SCENE=lab|tank|netpen_frame] [rviz:=true]   (rviz needs a display)
 demo: build
-	source devel/setup.bash && tagloc_bringup/scripts/demo.sh $(SCENE)
+	source devel/setup.bash && tagloc_bringup/scripts/demo.sh $(SCENE) $(if $(rviz),rviz:=$(rviz))
 
 bench: build
 	source devel/setup.bash && $(CATKIN) tagloc_bench && tagloc_bringup/scripts/bench.sh
