@@ -68,6 +68,8 @@ class Overlay:
             self.static.sendTransform(scene_to_world(scene_file, rospy.get_param("~world_frame", "map")))
 
     def truth(self, msg):
+        if self.path.poses and abs((msg.header.stamp - self.path.poses[-1].header.stamp).to_sec()) > 5.0:
+            self.path.poses = []  # a new sequence (e.g. the demo's localisation bag after the registration bag)
         self.path.header = msg.header
         self.path.poses.append(msg)
         if len(self.path.poses) > self.path_len:
