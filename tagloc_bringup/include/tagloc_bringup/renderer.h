@@ -8,9 +8,10 @@
  * pixel corners through the tag plane's homography into tag-plane coordinates and sampling the tag bitmap
  * (tagBitmap(), the printed square is familyTotalWidthRatio() * size wide). Pixels whose footprint crosses a bit
  * edge are supersampled (rank-1 lattice, Effects::supersample samples: a box filter over the pixel area).
- * Then: motion blur (tags composited at every sub-frame pose given, the smooth background averaged over half as
- * many), underwater attenuation and backscatter, forward scatter, optical blur, vignetting and sensor noise.
- * Deterministic: the same scene, poses and frame seed give the same image.
+ * Then: motion blur (tags composited at every sub-frame pose given; the background cast once, at the middle of the
+ * exposure, and averaged over every sub-frame pose through the per-sample image flow), underwater attenuation and
+ * backscatter, forward scatter, optical blur, vignetting and sensor noise. Deterministic: the same scene, poses and
+ * frame seed give the same image.
  */
 #pragma once
 
@@ -103,11 +104,21 @@ private:
   void buildTextures();
   /// Ray-casts the background at half resolution into half_radiance_ / half_depth_.
   void castBackground(const Eigen::Isometry3d& T_scene_cam);
+  /**
+   * @brief Motion blur of the background: replaces half_radiance_ (cast at T_scene_mid) by its average over the
+   * sub-frame poses. Each sample's point at its cast depth is seen from every sub-frame pose; the image motion
+   * (flow) that gives is turned into half-resolution grid steps through the local Jacobian of the ray table, and
+   * the cast image is sampled there (bilinear, clamped at the image border).
+   */
+  void blurBackground(const Eigen::Isometry3d& T_scene_mid, const std::vector<Eigen::Isometry3d>& T_scene_cam);
   /// Half resolution -> radiance_ (bilinear) and depth_ (nearest).
   void upsampleBackground();
   /// Draws a tag into radiance_: weight <= 0 replaces the pixels (and their depth); weight > 0 adds weight times the
-  /// change the tag makes over the background bg_ (one sub-frame of a motion-blurred exposure).
-  void drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam, float weight);
+  /// change the tag makes over the background bg_ (one sub-frame of a motion-blurred exposure). Edge pixels are
+  /// supersampled with the lattice points first_sample, first_sample + sample_stride, ... (a sub-frame's share of
+  /// the exposure's space-time samples).
+  void drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam, float weight, std::size_t first_sample = 0,
+               std::size_t sample_stride = 1);
 
   Scene scene_;
   CameraModel camera_;
@@ -115,22 +126,24 @@ private:
   int invalid_rays_ = 0;
   // normalised undistorted rays (x/z, y/z) of the pixel corners: (W+1) x (H+1), corner (i, j) at pixel (i-0.5, j-0.5)
   std::vector<float> corner_x_, corner_y_;
+  double ray_xmin_ = 0, ray_xmax_ = 0, ray_ymin_ = 0, ray_ymax_ = 0;  ///< bounding box of the valid rays
   // half resolution background grid
   int W2_ = 0, H2_ = 0;
   std::vector<float> half_x_, half_y_;
   std::vector<int> up_i0_, up_i1_, up_j0_, up_j1_;
   std::vector<float> up_wx_, up_wy_;
-  std::vector<float> range_factor_;                   ///< |(x, y, 1)| per pixel (camera z -> range), for water
-  std::vector<float> vignette_;                       ///< per pixel gain
-  std::vector<float> noise_;                          ///< standard normal table
+  std::vector<std::array<float, 4>> half_jac_;  ///< d(grid i, j) / d(ray x, y) per half-resolution sample, row-major
+  std::vector<float> range_factor_;             ///< |(x, y, 1)| per pixel (camera z -> range), for water
+  std::vector<float> vignette_;                 ///< per pixel gain
+  std::vector<float> noise_;                    ///< standard normal table
   std::vector<std::array<float, 4>> sample_weights_;  ///< bilinear weights of the sub-samples in the pixel square
   std::vector<TagTexture> tag_textures_;
   std::vector<FastSurface> fast_surfaces_;
   std::vector<std::vector<FaceTexture>> face_textures_;  ///< per surface, per face
   // buffers
-  cv::Mat half_radiance_, half_depth_;   ///< CV_32F, H2 x W2 (depth = camera z)
-  cv::Mat half_accum_, half_depth_mid_;  ///< CV_32F, H2 x W2 (motion blur)
-  cv::Mat radiance_, depth_, bg_;        ///< CV_32F, H x W
+  cv::Mat half_radiance_, half_depth_;  ///< CV_32F, H2 x W2 (depth = camera z)
+  cv::Mat half_accum_, half_cast_;      ///< CV_32F, H2 x W2 (motion blur)
+  cv::Mat radiance_, depth_, bg_;       ///< CV_32F, H x W
 };
 
 }  // namespace sim

@@ -170,7 +170,8 @@ bool sceneFromYaml(const std::string& text, const std::string& source, Scene* sc
 /// Reads and parses a scene file.
 bool loadScene(const std::string& path, Scene* scene, std::string* error);
 
-/// Folder of the bundled scenes (tagloc_bringup/scenes in the source tree).
+/// Folder of the bundled scenes: <prefix>/share/tagloc_bringup/scenes when this library runs from an install space
+/// (<prefix>/lib), otherwise tagloc_bringup/scenes in the source tree.
 std::string bundledScenesDir();
 
 /// A name without '/' or ".yaml" is a bundled scene (`lab` -> <bundledScenesDir>/lab.yaml); otherwise a path.

@@ -307,6 +307,19 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
       corner_y_[j * (W_ + 1) + i] = static_cast<float>(xy.y());
     }
   }
+  // bounding box of the rays (tags inside it are projected directly to find their tiles)
+  ray_xmin_ = ray_ymin_ = kInf;
+  ray_xmax_ = ray_ymax_ = -kInf;
+  for (std::size_t k = 0; k < corner_x_.size(); ++k)
+  {
+    if (std::isfinite(corner_x_[k]) && std::isfinite(corner_y_[k]))
+    {
+      ray_xmin_ = std::min(ray_xmin_, static_cast<double>(corner_x_[k]));
+      ray_xmax_ = std::max(ray_xmax_, static_cast<double>(corner_x_[k]));
+      ray_ymin_ = std::min(ray_ymin_, static_cast<double>(corner_y_[k]));
+      ray_ymax_ = std::max(ray_ymax_, static_cast<double>(corner_y_[k]));
+    }
+  }
   // Half-resolution background grid: sample (i, j) at pixel position (2i + 0.5, 2j + 0.5) = corner (2i+1, 2j+1).
   W2_ = W_ / 2 + 1;
   H2_ = H_ / 2 + 1;
@@ -319,6 +332,28 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
       const int ci = std::min(2 * i + 1, W_), cj = std::min(2 * j + 1, H_);
       half_x_[j * W2_ + i] = corner_x_[cj * (W_ + 1) + ci];
       half_y_[j * W2_ + i] = corner_y_[cj * (W_ + 1) + ci];
+    }
+  }
+  // Inverse Jacobian of the ray table on the half-resolution grid (central differences, one-sided at the border):
+  // turns a change of the normalised ray into grid steps for the background's motion blur. Zero where a neighbour
+  // has no ray (no flow there).
+  half_jac_.assign(half_x_.size(), {0.0f, 0.0f, 0.0f, 0.0f});
+  for (int j = 0; j < H2_; ++j)
+  {
+    for (int i = 0; i < W2_; ++i)
+    {
+      const int il = std::max(i - 1, 0), ir = std::min(i + 1, W2_ - 1);
+      const int ju = std::max(j - 1, 0), jd = std::min(j + 1, H2_ - 1);
+      const double xi = (half_x_[j * W2_ + ir] - half_x_[j * W2_ + il]) / static_cast<double>(ir - il);
+      const double yi = (half_y_[j * W2_ + ir] - half_y_[j * W2_ + il]) / static_cast<double>(ir - il);
+      const double xj = (half_x_[jd * W2_ + i] - half_x_[ju * W2_ + i]) / static_cast<double>(jd - ju);
+      const double yj = (half_y_[jd * W2_ + i] - half_y_[ju * W2_ + i]) / static_cast<double>(jd - ju);
+      const double det = xi * yj - xj * yi;
+      if (std::isfinite(det) && std::abs(det) > 1e-12)
+      {
+        half_jac_[j * W2_ + i] = {static_cast<float>(yj / det), static_cast<float>(-xj / det),
+                                  static_cast<float>(-yi / det), static_cast<float>(xi / det)};
+      }
     }
   }
   auto upTable = [](int n, int n2, std::vector<int>* i0, std::vector<int>* i1, std::vector<float>* w)
@@ -771,6 +806,86 @@ void Renderer::castBackground(const Eigen::Isometry3d& T_scene_cam)
   }
 }
 
+void Renderer::blurBackground(const Eigen::Isometry3d& T_scene_mid, const std::vector<Eigen::Isometry3d>& T_scene_cam)
+{
+  half_radiance_.copyTo(half_cast_);
+  const std::size_t n = T_scene_cam.size();
+  // Over one exposure the image motion is a straight line to well under a pixel: the grid positions of the first
+  // and the last sub-frame are computed exactly, the ones in between are spaced evenly on the line joining them.
+  struct Motion
+  {
+    Eigen::Matrix3f R;
+    Eigen::Vector3f t;
+  };
+  Motion ends[2];
+  for (int e = 0; e < 2; ++e)
+  {
+    const Eigen::Isometry3d T_mid_k = invert(T_scene_mid) * T_scene_cam[e == 0 ? 0 : n - 1];
+    ends[e] = {T_mid_k.linear().cast<float>(), T_mid_k.translation().cast<float>()};
+  }
+  const float imax = static_cast<float>(W2_ - 1), jmax = static_cast<float>(H2_ - 1);
+  // (n + 1) / 2 taps (3 px of image motion apart, the background being smooth), centred in equal parts of the
+  // exposure; tap k lies at exposure fraction (k + 0.5) / taps, sub-frame 0 at 0.5 / n and n - 1 at 1 - 0.5 / n
+  const std::size_t taps = (n + 1) / 2;
+  const float w = 1.0f / static_cast<float>(taps);
+  const float span = static_cast<float>(n) / static_cast<float>(n - 1);  // exposure fraction -> segment fraction
+  std::vector<float> tap_at(taps);
+  for (std::size_t k = 0; k < taps; ++k)
+  {
+    tap_at[k] = ((k + 0.5f) / taps - 0.5f / n) * span;
+  }
+  for (int j = 0; j < H2_; ++j)
+  {
+    const float* hx = &half_x_[j * W2_];
+    const float* hy = &half_y_[j * W2_];
+    const std::array<float, 4>* jac = &half_jac_[j * W2_];
+    const float* dep = half_depth_.ptr<float>(j);
+    float* out = half_radiance_.ptr<float>(j);
+    for (int i = 0; i < W2_; ++i)
+    {
+      const float x = hx[i], y = hy[i], z = dep[i];
+      // the point seen by sample p of sub-frame k at the cast depth z: z * ray(p) in frame k -> the cast's frame
+      float gi[2], gj[2];
+      for (int e = 0; e < 2; ++e)
+      {
+        const Eigen::Matrix3f& R = ends[e].R;
+        const Eigen::Vector3f& t = ends[e].t;
+        const float px = z * (R(0, 0) * x + R(0, 1) * y + R(0, 2)) + t.x();
+        const float py = z * (R(1, 0) * x + R(1, 1) * y + R(1, 2)) + t.y();
+        const float pz = z * (R(2, 0) * x + R(2, 1) * y + R(2, 2)) + t.z();
+        gi[e] = static_cast<float>(i);
+        gj[e] = static_cast<float>(j);
+        if (pz > 1e-6f)
+        {
+          const float dx = px / pz - x, dy = py / pz - y;
+          const std::array<float, 4>& a = jac[i];
+          const float si = gi[e] + a[0] * dx + a[1] * dy, sj = gj[e] + a[2] * dx + a[3] * dy;
+          // a sample without a ray (NaN) keeps its own value
+          if (si == si && sj == sj)
+          {
+            gi[e] = si;
+            gj[e] = sj;
+          }
+        }
+      }
+      const float di = gi[1] - gi[0], dj = gj[1] - gj[0];
+      float sum = 0.0f;
+      for (std::size_t k = 0; k < taps; ++k)
+      {
+        const float si = std::min(imax, std::max(0.0f, gi[0] + tap_at[k] * di));
+        const float sj = std::min(jmax, std::max(0.0f, gj[0] + tap_at[k] * dj));
+        const int i0 = std::min(static_cast<int>(si), W2_ - 2), j0 = std::min(static_cast<int>(sj), H2_ - 2);
+        const float fx = si - i0, fy = sj - j0;
+        const float* r0 = half_cast_.ptr<float>(j0) + i0;
+        const float* r1 = r0 + W2_;
+        const float top = r0[0] + fx * (r0[1] - r0[0]), bot = r1[0] + fx * (r1[1] - r1[0]);
+        sum += top + fy * (bot - top);
+      }
+      out[i] = w * sum;
+    }
+  }
+}
+
 void Renderer::upsampleBackground()
 {
   // bilinear radiance, nearest depth
@@ -794,7 +909,8 @@ void Renderer::upsampleBackground()
   }
 }
 
-void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam, float weight)
+void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam, float weight,
+                       std::size_t first_sample, std::size_t sample_stride)
 {
   const bool add = weight > 0.0f;
   const Eigen::Isometry3d T_cam_tag = invert(T_scene_cam) * tex.tag->T_scene_tag;
@@ -841,145 +957,230 @@ void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_c
   std::vector<float> gq0(gn), gq1(gn), gq2(gn), gX(gn), gY(gn);
   std::vector<int> gcode(gn), gflags(gn);
   const std::size_t ns = sample_weights_.size();
-  for (int ty = 0; ty < tiles_y; ++ty)
+  first_sample = std::min(first_sample, ns - 1);
+  sample_stride = std::max<std::size_t>(sample_stride, 1);
+  const float taken = static_cast<float>((ns - first_sample + sample_stride - 1) / sample_stride);
+  const float cells_f = static_cast<float>(cells);
+  // Culls a block of pixels by the rays of its corners: false when the printed square cannot touch it.
+  auto mayTouch = [&](int u0, int v0, int u1, int v1)
   {
-    for (int tx = 0; tx < tiles_x; ++tx)
+    int n_front = 0;
+    float xmin = 1e30f, xmax = -1e30f, ymin = 1e30f, ymax = -1e30f;
+    for (int c = 0; c < 4; ++c)
     {
-      const int u0 = tx * kTile, v0 = ty * kTile;
-      const int u1 = std::min(u0 + kTile, W_), v1 = std::min(v0 + kTile, H_);
-      // cull the tile by its corner rays
+      const int ci = (c & 1) ? u1 : u0, cj = (c & 2) ? v1 : v0;
+      const float x = corner_x_[cj * stride + ci], y = corner_y_[cj * stride + ci];
+      const float q2 = m20 * x + m21 * y + m22;
+      if (q2 > 0.0f)
       {
-        int n_front = 0;
-        float xmin = 1e30f, xmax = -1e30f, ymin = 1e30f, ymax = -1e30f;
-        for (int c = 0; c < 4; ++c)
+        ++n_front;
+        const float X = (m00 * x + m01 * y + m02) / q2, Y = (m10 * x + m11 * y + m12) / q2;
+        xmin = std::min(xmin, X);
+        xmax = std::max(xmax, X);
+        ymin = std::min(ymin, Y);
+        ymax = std::max(ymax, Y);
+      }
+    }
+    if (n_front == 0)
+    {
+      return false;
+    }
+    if (n_front == 4)
+    {
+      const float m = 0.25f * std::max(xmax - xmin, ymax - ymin) + 1e-4f;
+      if (xmin - m > half || xmax + m < -half || ymin - m > half || ymax + m < -half)
+      {
+        return false;
+      }
+    }
+    return true;
+  };
+  // draws the tag into the pixels [u0, u1) x [v0, v1) of one tile
+  auto drawTile = [&](int u0, int v0, int u1, int v1)
+  {
+    // tag-plane coordinates of the tile's pixel corners
+    const int nx = u1 - u0 + 1, ny = v1 - v0 + 1;
+    for (int j = 0; j < ny; ++j)
+    {
+      for (int i = 0; i < nx; ++i)
+      {
+        const int k = j * nx + i;
+        const float x = corner_x_[(v0 + j) * stride + u0 + i], y = corner_y_[(v0 + j) * stride + u0 + i];
+        const float q0 = m00 * x + m01 * y + m02, q1 = m10 * x + m11 * y + m12, q2 = m20 * x + m21 * y + m22;
+        gq0[k] = q0;
+        gq1[k] = q1;
+        gq2[k] = q2;
+        if (q2 > 0.0f)
         {
-          const int ci = (c & 1) ? u1 : u0, cj = (c & 2) ? v1 : v0;
-          const float x = corner_x_[cj * stride + ci], y = corner_y_[cj * stride + ci];
-          const float q2 = m20 * x + m21 * y + m22;
-          if (q2 > 0.0f)
-          {
-            ++n_front;
-            const float X = (m00 * x + m01 * y + m02) / q2, Y = (m10 * x + m11 * y + m12) / q2;
-            xmin = std::min(xmin, X);
-            xmax = std::max(xmax, X);
-            ymin = std::min(ymin, Y);
-            ymax = std::max(ymax, Y);
-          }
+          const float X = q0 / q2, Y = q1 / q2;
+          gX[k] = X;
+          gY[k] = Y;
+          gcode[k] = cellCode(X, Y);
+          gflags[k] = (X < -half ? 1 : 0) | (X > half ? 2 : 0) | (Y < -half ? 4 : 0) | (Y > half ? 8 : 0);
         }
-        if (n_front == 0)
+        else
+        {
+          gcode[k] = -2;  // behind the camera
+          gflags[k] = 0;
+        }
+      }
+    }
+    for (int j = 0; j < ny - 1; ++j)
+    {
+      float* rad = radiance_.ptr<float>(v0 + j);
+      float* dep = depth_.ptr<float>(v0 + j);
+      const float* bg = bg_.ptr<float>(v0 + j);
+      for (int i = 0; i < nx - 1; ++i)
+      {
+        const int k00 = j * nx + i, k10 = k00 + 1, k01 = k00 + nx, k11 = k01 + 1;
+        const int c00 = gcode[k00];
+        if ((gflags[k00] & gflags[k10] & gflags[k01] & gflags[k11]) != 0)
+        {
+          continue;  // the pixel lies entirely outside one edge of the printed square
+        }
+        const float q2c = 0.25f * (gq2[k00] + gq2[k10] + gq2[k01] + gq2[k11]);
+        if (!(q2c > 0.0f))
         {
           continue;
         }
-        if (n_front == 4)
+        const float depth = 1.0f / q2c;
+        const int u = u0 + i;
+        if (depth > dep[u] * 1.02f + 0.01f)
         {
-          const float m = 0.25f * std::max(xmax - xmin, ymax - ymin) + 1e-4f;
-          if (xmin - m > half || xmax + m < -half || ymin - m > half || ymax + m < -half)
-          {
-            continue;
-          }
+          continue;  // occluded by a background surface
         }
-      }
-      // tag-plane coordinates of the tile's pixel corners
-      const int nx = u1 - u0 + 1, ny = v1 - v0 + 1;
-      for (int j = 0; j < ny; ++j)
-      {
-        for (int i = 0; i < nx; ++i)
+        if (c00 >= 0 && c00 == gcode[k10] && c00 == gcode[k01] && c00 == gcode[k11])
         {
-          const int k = j * nx + i;
-          const float x = corner_x_[(v0 + j) * stride + u0 + i], y = corner_y_[(v0 + j) * stride + u0 + i];
-          const float q0 = m00 * x + m01 * y + m02, q1 = m10 * x + m11 * y + m12, q2 = m20 * x + m21 * y + m22;
-          gq0[k] = q0;
-          gq1[k] = q1;
-          gq2[k] = q2;
-          if (q2 > 0.0f)
+          const float Xc = 0.25f * (gX[k00] + gX[k10] + gX[k01] + gX[k11]);
+          if (add)
           {
-            const float X = q0 / q2, Y = q1 / q2;
-            gX[k] = X;
-            gY[k] = Y;
-            gcode[k] = cellCode(X, Y);
-            gflags[k] = (X < -half ? 1 : 0) | (X > half ? 2 : 0) | (Y < -half ? 4 : 0) | (Y > half ? 8 : 0);
+            rad[u] += weight * (shade(c00, Xc) - bg[u]);
           }
           else
           {
-            gcode[k] = -2;  // behind the camera
-            gflags[k] = 0;
-          }
-        }
-      }
-      for (int j = 0; j < ny - 1; ++j)
-      {
-        float* rad = radiance_.ptr<float>(v0 + j);
-        float* dep = depth_.ptr<float>(v0 + j);
-        const float* bg = bg_.ptr<float>(v0 + j);
-        for (int i = 0; i < nx - 1; ++i)
-        {
-          const int k00 = j * nx + i, k10 = k00 + 1, k01 = k00 + nx, k11 = k01 + 1;
-          const int c00 = gcode[k00];
-          if ((gflags[k00] & gflags[k10] & gflags[k01] & gflags[k11]) != 0)
-          {
-            continue;  // the pixel lies entirely outside one edge of the printed square
-          }
-          const float q2c = 0.25f * (gq2[k00] + gq2[k10] + gq2[k01] + gq2[k11]);
-          if (!(q2c > 0.0f))
-          {
-            continue;
-          }
-          const float depth = 1.0f / q2c;
-          const int u = u0 + i;
-          if (depth > dep[u] * 1.02f + 0.01f)
-          {
-            continue;  // occluded by a background surface
-          }
-          if (c00 >= 0 && c00 == gcode[k10] && c00 == gcode[k01] && c00 == gcode[k11])
-          {
-            const float Xc = 0.25f * (gX[k00] + gX[k10] + gX[k01] + gX[k11]);
-            if (add)
-            {
-              rad[u] += weight * (shade(c00, Xc) - bg[u]);
-            }
-            else
-            {
-              rad[u] = shade(c00, Xc);
-              dep[u] = depth;
-            }
-            continue;
-          }
-          // supersample the pixel square
-          float sum = 0.0f;
-          int on = 0;
-          for (std::size_t s = 0; s < ns; ++s)
-          {
-            const auto& w = sample_weights_[s];
-            const float q2 = w[0] * gq2[k00] + w[1] * gq2[k10] + w[2] * gq2[k01] + w[3] * gq2[k11];
-            if (!(q2 > 0.0f))
-            {
-              continue;
-            }
-            const float q0 = w[0] * gq0[k00] + w[1] * gq0[k10] + w[2] * gq0[k01] + w[3] * gq0[k11];
-            const float q1 = w[0] * gq1[k00] + w[1] * gq1[k10] + w[2] * gq1[k01] + w[3] * gq1[k11];
-            const float X = q0 / q2, Y = q1 / q2;
-            const int code = cellCode(X, Y);
-            if (code >= 0)
-            {
-              sum += shade(code, X);
-              ++on;
-            }
-          }
-          if (on == 0)
-          {
-            continue;
-          }
-          const float cov = static_cast<float>(on) / static_cast<float>(ns);
-          if (add)
-          {
-            rad[u] += weight * (sum / static_cast<float>(ns) - cov * bg[u]);
-            continue;
-          }
-          rad[u] = sum / static_cast<float>(ns) + (1.0f - cov) * rad[u];
-          if (cov >= 0.5f)
-          {
+            rad[u] = shade(c00, Xc);
             dep[u] = depth;
           }
+          continue;
+        }
+        // supersample the pixel square (branch-free: a sample off the printed square or behind the camera adds 0)
+        float sum = 0.0f;
+        int on = 0;
+        for (std::size_t s = first_sample; s < ns; s += sample_stride)
+        {
+          const auto& w = sample_weights_[s];
+          const float q2 = w[0] * gq2[k00] + w[1] * gq2[k10] + w[2] * gq2[k01] + w[3] * gq2[k11];
+          const float q0 = w[0] * gq0[k00] + w[1] * gq0[k10] + w[2] * gq0[k01] + w[3] * gq0[k11];
+          const float q1 = w[0] * gq1[k00] + w[1] * gq1[k10] + w[2] * gq1[k01] + w[3] * gq1[k11];
+          const float X = q0 / q2, Y = q1 / q2;
+          const float cf = (X + half) * inv_cell, rf = (half - Y) * inv_cell;
+          const bool inside = q2 > 0.0f && cf >= 0.0f && rf >= 0.0f && cf < cells_f && rf < cells_f;
+          // clamped so that the cell index stays in range for every sample (NaN -> 0)
+          const int ci = static_cast<int>(std::min(cells_f - 0.5f, std::max(0.0f, cf)));
+          const int ri = static_cast<int>(std::min(cells_f - 0.5f, std::max(0.0f, rf)));
+          const float value = shade(ri * cells + ci, std::min(half, std::max(-half, X)));
+          sum += inside ? value : 0.0f;
+          on += inside ? 1 : 0;
+        }
+        if (on == 0)
+        {
+          continue;
+        }
+        const float cov = static_cast<float>(on) / taken;
+        if (add)
+        {
+          rad[u] += weight * (sum / taken - cov * bg[u]);
+          continue;
+        }
+        rad[u] = sum / taken + (1.0f - cov) * rad[u];
+        if (cov >= 0.5f)
+        {
+          dep[u] = depth;
+        }
+      }
+    }
+  };
+  // The tiles to visit. A printed square wholly in front of the camera and inside the ray table's field is
+  // projected exactly (its border, 8 points per edge, through CameraModel::project): only the tiles of that
+  // footprint, 3 px wider, can be touched. Otherwise every tile, culled by blocks of kBlock x kBlock tiles first.
+  int tx0 = 0, ty0 = 0, tx1 = tiles_x, ty1 = tiles_y;
+  {
+    bool inside = true;
+    double umin = kInf, umax = -kInf, vmin = kInf, vmax = -kInf;
+    const double h = 0.5 * tex.cells * tex.cell;
+    const Eigen::Vector3d corners[4] = {{-h, -h, 0.0}, {h, -h, 0.0}, {h, h, 0.0}, {-h, h, 0.0}};
+    // Every ray lies in the frustum z > 0, xmin z <= x <= xmax z, ymin z <= y <= ymax z; a (convex) square with
+    // all its corners outside one of these half-spaces is not seen at all.
+    int outside_all = 0x1f;
+    for (const Eigen::Vector3d& c : corners)
+    {
+      const Eigen::Vector3d p = T_cam_tag * c;
+      outside_all &= (p.z() <= 0.0 ? 1 : 0) | (p.x() > ray_xmax_ * p.z() ? 2 : 0) |
+                     (p.x() < ray_xmin_ * p.z() ? 4 : 0) | (p.y() > ray_ymax_ * p.z() ? 8 : 0) |
+                     (p.y() < ray_ymin_ * p.z() ? 16 : 0);
+    }
+    if (outside_all != 0)
+    {
+      return;
+    }
+    for (int e = 0; e < 4 && inside; ++e)
+    {
+      for (int k = 0; k < 8 && inside; ++k)
+      {
+        const Eigen::Vector3d p_cam = T_cam_tag * (corners[e] + (k / 8.0) * (corners[(e + 1) % 4] - corners[e]));
+        if (!(p_cam.z() > 1e-3))
+        {
+          inside = false;
+          break;
+        }
+        const double x = p_cam.x() / p_cam.z(), y = p_cam.y() / p_cam.z();
+        if (!(x >= ray_xmin_ && x <= ray_xmax_ && y >= ray_ymin_ && y <= ray_ymax_))
+        {
+          inside = false;
+          break;
+        }
+        const Eigen::Vector2d px = camera_.project(p_cam);
+        if (!px.allFinite())
+        {
+          inside = false;
+          break;
+        }
+        umin = std::min(umin, px.x());
+        umax = std::max(umax, px.x());
+        vmin = std::min(vmin, px.y());
+        vmax = std::max(vmax, px.y());
+      }
+    }
+    if (inside)
+    {
+      // pixel (u, v) spans u - 0.5 .. u + 0.5
+      tx0 = std::clamp(static_cast<int>(std::floor((umin - 3.0) / kTile)), 0, tiles_x);
+      tx1 = std::clamp(static_cast<int>(std::floor((umax + 3.0) / kTile)) + 1, 0, tiles_x);
+      ty0 = std::clamp(static_cast<int>(std::floor((vmin - 3.0) / kTile)), 0, tiles_y);
+      ty1 = std::clamp(static_cast<int>(std::floor((vmax + 3.0) / kTile)) + 1, 0, tiles_y);
+    }
+  }
+  constexpr int kBlock = 4;
+  for (int by = ty0; by < ty1; by += kBlock)
+  {
+    for (int bx = tx0; bx < tx1; bx += kBlock)
+    {
+      const int bx1 = std::min(bx + kBlock, tx1), by1 = std::min(by + kBlock, ty1);
+      if (!mayTouch(bx * kTile, by * kTile, std::min(bx1 * kTile, W_), std::min(by1 * kTile, H_)))
+      {
+        continue;
+      }
+      for (int ty = by; ty < by1; ++ty)
+      {
+        for (int tx = bx; tx < bx1; ++tx)
+        {
+          const int u0 = tx * kTile, v0 = ty * kTile;
+          const int u1 = std::min(u0 + kTile, W_), v1 = std::min(v0 + kTile, H_);
+          if (!mayTouch(u0, v0, u1, v1))
+          {
+            continue;
+          }
+          drawTile(u0, v0, u1, v1);
         }
       }
     }
@@ -1008,7 +1209,7 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
     }
   }
   const std::size_t n = T_scene_cam.size();
-  auto drawTags = [&](const Eigen::Isometry3d& T, float weight)
+  auto drawTags = [&](const Eigen::Isometry3d& T, float weight, std::size_t first_sample, std::size_t sample_stride)
   {
     // far tags first
     std::vector<std::pair<double, const TagTexture*>> order;
@@ -1019,45 +1220,44 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
     std::sort(order.begin(), order.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
     for (const auto& o : order)
     {
-      drawTag(*o.second, T, weight);
+      drawTag(*o.second, T, weight, first_sample, sample_stride);
     }
   };
   if (n == 1)
   {
     castBackground(T_scene_cam[0]);
     upsampleBackground();
-    drawTags(T_scene_cam[0], 0.0f);
+    drawTags(T_scene_cam[0], 0.0f, 0, 1);
   }
   else
   {
-    // Motion blur. The background (smooth, low contrast) is averaged over half as many sub-frame poses as the tags
-    // (3 px of image motion apart instead of 1.5); each tag sub-frame adds its share of the change it makes over
-    // that averaged background.
-    const std::size_t n_bg = (n + 1) / 2;
-    for (std::size_t b = 0; b < n_bg; ++b)
+    // Motion blur. The background (smooth, low contrast) is ray-cast once, at the middle of the exposure, and
+    // averaged over every sub-frame pose through its per-sample image flow; each tag sub-frame adds its share of
+    // the change it makes over that averaged background.
+    Eigen::Isometry3d T_scene_mid = T_scene_cam[n / 2];
+    if (n % 2 == 0)
     {
-      const std::size_t idx = std::min(n - 1, ((2 * b + 1) * n) / (2 * n_bg));
-      castBackground(T_scene_cam[idx]);
-      if (b == 0)
-      {
-        half_radiance_.copyTo(half_accum_);
-      }
-      else
-      {
-        half_accum_ += half_radiance_;
-      }
-      if (b == n_bg / 2)
-      {
-        half_depth_.copyTo(half_depth_mid_);
-      }
+      const Eigen::Isometry3d& A = T_scene_cam[n / 2 - 1];
+      const Eigen::Isometry3d& B = T_scene_cam[n / 2];
+      T_scene_mid.linear() =
+          Eigen::Quaterniond(A.linear()).slerp(0.5, Eigen::Quaterniond(B.linear())).toRotationMatrix();
+      T_scene_mid.translation() = 0.5 * (A.translation() + B.translation());
     }
-    half_accum_.convertTo(half_radiance_, CV_32F, 1.0 / static_cast<double>(n_bg));
-    half_depth_mid_.copyTo(half_depth_);
+    castBackground(T_scene_mid);
+    if (n > 2)
+    {
+      blurBackground(T_scene_mid, T_scene_cam);  // (two sub-frames: 3 px of motion or less, one cast)
+    }
     upsampleBackground();
     radiance_.copyTo(bg_);
+    // The exposure is integrated over space and time with the supersampling lattice shared out among the
+    // sub-frames (sub-frame p takes the points p, p + stride, ...; at least 8 points each): an edge pixel gets as many
+    // samples over the exposure as a still frame's.
+    const std::size_t ns = sample_weights_.size();
+    const std::size_t stride = std::max<std::size_t>(1, std::min(n, ns / 8));
     for (std::size_t p = 0; p < n; ++p)
     {
-      drawTags(T_scene_cam[p], 1.0f / static_cast<float>(n));
+      drawTags(T_scene_cam[p], 1.0f / static_cast<float>(n), p % stride, stride);
     }
   }
   cv::Mat& img = radiance_;

@@ -2,8 +2,10 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <dlfcn.h>
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <set>
 #include <sstream>
@@ -518,6 +520,22 @@ bool loadScene(const std::string& path, Scene* scene, std::string* error)
 
 std::string bundledScenesDir()
 {
+  // An install space puts this library in <prefix>/lib and the scenes in <prefix>/share/tagloc_bringup/scenes; a
+  // devel space has no scenes there, so the source tree's folder (compiled in) is the fallback.
+  Dl_info info;
+  if (dladdr(reinterpret_cast<void*>(&bundledScenesDir), &info) != 0 && info.dli_fname != nullptr)
+  {
+    std::error_code ec;
+    const std::filesystem::path lib = std::filesystem::canonical(info.dli_fname, ec);
+    if (!ec)
+    {
+      const std::filesystem::path share = lib.parent_path().parent_path() / "share" / "tagloc_bringup" / "scenes";
+      if (std::filesystem::is_directory(share, ec))
+      {
+        return share.string();
+      }
+    }
+  }
   return TAGLOC_SCENES_DIR;
 }
 

@@ -3,16 +3,21 @@
  *
  *   tagloc_render --scene lab [--sequence registration|localisation] [--time T ...] [--out PREFIX]
  *                 [--bench N] [--no-motion-blur] [--detect DECIMATE] [--look-from X Y Z --look-at X Y Z]
+ *                 [--sweep FPS]
  *
  * Writes PREFIX_<sequence>_<T>.png for every --time (seconds from the sequence start; default: the middle of the
  * sequence), or PREFIX_view_0.00.png for a still camera at --look-from looking at --look-at (scene frame). With
  * --detect it runs the core detector on each image and compares with the truth; with --bench N it renders N frames
- * spread over the sequence on one thread and prints frames/s in thread CPU time.
+ * spread over the sequence on one thread and prints frames/s in thread CPU time. With --sweep FPS it renders the
+ * whole sequence at FPS frames/s (frame seeds as tagloc_make_bags), runs the detector (decimate of --detect, default
+ * 2) on every frame and prints the detection statistics against the truth.
  */
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <ctime>
@@ -66,6 +71,7 @@ int main(int argc, char** argv)
   int bench = 0;
   bool motion_blur = true;
   double detect_decimate = 0.0;
+  double sweep_fps = 0.0;
   std::vector<double> look_from, look_at;
   for (int i = 1; i < argc; ++i)
   {
@@ -85,6 +91,8 @@ int main(int argc, char** argv)
       motion_blur = false;
     else if (a == "--detect" && has)
       detect_decimate = std::atof(argv[++i]);
+    else if (a == "--sweep" && has)
+      sweep_fps = std::atof(argv[++i]);
     else if ((a == "--look-from" || a == "--look-at") && i + 3 < argc)
     {
       auto& v = a == "--look-from" ? look_from : look_at;
@@ -97,7 +105,8 @@ int main(int argc, char** argv)
     {
       std::cerr << "usage: tagloc_render --scene NAME|FILE [--sequence registration|localisation] [--time T ...]\n"
                    "                     [--out PREFIX] [--bench N] [--no-motion-blur] [--detect DECIMATE]\n"
-                   "                     [--look-from X Y Z --look-at X Y Z]  (a still camera, scene frame)\n";
+                   "                     [--look-from X Y Z --look-at X Y Z]  (a still camera, scene frame)\n"
+                   "                     [--sweep FPS]  (detect along the whole sequence)\n";
       return 2;
     }
   }
@@ -208,6 +217,85 @@ int main(int argc, char** argv)
         }
       }
     }
+  }
+  if (sweep_fps > 0.0)
+  {
+    DetectorParams params;
+    params.family = scene.family;
+    params.quad_decimate = detect_decimate >= 1.0 ? detect_decimate : 2.0;
+    auto detector = Detector::create(params, &error);
+    if (!detector)
+    {
+      std::cerr << "tagloc_render: " << error << "\n";
+      return 1;
+    }
+    // frame k at k / fps, seeded as tagloc_make_bags seeds it
+    const int frames = static_cast<int>(std::floor(traj->duration() * sweep_fps + 1e-9)) + 1;
+    const std::uint64_t seed0 = sequence == "localisation" ? 1000000 : 0;
+    int visible = 0, found = 0, frames_visible = 0, frames_missed = 0, false_ids = 0;
+    double corner_sum = 0.0, corner_sq = 0.0, corner_max = 0.0, position_sum = 0.0;
+    int corners = 0;
+    for (int k = 0; k < frames; ++k)
+    {
+      const double t = k / sweep_fps;
+      const auto poses =
+          exposurePoses(*traj, t, scene.exposure, renderer.camera(), motion_blur && scene.effects.motion_blur);
+      const cv::Mat img = renderer.render(poses, seed0 + static_cast<std::uint64_t>(k));
+      const auto views = tagViews(scene, renderer.camera(), traj->cameraPose(t));
+      const auto detections = detector->detect(img);
+      int frame_visible = 0, frame_found = 0;
+      for (const auto& v : views)
+      {
+        if (!v.fully_visible)
+        {
+          continue;
+        }
+        ++frame_visible;
+        for (const auto& d : detections)
+        {
+          if (d.id != v.id)
+          {
+            continue;
+          }
+          ++frame_found;
+          for (int c = 0; c < 4; ++c)
+          {
+            const double e = (d.corners[c] - v.corners[c]).norm();
+            corner_sum += e;
+            corner_sq += e * e;
+            corner_max = std::max(corner_max, e);
+            ++corners;
+          }
+          const SceneTag* tag = scene.tag(d.id);
+          const auto obs = tag ? estimateTagPose(d, tag->size, renderer.camera()) : std::nullopt;
+          if (obs)
+          {
+            position_sum += (obs->T_cam_tag.translation() - v.T_cam_tag.translation()).norm();
+          }
+          break;
+        }
+      }
+      for (const auto& d : detections)
+      {
+        bool facing = false;
+        for (const auto& v : views)
+        {
+          facing = facing || (v.id == d.id && v.facing);
+        }
+        false_ids += facing ? 0 : 1;
+      }
+      visible += frame_visible;
+      found += frame_found;
+      frames_visible += frame_visible > 0 ? 1 : 0;
+      frames_missed += frame_visible > 0 && detections.empty() ? 1 : 0;
+    }
+    std::printf(
+        "tagloc_render: sweep of scene %s, %s sequence, %d frames at %.1f Hz, decimate %.1f: %d of %d fully visible "
+        "tags detected, %d of %d frames with a visible tag have no detection, %d detections of tags not facing the "
+        "camera; corner error mean %.4f px, RMS %.4f px, max %.3f px (%d corners); mean position error %.2f mm\n",
+        scene.name.c_str(), sequence.c_str(), frames, sweep_fps, params.quad_decimate, found, visible, frames_missed,
+        frames_visible, false_ids, corners ? corner_sum / corners : 0.0, corners ? std::sqrt(corner_sq / corners) : 0.0,
+        corner_max, corners, found ? 1e3 * position_sum / found : 0.0);
   }
   if (bench > 0)
   {
