@@ -111,8 +111,8 @@ private:
    * the cast image is sampled there (bilinear, clamped at the image border).
    */
   void blurBackground(const Eigen::Isometry3d& T_scene_mid, const std::vector<Eigen::Isometry3d>& T_scene_cam);
-  /// Half resolution -> radiance_ (bilinear) and depth_ (nearest).
-  void upsampleBackground();
+  /// Half resolution -> radiance_ (bilinear) and depth_ (nearest); keep_background: radiance_ also into bg_.
+  void upsampleBackground(bool keep_background = false);
   /// Draws a tag into radiance_: weight <= 0 replaces the pixels (and their depth); weight > 0 adds weight times the
   /// change the tag makes over the background bg_ (one sub-frame of a motion-blurred exposure). Edge pixels are
   /// supersampled with the lattice points first_sample, first_sample + sample_stride, ... (a sub-frame's share of
@@ -136,14 +136,16 @@ private:
   std::vector<float> range_factor_;             ///< |(x, y, 1)| per pixel (camera z -> range), for water
   std::vector<float> vignette_;                 ///< per pixel gain
   std::vector<float> noise_;                    ///< standard normal table
+  std::vector<float> transmission_, scatter_;   ///< water: exp(-c d) and 1 - exp(-turbidity d) over the range d
   std::vector<std::array<float, 4>> sample_weights_;  ///< bilinear weights of the sub-samples in the pixel square
   std::vector<TagTexture> tag_textures_;
   std::vector<FastSurface> fast_surfaces_;
   std::vector<std::vector<FaceTexture>> face_textures_;  ///< per surface, per face
   // buffers
-  cv::Mat half_radiance_, half_depth_;  ///< CV_32F, H2 x W2 (depth = camera z)
-  cv::Mat half_accum_, half_cast_;      ///< CV_32F, H2 x W2 (motion blur)
-  cv::Mat radiance_, depth_, bg_;       ///< CV_32F, H x W
+  cv::Mat half_radiance_, half_depth_;      ///< CV_32F, H2 x W2 (depth = camera z)
+  cv::Mat half_accum_, half_cast_;          ///< CV_32F, H2 x W2 (motion blur)
+  cv::Mat radiance_, depth_, bg_;           ///< CV_32F, H x W
+  cv::Mat scatter_half_, scatter_blurred_;  ///< CV_32F, forward scatter at half and full resolution
 };
 
 }  // namespace sim

@@ -19,6 +19,7 @@ namespace
 constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr int kTile = 16;
 constexpr double kTwoPi = 6.283185307179586;
+constexpr float kRangeStep = 0.002f;  ///< m, step of the water tables
 
 /// Ray parameter of the hit with one surface (kInf = none), with face and uv.
 double hitSurface(const Surface& s, const Eigen::Vector3d& o, const Eigen::Vector3d& d, int* face, Eigen::Vector2d* uv)
@@ -456,6 +457,17 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
     f.hy = static_cast<float>(0.5 * surf.size.y());
     fast_surfaces_.push_back(f);
   }
+  // water tables over range: transmission exp(-c d) and forward-scatter weight 1 - exp(-turbidity d)
+  if (scene_.effects.water.attenuation > 0.0 || scene_.effects.water.backscatter > 0.0)
+  {
+    transmission_.resize(40000);
+    scatter_.resize(transmission_.size());
+    for (std::size_t k = 0; k < transmission_.size(); ++k)
+    {
+      transmission_[k] = static_cast<float>(std::exp(-scene_.effects.water.attenuation * k * kRangeStep));
+      scatter_[k] = static_cast<float>(1.0 - std::exp(-scene_.effects.water.turbidity * k * kRangeStep));
+    }
+  }
   half_radiance_.create(H2_, W2_, CV_32F);
   half_depth_.create(H2_, W2_, CV_32F);
   radiance_.create(H_, W_, CV_32F);
@@ -603,6 +615,15 @@ void Renderer::castBackground(const Eigen::Isometry3d& T_scene_cam)
       rect_ok[k] = true;
     }
   }
+  // per-frame constants of the rectangles: n . (centre - origin) and centre - origin
+  std::vector<float> rect_num(ns, 0.0f);
+  std::vector<std::array<float, 3>> rect_rel(ns, {0.0f, 0.0f, 0.0f});
+  for (std::size_t k = 0; k < ns; ++k)
+  {
+    const FastSurface& f = fast_surfaces_[k];
+    rect_rel[k] = {f.a[0] - ox, f.a[1] - oy, f.a[2] - oz};
+    rect_num[k] = f.n[0] * rect_rel[k][0] + f.n[1] * rect_rel[k][1] + f.n[2] * rect_rel[k][2];
+  }
   constexpr int kBgTile = 16;
   std::vector<int> active;
   active.reserve(ns);
@@ -716,10 +737,11 @@ void Renderer::castBackground(const Eigen::Isometry3d& T_scene_cam)
             else if (s.type == 2)
             {
               const float den = s.n[0] * dx + s.n[1] * dy + s.n[2] * dz;
-              const float t = (s.n[0] * (s.a[0] - ox) + s.n[1] * (s.a[1] - oy) + s.n[2] * (s.a[2] - oz)) / den;
+              const float t = rect_num[k] / den;
               if (t > 0.0f && t < best)
               {
-                const float px = ox + t * dx - s.a[0], py = oy + t * dy - s.a[1], pz = oz + t * dz - s.a[2];
+                const float* rel = rect_rel[k].data();
+                const float px = t * dx - rel[0], py = t * dy - rel[1], pz = t * dz - rel[2];
                 const float lu = s.ex[0] * px + s.ex[1] * py + s.ex[2] * pz;
                 const float lv = s.ey[0] * px + s.ey[1] * py + s.ey[2] * pz;
                 if (std::abs(lu) <= s.hx && std::abs(lv) <= s.hy)
@@ -810,18 +832,18 @@ void Renderer::blurBackground(const Eigen::Isometry3d& T_scene_mid, const std::v
 {
   half_radiance_.copyTo(half_cast_);
   const std::size_t n = T_scene_cam.size();
-  // Over one exposure the image motion is a straight line to well under a pixel: the grid positions of the first
-  // and the last sub-frame are computed exactly, the ones in between are spaced evenly on the line joining them.
+  // Over one exposure the image motion is a straight line, run at constant speed, to well under a pixel: the grid
+  // position of the first sub-frame is computed exactly, the last one mirrored about the cast (the middle of the
+  // exposure), the ones in between spaced evenly on the line joining them.
   struct Motion
   {
     Eigen::Matrix3f R;
     Eigen::Vector3f t;
   };
-  Motion ends[2];
-  for (int e = 0; e < 2; ++e)
+  Motion ends[1];
   {
-    const Eigen::Isometry3d T_mid_k = invert(T_scene_mid) * T_scene_cam[e == 0 ? 0 : n - 1];
-    ends[e] = {T_mid_k.linear().cast<float>(), T_mid_k.translation().cast<float>()};
+    const Eigen::Isometry3d T_mid_k = invert(T_scene_mid) * T_scene_cam[0];
+    ends[0] = {T_mid_k.linear().cast<float>(), T_mid_k.translation().cast<float>()};
   }
   const float imax = static_cast<float>(W2_ - 1), jmax = static_cast<float>(H2_ - 1);
   // (n + 1) / 2 taps (3 px of image motion apart, the background being smooth), centred in equal parts of the
@@ -846,8 +868,8 @@ void Renderer::blurBackground(const Eigen::Isometry3d& T_scene_mid, const std::v
       const float x = hx[i], y = hy[i], z = dep[i];
       // the point seen by sample p of sub-frame k at the cast depth z: z * ray(p) in frame k -> the cast's frame
       float gi[2], gj[2];
-      for (int e = 0; e < 2; ++e)
       {
+        const int e = 0;
         const Eigen::Matrix3f& R = ends[e].R;
         const Eigen::Vector3f& t = ends[e].t;
         const float px = z * (R(0, 0) * x + R(0, 1) * y + R(0, 2)) + t.x();
@@ -868,6 +890,8 @@ void Renderer::blurBackground(const Eigen::Isometry3d& T_scene_mid, const std::v
           }
         }
       }
+      gi[1] = 2.0f * static_cast<float>(i) - gi[0];
+      gj[1] = 2.0f * static_cast<float>(j) - gj[0];
       const float di = gi[1] - gi[0], dj = gj[1] - gj[0];
       float sum = 0.0f;
       for (std::size_t k = 0; k < taps; ++k)
@@ -886,7 +910,7 @@ void Renderer::blurBackground(const Eigen::Isometry3d& T_scene_mid, const std::v
   }
 }
 
-void Renderer::upsampleBackground()
+void Renderer::upsampleBackground(bool keep_background)
 {
   // bilinear radiance, nearest depth
   for (int v = 0; v < H_; ++v)
@@ -905,6 +929,10 @@ void Renderer::upsampleBackground()
       const float bot = r1[a] + wx * (r1[b] - r1[a]);
       out[u] = top + wy * (bot - top);
       dout[u] = dn[wx < 0.5f ? a : b];
+    }
+    if (keep_background)
+    {
+      std::copy(out, out + W_, bg_.ptr<float>(v));
     }
   }
 }
@@ -1197,17 +1225,9 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
   }
   const Effects& fx = scene_.effects;
   const bool water = fx.water.attenuation > 0.0 || fx.water.backscatter > 0.0;
-  // transmission table over range, 2 mm steps
-  std::vector<float> transmission;
-  const float range_step = 0.002f;
-  if (water)
-  {
-    transmission.resize(40000);
-    for (std::size_t k = 0; k < transmission.size(); ++k)
-    {
-      transmission[k] = static_cast<float>(std::exp(-fx.water.attenuation * k * range_step));
-    }
-  }
+  // transmission and forward-scatter tables over range (built once, kRangeStep apart)
+  const std::vector<float>& transmission = transmission_;
+  const float range_step = kRangeStep;
   const std::size_t n = T_scene_cam.size();
   auto drawTags = [&](const Eigen::Isometry3d& T, float weight, std::size_t first_sample, std::size_t sample_stride)
   {
@@ -1248,8 +1268,7 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
     {
       blurBackground(T_scene_mid, T_scene_cam);  // (two sub-frames: 3 px of motion or less, one cast)
     }
-    upsampleBackground();
-    radiance_.copyTo(bg_);
+    upsampleBackground(true);
     // The exposure is integrated over space and time with the supersampling lattice shared out among the
     // sub-frames (sub-frame p takes the points p, p + stride, ...; at least 8 points each): an edge pixel gets as many
     // samples over the exposure as a still frame's.
@@ -1275,12 +1294,13 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
   // Forward scatter: a wide, smooth blur of the underwater image I = J T + B (1 - T), computed at half resolution
   // from 2 x 2 block means of the radiance and the range.
   const bool turbid = water && fx.water.turbidity > 0.0;
-  cv::Mat blurred;
-  std::vector<float> scatter;
+  cv::Mat& blurred = scatter_blurred_;
+  const std::vector<float>& scatter = scatter_;
   if (turbid)
   {
     const int hw = W_ / 2, hh = H_ / 2;
-    cv::Mat half(hh, hw, CV_32F);
+    cv::Mat& half = scatter_half_;
+    half.create(hh, hw, CV_32F);
     for (int j = 0; j < hh; ++j)
     {
       const float* r0 = img.ptr<float>(2 * j);
@@ -1299,11 +1319,6 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
     }
     cv::GaussianBlur(half, half, cv::Size(0, 0), 0.5 * fx.water.scatter_sigma);
     cv::resize(half, blurred, img.size(), 0, 0, cv::INTER_LINEAR);
-    scatter.resize(transmission.size());
-    for (std::size_t k = 0; k < scatter.size(); ++k)
-    {
-      scatter[k] = static_cast<float>(1.0 - std::exp(-fx.water.turbidity * k * range_step));
-    }
   }
   // one pass: water, forward scatter, vignetting, noise, quantisation
   std::mt19937_64 rng(frame_seed * 0x9E3779B97F4A7C15ull + scene_.seed);
