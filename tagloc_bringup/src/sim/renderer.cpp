@@ -736,10 +736,12 @@ void Renderer::castBackground(const Eigen::Isometry3d& T_scene_cam)
             }
             else if (s.type == 2)
             {
+              // t = num / den, tested without the division first (t > 0 and t < best)
               const float den = s.n[0] * dx + s.n[1] * dy + s.n[2] * dz;
-              const float t = rect_num[k] / den;
-              if (t > 0.0f && t < best)
+              const float num = rect_num[k];
+              if (num * den > 0.0f && std::abs(num) < best * std::abs(den))
               {
+                const float t = num / den;
                 const float* rel = rect_rel[k].data();
                 const float px = t * dx - rel[0], py = t * dy - rel[1], pz = t * dz - rel[2];
                 const float lu = s.ex[0] * px + s.ex[1] * py + s.ex[2] * pz;
