@@ -914,22 +914,26 @@ void Renderer::blurBackground(const Eigen::Isometry3d& T_scene_mid, const std::v
 
 void Renderer::upsampleBackground(bool keep_background)
 {
-  // bilinear radiance, nearest depth
+  // bilinear radiance (rows first, on the half-resolution row, then across), nearest depth
+  std::vector<float> row(W2_);
   for (int v = 0; v < H_; ++v)
   {
-    const float* r0 = half_radiance_.ptr<float>(up_j0_[v]);
-    const float* r1 = half_radiance_.ptr<float>(up_j1_[v]);
+    const float* __restrict r0 = half_radiance_.ptr<float>(up_j0_[v]);
+    const float* __restrict r1 = half_radiance_.ptr<float>(up_j1_[v]);
     const float* dn = half_depth_.ptr<float>(up_wy_[v] < 0.5f ? up_j0_[v] : up_j1_[v]);
     const float wy = up_wy_[v];
+    float* __restrict rw = row.data();
+    for (int i = 0; i < W2_; ++i)
+    {
+      rw[i] = r0[i] + wy * (r1[i] - r0[i]);
+    }
     float* out = radiance_.ptr<float>(v);
     float* dout = depth_.ptr<float>(v);
     for (int u = 0; u < W_; ++u)
     {
       const int a = up_i0_[u], b = up_i1_[u];
       const float wx = up_wx_[u];
-      const float top = r0[a] + wx * (r0[b] - r0[a]);
-      const float bot = r1[a] + wx * (r1[b] - r1[a]);
-      out[u] = top + wy * (bot - top);
+      out[u] = rw[a] + wx * (rw[b] - rw[a]);
       dout[u] = dn[wx < 0.5f ? a : b];
     }
     if (keep_background)
