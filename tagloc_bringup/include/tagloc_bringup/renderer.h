@@ -134,18 +134,19 @@ private:
   std::vector<float> up_wx_, up_wy_;
   std::vector<std::array<float, 4>> half_jac_;  ///< d(grid i, j) / d(ray x, y) per half-resolution sample, row-major
   std::vector<float> range_factor_;             ///< |(x, y, 1)| per pixel (camera z -> range), for water
-  std::vector<float> vignette_;                 ///< per pixel gain
-  std::vector<float> noise_;                    ///< standard normal table
-  std::vector<float> transmission_, scatter_;   ///< water: exp(-c d) and 1 - exp(-turbidity d) over the range d
+  std::vector<float> vignette_u_,
+      vignette_v_;            ///< squared distance from the image centre / that of a corner: x and y parts
+  std::vector<float> noise_;  ///< standard normal table
+  std::vector<float> transmission_, scatter_;         ///< water: exp(-c d) and 1 - exp(-turbidity d) over the range d
   std::vector<std::array<float, 4>> sample_weights_;  ///< bilinear weights of the sub-samples in the pixel square
   std::vector<TagTexture> tag_textures_;
   std::vector<FastSurface> fast_surfaces_;
   std::vector<std::vector<FaceTexture>> face_textures_;  ///< per surface, per face
   // buffers
-  cv::Mat half_radiance_, half_depth_;      ///< CV_32F, H2 x W2 (depth = camera z)
-  cv::Mat half_accum_, half_cast_;          ///< CV_32F, H2 x W2 (motion blur)
-  cv::Mat radiance_, depth_, bg_;           ///< CV_32F, H x W
-  cv::Mat scatter_half_, scatter_blurred_;  ///< CV_32F, forward scatter at half and full resolution
+  cv::Mat half_radiance_, half_depth_;  ///< CV_32F, H2 x W2 (depth = camera z)
+  cv::Mat half_accum_, half_cast_;      ///< CV_32F, H2 x W2 (motion blur)
+  cv::Mat radiance_, depth_, bg_;       ///< CV_32F, H x W
+  cv::Mat scatter_half_;                ///< CV_32F, forward scatter at half resolution
 };
 
 }  // namespace sim

@@ -375,8 +375,19 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
   upTable(H_, H2_, &up_j0_, &up_j1_, &up_wy_);
   // Range factor and vignetting per pixel (from the pixel-centre ray = mean of its corners).
   range_factor_.resize(static_cast<std::size_t>(W_) * H_);
-  vignette_.resize(range_factor_.size());
   const double rmax2 = 0.25 * (static_cast<double>(W_) * W_ + static_cast<double>(H_) * H_);
+  vignette_u_.resize(W_);
+  vignette_v_.resize(H_);
+  for (int u = 0; u < W_; ++u)
+  {
+    const double du = u - 0.5 * (W_ - 1);
+    vignette_u_[u] = static_cast<float>(du * du / rmax2);
+  }
+  for (int v = 0; v < H_; ++v)
+  {
+    const double dv = v - 0.5 * (H_ - 1);
+    vignette_v_[v] = static_cast<float>(dv * dv / rmax2);
+  }
   for (int v = 0; v < H_; ++v)
   {
     for (int u = 0; u < W_; ++u)
@@ -385,9 +396,6 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
       const double x = 0.25 * (corner_x_[k] + corner_x_[k + 1] + corner_x_[k + W_ + 1] + corner_x_[k + W_ + 2]);
       const double y = 0.25 * (corner_y_[k] + corner_y_[k + 1] + corner_y_[k + W_ + 1] + corner_y_[k + W_ + 2]);
       range_factor_[v * W_ + u] = std::isfinite(x + y) ? static_cast<float>(std::sqrt(x * x + y * y + 1.0)) : 1.0f;
-      const double du = u - 0.5 * (W_ - 1), dv = v - 0.5 * (H_ - 1);
-      const double r2 = (du * du + dv * dv) / rmax2;
-      vignette_[v * W_ + u] = static_cast<float>(1.0 - scene_.effects.vignetting * r2 * (2.0 - r2));
     }
   }
   // Noise table.
@@ -1300,7 +1308,6 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
   // Forward scatter: a wide, smooth blur of the underwater image I = J T + B (1 - T), computed at half resolution
   // from 2 x 2 block means of the radiance and the range.
   const bool turbid = water && fx.water.turbidity > 0.0;
-  cv::Mat& blurred = scatter_blurred_;
   const std::vector<float>& scatter = scatter_;
   if (turbid)
   {
@@ -1324,23 +1331,56 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
       }
     }
     cv::GaussianBlur(half, half, cv::Size(0, 0), 0.5 * fx.water.scatter_sigma);
-    cv::resize(half, blurred, img.size(), 0, 0, cv::INTER_LINEAR);
   }
+  // The blurred image comes back to full resolution row by row in the pass below (bilinear, as cv::resize's
+  // INTER_LINEAR: half-resolution sample i at pixel 2i + 0.5, clamped at the border).
+  const int hw = W_ / 2, hh = H_ / 2;
+  std::vector<float> half_row(turbid ? hw : 0), blurred_row(turbid ? W_ : 0);
   // one pass: water, forward scatter, vignetting, noise, quantisation
   std::mt19937_64 rng(frame_seed * 0x9E3779B97F4A7C15ull + scene_.seed);
   const std::size_t table = noise_.size() - W_;
   const float sigma = static_cast<float>(fx.noise_sigma);
+  const float vignetting = static_cast<float>(fx.vignetting);
+  std::vector<float> vig_row(W_);
   for (int v = 0; v < H_; ++v)
   {
     const float* __restrict rad = img.ptr<float>(v);
-    const float* __restrict vig = &vignette_[v * W_];
+    // vignetting 1 - v r^2 (2 - r^2), r^2 = vignette_u_[u] + vignette_v_[v]
+    float* __restrict vig = vig_row.data();
+    {
+      const float rv = vignette_v_[v];
+      const float* __restrict ru = vignette_u_.data();
+      for (int u = 0; u < W_; ++u)
+      {
+        const float r2 = ru[u] + rv;
+        vig[u] = 1.0f - vignetting * r2 * (2.0f - r2);
+      }
+    }
     const float* __restrict nz = &noise_[rng() % table];
     uint8_t* __restrict o = out.ptr<uint8_t>(v);
     if (water)
     {
       const float* dep = depth_.ptr<float>(v);
       const float* rf = &range_factor_[v * W_];
-      const float* bl = turbid ? blurred.ptr<float>(v) : nullptr;
+      const float* bl = nullptr;
+      if (turbid)
+      {
+        const float sy = 0.5f * v - 0.25f;
+        const int a = static_cast<int>(std::floor(sy));
+        const float wy = sy - a;
+        const float* h0 = scatter_half_.ptr<float>(std::clamp(a, 0, hh - 1));
+        const float* h1 = scatter_half_.ptr<float>(std::clamp(a + 1, 0, hh - 1));
+        for (int i = 0; i < hw; ++i)
+        {
+          half_row[i] = h0[i] + wy * (h1[i] - h0[i]);
+        }
+        for (int u = 0; u < W_; ++u)
+        {
+          const int i0 = std::min(up_i0_[u], hw - 1), i1 = std::min(up_i1_[u], hw - 1);
+          blurred_row[u] = half_row[i0] + up_wx_[u] * (half_row[i1] - half_row[i0]);
+        }
+        bl = blurred_row.data();
+      }
       for (int u = 0; u < W_; ++u)
       {
         const float range = dep[u] * rf[u];
