@@ -1283,14 +1283,10 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
       blurBackground(T_scene_mid, T_scene_cam);  // (two sub-frames: 3 px of motion or less, one cast)
     }
     upsampleBackground(true);
-    // The exposure is integrated over space and time with the supersampling lattice shared out among the
-    // sub-frames (sub-frame p takes the points p, p + stride, ...; at least 8 points each): an edge pixel gets as many
-    // samples over the exposure as a still frame's.
-    const std::size_t ns = sample_weights_.size();
-    const std::size_t stride = std::max<std::size_t>(1, std::min(n, ns / 8));
+    // Every sub-frame of a tag is supersampled with the whole lattice.
     for (std::size_t p = 0; p < n; ++p)
     {
-      drawTags(T_scene_cam[p], 1.0f / static_cast<float>(n), p % stride, stride);
+      drawTags(T_scene_cam[p], 1.0f / static_cast<float>(n), 0, 1);
     }
   }
   cv::Mat& img = radiance_;
