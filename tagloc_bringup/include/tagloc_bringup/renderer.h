@@ -114,11 +114,8 @@ private:
   /// Half resolution -> radiance_ (bilinear) and depth_ (nearest); keep_background: radiance_ also into bg_.
   void upsampleBackground(bool keep_background = false);
   /// Draws a tag into radiance_: weight <= 0 replaces the pixels (and their depth); weight > 0 adds weight times the
-  /// change the tag makes over the background bg_ (one sub-frame of a motion-blurred exposure). Edge pixels are
-  /// supersampled with the lattice points first_sample, first_sample + sample_stride, ... (a sub-frame's share of
-  /// the exposure's space-time samples).
-  void drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam, float weight, std::size_t first_sample = 0,
-               std::size_t sample_stride = 1);
+  /// change the tag makes over the background bg_ (one sub-frame of a motion-blurred exposure).
+  void drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam, float weight);
 
   Scene scene_;
   CameraModel camera_;

@@ -951,8 +951,7 @@ void Renderer::upsampleBackground(bool keep_background)
   }
 }
 
-void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam, float weight,
-                       std::size_t first_sample, std::size_t sample_stride)
+void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_cam, float weight)
 {
   const bool add = weight > 0.0f;
   const Eigen::Isometry3d T_cam_tag = invert(T_scene_cam) * tex.tag->T_scene_tag;
@@ -999,9 +998,7 @@ void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_c
   std::vector<float> gq0(gn), gq1(gn), gq2(gn), gX(gn), gY(gn);
   std::vector<int> gcode(gn), gflags(gn);
   const std::size_t ns = sample_weights_.size();
-  first_sample = std::min(first_sample, ns - 1);
-  sample_stride = std::max<std::size_t>(sample_stride, 1);
-  const float taken = static_cast<float>((ns - first_sample + sample_stride - 1) / sample_stride);
+  const float taken = static_cast<float>(ns);
   const float cells_f = static_cast<float>(cells);
   // Culls a block of pixels by the rays of its corners: false when the printed square cannot touch it.
   auto mayTouch = [&](int u0, int v0, int u1, int v1)
@@ -1108,7 +1105,7 @@ void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_c
         // supersample the pixel square (branch-free: a sample off the printed square or behind the camera adds 0)
         float sum = 0.0f;
         int on = 0;
-        for (std::size_t s = first_sample; s < ns; s += sample_stride)
+        for (std::size_t s = 0; s < ns; ++s)
         {
           const auto& w = sample_weights_[s];
           const float q2 = w[0] * gq2[k00] + w[1] * gq2[k10] + w[2] * gq2[k01] + w[3] * gq2[k11];
@@ -1243,7 +1240,7 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
   const std::vector<float>& transmission = transmission_;
   const float range_step = kRangeStep;
   const std::size_t n = T_scene_cam.size();
-  auto drawTags = [&](const Eigen::Isometry3d& T, float weight, std::size_t first_sample, std::size_t sample_stride)
+  auto drawTags = [&](const Eigen::Isometry3d& T, float weight)
   {
     // far tags first
     std::vector<std::pair<double, const TagTexture*>> order;
@@ -1254,14 +1251,14 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
     std::sort(order.begin(), order.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
     for (const auto& o : order)
     {
-      drawTag(*o.second, T, weight, first_sample, sample_stride);
+      drawTag(*o.second, T, weight);
     }
   };
   if (n == 1)
   {
     castBackground(T_scene_cam[0]);
     upsampleBackground();
-    drawTags(T_scene_cam[0], 0.0f, 0, 1);
+    drawTags(T_scene_cam[0], 0.0f);
   }
   else
   {
@@ -1286,7 +1283,7 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
     // Every sub-frame of a tag is supersampled with the whole lattice.
     for (std::size_t p = 0; p < n; ++p)
     {
-      drawTags(T_scene_cam[p], 1.0f / static_cast<float>(n), 0, 1);
+      drawTags(T_scene_cam[p], 1.0f / static_cast<float>(n));
     }
   }
   cv::Mat& img = radiance_;
