@@ -1,5 +1,7 @@
 #include "tagloc_registration/registration_ros.h"
 
+#include "text.h"
+
 #include <cv_bridge/cv_bridge.h>
 #include <geometry_msgs/TransformStamped.h>
 #include <nodelet/nodelet.h>
@@ -19,15 +21,11 @@ namespace tagloc
 {
 namespace
 {
-constexpr double kRadToDeg = 180.0 / M_PI;
+using text::kRadToDeg;
 
 std::string fmt(double v, int precision = 1)
 {
-  std::ostringstream s;
-  s.setf(std::ios::fixed);
-  s.precision(precision);
-  s << v;
-  return s.str();
+  return text::fixed(v, precision);
 }
 
 std::string defaultMapPath()

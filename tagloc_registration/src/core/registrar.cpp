@@ -1,5 +1,7 @@
 #include "tagloc_registration/registrar.h"
 
+#include "../text.h"
+
 #include <algorithm>
 #include <cmath>
 #include <sstream>
@@ -10,15 +12,11 @@ namespace tagloc
 {
 namespace
 {
-constexpr double kRadToDeg = 180.0 / M_PI;
+using text::kRadToDeg;
 
 std::string fmt(double v, int precision = 2)
 {
-  std::ostringstream s;
-  s.setf(std::ios::fixed);
-  s.precision(precision);
-  s << v;
-  return s.str();
+  return text::fixed(v, precision);
 }
 
 /// Covariance of an inverted pose (right perturbation): T^-1 exp(-Ad_T d) ... computed numerically.
