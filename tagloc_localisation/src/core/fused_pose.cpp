@@ -58,6 +58,24 @@ bool prepareCorners(const MapTag& tag, const Detection& detection, const CameraM
   return true;
 }
 
+/// Whitened pixel residual of corner k of c for the point p (camera frame) through the ideal pinhole (fx, fy, cx, cy):
+/// W_k (pinhole(p) - ideal_k). False when p is not in front of the camera.
+template <typename T>
+bool whitenedCornerResidual(const T* p, const TagCorners& c, int k, double fx, double fy, double cx, double cy,
+                            T* residual)
+{
+  if (!(p[2] > T(1e-9)))
+  {
+    return false;
+  }
+  const T du = T(fx) * p[0] / p[2] + T(cx) - T(c.ideal[k].x());
+  const T dv = T(fy) * p[1] / p[2] + T(cy) - T(c.ideal[k].y());
+  const Eigen::Matrix2d& W = c.W[k];
+  residual[0] = T(W(0, 0)) * du + T(W(0, 1)) * dv;
+  residual[1] = T(W(1, 0)) * du + T(W(1, 1)) * dv;
+  return true;
+}
+
 /// Whitened residuals of one tag's 4 corners for the pose parameters x = [angle-axis(3), t(3)] of T_cam_world
 /// (p_cam = R(aa) p_world + t). Plain 6-vector: no local parameterisation, same code on Ceres 1.14 and 2.x.
 struct TagResidual
@@ -78,15 +96,10 @@ struct TagResidual
       p[0] += x[3];
       p[1] += x[4];
       p[2] += x[5];
-      if (!(p[2] > T(1e-9)))
+      if (!whitenedCornerResidual(p, c_, k, fx_, fy_, cx_, cy_, residual + 2 * k))
       {
         return false;
       }
-      const T du = T(fx_) * p[0] / p[2] + T(cx_) - T(c_.ideal[k].x());
-      const T dv = T(fy_) * p[1] / p[2] + T(cy_) - T(c_.ideal[k].y());
-      const Eigen::Matrix2d& W = c_.W[k];
-      residual[2 * k] = T(W(0, 0)) * du + T(W(0, 1)) * dv;
-      residual[2 * k + 1] = T(W(1, 0)) * du + T(W(1, 1)) * dv;
     }
     return true;
   }
@@ -130,15 +143,10 @@ struct PerturbedTagResidual
       {
         p[a] = T(R_cw0_(a, 0)) * q2[0] + T(R_cw0_(a, 1)) * q2[1] + T(R_cw0_(a, 2)) * q2[2];
       }
-      if (!(p[2] > T(1e-9)))
+      if (!whitenedCornerResidual(p, c_, k, fx_, fy_, cx_, cy_, residual + 2 * k))
       {
         return false;
       }
-      const T du = T(fx_) * p[0] / p[2] + T(cx_) - T(c_.ideal[k].x());
-      const T dv = T(fy_) * p[1] / p[2] + T(cy_) - T(c_.ideal[k].y());
-      const Eigen::Matrix2d& W = c_.W[k];
-      residual[2 * k] = T(W(0, 0)) * du + T(W(0, 1)) * dv;
-      residual[2 * k + 1] = T(W(1, 0)) * du + T(W(1, 1)) * dv;
     }
     return true;
   }
