@@ -11,27 +11,19 @@
 #include "tagloc_localisation/detector.h"
 #include "tagloc_localisation/se3.h"
 #include "tagloc_localisation/tag_pose.h"
+#include "test_poses.h"
 
 using tagloc::CameraModel;
 
 namespace
 {
+using tagloc_test::facing;
+
 constexpr double kSize = 0.224;
 
 CameraModel camera()
 {
   return CameraModel::pinhole(1280, 720, 523.9381, 523.9381, 643.8251, 340.0925);
-}
-
-Eigen::Isometry3d facing(double x, double y, double z, double tilt_x, double tilt_y)
-{
-  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-  const Eigen::Matrix3d frontal = Eigen::Vector3d(1, -1, -1).asDiagonal();
-  T.linear() = frontal * (Eigen::AngleAxisd(tilt_x, Eigen::Vector3d::UnitX()) *
-                          Eigen::AngleAxisd(tilt_y, Eigen::Vector3d::UnitY()))
-                             .toRotationMatrix();
-  T.translation() = Eigen::Vector3d(x, y, z);
-  return T;
 }
 
 /**

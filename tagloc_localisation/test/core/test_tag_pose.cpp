@@ -4,11 +4,14 @@
 
 #include "tagloc_localisation/se3.h"
 #include "tagloc_localisation/tag_pose.h"
+#include "test_poses.h"
 
 using tagloc::CameraModel;
 
 namespace
 {
+using tagloc_test::facing;
+
 CameraModel zed()
 {
   return CameraModel::pinhole(1280, 720, 523.9381, 523.9381, 643.8251, 340.0925);
@@ -34,18 +37,6 @@ tagloc::Detection project(const Eigen::Isometry3d& T_cam_tag, double size, const
   return d;
 }
 
-/// A tag at distance `d` in front of the camera, turned by yaw/pitch about its own axes, facing the camera.
-Eigen::Isometry3d facing(double x, double y, double z, double tilt_x, double tilt_y)
-{
-  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-  // Frontal: tag +z toward the camera (camera -z), tag +x = camera +x, tag +y = camera -y.
-  const Eigen::Matrix3d frontal = Eigen::Vector3d(1, -1, -1).asDiagonal();
-  T.linear() = frontal * (Eigen::AngleAxisd(tilt_x, Eigen::Vector3d::UnitX()) *
-                          Eigen::AngleAxisd(tilt_y, Eigen::Vector3d::UnitY()))
-                             .toRotationMatrix();
-  T.translation() = Eigen::Vector3d(x, y, z);
-  return T;
-}
 }  // namespace
 
 TEST(TagPose, FrontalTagCornersAreWhereTheFrameSays)
