@@ -1,5 +1,6 @@
 // The tracking detector (tagloc::TagTracker) against the plain full-frame detector on rendered 1280x720 lab frames:
-// where both see the same tags, the corners, the tag poses and the fused vehicle pose are the same (float noise).
+// where both see the same tags, the corners, the tag poses and the fused vehicle pose are the same (float rounding)
+// with refine_corners, the default; libapriltag's corners alone differ by a fraction of a pixel (also checked).
 #include <gtest/gtest.h>
 
 #include <utility>
@@ -47,31 +48,50 @@ protected:
 sim::Scene TrackingTest::lab_;
 }  // namespace
 
-// libapriltag's quad fit sorts the segmentation's boundary points, whose order (ties) depends on the image width:
-// a window and the full frame give the same tags with corners a few hundredths of a pixel apart (measured <= 0.05 px,
-// against a corner noise of 0.08 px on these frames). Bit-identical corners would need a change inside libapriltag.
-// The tolerances are therefore those of the detector's own crop dependence, not of float rounding: corners within
-// a fraction of a pixel, and a fused pose whose difference is well inside its own uncertainty.
-constexpr double kCornerNoisePx = 0.08;  // corner noise of the synthetic lab camera (docs/accuracy/localisation.md)
-double cornerTolerancePx(double decimate)
+// libapriltag's quad fit sorts the segmentation's boundary points by an angle computed in float from absolute
+// coordinates, so its corners depend on the crop: a window and the full frame give the same tags with corners up to
+// 0.15 px apart (measured). With refine_corners (the default) the corners are the fixed point of tagloc's edge fit on
+// the whole image, which does not depend on where libapriltag started: the two paths then agree to float rounding.
+double cornerTolerancePx(double decimate, bool refine)
 {
-  return decimate == 1.0 ? 0.1 : 0.25;  // measured max 0.06 px at 1, 0.15 px at 2
+  if (refine)
+  {
+    return 1e-6;  // measured <= 5.3e-8 px
+  }
+  return decimate == 1.0 ? 0.1 : 0.25;  // libapriltag alone: measured max 0.06 px at 1, 0.15 px at 2
 }
-// Mahalanobis distance of the fused-pose difference under the full-frame pose's covariance (6 dof): at quad_decimate 1
-// the windows move the pose by at most half a standard deviation (measured 0.51); at 2 (the nodelet's default) the
-// crop dependence is larger, up to about two (measured 1.85 on a 3-tag row, a poorly conditioned view): a different
-// draw of the detector's own noise, no more (a 6-dof noise draw is typically 2.3). The lab bag's trajectory error is
-// what shows the accuracy is kept (docs/PERFORMANCE.md).
+constexpr double kCornerNoisePx = 0.08;  // corner noise of the synthetic lab camera with libapriltag alone
+// libapriltag alone: the Mahalanobis distance of the fused-pose difference under the full-frame pose's covariance (6
+// dof) is at most half a standard deviation at quad_decimate 1 (measured 0.51), about two at 2 (measured 1.85 on a
+// 3-tag row, a poorly conditioned view): a different draw of the detector's own noise.
 double maxMahalanobis(double decimate)
 {
   return decimate == 1.0 ? 1.0 : 2.5;
 }
 
+struct Config
+{
+  int n;
+  double decimate;
+  bool refine;
+};
+
 TEST_F(TrackingTest, WindowsGiveTheFullFramePoses)
 {
   double max_corner = 0.0, max_tag_t = 0.0, max_tag_r = 0.0, max_t = 0.0, max_r = 0.0, max_chi = 0.0;
-  for (const auto& [n, decimate] : std::vector<std::pair<int, double>>{{3, 1.0}, {6, 1.0}, {3, 2.0}, {6, 2.0}})
+  for (const Config& cfg : std::vector<Config>{{3, 1.0, false},
+                                               {6, 1.0, false},
+                                               {3, 2.0, false},
+                                               {6, 2.0, false},
+                                               {3, 1.0, true},
+                                               {6, 1.0, true},
+                                               {3, 2.0, true},
+                                               {6, 2.0, true}})
   {
+    const int n = cfg.n;
+    const double decimate = cfg.decimate;
+    double cfg_corner = 0.0, err_track = 0.0, err_full = 0.0;
+    int err_count = 0;
     const sim::Scene scene = bench::benchScene(lab_, n);
     sim::Renderer renderer(scene);
     const CameraModel camera = scene.camera();
@@ -80,6 +100,7 @@ TEST_F(TrackingTest, WindowsGiveTheFullFramePoses)
     // Same detector parameters in both paths (full resolution), so only the windows differ.
     DetectorParams dp;
     dp.quad_decimate = decimate;
+    dp.refine_corners = cfg.refine;
     std::string error;
     auto full = Detector::create(dp, &error);
     ASSERT_TRUE(full) << error;
@@ -111,8 +132,15 @@ TEST_F(TrackingTest, WindowsGiveTheFullFramePoses)
         for (int c = 0; c < 4; ++c)
         {
           const double d = (tracked.detections[i].corners[c] - reference[i].corners[c]).norm();
-          max_corner = std::max(max_corner, d);
-          EXPECT_LT(d, cornerTolerancePx(decimate)) << "tag " << reference[i].id << " corner " << c;
+          max_corner = cfg.refine ? std::max(max_corner, d) : max_corner;
+          cfg_corner = std::max(cfg_corner, d);
+          const sim::SceneTag& tag = scene.tags[static_cast<std::size_t>(reference[i].id)];
+          const Eigen::Vector2d truth = camera.project(invert(bench::cameraPose(k, frames)) * tag.T_scene_tag *
+                                                       tagCornersInTagFrame(tag.size)[static_cast<std::size_t>(c)]);
+          err_track += (tracked.detections[i].corners[c] - truth).squaredNorm();
+          err_full += (reference[i].corners[c] - truth).squaredNorm();
+          ++err_count;
+          EXPECT_LT(d, cornerTolerancePx(decimate, cfg.refine)) << "tag " << reference[i].id << " corner " << c;
         }
       }
       // Tag poses and the fused vehicle pose.
@@ -121,9 +149,12 @@ TEST_F(TrackingTest, WindowsGiveTheFullFramePoses)
       ASSERT_EQ(obs_track.size(), obs_full.size());
       for (std::size_t i = 0; i < obs_full.size(); ++i)
       {
-        max_tag_t =
-            std::max(max_tag_t, (obs_track[i].T_cam_tag.translation() - obs_full[i].T_cam_tag.translation()).norm());
-        max_tag_r = std::max(max_tag_r, rotationDistance(obs_track[i].T_cam_tag, obs_full[i].T_cam_tag));
+        if (cfg.refine)
+        {
+          max_tag_t =
+              std::max(max_tag_t, (obs_track[i].T_cam_tag.translation() - obs_full[i].T_cam_tag.translation()).norm());
+          max_tag_r = std::max(max_tag_r, rotationDistance(obs_track[i].T_cam_tag, obs_full[i].T_cam_tag));
+        }
       }
       Localiser a, b;
       const PoseEstimate ea = a.estimate(obs_track, map, camera, scene.T_base_cam, stamp);
@@ -133,30 +164,49 @@ TEST_F(TrackingTest, WindowsGiveTheFullFramePoses)
       const double dt = (ea.T_world_base.translation() - eb.T_world_base.translation()).norm();
       const double dr = rotationDistance(ea.T_world_base, eb.T_world_base);
       std::printf(
-          "%d tags, decimate %.0f, frame %d: fused pose difference %.2f mm, %.3f mrad; error vs truth: windows "
+          "%d tags, decimate %.0f, frame %d: fused pose difference %.2e m, %.2e rad; error vs truth: windows "
           "%.2f mm, full frame %.2f mm\n",
-          n, decimate, k, 1e3 * dt, 1e3 * dr,
+          n, decimate, k, dt, dr,
           1e3 * (ea.T_world_base.translation() -
                  (T_map_scene * bench::cameraPose(k, frames) * invert(scene.T_base_cam)).translation())
                     .norm(),
           1e3 * (eb.T_world_base.translation() -
                  (T_map_scene * bench::cameraPose(k, frames) * invert(scene.T_base_cam)).translation())
                     .norm());
-      max_t = std::max(max_t, dt);
-      max_r = std::max(max_r, dr);
+      max_t = cfg.refine ? std::max(max_t, dt) : max_t;
+      max_r = cfg.refine ? std::max(max_r, dr) : max_r;
       // The difference against the full-frame pose's own uncertainty (its covariance at the measured corner noise of
       // these frames, 0.08 px): the two measurements differ by much less than either's error.
       const Matrix6d cov = eb.covariance * std::pow(kCornerNoisePx / Localiser().params().corner_sigma_px, 2);
       const double chi = std::sqrt(nees(poseError(eb.T_world_base, ea.T_world_base), cov));
       std::printf("  Mahalanobis distance of the difference: %.3f\n", chi);
       max_chi = std::max(max_chi, chi);
-      EXPECT_LT(chi, maxMahalanobis(decimate)) << n << " tags, decimate " << decimate << ", frame " << k;
+      if (cfg.refine)
+      {
+        // the same poses: tag poses and the fused vehicle pose to a micrometre and a microradian
+        for (std::size_t i = 0; i < obs_full.size(); ++i)
+        {
+          EXPECT_LT((obs_track[i].T_cam_tag.translation() - obs_full[i].T_cam_tag.translation()).norm(), 1e-6);
+          EXPECT_LT(rotationDistance(obs_track[i].T_cam_tag, obs_full[i].T_cam_tag), 1e-6);
+        }
+        EXPECT_LT(dt, 1e-6) << n << " tags, decimate " << decimate << ", frame " << k;
+        EXPECT_LT(dr, 1e-6) << n << " tags, decimate " << decimate << ", frame " << k;
+      }
+      else
+      {
+        EXPECT_LT(chi, maxMahalanobis(decimate)) << n << " tags, decimate " << decimate << ", frame " << k;
+      }
       ++compared;
     }
     EXPECT_EQ(compared, 2);
+    std::printf(
+        "%d tags, decimate %.0f, refine_corners %d: max corner difference %.2e px; corner RMS error vs truth: "
+        "windows %.4f px, full frame %.4f px\n",
+        n, decimate, cfg.refine ? 1 : 0, cfg_corner, std::sqrt(err_track / err_count), std::sqrt(err_full / err_count));
   }
   std::printf(
-      "tracking vs full frame (same decimation, 1 and 2): max corner difference %.4f px, tag pose %.2e m / %.2e rad, "
+      "tracking vs full frame with refine_corners (decimate 1 and 2): max corner difference %.2e px, tag pose %.2e m / "
+      "%.2e rad, "
       "fused pose %.2e m / %.2e rad\n",
       max_corner, max_tag_t, max_tag_r, max_t, max_r);
 }

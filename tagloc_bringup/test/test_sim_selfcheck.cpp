@@ -307,7 +307,9 @@ TEST(SimSelfCheck, CornerPixelBiasIsZero)
       EXPECT_EQ(st.missed, 0);
       EXPECT_LT(std::abs(st.mean().x()), 0.05);
       EXPECT_LT(std::abs(st.mean().y()), 0.05);
-      EXPECT_LT(st.rms(), noisy ? 0.3 : 0.2);
+      // refine_corners (the default): measured 0.015 px noise-free, 0.018 px with noise and blur (libapriltag's
+      // corners alone: 0.067-0.086 px)
+      EXPECT_LT(st.rms(), 0.04);
     }
   }
 }
@@ -413,7 +415,7 @@ TEST(SimSelfCheck, DistortedCameraPlumbBob)
     const double r = std::hypot(c.x() - 640, c.y() - 360);
     const cv::Mat img = renderer.render(T, 900 + k);
     const Detection* dd = nullptr;
-    const auto dets = det->detect(img);
+    const auto dets = det->detect(img, cv::Rect(), &renderer.camera());
     dd = findId(dets, 0);
     ASSERT_TRUE(dd) << "view " << k << " (tag centre at " << c.transpose() << ")";
     for (int q = 0; q < 4; ++q)
@@ -434,7 +436,10 @@ TEST(SimSelfCheck, DistortedCameraPlumbBob)
   EXPECT_GE(n, 20);
   EXPECT_LT(std::abs(st.mean().x()), 0.1);
   EXPECT_LT(std::abs(st.mean().y()), 0.1);
-  EXPECT_LT(st.rms(), 1.0);  // curved edges near the corners: the detector fits straight lines
+  // Edges fitted as straight lines in the camera's undistorted plane (refine_corners with the camera): measured
+  // 0.014 px; straight lines in pixels (libapriltag alone) give 0.64 px here, as distortion curves the edges.
+  EXPECT_LT(st.rms(), 0.05);
+  EXPECT_LT(worst_t, 0.002);
 }
 
 // An equidistant (fisheye) camera: same check, fewer views.
@@ -454,7 +459,7 @@ TEST(SimSelfCheck, DistortedCameraEquidistant)
     {
       continue;
     }
-    const auto dets = det->detect(renderer.render(T, 950 + k));
+    const auto dets = det->detect(renderer.render(T, 950 + k), cv::Rect(), &renderer.camera());
     const Detection* dd = findId(dets, 0);
     ASSERT_TRUE(dd) << "view " << k;
     for (int q = 0; q < 4; ++q)
@@ -466,12 +471,10 @@ TEST(SimSelfCheck, DistortedCameraEquidistant)
     EXPECT_LT((obs->T_cam_tag.translation() - truth[0].T_cam_tag.translation()).norm(), 0.012) << "view " << k;
     ++n;
   }
-  std::printf(
-      "equidistant camera: %d views, corner error mean (%+.3f, %+.3f) px rms %.3f px (curved edges: the "
-      "detector fits straight lines)\n",
-      n, st.mean().x(), st.mean().y(), st.rms());
+  std::printf("equidistant camera: %d views, corner error mean (%+.3f, %+.3f) px rms %.3f px\n", n, st.mean().x(),
+              st.mean().y(), st.rms());
   EXPECT_GE(n, 6);
-  EXPECT_LT(st.rms(), 1.5);
+  EXPECT_LT(st.rms(), 0.06);  // measured 0.022 px (1.13 px with straight lines in pixels)
 }
 
 /// Noise-free check of the drawing itself: the centre of every bit cell of the printed tag, projected with

@@ -162,6 +162,7 @@ bool LocalisationRos::readParameters()
   pnh_.param("quad_decimate", d.quad_decimate, d.quad_decimate);
   pnh_.param("quad_sigma", d.quad_sigma, d.quad_sigma);
   pnh_.param("refine_edges", d.refine_edges, d.refine_edges);
+  pnh_.param("refine_corners", d.refine_corners, d.refine_corners);
   pnh_.param("decode_sharpening", d.decode_sharpening, d.decode_sharpening);
   pnh_.param("nthreads", d.nthreads, d.nthreads);
   pnh_.param("max_hamming", d.max_hamming, d.max_hamming);

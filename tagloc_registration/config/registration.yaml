@@ -45,6 +45,7 @@ pose_graph: true              # least squares over all edges when they form loop
 quad_decimate: 2.0            # >= 1; 2 costs ~16 ms per 720p frame, 1 ~80-190 ms
 quad_sigma: 0.0               # px, Gaussian blur before quad finding
 refine_edges: true
+refine_corners: true          # tagloc's converged edge fit after libapriltag (docs/CORE.md, detector)
 decode_sharpening: 0.25
 nthreads: 1                   # >= 1, detector threads (the name the localisation nodelet uses)
 # image_transport: raw        # transport of camera/image_raw (TransportHints read from this private namespace)

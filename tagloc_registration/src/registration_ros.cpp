@@ -223,6 +223,7 @@ bool RegistrationRos::readParameters()
   get("quad_decimate", &detector_params_.quad_decimate);
   get("quad_sigma", &detector_params_.quad_sigma);
   get("refine_edges", &detector_params_.refine_edges);
+  get("refine_corners", &detector_params_.refine_corners);
   get("decode_sharpening", &detector_params_.decode_sharpening);
   get("nthreads", &detector_params_.nthreads);
   if (detector_params_.nthreads < 1)
@@ -425,7 +426,7 @@ void RegistrationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
   std::vector<Detection> detections;
   try
   {
-    detections = detector_->detect(gray->image);
+    detections = detector_->detect(gray->image, cv::Rect(), camera);
   }
   catch (const std::exception& ex)  // never let an exception out of a nodelet callback
   {

@@ -187,7 +187,7 @@ int main(int argc, char** argv)
         return 1;
       }
       const auto views = tagViews(scene, renderer.camera(), traj->cameraPose(t));
-      for (const auto& d : detector->detect(img))
+      for (const auto& d : detector->detect(img, cv::Rect(), &renderer.camera()))
       {
         const SceneTag* tag = scene.tag(d.id);
         const auto obs = tag ? estimateTagPose(d, tag->size, renderer.camera()) : std::nullopt;
@@ -242,7 +242,7 @@ int main(int argc, char** argv)
           exposurePoses(*traj, t, scene.exposure, renderer.camera(), motion_blur && scene.effects.motion_blur);
       const cv::Mat img = renderer.render(poses, seed0 + static_cast<std::uint64_t>(k));
       const auto views = tagViews(scene, renderer.camera(), traj->cameraPose(t));
-      const auto detections = detector->detect(img);
+      const auto detections = detector->detect(img, cv::Rect(), &renderer.camera());
       int frame_visible = 0, frame_found = 0;
       for (const auto& v : views)
       {

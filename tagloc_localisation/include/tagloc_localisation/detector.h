@@ -17,6 +17,8 @@
 #include <string>
 #include <vector>
 
+#include "tagloc_localisation/camera_model.h"
+
 namespace tagloc
 {
 struct DetectorParams
@@ -29,6 +31,12 @@ struct DetectorParams
   double decode_sharpening = 0.25;  ///< sharpening of the decoded image
   int nthreads = 1;                 ///< >= 1
   int max_hamming = 0;              ///< accept detections with at most this many corrected bits (0..3)
+  /// After libapriltag, re-fit each edge of the black border to the full-resolution image (bilinear samples,
+  /// gradient centroid across the edge) and iterate until the corners move less than 1e-6 px. The corners are then
+  /// the fixed point of that fit, which does not depend on where libapriltag's quad started: a detection in a
+  /// window and one in the full frame give the same corners (libapriltag's own result depends on the crop by up to
+  /// a few tenths of a pixel). See refineCorners().
+  bool refine_corners = true;
 };
 
 struct Detection
@@ -72,9 +80,12 @@ public:
    * @brief Detects tags in an 8-bit grey image (any stride; the image is never modified: when libapriltag would
    * blur in place, a private copy is made first).
    * @param roi optional region of interest; corners are still in full-image pixels.
+   * @param camera the image's camera, optional: with refine_corners and a distorting camera, the edges are fitted
+   * as straight lines in its undistorted image plane (where they are straight) instead of in pixels
    * Detections with hamming > max_hamming are dropped. Sorted by id.
    */
-  std::vector<Detection> detect(const cv::Mat& gray, const cv::Rect& roi = cv::Rect()) const;
+  std::vector<Detection> detect(const cv::Mat& gray, const cv::Rect& roi = cv::Rect(),
+                                const CameraModel* camera = nullptr) const;
 
 private:
   explicit Detector(const DetectorParams& params);
@@ -85,6 +96,28 @@ private:
 
 /// Tag-frame corners for a tag of edge `size` (metres), in the Detection corner order.
 std::array<Eigen::Vector3d, 4> tagCornersInTagFrame(double size);
+
+/**
+ * @brief Refines the four corners of a detected quad on the full-resolution image (what Detector does with
+ * DetectorParams::refine_corners).
+ *
+ * Each edge is sampled at points between its corners; at each point the grey profile across the edge is read with
+ * bilinear interpolation and the edge is put at the centroid of its gradient (of the edge's own polarity, so the
+ * neighbouring bit edges of the opposite polarity do not pull it), within +-`search_px` of the current edge.
+ * A weighted line is fitted to each edge's points and the corners are the intersections of neighbouring lines.
+ * This is repeated until no corner moves by more than 1e-6 px (at most 60 times).
+ * @param gray the whole 8-bit image the quad was found in (pixels are read around the quad only)
+ * @param corners pixels (OpenCV convention), a convex quad in any orientation; refined in place
+ * @param bits_across the black border square's width in bits (8 for tag36h11): sets the search range to at most
+ * 0.75 bit, so that the next edge inside or outside the border stays out of reach
+ * @param camera optional: when it distorts, the edges are straight lines of its undistorted normalised image plane
+ * (sampled and fitted there, the profiles still read across the curved edge in pixels), so that the corners of a
+ * tag whose edges distortion curves are right too; without (or for an undistorted camera), lines in pixels
+ * @return false (corners unchanged) when the quad is too small (edges under 8 px), an edge runs out of the image,
+ * has no contrast of one sign, or the corners do not converge or move by more than 2 px
+ */
+bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners, int bits_across = 8,
+                   const CameraModel* camera = nullptr);
 
 }  // namespace tagloc
 

@@ -12,6 +12,8 @@
 #include <apriltag/tagStandard41h12.h>
 #include <apriltag/tagStandard52h13.h>
 
+#include <Eigen/LU>
+
 #include <algorithm>
 #include <cmath>
 #include <mutex>
@@ -67,6 +69,190 @@ struct FamilyHandle
   const FamilyEntry* entry;
   apriltag_family_t* family;
 };
+
+/// Bilinear grey value at (x, y), OpenCV pixel centres; false outside the image (and for NaN).
+inline bool bilinear(const cv::Mat& gray, double x, double y, double* value)
+{
+  if (!(x >= 0.0 && y >= 0.0 && x < gray.cols - 1.0 && y < gray.rows - 1.0))
+  {
+    return false;
+  }
+  const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+  const double fx = x - x0, fy = y - y0;
+  const uint8_t* r0 = gray.ptr<uint8_t>(y0) + x0;
+  const uint8_t* r1 = r0 + gray.step[0];
+  *value = (1.0 - fy) * ((1.0 - fx) * r0[0] + fx * r0[1]) + fy * ((1.0 - fx) * r1[0] + fx * r1[1]);
+  return true;
+}
+
+/// A line through `point` along the unit vector `direction`.
+struct Line2
+{
+  Eigen::Vector2d point, direction;
+};
+
+/// Intersection of two lines; false when they are (nearly) parallel.
+bool intersect(const Line2& a, const Line2& b, Eigen::Vector2d* p)
+{
+  // a.point + s a.direction = b.point + r b.direction
+  const double det = -a.direction.x() * b.direction.y() + b.direction.x() * a.direction.y();
+  if (std::abs(det) < 1e-3)
+  {
+    return false;
+  }
+  const Eigen::Vector2d rhs = b.point - a.point;
+  const double s = (-rhs.x() * b.direction.y() + b.direction.x() * rhs.y()) / det;
+  *p = a.point + s * a.direction;
+  return true;
+}
+
+// Corner refinement constants (refineCorners()).
+constexpr int kEdgeSamples = 32;           // points per edge (libapriltag uses max(16, length / 8))
+constexpr double kEdgeEndFraction = 0.15;  // no samples this close to a corner (fraction of the edge)
+constexpr double kProfileStepPx = 0.5;     // step of the grey profile across the edge
+constexpr double kMaxSearchPx = 2.0;       // half-range of the profile (also at most 0.75 bit)
+constexpr int kMaxProfile = 2 * 4 + 3;     // profile samples for the largest half-range (4 steps)
+constexpr double kConvergedPx = 1e-6;      // stop when no corner moves more than this
+constexpr int kMaxIterations = 60;
+constexpr double kMaxCornerMotionPx = 2.0;  // farther from libapriltag's corner: refinement rejected
+
+/**
+ * The plane the edges are straight in, and its map to pixels: the undistorted normalised image plane of a camera
+ * with distortion, else the pixels themselves (identity, exactly).
+ */
+struct FitPlane
+{
+  const CameraModel* camera = nullptr;  // nullptr: identity
+
+  Eigen::Vector2d toPixel(const Eigen::Vector2d& m) const
+  {
+    return camera ? camera->distortNormalised(m) : m;
+  }
+  Eigen::Vector2d fromPixel(const Eigen::Vector2d& px) const
+  {
+    return camera ? camera->undistortToNormalised(px) : px;
+  }
+  /// d pixel / d m at m (central differences; the identity without a camera)
+  Eigen::Matrix2d jacobian(const Eigen::Vector2d& m) const
+  {
+    if (!camera)
+    {
+      return Eigen::Matrix2d::Identity();
+    }
+    constexpr double eps = 1e-6;  // normalised units: ~5e-4 px
+    Eigen::Matrix2d J;
+    J.col(0) = (toPixel(m + Eigen::Vector2d(eps, 0.0)) - toPixel(m - Eigen::Vector2d(eps, 0.0))) / (2.0 * eps);
+    J.col(1) = (toPixel(m + Eigen::Vector2d(0.0, eps)) - toPixel(m - Eigen::Vector2d(0.0, eps))) / (2.0 * eps);
+    return J;
+  }
+};
+
+/// Unit normal of the edge a -> b pointing away from `centre` (all in one plane).
+Eigen::Vector2d outwardNormal(const Eigen::Vector2d& a, const Eigen::Vector2d& b, const Eigen::Vector2d& centre)
+{
+  const Eigen::Vector2d d = (b - a).normalized();
+  Eigen::Vector2d n(d.y(), -d.x());
+  if (n.dot(0.5 * (a + b) - centre) < 0.0)
+  {
+    n = -n;
+  }
+  return n;
+}
+
+/**
+ * Fits the edge a -> b of the fit plane (outward normal n there): at kEdgeSamples points the grey profile across
+ * the edge, in pixels (t in [-steps h, steps h] along the edge's pixel normal), gives the centroid of the gradient
+ * of sign `polarity` (+1: brighter outside); the points, mapped back to the fit plane, get a line weighted by each
+ * one's gradient mass. With polarity 0, only measures the contrast: *contrast_out = the summed grey difference
+ * outside - inside.
+ */
+bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
+             const Eigen::Vector2d& n, int steps, int polarity, Line2* line, double* contrast_out = nullptr)
+{
+  const double h = kProfileStepPx;
+  const int np = 2 * steps + 3;  // profile at t_i = (i - steps - 1) h, i = 0 .. np - 1
+  double profile[kMaxProfile];
+  double sw = 0.0, contrast = 0.0;
+  Eigen::Vector2d sp = Eigen::Vector2d::Zero();
+  Eigen::Matrix2d spp = Eigen::Matrix2d::Zero();
+  int used = 0;
+  const Eigen::Vector2d along = (b - a).normalized();
+  for (int j = 0; j < kEdgeSamples; ++j)
+  {
+    const double f = kEdgeEndFraction + (1.0 - 2.0 * kEdgeEndFraction) * (j + 0.5) / kEdgeSamples;
+    const Eigen::Vector2d m = a + f * (b - a);
+    const Eigen::Vector2d p = plane.toPixel(m);
+    const Eigen::Matrix2d J = plane.jacobian(m);
+    // the edge's normal in pixels: perpendicular to its pixel tangent, on the outer side
+    const Eigen::Vector2d tangent = (J * along).normalized();
+    Eigen::Vector2d np_px(tangent.y(), -tangent.x());
+    if (np_px.dot(J * n) < 0.0)
+    {
+      np_px = -np_px;
+    }
+    bool inside = true;
+    for (int i = 0; i < np && inside; ++i)
+    {
+      const double t = (i - steps - 1) * h;
+      inside = bilinear(gray, p.x() + t * np_px.x(), p.y() + t * np_px.y(), &profile[i]);
+    }
+    if (!inside)
+    {
+      continue;
+    }
+    contrast += profile[np - 1] - profile[0];
+    if (polarity == 0)
+    {
+      continue;
+    }
+    double w_sum = 0.0, wt_sum = 0.0;
+    for (int i = 1; i < np - 1; ++i)
+    {
+      const double w = std::max(0.0, polarity * (profile[i + 1] - profile[i - 1]));
+      w_sum += w;
+      wt_sum += w * (i - steps - 1) * h;
+    }
+    if (w_sum <= 0.0)
+    {
+      continue;
+    }
+    const Eigen::Vector2d offset_px = (wt_sum / w_sum) * np_px;
+    const Eigen::Vector2d q =
+        plane.camera ? Eigen::Vector2d(m + J.inverse() * offset_px) : Eigen::Vector2d(p + offset_px);
+    sw += w_sum;
+    sp += w_sum * q;
+    spp += w_sum * q * q.transpose();
+    ++used;
+  }
+  if (contrast_out)
+  {
+    *contrast_out = contrast;
+  }
+  if (polarity == 0)
+  {
+    return true;
+  }
+  if (used < 4 || sw <= 0.0)
+  {
+    return false;
+  }
+  const Eigen::Vector2d mean = sp / sw;
+  const Eigen::Matrix2d cov = spp / sw - mean * mean.transpose();
+  // Direction: the eigenvector of the larger eigenvalue of the 2x2 covariance, in closed form.
+  const double tr = cov.trace(), det = cov(0, 0) * cov(1, 1) - cov(0, 1) * cov(1, 0);
+  const double big = 0.5 * tr + std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
+  Eigen::Vector2d dir = std::abs(cov(0, 1)) > 1e-300
+                            ? Eigen::Vector2d(big - cov(1, 1), cov(0, 1))
+                            : (cov(0, 0) >= cov(1, 1) ? Eigen::Vector2d(1.0, 0.0) : Eigen::Vector2d(0.0, 1.0));
+  dir.normalize();
+  if (dir.dot(b - a) < 0.0)
+  {
+    dir = -dir;
+  }
+  line->point = mean;
+  line->direction = dir;
+  return true;
+}
 
 /// libapriltag 3.3 puts pixel centres at +0.5 (its corner of pixel (0,0) is (0,0)); OpenCV and tagloc put them at
 /// integers. Measured by the synthetic self-check (tagloc_bringup sim tests).
@@ -205,7 +391,7 @@ std::unique_ptr<Detector> Detector::create(const DetectorParams& params, std::st
   return d;
 }
 
-std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi_in) const
+std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi_in, const CameraModel* camera) const
 {
   std::vector<Detection> out;
   if (gray.empty() || gray.type() != CV_8UC1)
@@ -249,11 +435,112 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
           Eigen::Vector2d(det->p[k][0] - kApriltagPixelOffset + roi.x, det->p[k][1] - kApriltagPixelOffset + roi.y);
     }
     d.center = Eigen::Vector2d(det->c[0] - kApriltagPixelOffset + roi.x, det->c[1] - kApriltagPixelOffset + roi.y);
+    // On the whole image, not the window: the refinement must read the same pixels whatever the crop.
+    if (params_.refine_corners && refineCorners(gray, &d.corners, impl_->family.family->width_at_border, camera))
+    {
+      // the centre follows the corners: intersection of the diagonals
+      Line2 d02{d.corners[0], (d.corners[2] - d.corners[0]).normalized()};
+      Line2 d13{d.corners[1], (d.corners[3] - d.corners[1]).normalized()};
+      Eigen::Vector2d c;
+      if (intersect(d02, d13, &c))
+      {
+        d.center = c;
+      }
+    }
     out.push_back(d);
   }
   apriltag_detections_destroy(detections);
   std::sort(out.begin(), out.end(), [](const Detection& a, const Detection& b) { return a.id < b.id; });
   return out;
+}
+
+bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_io, int bits_across,
+                   const CameraModel* camera)
+{
+  if (gray.empty() || gray.type() != CV_8UC1 || bits_across < 1)
+  {
+    return false;
+  }
+  FitPlane plane;
+  if (camera && camera->model() != DistortionModel::kNone &&
+      std::any_of(camera->distortion().begin(), camera->distortion().end(), [](double k) { return k != 0.0; }))
+  {
+    plane.camera = camera;
+  }
+  const std::array<Eigen::Vector2d, 4> start = *corners_io;
+  double perimeter = 0.0;
+  for (int k = 0; k < 4; ++k)
+  {
+    const double len = (start[(k + 1) % 4] - start[k]).norm();
+    if (!(len >= 8.0))
+    {
+      return false;
+    }
+    perimeter += len;
+  }
+  std::array<Eigen::Vector2d, 4> c;  // in the fit plane
+  for (int k = 0; k < 4; ++k)
+  {
+    c[k] = plane.fromPixel(start[k]);
+  }
+  // Half-range of the profile: kMaxSearchPx, or 0.75 bit on small tags (the bit edges next to the border stay out
+  // of reach), on the profile's grid.
+  const double bit = perimeter / (4.0 * bits_across);
+  const int steps = std::max(
+      2, std::min(static_cast<int>(std::min(kMaxSearchPx, 0.75 * bit) / kProfileStepPx), (kMaxProfile - 3) / 2));
+  // Polarity of the border from the start (the same for all four edges, else this is not a tag's border).
+  Eigen::Vector2d centre = 0.25 * (c[0] + c[1] + c[2] + c[3]);
+  int polarity = 0;
+  for (int k = 0; k < 4; ++k)
+  {
+    double contrast = 0.0;
+    Line2 unused;
+    fitEdge(gray, plane, c[k], c[(k + 1) % 4], outwardNormal(c[k], c[(k + 1) % 4], centre), steps, 0, &unused,
+            &contrast);
+    const int p = contrast > 0.0 ? 1 : (contrast < 0.0 ? -1 : 0);
+    if (p == 0 || (polarity != 0 && p != polarity))
+    {
+      return false;
+    }
+    polarity = p;
+  }
+  std::array<Eigen::Vector2d, 4> pixels = start;
+  for (int iteration = 0; iteration < kMaxIterations; ++iteration)
+  {
+    centre = 0.25 * (c[0] + c[1] + c[2] + c[3]);
+    std::array<Line2, 4> lines;
+    for (int k = 0; k < 4; ++k)
+    {
+      const Eigen::Vector2d& a = c[k];
+      const Eigen::Vector2d& b = c[(k + 1) % 4];
+      if (!fitEdge(gray, plane, a, b, outwardNormal(a, b, centre), steps, polarity, &lines[k]))
+      {
+        return false;
+      }
+    }
+    double moved = 0.0;
+    for (int k = 0; k < 4; ++k)
+    {
+      // corner k starts edge k and ends edge k - 1
+      if (!intersect(lines[(k + 3) % 4], lines[k], &c[k]))
+      {
+        return false;
+      }
+      const Eigen::Vector2d px = plane.toPixel(c[k]);
+      if (!((px - start[k]).norm() <= kMaxCornerMotionPx))
+      {
+        return false;
+      }
+      moved = std::max(moved, (px - pixels[k]).norm());
+      pixels[k] = px;
+    }
+    if (moved < kConvergedPx)
+    {
+      *corners_io = pixels;
+      return true;
+    }
+  }
+  return false;
 }
 
 std::array<Eigen::Vector3d, 4> tagCornersInTagFrame(double size)

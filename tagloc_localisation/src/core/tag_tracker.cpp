@@ -253,7 +253,7 @@ TrackedFrame TagTracker::detect(const cv::Mat& gray, const CameraModel& camera, 
     bool map_tag = false;
     for (const cv::Rect& r : out.windows)
     {
-      for (const Detection& d : window_->detect(gray, r))
+      for (const Detection& d : window_->detect(gray, r, &camera))
       {
         const bool dup = std::any_of(out.detections.begin(), out.detections.end(),
                                      [&d](const Detection& e) { return e.id == d.id; });
@@ -278,7 +278,7 @@ TrackedFrame TagTracker::detect(const cv::Mat& gray, const CameraModel& camera, 
     out.detections.clear();
   }
   const auto t1 = std::chrono::steady_clock::now();
-  out.detections = full_->detect(gray);
+  out.detections = full_->detect(gray, cv::Rect(), &camera);
   out.detect_ms += msSince(t1);
   out.full_frame = true;
   frames_since_full_ = 0;

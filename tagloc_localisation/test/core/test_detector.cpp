@@ -270,3 +270,166 @@ TEST(Detector, DoesNotModifyTheImageAndHonoursStrideAndRoi)
   EXPECT_TRUE(det->detect(cv::Mat()).empty());
   EXPECT_TRUE(det->detect(cv::Mat(100, 100, CV_16UC1, cv::Scalar(0))).empty());
 }
+
+namespace
+{
+/// RMS distance of detected corners from the projected truth over seeded random views, and the largest corner
+/// difference between two detectors (same views).
+struct CornerStats
+{
+  double rms_a = 0.0, rms_b = 0.0;
+  int views = 0;
+};
+
+CornerStats compareOnRenderedViews(const tagloc::Detector& a, const tagloc::Detector& b, unsigned seed, double blur,
+                                   double noise)
+{
+  const CameraModel cam = camera();
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> xy(-0.4, 0.4), z(0.8, 2.5), tilt(-0.7, 0.7);
+  std::normal_distribution<double> grey(0.0, noise);
+  CornerStats st;
+  double sa = 0.0, sb = 0.0;
+  int n = 0;
+  for (int i = 0; i < 16; ++i)
+  {
+    const Eigen::Isometry3d truth = facing(xy(rng), xy(rng), z(rng), tilt(rng), tilt(rng));
+    cv::Mat img = render(truth, cam, 7 + i, 3, 150);
+    if (blur > 0.0)
+    {
+      cv::GaussianBlur(img, img, cv::Size(0, 0), blur);
+    }
+    if (noise > 0.0)
+    {
+      cv::Mat f;
+      img.convertTo(f, CV_64F);
+      for (auto it = f.begin<double>(); it != f.end<double>(); ++it)
+      {
+        *it += grey(rng);
+      }
+      f.convertTo(img, CV_8U);
+    }
+    const auto da = a.detect(img);
+    const auto db = b.detect(img);
+    if (da.size() != 1 || db.size() != 1)
+    {
+      ADD_FAILURE() << "view " << i << ": " << da.size() << " and " << db.size() << " detections";
+      continue;
+    }
+    const auto corners = tagloc::tagCornersInTagFrame(kSize);
+    for (int k = 0; k < 4; ++k)
+    {
+      const Eigen::Vector2d c = cam.project(truth * corners[k]);
+      sa += (da[0].corners[k] - c).squaredNorm();
+      sb += (db[0].corners[k] - c).squaredNorm();
+      ++n;
+    }
+    ++st.views;
+  }
+  st.rms_a = std::sqrt(sa / std::max(n, 1));
+  st.rms_b = std::sqrt(sb / std::max(n, 1));
+  return st;
+}
+
+std::unique_ptr<tagloc::Detector> makeDetector(double decimate, bool refine_corners)
+{
+  tagloc::DetectorParams p;
+  p.quad_decimate = decimate;
+  p.refine_corners = refine_corners;
+  std::string error;
+  auto d = tagloc::Detector::create(p, &error);
+  EXPECT_TRUE(d) << error;
+  return d;
+}
+}  // namespace
+
+TEST(RefineCorners, MoreAccurateThanLibapriltagAlone)
+{
+  // Rendered views 0.8-2.5 m, up to 40 degrees off the normal, sharp and blurred + noisy: the refined corners are
+  // nearer the truth than libapriltag's own (refine_edges) corners, at decimate 1 and 2. This file's renderer puts
+  // edges on a 1/3 px grid (nearest-neighbour warp at 3x), which is most of both errors here (measured refined
+  // 0.05-0.09 px, libapriltag 0.07-0.14 px): the absolute accuracy is checked with the exact anti-aliased renderer
+  // of the synthetic scenes (tagloc_bringup's tagloc_sim-test, CornerPixelBiasIsZero).
+  for (double decimate : {1.0, 2.0})
+  {
+    auto refined = makeDetector(decimate, true);
+    auto plain = makeDetector(decimate, false);
+    for (const auto& [blur, noise] : std::vector<std::pair<double, double>>{{0.0, 0.0}, {0.8, 2.0}})
+    {
+      const CornerStats st =
+          compareOnRenderedViews(*refined, *plain, 90u + static_cast<unsigned>(decimate), blur, noise);
+      std::printf("decimate %.0f, blur %.1f, noise %.0f: corner RMS error refined %.4f px, libapriltag %.4f px\n",
+                  decimate, blur, noise, st.rms_a, st.rms_b);
+      EXPECT_EQ(st.views, 16);
+      EXPECT_LT(st.rms_a, 0.8 * st.rms_b) << "decimate " << decimate << " blur " << blur;
+    }
+  }
+}
+
+TEST(RefineCorners, ConvergesToTheSameCornersFromAnyNearbyStart)
+{
+  // The fixed point does not depend on the start: corners perturbed by up to 0.6 px come back to the same place to
+  // 1e-5 px (libapriltag's crop dependence is a few tenths of a pixel).
+  const CameraModel cam = camera();
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<double> xy(-0.3, 0.3), z(0.9, 2.0), tilt(-0.6, 0.6), jitter(-0.6, 0.6);
+  for (int view = 0; view < 8; ++view)
+  {
+    const Eigen::Isometry3d truth = facing(xy(rng), xy(rng), z(rng), tilt(rng), tilt(rng));
+    cv::Mat img = render(truth, cam, 3 + view, 3, 140);
+    cv::GaussianBlur(img, img, cv::Size(0, 0), 0.6);
+    const auto corners = tagloc::tagCornersInTagFrame(kSize);
+    std::array<Eigen::Vector2d, 4> reference;
+    for (int k = 0; k < 4; ++k)
+    {
+      reference[k] = cam.project(truth * corners[k]);
+    }
+    ASSERT_TRUE(tagloc::refineCorners(img, &reference)) << "view " << view;
+    for (int trial = 0; trial < 6; ++trial)
+    {
+      std::array<Eigen::Vector2d, 4> c;
+      for (int k = 0; k < 4; ++k)
+      {
+        c[k] = cam.project(truth * corners[k]) + Eigen::Vector2d(jitter(rng), jitter(rng));
+      }
+      ASSERT_TRUE(tagloc::refineCorners(img, &c)) << "view " << view << " trial " << trial;
+      for (int k = 0; k < 4; ++k)
+      {
+        EXPECT_LT((c[k] - reference[k]).norm(), 1e-5) << "view " << view << " trial " << trial << " corner " << k;
+        // near the truth too (within this renderer's 1/3 px edge grid)
+        EXPECT_LT((c[k] - cam.project(truth * corners[k])).norm(), 0.3) << "view " << view << " corner " << k;
+      }
+    }
+  }
+}
+
+TEST(RefineCorners, RejectsWhatIsNotATagBorder)
+{
+  const CameraModel cam = camera();
+  const Eigen::Isometry3d truth = facing(0.0, 0.0, 1.2, 0.2, -0.1);
+  const cv::Mat img = render(truth, cam);
+  const auto corners = tagloc::tagCornersInTagFrame(kSize);
+  std::array<Eigen::Vector2d, 4> good;
+  for (int k = 0; k < 4; ++k)
+  {
+    good[k] = cam.project(truth * corners[k]);
+  }
+  // Too small, outside the image, and a quad on a uniform background: refused, corners left as they were.
+  std::array<Eigen::Vector2d, 4> tiny = {Eigen::Vector2d(10, 10), Eigen::Vector2d(14, 10), Eigen::Vector2d(14, 14),
+                                         Eigen::Vector2d(10, 14)};
+  const auto tiny_before = tiny;
+  EXPECT_FALSE(tagloc::refineCorners(img, &tiny));
+  EXPECT_EQ(tiny, tiny_before);
+  std::array<Eigen::Vector2d, 4> outside = good;
+  for (auto& c : outside)
+  {
+    c.x() += 2000.0;
+  }
+  EXPECT_FALSE(tagloc::refineCorners(img, &outside));
+  std::array<Eigen::Vector2d, 4> flat = {Eigen::Vector2d(50, 500), Eigen::Vector2d(150, 500), Eigen::Vector2d(150, 600),
+                                         Eigen::Vector2d(50, 600)};
+  EXPECT_FALSE(tagloc::refineCorners(img, &flat));
+  EXPECT_FALSE(tagloc::refineCorners(cv::Mat(), &flat));
+  // And the real border is accepted.
+  EXPECT_TRUE(tagloc::refineCorners(img, &good));
+}

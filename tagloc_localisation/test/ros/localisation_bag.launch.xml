@@ -7,8 +7,9 @@
   <arg name="bag_rate" default="1.0"/>
   <arg name="quad_decimate" default="2.0"/>
   <arg name="tracking" default="true"/>
-  <!-- corner noise of the synthetic camera + detector, measured on this bag against its exact corners (0.08 px) -->
-  <arg name="corner_sigma" default="0.1"/>
+  <!-- corner noise of the synthetic camera + detector (refine_corners on), measured on this bag against its exact
+       corners: 0.052 px per axis (0.082 px with libapriltag's corners alone) -->
+  <arg name="corner_sigma" default="0.05"/>
   <param name="use_sim_time" value="true"/>
 
   <node pkg="tf2_ros" type="static_transform_publisher" name="camera_mount"
