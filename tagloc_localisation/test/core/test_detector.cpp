@@ -287,7 +287,7 @@ CornerStats compareOnRenderedViews(const tagloc::Detector& a, const tagloc::Dete
   const CameraModel cam = camera();
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> xy(-0.4, 0.4), z(0.8, 2.5), tilt(-0.7, 0.7);
-  std::normal_distribution<double> grey(0.0, noise);
+  cv::RNG grey_rng(seed);
   CornerStats st;
   double sa = 0.0, sb = 0.0;
   int n = 0;
@@ -301,12 +301,10 @@ CornerStats compareOnRenderedViews(const tagloc::Detector& a, const tagloc::Dete
     }
     if (noise > 0.0)
     {
-      cv::Mat f;
-      img.convertTo(f, CV_64F);
-      for (auto it = f.begin<double>(); it != f.end<double>(); ++it)
-      {
-        *it += grey(rng);
-      }
+      cv::Mat f, n(img.size(), CV_32F);
+      img.convertTo(f, CV_32F);
+      grey_rng.fill(n, cv::RNG::NORMAL, 0.0, noise);
+      f += n;
       f.convertTo(img, CV_8U);
     }
     const auto da = a.detect(img);
@@ -348,7 +346,7 @@ TEST(RefineCorners, MoreAccurateThanLibapriltagAlone)
   // Rendered views 0.8-2.5 m, up to 40 degrees off the normal, sharp and blurred + noisy: the refined corners are
   // nearer the truth than libapriltag's own (refine_edges) corners, at decimate 1 and 2. This file's renderer puts
   // edges on a 1/3 px grid (nearest-neighbour warp at 3x), which is most of both errors here (measured refined
-  // 0.05-0.09 px, libapriltag 0.07-0.14 px): the absolute accuracy is checked with the exact anti-aliased renderer
+  // 0.06-0.09 px, libapriltag 0.11-0.14 px): the absolute accuracy is checked with the exact anti-aliased renderer
   // of the synthetic scenes (tagloc_bringup's tagloc_sim-test, CornerPixelBiasIsZero).
   for (double decimate : {1.0, 2.0})
   {
