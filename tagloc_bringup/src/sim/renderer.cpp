@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <numeric>
+#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
 
@@ -20,6 +21,8 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr int kTile = 16;
 constexpr double kTwoPi = 6.283185307179586;
 constexpr float kRangeStep = 0.002f;  ///< m, step of the water tables
+using cv::v_float32x4;
+using cv::v_int32x4;
 
 /// Ray parameter of the hit with one surface (kInf = none), with face and uv.
 double hitSurface(const Surface& s, const Eigen::Vector3d& o, const Eigen::Vector3d& d, int* face, Eigen::Vector2d* uv)
@@ -143,28 +146,153 @@ double hitSurface(const Surface& s, const Eigen::Vector3d& o, const Eigen::Vecto
   return kInf;
 }
 
-/// atan2 to ~1e-5 rad (texture coordinates only).
-inline float fastAtan2(float y, float x)
+/// atan2 to ~1e-5 rad (texture coordinates only), four at a time; each lane as the scalar polynomial would give.
+inline v_float32x4 fastAtan2(const v_float32x4& y, const v_float32x4& x)
 {
-  const float ax = std::abs(x), ay = std::abs(y);
-  const float mx = std::max(ax, ay), mn = std::min(ax, ay);
-  if (mx == 0.0f)
-  {
-    return 0.0f;
-  }
-  const float a = mn / mx, s = a * a;
+  const v_float32x4 zero = cv::v_setzero_f32();
+  const v_float32x4 ax = cv::v_abs(x), ay = cv::v_abs(y);
+  const v_float32x4 mx = cv::v_max(ax, ay), mn = cv::v_min(ax, ay);
+  const v_float32x4 a = mn / mx, s = a * a;  // NaN for mx = 0, replaced by 0 at the end
   // minimax polynomial of atan on [0, 1]
-  float r = ((((-0.0117212f * s + 0.05265332f) * s - 0.11643287f) * s + 0.19354346f) * s - 0.33262347f) * s * a +
-            0.99997726f * a;
-  if (ay > ax)
+  v_float32x4 r =
+      (((((cv::v_setall_f32(-0.0117212f) * s + cv::v_setall_f32(0.05265332f)) * s - cv::v_setall_f32(0.11643287f)) * s +
+         cv::v_setall_f32(0.19354346f)) *
+            s -
+        cv::v_setall_f32(0.33262347f)) *
+           s * a +
+       cv::v_setall_f32(0.99997726f) * a);
+  r = cv::v_select(ay > ax, cv::v_setall_f32(1.57079637f) - r, r);
+  r = cv::v_select(x < zero, cv::v_setall_f32(3.14159274f) - r, r);
+  r = cv::v_select(y < zero, r ^ cv::v_setall_f32(-0.0f), r);  // -r
+  return cv::v_select(mx == zero, zero, r);
+}
+
+/// Samples of the background cast handled together: one row of a cast tile (a multiple of the SIMD width, 4).
+constexpr int kBgTile = 16;
+
+/**
+ * The rays of one row of a cast tile and the nearest hit found so far, as structure of arrays: each surface is
+ * intersected with four rays at a time (OpenCV's universal intrinsics, selects instead of branches). Every lane goes
+ * through exactly the float operations of a one-ray-at-a-time cast (IEEE add, multiply, divide and square root are
+ * exact-rounded in SIMD as in scalar code), so the images do not change. Lanes past `n` repeat the last ray.
+ */
+struct CastRow
+{
+  int n = 0;                                    ///< samples in use, <= kBgTile
+  float ox = 0, oy = 0, oz = 0;                 ///< ray origin (scene frame)
+  float dx[kBgTile], dy[kBgTile], dz[kBgTile];  ///< ray directions (scene frame, camera z component 1)
+  float t[kBgTile], u[kBgTile], v[kBgTile];     ///< nearest hit: ray parameter (= camera z), texture coordinates
+  int surface[kBgTile], face[kBgTile];          ///< nearest hit: surface index (-1 = none), face
+};
+
+/// Stores a hit into lanes i..i+3 of the row where `take` is set.
+inline void takeHit(CastRow* r, int i, const v_float32x4& take, const v_float32x4& t, int surface,
+                    const v_int32x4& face, const v_float32x4& u, const v_float32x4& v)
+{
+  const v_int32x4 take_i = cv::v_reinterpret_as_s32(take);
+  cv::v_store(r->t + i, cv::v_select(take, t, cv::v_load(r->t + i)));
+  cv::v_store(r->u + i, cv::v_select(take, u, cv::v_load(r->u + i)));
+  cv::v_store(r->v + i, cv::v_select(take, v, cv::v_load(r->v + i)));
+  cv::v_store(r->surface + i, cv::v_select(take_i, cv::v_setall_s32(surface), cv::v_load(r->surface + i)));
+  cv::v_store(r->face + i, cv::v_select(take_i, face, cv::v_load(r->face + i)));
+}
+
+/// Box seen from inside (min a, max b): the exit face (0/1 x min/max, 2/3 y, 4/5 z).
+void hitBoxInside(const float* a, const float* b, int k, CastRow* r)
+{
+  const v_float32x4 ox = cv::v_setall_f32(r->ox), oy = cv::v_setall_f32(r->oy), oz = cv::v_setall_f32(r->oz);
+  const v_float32x4 ax = cv::v_setall_f32(a[0]), ay = cv::v_setall_f32(a[1]), az = cv::v_setall_f32(a[2]);
+  const v_float32x4 bx = cv::v_setall_f32(b[0]), by = cv::v_setall_f32(b[1]), bz = cv::v_setall_f32(b[2]);
+  const v_float32x4 zero = cv::v_setzero_f32();
+  for (int i = 0; i < r->n; i += 4)
   {
-    r = 1.57079637f - r;
+    const v_float32x4 dx = cv::v_load(r->dx + i), dy = cv::v_load(r->dy + i), dz = cv::v_load(r->dz + i);
+    const v_float32x4 pos_x = dx > zero, pos_y = dy > zero, pos_z = dz > zero;
+    const v_float32x4 tx = (cv::v_select(pos_x, bx, ax) - ox) / dx;
+    const v_float32x4 ty = (cv::v_select(pos_y, by, ay) - oy) / dy;
+    const v_float32x4 tz = (cv::v_select(pos_z, bz, az) - oz) / dz;
+    // the nearest positive of tx, ty, tz; on_x / on_z: the exit is through an x / z face
+    v_float32x4 t = tx;
+    const v_float32x4 y_nearer = (~(t > zero)) | ((ty > zero) & (ty < t));
+    t = cv::v_select(y_nearer, ty, t);
+    const v_float32x4 z_nearer = (~(t > zero)) | ((tz > zero) & (tz < t));
+    t = cv::v_select(z_nearer, tz, t);
+    const v_float32x4 on_x = ~(y_nearer | z_nearer), on_z = z_nearer;
+    const v_float32x4 take = (t > zero) & (t < cv::v_load(r->t + i));
+    const v_float32x4 px = ox + t * dx - ax, py = oy + t * dy - ay, pz = oz + t * dz - az;
+    // face = 2 axis + (1 on the max side)
+    const v_int32x4 one = cv::v_setall_s32(1);
+    const v_int32x4 face_x = cv::v_reinterpret_as_s32(pos_x) & one;
+    const v_int32x4 face_y = cv::v_setall_s32(2) + (cv::v_reinterpret_as_s32(pos_y) & one);
+    const v_int32x4 face_z = cv::v_setall_s32(4) + (cv::v_reinterpret_as_s32(pos_z) & one);
+    const v_int32x4 face = cv::v_select(cv::v_reinterpret_as_s32(on_x), face_x,
+                                        cv::v_select(cv::v_reinterpret_as_s32(on_z), face_z, face_y));
+    takeHit(r, i, take, t, k, face, cv::v_select(on_x, py, px), cv::v_select(on_z, py, pz));
   }
-  if (x < 0.0f)
+}
+
+/**
+ * Rectangle of normal n, in-plane axes ex, ey and half sizes hx, hy; num = n . (centre - origin), rel = centre -
+ * origin. t = num / den is accepted when positive and nearer than the hit so far (tested without the division).
+ */
+void hitRectangle(const float* n, const float* ex, const float* ey, float hx, float hy, float num, const float* rel,
+                  int k, CastRow* r)
+{
+  const v_float32x4 n0 = cv::v_setall_f32(n[0]), n1 = cv::v_setall_f32(n[1]), n2 = cv::v_setall_f32(n[2]);
+  const v_float32x4 ex0 = cv::v_setall_f32(ex[0]), ex1 = cv::v_setall_f32(ex[1]), ex2 = cv::v_setall_f32(ex[2]);
+  const v_float32x4 ey0 = cv::v_setall_f32(ey[0]), ey1 = cv::v_setall_f32(ey[1]), ey2 = cv::v_setall_f32(ey[2]);
+  const v_float32x4 rel0 = cv::v_setall_f32(rel[0]), rel1 = cv::v_setall_f32(rel[1]), rel2 = cv::v_setall_f32(rel[2]);
+  const v_float32x4 vhx = cv::v_setall_f32(hx), vhy = cv::v_setall_f32(hy), vnum = cv::v_setall_f32(num);
+  const v_float32x4 abs_num = cv::v_setall_f32(std::abs(num)), zero = cv::v_setzero_f32();
+  for (int i = 0; i < r->n; i += 4)
   {
-    r = 3.14159274f - r;
+    const v_float32x4 dx = cv::v_load(r->dx + i), dy = cv::v_load(r->dy + i), dz = cv::v_load(r->dz + i);
+    const v_float32x4 den = n0 * dx + n1 * dy + n2 * dz;
+    const v_float32x4 nearer = (vnum * den > zero) & (abs_num < cv::v_load(r->t + i) * cv::v_abs(den));
+    const v_float32x4 t = vnum / den;
+    const v_float32x4 px = t * dx - rel0, py = t * dy - rel1, pz = t * dz - rel2;
+    const v_float32x4 lu = ex0 * px + ex1 * py + ex2 * pz;
+    const v_float32x4 lv = ey0 * px + ey1 * py + ey2 * pz;
+    const v_float32x4 take = nearer & (cv::v_abs(lu) <= vhx) & (cv::v_abs(lv) <= vhy);
+    takeHit(r, i, take, t, k, cv::v_setzero_s32(), lu + vhx, lv + vhy);
   }
-  return y < 0.0f ? -r : r;
+}
+
+/**
+ * Vertical cylinder (centre cx, cy, radius rad, z0..z1) seen from inside: the wall (far root, face 0), then the
+ * floor (face 1) or the top (face 2).
+ */
+void hitCylinderInside(float cx, float cy, float z0, float rad, float z1, int k, CastRow* r)
+{
+  const float qx = r->ox - cx, qy = r->oy - cy;
+  const v_float32x4 vqx = cv::v_setall_f32(qx), vqy = cv::v_setall_f32(qy), oz = cv::v_setall_f32(r->oz);
+  const v_float32x4 c = cv::v_setall_f32(qx * qx + qy * qy - rad * rad);
+  const v_float32x4 cap_r2 = cv::v_setall_f32(rad * rad * 1.0001f);
+  const v_float32x4 vz0 = cv::v_setall_f32(z0), vz1 = cv::v_setall_f32(z1), vr = cv::v_setall_f32(rad);
+  const v_float32x4 zero = cv::v_setzero_f32(), far = cv::v_setall_f32(3e38f), pi = cv::v_setall_f32(M_PI);
+  for (int i = 0; i < r->n; i += 4)
+  {
+    const v_float32x4 dx = cv::v_load(r->dx + i), dy = cv::v_load(r->dy + i), dz = cv::v_load(r->dz + i);
+    const v_float32x4 a2 = dx * dx + dy * dy;
+    const v_float32x4 b = vqx * dx + vqy * dy;
+    const v_float32x4 disc = b * b - a2 * c;
+    const v_float32x4 tw = (cv::v_sqrt(disc) - b) / a2;  // NaN where disc < 0: not taken
+    const v_float32x4 z = oz + tw * dz;
+    const v_float32x4 wall = (a2 > cv::v_setall_f32(1e-12f)) & (disc >= zero) & (tw > zero) & (z >= vz0) & (z <= vz1);
+    v_float32x4 t = cv::v_select(wall, tw, far);
+    v_float32x4 fu = (fastAtan2(vqy + tw * dy, vqx + tw * dx) + pi) * vr;
+    v_float32x4 fv = z - vz0;
+    const v_float32x4 up = dz > zero;
+    const v_float32x4 tp = (cv::v_select(up, vz1, vz0) - oz) / dz;
+    const v_float32x4 x = vqx + tp * dx, y = vqy + tp * dy;
+    const v_float32x4 cap = (dz != zero) & (tp > zero) & (tp < t) & (x * x + y * y <= cap_r2);
+    t = cv::v_select(cap, tp, t);
+    fu = cv::v_select(cap, x + vr, fu);
+    fv = cv::v_select(cap, y + vr, fv);
+    const v_int32x4 cap_face = cv::v_setall_s32(1) - cv::v_reinterpret_as_s32(up);  // up: all ones = -1
+    const v_int32x4 face = cv::v_select(cv::v_reinterpret_as_s32(cap), cap_face, cv::v_setzero_s32());
+    takeHit(r, i, (wall | cap) & (t < cv::v_load(r->t + i)), t, k, face, fu, fv);
+  }
 }
 
 /// Extent (metres) of a face's texture and the scene height z of a texel (for the height gradient).
@@ -632,9 +760,12 @@ void Renderer::castBackground(const Eigen::Isometry3d& T_scene_cam)
     rect_rel[k] = {f.a[0] - ox, f.a[1] - oy, f.a[2] - oz};
     rect_num[k] = f.n[0] * rect_rel[k][0] + f.n[1] * rect_rel[k][1] + f.n[2] * rect_rel[k][2];
   }
-  constexpr int kBgTile = 16;
   std::vector<int> active;
   active.reserve(ns);
+  CastRow row;
+  row.ox = ox;
+  row.oy = oy;
+  row.oz = oz;
   for (int tj = 0; tj < H2_; tj += kBgTile)
   {
     for (int ti = 0; ti < W2_; ti += kBgTile)
@@ -685,153 +816,58 @@ void Renderer::castBackground(const Eigen::Isometry3d& T_scene_cam)
       }
       for (int j = tj; j <= tj1; ++j)
       {
-        float* rad = half_radiance_.ptr<float>(j);
-        float* dep = half_depth_.ptr<float>(j);
-        const float* hx = &half_x_[j * W2_];
-        const float* hy = &half_y_[j * W2_];
-        for (int i = ti; i <= ti1; ++i)
+        float* rad = half_radiance_.ptr<float>(j) + ti;
+        float* dep = half_depth_.ptr<float>(j) + ti;
+        const float* hx = &half_x_[j * W2_ + ti];
+        const float* hy = &half_y_[j * W2_ + ti];
+        row.n = ti1 - ti + 1;
+        for (int i = 0; i < kBgTile; ++i)
         {
-          const float dx = R(0, 0) * hx[i] + R(0, 1) * hy[i] + R(0, 2);
-          const float dy = R(1, 0) * hx[i] + R(1, 1) * hy[i] + R(1, 2);
-          const float dz = R(2, 0) * hx[i] + R(2, 1) * hy[i] + R(2, 2);
-          float best = 3e38f, bu = 0.0f, bv = 0.0f;
-          int bs = -1, bf = 0;
-          for (const int k : active)
+          const int c = std::min(i, row.n - 1);  // lanes past n repeat the last ray
+          row.dx[i] = R(0, 0) * hx[c] + R(0, 1) * hy[c] + R(0, 2);
+          row.dy[i] = R(1, 0) * hx[c] + R(1, 1) * hy[c] + R(1, 2);
+          row.dz[i] = R(2, 0) * hx[c] + R(2, 1) * hy[c] + R(2, 2);
+          row.t[i] = 3e38f;
+          row.u[i] = row.v[i] = 0.0f;
+          row.surface[i] = -1;
+          row.face[i] = 0;
+        }
+        for (const int k : active)
+        {
+          const FastSurface& f = fast_surfaces_[k];
+          if (f.type == 0)
           {
-            const FastSurface& s = fast_surfaces_[k];
-            if (s.type == 0)
-            {
-              // box from inside: the exit face
-              const float tx = ((dx > 0.0f ? s.b[0] : s.a[0]) - ox) / dx;
-              const float ty = ((dy > 0.0f ? s.b[1] : s.a[1]) - oy) / dy;
-              const float tz = ((dz > 0.0f ? s.b[2] : s.a[2]) - oz) / dz;
-              float t = tx;
-              int axis = 0;
-              if (!(t > 0.0f) || (ty > 0.0f && ty < t))
-              {
-                t = ty;
-                axis = 1;
-              }
-              if (!(t > 0.0f) || (tz > 0.0f && tz < t))
-              {
-                t = tz;
-                axis = 2;
-              }
-              if (t > 0.0f && t < best)
-              {
-                best = t;
-                bs = k;
-                const float px = ox + t * dx - s.a[0], py = oy + t * dy - s.a[1], pz = oz + t * dz - s.a[2];
-                if (axis == 0)
-                {
-                  bf = dx > 0.0f ? 1 : 0;
-                  bu = py;
-                  bv = pz;
-                }
-                else if (axis == 1)
-                {
-                  bf = dy > 0.0f ? 3 : 2;
-                  bu = px;
-                  bv = pz;
-                }
-                else
-                {
-                  bf = dz > 0.0f ? 5 : 4;
-                  bu = px;
-                  bv = py;
-                }
-              }
-            }
-            else if (s.type == 2)
-            {
-              // t = num / den, tested without the division first (t > 0 and t < best)
-              const float den = s.n[0] * dx + s.n[1] * dy + s.n[2] * dz;
-              const float num = rect_num[k];
-              if (num * den > 0.0f && std::abs(num) < best * std::abs(den))
-              {
-                const float t = num / den;
-                const float* rel = rect_rel[k].data();
-                const float px = t * dx - rel[0], py = t * dy - rel[1], pz = t * dz - rel[2];
-                const float lu = s.ex[0] * px + s.ex[1] * py + s.ex[2] * pz;
-                const float lv = s.ey[0] * px + s.ey[1] * py + s.ey[2] * pz;
-                if (std::abs(lu) <= s.hx && std::abs(lv) <= s.hy)
-                {
-                  best = t;
-                  bs = k;
-                  bf = 0;
-                  bu = lu + s.hx;
-                  bv = lv + s.hy;
-                }
-              }
-            }
-            else
-            {
-              // vertical cylinder from inside: wall (far root), then the floor or the top
-              const float cx = s.a[0], cy = s.a[1], z0 = s.a[2], r = s.b[0], z1 = s.b[2];
-              const float qx = ox - cx, qy = oy - cy;
-              const float a2 = dx * dx + dy * dy;
-              float t = 3e38f;
-              int face = -1;
-              float fu = 0.0f, fv = 0.0f;
-              if (a2 > 1e-12f)
-              {
-                const float b = qx * dx + qy * dy, c = qx * qx + qy * qy - r * r;
-                const float disc = b * b - a2 * c;
-                if (disc >= 0.0f)
-                {
-                  const float tw = (-b + std::sqrt(disc)) / a2;
-                  const float z = oz + tw * dz;
-                  if (tw > 0.0f && z >= z0 && z <= z1)
-                  {
-                    t = tw;
-                    face = 0;
-                    fu = (fastAtan2(qy + tw * dy, qx + tw * dx) + static_cast<float>(M_PI)) * r;
-                    fv = z - z0;
-                  }
-                }
-              }
-              if (dz != 0.0f)
-              {
-                const float tp = ((dz > 0.0f ? z1 : z0) - oz) / dz;
-                if (tp > 0.0f && tp < t)
-                {
-                  const float x = qx + tp * dx, y = qy + tp * dy;
-                  if (x * x + y * y <= r * r * 1.0001f)
-                  {
-                    t = tp;
-                    face = dz > 0.0f ? 2 : 1;
-                    fu = x + r;
-                    fv = y + r;
-                  }
-                }
-              }
-              if (face >= 0 && t < best)
-              {
-                best = t;
-                bs = k;
-                bf = face;
-                bu = fu;
-                bv = fv;
-              }
-            }
+            hitBoxInside(f.a, f.b, k, &row);
           }
-          if (bs < 0)
+          else if (f.type == 2)
+          {
+            hitRectangle(f.n, f.ex, f.ey, f.hx, f.hy, rect_num[k], rect_rel[k].data(), k, &row);
+          }
+          else
+          {
+            hitCylinderInside(f.a[0], f.a[1], f.a[2], f.b[0], f.b[2], k, &row);
+          }
+        }
+        // albedo of the hit texel (bilinear), one sample at a time (a gather)
+        for (int i = 0; i < row.n; ++i)
+        {
+          if (row.surface[i] < 0)
           {
             rad[i] = 0.0f;
             dep[i] = 1e6f;
             continue;
           }
-          const FaceTexture& ft = face_textures_[bs][bf];
+          const FaceTexture& ft = face_textures_[row.surface[i]][row.face[i]];
           const cv::Mat& a = ft.albedo;
-          const float x = std::min(std::max(bu * ft.inv_texel, 0.0f), a.cols - 1.001f);
-          const float y = std::min(std::max(bv * ft.inv_texel, 0.0f), a.rows - 1.001f);
+          const float x = std::min(std::max(row.u[i] * ft.inv_texel, 0.0f), a.cols - 1.001f);
+          const float y = std::min(std::max(row.v[i] * ft.inv_texel, 0.0f), a.rows - 1.001f);
           const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
           const float fx = x - x0, fy = y - y0;
           const float* r0 = a.ptr<float>(y0) + x0;
           const float* r1 = a.ptr<float>(y0 + 1) + x0;
           const float top = r0[0] + fx * (r0[1] - r0[0]), bot = r1[0] + fx * (r1[1] - r1[0]);
           rad[i] = E * (top + fy * (bot - top));
-          dep[i] = best;  // ray (x, y, 1): t is the camera-frame z
+          dep[i] = row.t[i];  // ray (x, y, 1): t is the camera-frame z
         }
       }
     }
