@@ -389,6 +389,115 @@ std::vector<Eigen::Vector2d> latticeSamples(int n)
   }
   return pts;
 }
+
+/**
+ * Bilinear 2x upsampling of one row, as the renderer's up tables give it: input sample i sits at output position
+ * 2i + 0.5, so out[2m] = in[m-1] + 0.75 (in[m] - in[m-1]) and out[2m+1] = in[m] + 0.25 (in[m+1] - in[m]), the indices
+ * clamped to [0, last].
+ */
+void upsampleRow2x(const float* __restrict in, int last, float* __restrict out, int n_out)
+{
+  auto at = [&](int u)
+  {
+    const int m = u >> 1;
+    const int a = std::clamp((u & 1) ? m : m - 1, 0, last), b = std::clamp((u & 1) ? m + 1 : m, 0, last);
+    const float w = (u & 1) ? 0.25f : 0.75f;
+    return in[a] + w * (in[b] - in[a]);
+  };
+  // interior: 2m and 2m + 1 with 1 <= m and m + 1 <= last
+  const int m_end = std::min(last, (n_out - 1) / 2);  // exclusive
+  if (m_end <= 1)
+  {
+    for (int u = 0; u < n_out; ++u)
+    {
+      out[u] = at(u);
+    }
+    return;
+  }
+  out[0] = at(0);
+  out[1] = at(1);
+  for (int m = 1; m < m_end; ++m)
+  {
+    out[2 * m] = in[m - 1] + 0.75f * (in[m] - in[m - 1]);
+    out[2 * m + 1] = in[m] + 0.25f * (in[m + 1] - in[m]);
+  }
+  for (int u = 2 * m_end; u < n_out; ++u)
+  {
+    out[u] = at(u);
+  }
+}
+
+/// Index into the water tables of each pixel's range (camera z times the range factor), `last` beyond them.
+void waterTableIndices(const float* __restrict depth, const float* __restrict range_factor, float inv_step,
+                       float max_range, int last, int n, int* __restrict k)
+{
+  int u = 0;
+  const v_float32x4 vinv = cv::v_setall_f32(inv_step), vmax = cv::v_setall_f32(max_range);
+  const v_int32x4 vlast = cv::v_setall_s32(last);
+  for (; u + 4 <= n; u += 4)
+  {
+    const v_float32x4 range = cv::v_load(depth + u) * cv::v_load(range_factor + u);
+    const v_int32x4 inside = cv::v_reinterpret_as_s32(range < vmax);
+    cv::v_store(k + u, cv::v_select(inside, cv::v_trunc(range * vinv), vlast));
+  }
+  for (; u < n; ++u)
+  {
+    const float range = depth[u] * range_factor[u];
+    k[u] = range < max_range ? static_cast<int>(range * inv_step) : last;
+  }
+}
+
+/**
+ * Last step of a row: water (transmission t, backscatter B; forward-scatter weight s towards the blurred image bl),
+ * vignetting, sensor noise and quantisation to 8 bits (rounded, clamped to 0..255). t == nullptr: no water;
+ * s == nullptr: no forward scatter. Four pixels at a time with the scalar expression's exact operations.
+ */
+void finishRow(const float* __restrict rad, const float* __restrict t, const float* __restrict s,
+               const float* __restrict bl, const float* __restrict vig, const float* __restrict nz, float B,
+               float sigma, int n, uint8_t* __restrict o)
+{
+  auto pixel = [&](int u)
+  {
+    float I = rad[u];
+    if (t)
+    {
+      I = rad[u] * t[u] + B * (1.0f - t[u]);
+      if (s)
+      {
+        I += s[u] * (bl[u] - I);
+      }
+    }
+    const float x = I * vig[u] + sigma * nz[u] + 0.5f;
+    return static_cast<uint8_t>(std::min(std::max(x, 0.0f), 255.0f));
+  };
+  const v_float32x4 vB = cv::v_setall_f32(B), vsigma = cv::v_setall_f32(sigma), half = cv::v_setall_f32(0.5f);
+  const v_float32x4 one = cv::v_setall_f32(1.0f), zero = cv::v_setzero_f32(), top = cv::v_setall_f32(255.0f);
+  auto quad = [&](int u)
+  {
+    v_float32x4 I = cv::v_load(rad + u);
+    if (t)
+    {
+      const v_float32x4 tu = cv::v_load(t + u);
+      I = I * tu + vB * (one - tu);
+      if (s)
+      {
+        I = I + cv::v_load(s + u) * (cv::v_load(bl + u) - I);
+      }
+    }
+    const v_float32x4 x = I * cv::v_load(vig + u) + vsigma * cv::v_load(nz + u) + half;
+    return cv::v_trunc(cv::v_min(cv::v_max(x, zero), top));
+  };
+  int u = 0;
+  for (; u + 16 <= n; u += 16)
+  {
+    const cv::v_int16x8 lo = cv::v_pack(quad(u), quad(u + 4)), hi = cv::v_pack(quad(u + 8), quad(u + 12));
+    cv::v_store(o + u, cv::v_pack_u(lo, hi));
+  }
+  for (; u < n; ++u)
+  {
+    o[u] = pixel(u);
+  }
+}
 }  // namespace
 
 SurfaceHit castRay(const std::vector<Surface>& surfaces, const Eigen::Vector3d& origin_scene,
@@ -972,13 +1081,12 @@ void Renderer::upsampleBackground(bool keep_background)
       rw[i] = r0[i] + wy * (r1[i] - r0[i]);
     }
     float* out = radiance_.ptr<float>(v);
-    float* dout = depth_.ptr<float>(v);
+    float* __restrict dout = depth_.ptr<float>(v);
+    upsampleRow2x(rw, W2_ - 1, out, W_);
+    // nearest: pixel 2m and 2m + 1 -> sample m
     for (int u = 0; u < W_; ++u)
     {
-      const int a = up_i0_[u], b = up_i1_[u];
-      const float wx = up_wx_[u];
-      out[u] = rw[a] + wx * (rw[b] - rw[a]);
-      dout[u] = dn[wx < 0.5f ? a : b];
+      dout[u] = dn[std::min(u >> 1, W2_ - 1)];
     }
     if (keep_background)
     {
@@ -1370,7 +1478,9 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
   const std::size_t table = noise_.size() - W_;
   const float sigma = static_cast<float>(fx.noise_sigma);
   const float vignetting = static_cast<float>(fx.vignetting);
-  std::vector<float> vig_row(W_);
+  // per-row buffers: vignetting factor, water-table index, transmission and forward-scatter weight
+  std::vector<float> vig_row(W_), t_row(water ? W_ : 0), s_row(turbid ? W_ : 0);
+  std::vector<int> k_row(water ? W_ : 0);
   for (int v = 0; v < H_; ++v)
   {
     const float* __restrict rad = img.ptr<float>(v);
@@ -1387,51 +1497,41 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
     }
     const float* __restrict nz = &noise_[rng() % table];
     uint8_t* __restrict o = out.ptr<uint8_t>(v);
-    if (water)
+    if (!water)
     {
-      const float* dep = depth_.ptr<float>(v);
-      const float* rf = &range_factor_[v * W_];
-      const float* bl = nullptr;
-      if (turbid)
-      {
-        const float sy = 0.5f * v - 0.25f;
-        const int a = static_cast<int>(std::floor(sy));
-        const float wy = sy - a;
-        const float* h0 = scatter_half_.ptr<float>(std::clamp(a, 0, hh - 1));
-        const float* h1 = scatter_half_.ptr<float>(std::clamp(a + 1, 0, hh - 1));
-        for (int i = 0; i < hw; ++i)
-        {
-          half_row[i] = h0[i] + wy * (h1[i] - h0[i]);
-        }
-        for (int u = 0; u < W_; ++u)
-        {
-          const int i0 = std::min(up_i0_[u], hw - 1), i1 = std::min(up_i1_[u], hw - 1);
-          blurred_row[u] = half_row[i0] + up_wx_[u] * (half_row[i1] - half_row[i0]);
-        }
-        bl = blurred_row.data();
-      }
-      for (int u = 0; u < W_; ++u)
-      {
-        const float range = dep[u] * rf[u];
-        const int k = range < max_range ? static_cast<int>(range * inv_step) : last;
-        const float t = transmission[k];
-        float I = rad[u] * t + B * (1.0f - t);
-        if (turbid)
-        {
-          I += scatter[k] * (bl[u] - I);
-        }
-        const float x = I * vig[u] + sigma * nz[u] + 0.5f;
-        o[u] = static_cast<uint8_t>(std::min(std::max(x, 0.0f), 255.0f));
-      }
+      finishRow(rad, nullptr, nullptr, nullptr, vig, nz, 0.0f, sigma, W_, o);
+      continue;
     }
-    else
+    const float* dep = depth_.ptr<float>(v);
+    const float* rf = &range_factor_[v * W_];
+    const float* bl = nullptr;
+    if (turbid)
+    {
+      const float sy = 0.5f * v - 0.25f;
+      const int a = static_cast<int>(std::floor(sy));
+      const float wy = sy - a;
+      const float* h0 = scatter_half_.ptr<float>(std::clamp(a, 0, hh - 1));
+      const float* h1 = scatter_half_.ptr<float>(std::clamp(a + 1, 0, hh - 1));
+      for (int i = 0; i < hw; ++i)
+      {
+        half_row[i] = h0[i] + wy * (h1[i] - h0[i]);
+      }
+      upsampleRow2x(half_row.data(), hw - 1, blurred_row.data(), W_);
+      bl = blurred_row.data();
+    }
+    waterTableIndices(dep, rf, inv_step, max_range, last, W_, k_row.data());
+    for (int u = 0; u < W_; ++u)  // table look-ups (gathers)
+    {
+      t_row[u] = transmission[k_row[u]];
+    }
+    if (turbid)
     {
       for (int u = 0; u < W_; ++u)
       {
-        const float x = rad[u] * vig[u] + sigma * nz[u] + 0.5f;
-        o[u] = static_cast<uint8_t>(std::min(std::max(x, 0.0f), 255.0f));
+        s_row[u] = scatter[k_row[u]];
       }
     }
+    finishRow(rad, t_row.data(), turbid ? s_row.data() : nullptr, bl, vig, nz, B, sigma, W_, o);
   }
   return out;
 }
