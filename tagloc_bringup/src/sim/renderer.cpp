@@ -1011,56 +1011,106 @@ void Renderer::blurBackground(const Eigen::Isometry3d& T_scene_mid, const std::v
   {
     tap_at[k] = ((k + 0.5f) / taps - 0.5f / n) * span;
   }
+  const Eigen::Matrix3f& R = ends[0].R;
+  const Eigen::Vector3f& t = ends[0].t;
+  // One sample (the scalar form of the loop below, used at the row ends).
+  auto blurSample = [&](int i, int j) -> float
+  {
+    const float x = half_x_[j * W2_ + i], y = half_y_[j * W2_ + i], z = half_depth_.ptr<float>(j)[i];
+    // the point seen by this sample at the first sub-frame at the cast depth z: z * ray in frame 0 -> the cast's frame
+    float gi0 = static_cast<float>(i), gj0 = static_cast<float>(j);
+    const float px = z * (R(0, 0) * x + R(0, 1) * y + R(0, 2)) + t.x();
+    const float py = z * (R(1, 0) * x + R(1, 1) * y + R(1, 2)) + t.y();
+    const float pz = z * (R(2, 0) * x + R(2, 1) * y + R(2, 2)) + t.z();
+    if (pz > 1e-6f)
+    {
+      const float dx = px / pz - x, dy = py / pz - y;
+      const std::array<float, 4>& a = half_jac_[j * W2_ + i];
+      const float si = gi0 + a[0] * dx + a[1] * dy, sj = gj0 + a[2] * dx + a[3] * dy;
+      // a sample without a ray (NaN) keeps its own value
+      if (si == si && sj == sj)
+      {
+        gi0 = si;
+        gj0 = sj;
+      }
+    }
+    const float di = (2.0f * static_cast<float>(i) - gi0) - gi0, dj = (2.0f * static_cast<float>(j) - gj0) - gj0;
+    float sum = 0.0f;
+    for (std::size_t k = 0; k < taps; ++k)
+    {
+      const float si = std::min(imax, std::max(0.0f, gi0 + tap_at[k] * di));
+      const float sj = std::min(jmax, std::max(0.0f, gj0 + tap_at[k] * dj));
+      const int i0 = std::min(static_cast<int>(si), W2_ - 2), j0 = std::min(static_cast<int>(sj), H2_ - 2);
+      const float fx = si - i0, fy = sj - j0;
+      const float* r0 = half_cast_.ptr<float>(j0) + i0;
+      const float* r1 = r0 + W2_;
+      const float top = r0[0] + fx * (r0[1] - r0[0]), bot = r1[0] + fx * (r1[1] - r1[0]);
+      sum += top + fy * (bot - top);
+    }
+    return w * sum;
+  };
+  // Four samples at a time: the same operations lane by lane (the taps summed in the same order); only the four
+  // bilinear neighbours are fetched one at a time.
+  const v_float32x4 r00 = cv::v_setall_f32(R(0, 0)), r01 = cv::v_setall_f32(R(0, 1)), r02 = cv::v_setall_f32(R(0, 2));
+  const v_float32x4 r10 = cv::v_setall_f32(R(1, 0)), r11 = cv::v_setall_f32(R(1, 1)), r12 = cv::v_setall_f32(R(1, 2));
+  const v_float32x4 r20 = cv::v_setall_f32(R(2, 0)), r21 = cv::v_setall_f32(R(2, 1)), r22 = cv::v_setall_f32(R(2, 2));
+  const v_float32x4 tx = cv::v_setall_f32(t.x()), ty = cv::v_setall_f32(t.y()), tz = cv::v_setall_f32(t.z());
+  const v_float32x4 zero = cv::v_setzero_f32(), two = cv::v_setall_f32(2.0f), vw = cv::v_setall_f32(w);
+  const v_float32x4 vimax = cv::v_setall_f32(imax), vjmax = cv::v_setall_f32(jmax);
+  const v_int32x4 ilast = cv::v_setall_s32(W2_ - 2), jlast = cv::v_setall_s32(H2_ - 2);
+  const v_float32x4 lane = cv::v_float32x4(0.0f, 1.0f, 2.0f, 3.0f);
+  const float* cast = half_cast_.ptr<float>(0);
+  alignas(16) int idx[4];
+  alignas(16) float c00[4], c10[4], c01[4], c11[4];
   for (int j = 0; j < H2_; ++j)
   {
     const float* hx = &half_x_[j * W2_];
     const float* hy = &half_y_[j * W2_];
-    const std::array<float, 4>* jac = &half_jac_[j * W2_];
+    const float* jac = half_jac_[j * W2_].data();
     const float* dep = half_depth_.ptr<float>(j);
     float* out = half_radiance_.ptr<float>(j);
-    for (int i = 0; i < W2_; ++i)
+    const v_float32x4 gj = cv::v_setall_f32(static_cast<float>(j));
+    int i = 0;
+    for (; i + 4 <= W2_; i += 4)
     {
-      const float x = hx[i], y = hy[i], z = dep[i];
-      // the point seen by sample p of sub-frame k at the cast depth z: z * ray(p) in frame k -> the cast's frame
-      float gi[2], gj[2];
-      {
-        const int e = 0;
-        const Eigen::Matrix3f& R = ends[e].R;
-        const Eigen::Vector3f& t = ends[e].t;
-        const float px = z * (R(0, 0) * x + R(0, 1) * y + R(0, 2)) + t.x();
-        const float py = z * (R(1, 0) * x + R(1, 1) * y + R(1, 2)) + t.y();
-        const float pz = z * (R(2, 0) * x + R(2, 1) * y + R(2, 2)) + t.z();
-        gi[e] = static_cast<float>(i);
-        gj[e] = static_cast<float>(j);
-        if (pz > 1e-6f)
-        {
-          const float dx = px / pz - x, dy = py / pz - y;
-          const std::array<float, 4>& a = jac[i];
-          const float si = gi[e] + a[0] * dx + a[1] * dy, sj = gj[e] + a[2] * dx + a[3] * dy;
-          // a sample without a ray (NaN) keeps its own value
-          if (si == si && sj == sj)
-          {
-            gi[e] = si;
-            gj[e] = sj;
-          }
-        }
-      }
-      gi[1] = 2.0f * static_cast<float>(i) - gi[0];
-      gj[1] = 2.0f * static_cast<float>(j) - gj[0];
-      const float di = gi[1] - gi[0], dj = gj[1] - gj[0];
-      float sum = 0.0f;
+      const v_float32x4 x = cv::v_load(hx + i), y = cv::v_load(hy + i), z = cv::v_load(dep + i);
+      const v_float32x4 gi = cv::v_setall_f32(static_cast<float>(i)) + lane;  // exact: small integers
+      const v_float32x4 px = z * (r00 * x + r01 * y + r02) + tx;
+      const v_float32x4 py = z * (r10 * x + r11 * y + r12) + ty;
+      const v_float32x4 pz = z * (r20 * x + r21 * y + r22) + tz;
+      v_float32x4 a0, a1, a2, a3;
+      cv::v_load_deinterleave(jac + 4 * i, a0, a1, a2, a3);
+      const v_float32x4 dx = px / pz - x, dy = py / pz - y;
+      const v_float32x4 si = gi + a0 * dx + a1 * dy, sj = gj + a2 * dx + a3 * dy;
+      const v_float32x4 moved = (pz > cv::v_setall_f32(1e-6f)) & (si == si) & (sj == sj);
+      const v_float32x4 gi0 = cv::v_select(moved, si, gi), gj0 = cv::v_select(moved, sj, gj);
+      const v_float32x4 di = (two * gi - gi0) - gi0, dj = (two * gj - gj0) - gj0;
+      v_float32x4 sum = zero;
       for (std::size_t k = 0; k < taps; ++k)
       {
-        const float si = std::min(imax, std::max(0.0f, gi[0] + tap_at[k] * di));
-        const float sj = std::min(jmax, std::max(0.0f, gj[0] + tap_at[k] * dj));
-        const int i0 = std::min(static_cast<int>(si), W2_ - 2), j0 = std::min(static_cast<int>(sj), H2_ - 2);
-        const float fx = si - i0, fy = sj - j0;
-        const float* r0 = half_cast_.ptr<float>(j0) + i0;
-        const float* r1 = r0 + W2_;
-        const float top = r0[0] + fx * (r0[1] - r0[0]), bot = r1[0] + fx * (r1[1] - r1[0]);
-        sum += top + fy * (bot - top);
+        const v_float32x4 at = cv::v_setall_f32(tap_at[k]);
+        const v_float32x4 ti = cv::v_min(cv::v_max(gi0 + at * di, zero), vimax);
+        const v_float32x4 tj = cv::v_min(cv::v_max(gj0 + at * dj, zero), vjmax);
+        const v_int32x4 i0 = cv::v_min(cv::v_trunc(ti), ilast), j0 = cv::v_min(cv::v_trunc(tj), jlast);
+        cv::v_store(idx, j0 * cv::v_setall_s32(W2_) + i0);
+        for (int l = 0; l < 4; ++l)
+        {
+          const float* r0 = cast + idx[l];
+          c00[l] = r0[0];
+          c10[l] = r0[1];
+          c01[l] = r0[W2_];
+          c11[l] = r0[W2_ + 1];
+        }
+        const v_float32x4 fx = ti - cv::v_cvt_f32(i0), fy = tj - cv::v_cvt_f32(j0);
+        const v_float32x4 v00 = cv::v_load(c00), v10 = cv::v_load(c10), v01 = cv::v_load(c01), v11 = cv::v_load(c11);
+        const v_float32x4 top = v00 + fx * (v10 - v00), bot = v01 + fx * (v11 - v01);
+        sum = sum + (top + fy * (bot - top));
       }
-      out[i] = w * sum;
+      cv::v_store(out + i, vw * sum);
+    }
+    for (; i < W2_; ++i)
+    {
+      out[i] = blurSample(i, j);
     }
   }
 }
