@@ -134,8 +134,11 @@ private:
   std::vector<float> vignette_u_,
       vignette_v_;            ///< squared distance from the image centre / that of a corner: x and y parts
   std::vector<float> noise_;  ///< standard normal table
-  std::vector<float> transmission_, scatter_;         ///< water: exp(-c d) and 1 - exp(-turbidity d) over the range d
-  std::vector<std::array<float, 4>> sample_weights_;  ///< bilinear weights of the sub-samples in the pixel square
+  std::vector<float> transmission_, scatter_;  ///< water: exp(-c d) and 1 - exp(-turbidity d) over the range d
+  /// Bilinear weights of the sub-samples in the pixel square on its corners 00, 10, 01, 11 (sample_w_[c][sample]),
+  /// padded to a multiple of 4 samples.
+  std::array<std::vector<float>, 4> sample_w_;
+  std::size_t sample_count_ = 0;
   std::vector<TagTexture> tag_textures_;
   std::vector<FastSurface> fast_surfaces_;
   std::vector<std::vector<FaceTexture>> face_textures_;  ///< per surface, per face

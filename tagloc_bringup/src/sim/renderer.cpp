@@ -644,10 +644,19 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
     n = normal(rng);
   }
   // Sub-samples.
-  for (const auto& p : latticeSamples(scene_.effects.supersample))
+  const auto samples = latticeSamples(scene_.effects.supersample);
+  sample_count_ = samples.size();
+  for (auto& w : sample_w_)
   {
-    const float a = static_cast<float>(p.x()), b = static_cast<float>(p.y());
-    sample_weights_.push_back({(1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b});
+    w.assign((sample_count_ + 3) / 4 * 4, 0.0f);  // padded with zero weights (q2 = 0: never inside)
+  }
+  for (std::size_t k = 0; k < samples.size(); ++k)
+  {
+    const float a = static_cast<float>(samples[k].x()), b = static_cast<float>(samples[k].y());
+    sample_w_[0][k] = (1 - a) * (1 - b);
+    sample_w_[1][k] = a * (1 - b);
+    sample_w_[2][k] = (1 - a) * b;
+    sample_w_[3][k] = a * b;
   }
   // Tags.
   const double ratio = familyTotalWidthRatio(scene_.family);
@@ -1191,9 +1200,22 @@ void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_c
   const int gn = (kTile + 1) * (kTile + 1);
   std::vector<float> gq0(gn), gq1(gn), gq2(gn), gX(gn), gY(gn);
   std::vector<int> gcode(gn), gflags(gn);
-  const std::size_t ns = sample_weights_.size();
+  const std::size_t ns = sample_count_;
+  const float* sw0 = sample_w_[0].data();
+  const float* sw1 = sample_w_[1].data();
+  const float* sw2 = sample_w_[2].data();
+  const float* sw3 = sample_w_[3].data();
+  std::vector<float> values_buffer(sample_w_[0].size());
+  float* values = values_buffer.data();
+  alignas(16) int code4[4];
+  const v_float32x4 zero = cv::v_setzero_f32();
+  const v_float32x4 vhalf = cv::v_setall_f32(half), vminus_half = cv::v_setall_f32(-half);
+  const v_float32x4 vinv_cell = cv::v_setall_f32(inv_cell), vcells = cv::v_setall_f32(static_cast<float>(cells));
+  const v_float32x4 vcell_max = cv::v_setall_f32(static_cast<float>(cells) - 0.5f);
+  const v_int32x4 vcells_i = cv::v_setall_s32(cells);
+  const v_float32x4 vE = cv::v_setall_f32(E), vgain = cv::v_setall_f32(gain), vgrad = cv::v_setall_f32(grad);
+  const v_float32x4 voffset = cv::v_setall_f32(offset);
   const float taken = static_cast<float>(ns);
-  const float cells_f = static_cast<float>(cells);
   // Culls a block of pixels by the rays of its corners: false when the printed square cannot touch it.
   auto mayTouch = [&](int u0, int v0, int u1, int v1)
   {
@@ -1296,25 +1318,41 @@ void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_c
           }
           continue;
         }
-        // supersample the pixel square (branch-free: a sample off the printed square or behind the camera adds 0)
+        // supersample the pixel square, four samples at a time (a sample off the printed square or behind the
+        // camera adds 0); the values are then summed in sample order, as one sample at a time would
+        const v_float32x4 g2[4] = {cv::v_setall_f32(gq2[k00]), cv::v_setall_f32(gq2[k10]), cv::v_setall_f32(gq2[k01]),
+                                   cv::v_setall_f32(gq2[k11])};
+        const v_float32x4 g0[4] = {cv::v_setall_f32(gq0[k00]), cv::v_setall_f32(gq0[k10]), cv::v_setall_f32(gq0[k01]),
+                                   cv::v_setall_f32(gq0[k11])};
+        const v_float32x4 g1[4] = {cv::v_setall_f32(gq1[k00]), cv::v_setall_f32(gq1[k10]), cv::v_setall_f32(gq1[k01]),
+                                   cv::v_setall_f32(gq1[k11])};
+        v_int32x4 on4 = cv::v_setzero_s32();
+        for (std::size_t s = 0; s < ns; s += 4)
+        {
+          const v_float32x4 w0 = cv::v_load(sw0 + s), w1 = cv::v_load(sw1 + s), w2 = cv::v_load(sw2 + s),
+                            w3 = cv::v_load(sw3 + s);
+          const v_float32x4 q2 = w0 * g2[0] + w1 * g2[1] + w2 * g2[2] + w3 * g2[3];
+          const v_float32x4 q0 = w0 * g0[0] + w1 * g0[1] + w2 * g0[2] + w3 * g0[3];
+          const v_float32x4 q1 = w0 * g1[0] + w1 * g1[1] + w2 * g1[2] + w3 * g1[3];
+          const v_float32x4 X = q0 / q2, Y = q1 / q2;
+          const v_float32x4 cf = (X + vhalf) * vinv_cell, rf = (vhalf - Y) * vinv_cell;
+          const v_float32x4 inside = (q2 > zero) & (cf >= zero) & (rf >= zero) & (cf < vcells) & (rf < vcells);
+          // clamped so that the cell index stays in range for every sample (NaN -> 0)
+          const v_int32x4 ci = cv::v_trunc(cv::v_min(cv::v_max(cf, zero), vcell_max));
+          const v_int32x4 ri = cv::v_trunc(cv::v_min(cv::v_max(rf, zero), vcell_max));
+          cv::v_store(code4, ri * vcells_i + ci);
+          const v_float32x4 r = cv::v_float32x4(refl[code4[0]], refl[code4[1]], refl[code4[2]], refl[code4[3]]);
+          const v_float32x4 Xc = cv::v_min(cv::v_max(X, vminus_half), vhalf);
+          const v_float32x4 value = vE * r * (vgain + vgrad * Xc) + voffset;
+          cv::v_store(values + s, cv::v_select(inside, value, zero));
+          on4 = on4 - cv::v_reinterpret_as_s32(inside);  // inside lanes are all ones = -1
+        }
         float sum = 0.0f;
-        int on = 0;
         for (std::size_t s = 0; s < ns; ++s)
         {
-          const auto& w = sample_weights_[s];
-          const float q2 = w[0] * gq2[k00] + w[1] * gq2[k10] + w[2] * gq2[k01] + w[3] * gq2[k11];
-          const float q0 = w[0] * gq0[k00] + w[1] * gq0[k10] + w[2] * gq0[k01] + w[3] * gq0[k11];
-          const float q1 = w[0] * gq1[k00] + w[1] * gq1[k10] + w[2] * gq1[k01] + w[3] * gq1[k11];
-          const float X = q0 / q2, Y = q1 / q2;
-          const float cf = (X + half) * inv_cell, rf = (half - Y) * inv_cell;
-          const bool inside = q2 > 0.0f && cf >= 0.0f && rf >= 0.0f && cf < cells_f && rf < cells_f;
-          // clamped so that the cell index stays in range for every sample (NaN -> 0)
-          const int ci = static_cast<int>(std::min(cells_f - 0.5f, std::max(0.0f, cf)));
-          const int ri = static_cast<int>(std::min(cells_f - 0.5f, std::max(0.0f, rf)));
-          const float value = shade(ri * cells + ci, std::min(half, std::max(-half, X)));
-          sum += inside ? value : 0.0f;
-          on += inside ? 1 : 0;
+          sum += values[s];
         }
+        const int on = cv::v_reduce_sum(on4);
         if (on == 0)
         {
           continue;
