@@ -12,6 +12,12 @@
  * exposure, and averaged over every sub-frame pose through the per-sample image flow), underwater attenuation and
  * backscatter, forward scatter, optical blur, vignetting and sensor noise. Deterministic: the same scene, poses and
  * frame seed give the same image.
+ *
+ * Speed: the inner loops (background ray cast, background motion blur, tag supersampling, the final per-pixel pass)
+ * run four samples at a time with OpenCV's universal intrinsics (SSE2 on x86-64, NEON on ARM, plain C++ elsewhere).
+ * Each lane performs exactly the float operations of the one-sample-at-a-time form, in the same order, with selects
+ * in place of branches, so the images are bit-identical to those of the scalar code; only table and texture
+ * look-ups (gathers) stay scalar.
  */
 #pragma once
 
@@ -127,8 +133,8 @@ private:
   // half resolution background grid
   int W2_ = 0, H2_ = 0;
   std::vector<float> half_x_, half_y_;
-  std::vector<int> up_i0_, up_i1_, up_j0_, up_j1_;
-  std::vector<float> up_wx_, up_wy_;
+  std::vector<int> up_j0_, up_j1_;              ///< vertical upsampling: the two half-resolution rows of each image row
+  std::vector<float> up_wy_;                    ///< and the weight of the second
   std::vector<std::array<float, 4>> half_jac_;  ///< d(grid i, j) / d(ray x, y) per half-resolution sample, row-major
   std::vector<float> range_factor_;             ///< |(x, y, 1)| per pixel (camera z -> range), for water
   std::vector<float> vignette_u_,

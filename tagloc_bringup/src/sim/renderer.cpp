@@ -594,22 +594,18 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
       }
     }
   }
-  auto upTable = [](int n, int n2, std::vector<int>* i0, std::vector<int>* i1, std::vector<float>* w)
+  // vertical upsampling of the half-resolution background: row v blends sample rows up_j0_[v] and up_j1_[v]
+  up_j0_.resize(H_);
+  up_j1_.resize(H_);
+  up_wy_.resize(H_);
+  for (int v = 0; v < H_; ++v)
   {
-    i0->resize(n);
-    i1->resize(n);
-    w->resize(n);
-    for (int u = 0; u < n; ++u)
-    {
-      const double s = 0.5 * u - 0.25;
-      const int a = static_cast<int>(std::floor(s));
-      (*w)[u] = static_cast<float>(s - a);
-      (*i0)[u] = std::clamp(a, 0, n2 - 1);
-      (*i1)[u] = std::clamp(a + 1, 0, n2 - 1);
-    }
-  };
-  upTable(W_, W2_, &up_i0_, &up_i1_, &up_wx_);
-  upTable(H_, H2_, &up_j0_, &up_j1_, &up_wy_);
+    const double s = 0.5 * v - 0.25;  // sample j sits at pixel row 2j + 0.5
+    const int a = static_cast<int>(std::floor(s));
+    up_wy_[v] = static_cast<float>(s - a);
+    up_j0_[v] = std::clamp(a, 0, H2_ - 1);
+    up_j1_[v] = std::clamp(a + 1, 0, H2_ - 1);
+  }
   // Range factor and vignetting per pixel (from the pixel-centre ray = mean of its corners).
   range_factor_.resize(static_cast<std::size_t>(W_) * H_);
   const double rmax2 = 0.25 * (static_cast<double>(W_) * W_ + static_cast<double>(H_) * H_);
@@ -999,16 +995,9 @@ void Renderer::blurBackground(const Eigen::Isometry3d& T_scene_mid, const std::v
   // Over one exposure the image motion is a straight line, run at constant speed, to well under a pixel: the grid
   // position of the first sub-frame is computed exactly, the last one mirrored about the cast (the middle of the
   // exposure), the ones in between spaced evenly on the line joining them.
-  struct Motion
-  {
-    Eigen::Matrix3f R;
-    Eigen::Vector3f t;
-  };
-  Motion ends[1];
-  {
-    const Eigen::Isometry3d T_mid_k = invert(T_scene_mid) * T_scene_cam[0];
-    ends[0] = {T_mid_k.linear().cast<float>(), T_mid_k.translation().cast<float>()};
-  }
+  const Eigen::Isometry3d T_mid_0 = invert(T_scene_mid) * T_scene_cam[0];  // first sub-frame in the cast's frame
+  const Eigen::Matrix3f R = T_mid_0.linear().cast<float>();
+  const Eigen::Vector3f t = T_mid_0.translation().cast<float>();
   const float imax = static_cast<float>(W2_ - 1), jmax = static_cast<float>(H2_ - 1);
   // (n + 1) / 2 taps (3 px of image motion apart, the background being smooth), centred in equal parts of the
   // exposure; tap k lies at exposure fraction (k + 0.5) / taps, sub-frame 0 at 0.5 / n and n - 1 at 1 - 0.5 / n
@@ -1020,8 +1009,6 @@ void Renderer::blurBackground(const Eigen::Isometry3d& T_scene_mid, const std::v
   {
     tap_at[k] = ((k + 0.5f) / taps - 0.5f / n) * span;
   }
-  const Eigen::Matrix3f& R = ends[0].R;
-  const Eigen::Vector3f& t = ends[0].t;
   // One sample (the scalar form of the loop below, used at the row ends).
   auto blurSample = [&](int i, int j) -> float
   {
