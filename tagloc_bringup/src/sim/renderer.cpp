@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <numeric>
+#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
 
@@ -20,6 +21,8 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr int kTile = 16;
 constexpr double kTwoPi = 6.283185307179586;
 constexpr float kRangeStep = 0.002f;  ///< m, step of the water tables
+using cv::v_float32x4;
+using cv::v_int32x4;
 
 /// Ray parameter of the hit with one surface (kInf = none), with face and uv.
 double hitSurface(const Surface& s, const Eigen::Vector3d& o, const Eigen::Vector3d& d, int* face, Eigen::Vector2d* uv)
@@ -143,28 +146,153 @@ double hitSurface(const Surface& s, const Eigen::Vector3d& o, const Eigen::Vecto
   return kInf;
 }
 
-/// atan2 to ~1e-5 rad (texture coordinates only).
-inline float fastAtan2(float y, float x)
+/// atan2 to ~1e-5 rad (texture coordinates only), four at a time; each lane as the scalar polynomial would give.
+inline v_float32x4 fastAtan2(const v_float32x4& y, const v_float32x4& x)
 {
-  const float ax = std::abs(x), ay = std::abs(y);
-  const float mx = std::max(ax, ay), mn = std::min(ax, ay);
-  if (mx == 0.0f)
-  {
-    return 0.0f;
-  }
-  const float a = mn / mx, s = a * a;
+  const v_float32x4 zero = cv::v_setzero_f32();
+  const v_float32x4 ax = cv::v_abs(x), ay = cv::v_abs(y);
+  const v_float32x4 mx = cv::v_max(ax, ay), mn = cv::v_min(ax, ay);
+  const v_float32x4 a = mn / mx, s = a * a;  // NaN for mx = 0, replaced by 0 at the end
   // minimax polynomial of atan on [0, 1]
-  float r = ((((-0.0117212f * s + 0.05265332f) * s - 0.11643287f) * s + 0.19354346f) * s - 0.33262347f) * s * a +
-            0.99997726f * a;
-  if (ay > ax)
+  v_float32x4 r =
+      (((((cv::v_setall_f32(-0.0117212f) * s + cv::v_setall_f32(0.05265332f)) * s - cv::v_setall_f32(0.11643287f)) * s +
+         cv::v_setall_f32(0.19354346f)) *
+            s -
+        cv::v_setall_f32(0.33262347f)) *
+           s * a +
+       cv::v_setall_f32(0.99997726f) * a);
+  r = cv::v_select(ay > ax, cv::v_setall_f32(1.57079637f) - r, r);
+  r = cv::v_select(x < zero, cv::v_setall_f32(3.14159274f) - r, r);
+  r = cv::v_select(y < zero, r ^ cv::v_setall_f32(-0.0f), r);  // -r
+  return cv::v_select(mx == zero, zero, r);
+}
+
+/// Samples of the background cast handled together: one row of a cast tile (a multiple of the SIMD width, 4).
+constexpr int kBgTile = 16;
+
+/**
+ * The rays of one row of a cast tile and the nearest hit found so far, as structure of arrays: each surface is
+ * intersected with four rays at a time (OpenCV's universal intrinsics, selects instead of branches). Every lane goes
+ * through exactly the float operations of a one-ray-at-a-time cast (IEEE add, multiply, divide and square root are
+ * exact-rounded in SIMD as in scalar code), so the images do not change. Lanes past `n` repeat the last ray.
+ */
+struct CastRow
+{
+  int n = 0;                                    ///< samples in use, <= kBgTile
+  float ox = 0, oy = 0, oz = 0;                 ///< ray origin (scene frame)
+  float dx[kBgTile], dy[kBgTile], dz[kBgTile];  ///< ray directions (scene frame, camera z component 1)
+  float t[kBgTile], u[kBgTile], v[kBgTile];     ///< nearest hit: ray parameter (= camera z), texture coordinates
+  int surface[kBgTile], face[kBgTile];          ///< nearest hit: surface index (-1 = none), face
+};
+
+/// Stores a hit into lanes i..i+3 of the row where `take` is set.
+inline void takeHit(CastRow* r, int i, const v_float32x4& take, const v_float32x4& t, int surface,
+                    const v_int32x4& face, const v_float32x4& u, const v_float32x4& v)
+{
+  const v_int32x4 take_i = cv::v_reinterpret_as_s32(take);
+  cv::v_store(r->t + i, cv::v_select(take, t, cv::v_load(r->t + i)));
+  cv::v_store(r->u + i, cv::v_select(take, u, cv::v_load(r->u + i)));
+  cv::v_store(r->v + i, cv::v_select(take, v, cv::v_load(r->v + i)));
+  cv::v_store(r->surface + i, cv::v_select(take_i, cv::v_setall_s32(surface), cv::v_load(r->surface + i)));
+  cv::v_store(r->face + i, cv::v_select(take_i, face, cv::v_load(r->face + i)));
+}
+
+/// Box seen from inside (min a, max b): the exit face (0/1 x min/max, 2/3 y, 4/5 z).
+void hitBoxInside(const float* a, const float* b, int k, CastRow* r)
+{
+  const v_float32x4 ox = cv::v_setall_f32(r->ox), oy = cv::v_setall_f32(r->oy), oz = cv::v_setall_f32(r->oz);
+  const v_float32x4 ax = cv::v_setall_f32(a[0]), ay = cv::v_setall_f32(a[1]), az = cv::v_setall_f32(a[2]);
+  const v_float32x4 bx = cv::v_setall_f32(b[0]), by = cv::v_setall_f32(b[1]), bz = cv::v_setall_f32(b[2]);
+  const v_float32x4 zero = cv::v_setzero_f32();
+  for (int i = 0; i < r->n; i += 4)
   {
-    r = 1.57079637f - r;
+    const v_float32x4 dx = cv::v_load(r->dx + i), dy = cv::v_load(r->dy + i), dz = cv::v_load(r->dz + i);
+    const v_float32x4 pos_x = dx > zero, pos_y = dy > zero, pos_z = dz > zero;
+    const v_float32x4 tx = (cv::v_select(pos_x, bx, ax) - ox) / dx;
+    const v_float32x4 ty = (cv::v_select(pos_y, by, ay) - oy) / dy;
+    const v_float32x4 tz = (cv::v_select(pos_z, bz, az) - oz) / dz;
+    // the nearest positive of tx, ty, tz; on_x / on_z: the exit is through an x / z face
+    v_float32x4 t = tx;
+    const v_float32x4 y_nearer = (~(t > zero)) | ((ty > zero) & (ty < t));
+    t = cv::v_select(y_nearer, ty, t);
+    const v_float32x4 z_nearer = (~(t > zero)) | ((tz > zero) & (tz < t));
+    t = cv::v_select(z_nearer, tz, t);
+    const v_float32x4 on_x = ~(y_nearer | z_nearer), on_z = z_nearer;
+    const v_float32x4 take = (t > zero) & (t < cv::v_load(r->t + i));
+    const v_float32x4 px = ox + t * dx - ax, py = oy + t * dy - ay, pz = oz + t * dz - az;
+    // face = 2 axis + (1 on the max side)
+    const v_int32x4 one = cv::v_setall_s32(1);
+    const v_int32x4 face_x = cv::v_reinterpret_as_s32(pos_x) & one;
+    const v_int32x4 face_y = cv::v_setall_s32(2) + (cv::v_reinterpret_as_s32(pos_y) & one);
+    const v_int32x4 face_z = cv::v_setall_s32(4) + (cv::v_reinterpret_as_s32(pos_z) & one);
+    const v_int32x4 face = cv::v_select(cv::v_reinterpret_as_s32(on_x), face_x,
+                                        cv::v_select(cv::v_reinterpret_as_s32(on_z), face_z, face_y));
+    takeHit(r, i, take, t, k, face, cv::v_select(on_x, py, px), cv::v_select(on_z, py, pz));
   }
-  if (x < 0.0f)
+}
+
+/**
+ * Rectangle of normal n, in-plane axes ex, ey and half sizes hx, hy; num = n . (centre - origin), rel = centre -
+ * origin. t = num / den is accepted when positive and nearer than the hit so far (tested without the division).
+ */
+void hitRectangle(const float* n, const float* ex, const float* ey, float hx, float hy, float num, const float* rel,
+                  int k, CastRow* r)
+{
+  const v_float32x4 n0 = cv::v_setall_f32(n[0]), n1 = cv::v_setall_f32(n[1]), n2 = cv::v_setall_f32(n[2]);
+  const v_float32x4 ex0 = cv::v_setall_f32(ex[0]), ex1 = cv::v_setall_f32(ex[1]), ex2 = cv::v_setall_f32(ex[2]);
+  const v_float32x4 ey0 = cv::v_setall_f32(ey[0]), ey1 = cv::v_setall_f32(ey[1]), ey2 = cv::v_setall_f32(ey[2]);
+  const v_float32x4 rel0 = cv::v_setall_f32(rel[0]), rel1 = cv::v_setall_f32(rel[1]), rel2 = cv::v_setall_f32(rel[2]);
+  const v_float32x4 vhx = cv::v_setall_f32(hx), vhy = cv::v_setall_f32(hy), vnum = cv::v_setall_f32(num);
+  const v_float32x4 abs_num = cv::v_setall_f32(std::abs(num)), zero = cv::v_setzero_f32();
+  for (int i = 0; i < r->n; i += 4)
   {
-    r = 3.14159274f - r;
+    const v_float32x4 dx = cv::v_load(r->dx + i), dy = cv::v_load(r->dy + i), dz = cv::v_load(r->dz + i);
+    const v_float32x4 den = n0 * dx + n1 * dy + n2 * dz;
+    const v_float32x4 nearer = (vnum * den > zero) & (abs_num < cv::v_load(r->t + i) * cv::v_abs(den));
+    const v_float32x4 t = vnum / den;
+    const v_float32x4 px = t * dx - rel0, py = t * dy - rel1, pz = t * dz - rel2;
+    const v_float32x4 lu = ex0 * px + ex1 * py + ex2 * pz;
+    const v_float32x4 lv = ey0 * px + ey1 * py + ey2 * pz;
+    const v_float32x4 take = nearer & (cv::v_abs(lu) <= vhx) & (cv::v_abs(lv) <= vhy);
+    takeHit(r, i, take, t, k, cv::v_setzero_s32(), lu + vhx, lv + vhy);
   }
-  return y < 0.0f ? -r : r;
+}
+
+/**
+ * Vertical cylinder (centre cx, cy, radius rad, z0..z1) seen from inside: the wall (far root, face 0), then the
+ * floor (face 1) or the top (face 2).
+ */
+void hitCylinderInside(float cx, float cy, float z0, float rad, float z1, int k, CastRow* r)
+{
+  const float qx = r->ox - cx, qy = r->oy - cy;
+  const v_float32x4 vqx = cv::v_setall_f32(qx), vqy = cv::v_setall_f32(qy), oz = cv::v_setall_f32(r->oz);
+  const v_float32x4 c = cv::v_setall_f32(qx * qx + qy * qy - rad * rad);
+  const v_float32x4 cap_r2 = cv::v_setall_f32(rad * rad * 1.0001f);
+  const v_float32x4 vz0 = cv::v_setall_f32(z0), vz1 = cv::v_setall_f32(z1), vr = cv::v_setall_f32(rad);
+  const v_float32x4 zero = cv::v_setzero_f32(), far = cv::v_setall_f32(3e38f), pi = cv::v_setall_f32(M_PI);
+  for (int i = 0; i < r->n; i += 4)
+  {
+    const v_float32x4 dx = cv::v_load(r->dx + i), dy = cv::v_load(r->dy + i), dz = cv::v_load(r->dz + i);
+    const v_float32x4 a2 = dx * dx + dy * dy;
+    const v_float32x4 b = vqx * dx + vqy * dy;
+    const v_float32x4 disc = b * b - a2 * c;
+    const v_float32x4 tw = (cv::v_sqrt(disc) - b) / a2;  // NaN where disc < 0: not taken
+    const v_float32x4 z = oz + tw * dz;
+    const v_float32x4 wall = (a2 > cv::v_setall_f32(1e-12f)) & (disc >= zero) & (tw > zero) & (z >= vz0) & (z <= vz1);
+    v_float32x4 t = cv::v_select(wall, tw, far);
+    v_float32x4 fu = (fastAtan2(vqy + tw * dy, vqx + tw * dx) + pi) * vr;
+    v_float32x4 fv = z - vz0;
+    const v_float32x4 up = dz > zero;
+    const v_float32x4 tp = (cv::v_select(up, vz1, vz0) - oz) / dz;
+    const v_float32x4 x = vqx + tp * dx, y = vqy + tp * dy;
+    const v_float32x4 cap = (dz != zero) & (tp > zero) & (tp < t) & (x * x + y * y <= cap_r2);
+    t = cv::v_select(cap, tp, t);
+    fu = cv::v_select(cap, x + vr, fu);
+    fv = cv::v_select(cap, y + vr, fv);
+    const v_int32x4 cap_face = cv::v_setall_s32(1) - cv::v_reinterpret_as_s32(up);  // up: all ones = -1
+    const v_int32x4 face = cv::v_select(cv::v_reinterpret_as_s32(cap), cap_face, cv::v_setzero_s32());
+    takeHit(r, i, (wall | cap) & (t < cv::v_load(r->t + i)), t, k, face, fu, fv);
+  }
 }
 
 /// Extent (metres) of a face's texture and the scene height z of a texel (for the height gradient).
@@ -260,6 +388,115 @@ std::vector<Eigen::Vector2d> latticeSamples(int n)
     pts.emplace_back((i + 0.5) / n, ((static_cast<long>(i) * best_g) % n + 0.5) / n);
   }
   return pts;
+}
+
+/**
+ * Bilinear 2x upsampling of one row, as the renderer's up tables give it: input sample i sits at output position
+ * 2i + 0.5, so out[2m] = in[m-1] + 0.75 (in[m] - in[m-1]) and out[2m+1] = in[m] + 0.25 (in[m+1] - in[m]), the indices
+ * clamped to [0, last].
+ */
+void upsampleRow2x(const float* __restrict in, int last, float* __restrict out, int n_out)
+{
+  auto at = [&](int u)
+  {
+    const int m = u >> 1;
+    const int a = std::clamp((u & 1) ? m : m - 1, 0, last), b = std::clamp((u & 1) ? m + 1 : m, 0, last);
+    const float w = (u & 1) ? 0.25f : 0.75f;
+    return in[a] + w * (in[b] - in[a]);
+  };
+  // interior: 2m and 2m + 1 with 1 <= m and m + 1 <= last
+  const int m_end = std::min(last, (n_out - 1) / 2);  // exclusive
+  if (m_end <= 1)
+  {
+    for (int u = 0; u < n_out; ++u)
+    {
+      out[u] = at(u);
+    }
+    return;
+  }
+  out[0] = at(0);
+  out[1] = at(1);
+  for (int m = 1; m < m_end; ++m)
+  {
+    out[2 * m] = in[m - 1] + 0.75f * (in[m] - in[m - 1]);
+    out[2 * m + 1] = in[m] + 0.25f * (in[m + 1] - in[m]);
+  }
+  for (int u = 2 * m_end; u < n_out; ++u)
+  {
+    out[u] = at(u);
+  }
+}
+
+/// Index into the water tables of each pixel's range (camera z times the range factor), `last` beyond them.
+void waterTableIndices(const float* __restrict depth, const float* __restrict range_factor, float inv_step,
+                       float max_range, int last, int n, int* __restrict k)
+{
+  int u = 0;
+  const v_float32x4 vinv = cv::v_setall_f32(inv_step), vmax = cv::v_setall_f32(max_range);
+  const v_int32x4 vlast = cv::v_setall_s32(last);
+  for (; u + 4 <= n; u += 4)
+  {
+    const v_float32x4 range = cv::v_load(depth + u) * cv::v_load(range_factor + u);
+    const v_int32x4 inside = cv::v_reinterpret_as_s32(range < vmax);
+    cv::v_store(k + u, cv::v_select(inside, cv::v_trunc(range * vinv), vlast));
+  }
+  for (; u < n; ++u)
+  {
+    const float range = depth[u] * range_factor[u];
+    k[u] = range < max_range ? static_cast<int>(range * inv_step) : last;
+  }
+}
+
+/**
+ * Last step of a row: water (transmission t, backscatter B; forward-scatter weight s towards the blurred image bl),
+ * vignetting, sensor noise and quantisation to 8 bits (rounded, clamped to 0..255). t == nullptr: no water;
+ * s == nullptr: no forward scatter. Four pixels at a time with the scalar expression's exact operations.
+ */
+void finishRow(const float* __restrict rad, const float* __restrict t, const float* __restrict s,
+               const float* __restrict bl, const float* __restrict vig, const float* __restrict nz, float B,
+               float sigma, int n, uint8_t* __restrict o)
+{
+  auto pixel = [&](int u)
+  {
+    float I = rad[u];
+    if (t)
+    {
+      I = rad[u] * t[u] + B * (1.0f - t[u]);
+      if (s)
+      {
+        I += s[u] * (bl[u] - I);
+      }
+    }
+    const float x = I * vig[u] + sigma * nz[u] + 0.5f;
+    return static_cast<uint8_t>(std::min(std::max(x, 0.0f), 255.0f));
+  };
+  const v_float32x4 vB = cv::v_setall_f32(B), vsigma = cv::v_setall_f32(sigma), half = cv::v_setall_f32(0.5f);
+  const v_float32x4 one = cv::v_setall_f32(1.0f), zero = cv::v_setzero_f32(), top = cv::v_setall_f32(255.0f);
+  auto quad = [&](int u)
+  {
+    v_float32x4 I = cv::v_load(rad + u);
+    if (t)
+    {
+      const v_float32x4 tu = cv::v_load(t + u);
+      I = I * tu + vB * (one - tu);
+      if (s)
+      {
+        I = I + cv::v_load(s + u) * (cv::v_load(bl + u) - I);
+      }
+    }
+    const v_float32x4 x = I * cv::v_load(vig + u) + vsigma * cv::v_load(nz + u) + half;
+    return cv::v_trunc(cv::v_min(cv::v_max(x, zero), top));
+  };
+  int u = 0;
+  for (; u + 16 <= n; u += 16)
+  {
+    const cv::v_int16x8 lo = cv::v_pack(quad(u), quad(u + 4)), hi = cv::v_pack(quad(u + 8), quad(u + 12));
+    cv::v_store(o + u, cv::v_pack_u(lo, hi));
+  }
+  for (; u < n; ++u)
+  {
+    o[u] = pixel(u);
+  }
 }
 }  // namespace
 
@@ -357,22 +594,18 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
       }
     }
   }
-  auto upTable = [](int n, int n2, std::vector<int>* i0, std::vector<int>* i1, std::vector<float>* w)
+  // vertical upsampling of the half-resolution background: row v blends sample rows up_j0_[v] and up_j1_[v]
+  up_j0_.resize(H_);
+  up_j1_.resize(H_);
+  up_wy_.resize(H_);
+  for (int v = 0; v < H_; ++v)
   {
-    i0->resize(n);
-    i1->resize(n);
-    w->resize(n);
-    for (int u = 0; u < n; ++u)
-    {
-      const double s = 0.5 * u - 0.25;
-      const int a = static_cast<int>(std::floor(s));
-      (*w)[u] = static_cast<float>(s - a);
-      (*i0)[u] = std::clamp(a, 0, n2 - 1);
-      (*i1)[u] = std::clamp(a + 1, 0, n2 - 1);
-    }
-  };
-  upTable(W_, W2_, &up_i0_, &up_i1_, &up_wx_);
-  upTable(H_, H2_, &up_j0_, &up_j1_, &up_wy_);
+    const double s = 0.5 * v - 0.25;  // sample j sits at pixel row 2j + 0.5
+    const int a = static_cast<int>(std::floor(s));
+    up_wy_[v] = static_cast<float>(s - a);
+    up_j0_[v] = std::clamp(a, 0, H2_ - 1);
+    up_j1_[v] = std::clamp(a + 1, 0, H2_ - 1);
+  }
   // Range factor and vignetting per pixel (from the pixel-centre ray = mean of its corners).
   range_factor_.resize(static_cast<std::size_t>(W_) * H_);
   const double rmax2 = 0.25 * (static_cast<double>(W_) * W_ + static_cast<double>(H_) * H_);
@@ -407,10 +640,19 @@ Renderer::Renderer(const Scene& scene) : scene_(scene), camera_(scene.camera())
     n = normal(rng);
   }
   // Sub-samples.
-  for (const auto& p : latticeSamples(scene_.effects.supersample))
+  const auto samples = latticeSamples(scene_.effects.supersample);
+  sample_count_ = samples.size();
+  for (auto& w : sample_w_)
   {
-    const float a = static_cast<float>(p.x()), b = static_cast<float>(p.y());
-    sample_weights_.push_back({(1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b});
+    w.assign((sample_count_ + 3) / 4 * 4, 0.0f);  // padded with zero weights (q2 = 0: never inside)
+  }
+  for (std::size_t k = 0; k < samples.size(); ++k)
+  {
+    const float a = static_cast<float>(samples[k].x()), b = static_cast<float>(samples[k].y());
+    sample_w_[0][k] = (1 - a) * (1 - b);
+    sample_w_[1][k] = a * (1 - b);
+    sample_w_[2][k] = (1 - a) * b;
+    sample_w_[3][k] = a * b;
   }
   // Tags.
   const double ratio = familyTotalWidthRatio(scene_.family);
@@ -632,9 +874,12 @@ void Renderer::castBackground(const Eigen::Isometry3d& T_scene_cam)
     rect_rel[k] = {f.a[0] - ox, f.a[1] - oy, f.a[2] - oz};
     rect_num[k] = f.n[0] * rect_rel[k][0] + f.n[1] * rect_rel[k][1] + f.n[2] * rect_rel[k][2];
   }
-  constexpr int kBgTile = 16;
   std::vector<int> active;
   active.reserve(ns);
+  CastRow row;
+  row.ox = ox;
+  row.oy = oy;
+  row.oz = oz;
   for (int tj = 0; tj < H2_; tj += kBgTile)
   {
     for (int ti = 0; ti < W2_; ti += kBgTile)
@@ -685,153 +930,58 @@ void Renderer::castBackground(const Eigen::Isometry3d& T_scene_cam)
       }
       for (int j = tj; j <= tj1; ++j)
       {
-        float* rad = half_radiance_.ptr<float>(j);
-        float* dep = half_depth_.ptr<float>(j);
-        const float* hx = &half_x_[j * W2_];
-        const float* hy = &half_y_[j * W2_];
-        for (int i = ti; i <= ti1; ++i)
+        float* rad = half_radiance_.ptr<float>(j) + ti;
+        float* dep = half_depth_.ptr<float>(j) + ti;
+        const float* hx = &half_x_[j * W2_ + ti];
+        const float* hy = &half_y_[j * W2_ + ti];
+        row.n = ti1 - ti + 1;
+        for (int i = 0; i < kBgTile; ++i)
         {
-          const float dx = R(0, 0) * hx[i] + R(0, 1) * hy[i] + R(0, 2);
-          const float dy = R(1, 0) * hx[i] + R(1, 1) * hy[i] + R(1, 2);
-          const float dz = R(2, 0) * hx[i] + R(2, 1) * hy[i] + R(2, 2);
-          float best = 3e38f, bu = 0.0f, bv = 0.0f;
-          int bs = -1, bf = 0;
-          for (const int k : active)
+          const int c = std::min(i, row.n - 1);  // lanes past n repeat the last ray
+          row.dx[i] = R(0, 0) * hx[c] + R(0, 1) * hy[c] + R(0, 2);
+          row.dy[i] = R(1, 0) * hx[c] + R(1, 1) * hy[c] + R(1, 2);
+          row.dz[i] = R(2, 0) * hx[c] + R(2, 1) * hy[c] + R(2, 2);
+          row.t[i] = 3e38f;
+          row.u[i] = row.v[i] = 0.0f;
+          row.surface[i] = -1;
+          row.face[i] = 0;
+        }
+        for (const int k : active)
+        {
+          const FastSurface& f = fast_surfaces_[k];
+          if (f.type == 0)
           {
-            const FastSurface& s = fast_surfaces_[k];
-            if (s.type == 0)
-            {
-              // box from inside: the exit face
-              const float tx = ((dx > 0.0f ? s.b[0] : s.a[0]) - ox) / dx;
-              const float ty = ((dy > 0.0f ? s.b[1] : s.a[1]) - oy) / dy;
-              const float tz = ((dz > 0.0f ? s.b[2] : s.a[2]) - oz) / dz;
-              float t = tx;
-              int axis = 0;
-              if (!(t > 0.0f) || (ty > 0.0f && ty < t))
-              {
-                t = ty;
-                axis = 1;
-              }
-              if (!(t > 0.0f) || (tz > 0.0f && tz < t))
-              {
-                t = tz;
-                axis = 2;
-              }
-              if (t > 0.0f && t < best)
-              {
-                best = t;
-                bs = k;
-                const float px = ox + t * dx - s.a[0], py = oy + t * dy - s.a[1], pz = oz + t * dz - s.a[2];
-                if (axis == 0)
-                {
-                  bf = dx > 0.0f ? 1 : 0;
-                  bu = py;
-                  bv = pz;
-                }
-                else if (axis == 1)
-                {
-                  bf = dy > 0.0f ? 3 : 2;
-                  bu = px;
-                  bv = pz;
-                }
-                else
-                {
-                  bf = dz > 0.0f ? 5 : 4;
-                  bu = px;
-                  bv = py;
-                }
-              }
-            }
-            else if (s.type == 2)
-            {
-              // t = num / den, tested without the division first (t > 0 and t < best)
-              const float den = s.n[0] * dx + s.n[1] * dy + s.n[2] * dz;
-              const float num = rect_num[k];
-              if (num * den > 0.0f && std::abs(num) < best * std::abs(den))
-              {
-                const float t = num / den;
-                const float* rel = rect_rel[k].data();
-                const float px = t * dx - rel[0], py = t * dy - rel[1], pz = t * dz - rel[2];
-                const float lu = s.ex[0] * px + s.ex[1] * py + s.ex[2] * pz;
-                const float lv = s.ey[0] * px + s.ey[1] * py + s.ey[2] * pz;
-                if (std::abs(lu) <= s.hx && std::abs(lv) <= s.hy)
-                {
-                  best = t;
-                  bs = k;
-                  bf = 0;
-                  bu = lu + s.hx;
-                  bv = lv + s.hy;
-                }
-              }
-            }
-            else
-            {
-              // vertical cylinder from inside: wall (far root), then the floor or the top
-              const float cx = s.a[0], cy = s.a[1], z0 = s.a[2], r = s.b[0], z1 = s.b[2];
-              const float qx = ox - cx, qy = oy - cy;
-              const float a2 = dx * dx + dy * dy;
-              float t = 3e38f;
-              int face = -1;
-              float fu = 0.0f, fv = 0.0f;
-              if (a2 > 1e-12f)
-              {
-                const float b = qx * dx + qy * dy, c = qx * qx + qy * qy - r * r;
-                const float disc = b * b - a2 * c;
-                if (disc >= 0.0f)
-                {
-                  const float tw = (-b + std::sqrt(disc)) / a2;
-                  const float z = oz + tw * dz;
-                  if (tw > 0.0f && z >= z0 && z <= z1)
-                  {
-                    t = tw;
-                    face = 0;
-                    fu = (fastAtan2(qy + tw * dy, qx + tw * dx) + static_cast<float>(M_PI)) * r;
-                    fv = z - z0;
-                  }
-                }
-              }
-              if (dz != 0.0f)
-              {
-                const float tp = ((dz > 0.0f ? z1 : z0) - oz) / dz;
-                if (tp > 0.0f && tp < t)
-                {
-                  const float x = qx + tp * dx, y = qy + tp * dy;
-                  if (x * x + y * y <= r * r * 1.0001f)
-                  {
-                    t = tp;
-                    face = dz > 0.0f ? 2 : 1;
-                    fu = x + r;
-                    fv = y + r;
-                  }
-                }
-              }
-              if (face >= 0 && t < best)
-              {
-                best = t;
-                bs = k;
-                bf = face;
-                bu = fu;
-                bv = fv;
-              }
-            }
+            hitBoxInside(f.a, f.b, k, &row);
           }
-          if (bs < 0)
+          else if (f.type == 2)
+          {
+            hitRectangle(f.n, f.ex, f.ey, f.hx, f.hy, rect_num[k], rect_rel[k].data(), k, &row);
+          }
+          else
+          {
+            hitCylinderInside(f.a[0], f.a[1], f.a[2], f.b[0], f.b[2], k, &row);
+          }
+        }
+        // albedo of the hit texel (bilinear), one sample at a time (a gather)
+        for (int i = 0; i < row.n; ++i)
+        {
+          if (row.surface[i] < 0)
           {
             rad[i] = 0.0f;
             dep[i] = 1e6f;
             continue;
           }
-          const FaceTexture& ft = face_textures_[bs][bf];
+          const FaceTexture& ft = face_textures_[row.surface[i]][row.face[i]];
           const cv::Mat& a = ft.albedo;
-          const float x = std::min(std::max(bu * ft.inv_texel, 0.0f), a.cols - 1.001f);
-          const float y = std::min(std::max(bv * ft.inv_texel, 0.0f), a.rows - 1.001f);
+          const float x = std::min(std::max(row.u[i] * ft.inv_texel, 0.0f), a.cols - 1.001f);
+          const float y = std::min(std::max(row.v[i] * ft.inv_texel, 0.0f), a.rows - 1.001f);
           const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
           const float fx = x - x0, fy = y - y0;
           const float* r0 = a.ptr<float>(y0) + x0;
           const float* r1 = a.ptr<float>(y0 + 1) + x0;
           const float top = r0[0] + fx * (r0[1] - r0[0]), bot = r1[0] + fx * (r1[1] - r1[0]);
           rad[i] = E * (top + fy * (bot - top));
-          dep[i] = best;  // ray (x, y, 1): t is the camera-frame z
+          dep[i] = row.t[i];  // ray (x, y, 1): t is the camera-frame z
         }
       }
     }
@@ -845,16 +995,9 @@ void Renderer::blurBackground(const Eigen::Isometry3d& T_scene_mid, const std::v
   // Over one exposure the image motion is a straight line, run at constant speed, to well under a pixel: the grid
   // position of the first sub-frame is computed exactly, the last one mirrored about the cast (the middle of the
   // exposure), the ones in between spaced evenly on the line joining them.
-  struct Motion
-  {
-    Eigen::Matrix3f R;
-    Eigen::Vector3f t;
-  };
-  Motion ends[1];
-  {
-    const Eigen::Isometry3d T_mid_k = invert(T_scene_mid) * T_scene_cam[0];
-    ends[0] = {T_mid_k.linear().cast<float>(), T_mid_k.translation().cast<float>()};
-  }
+  const Eigen::Isometry3d T_mid_0 = invert(T_scene_mid) * T_scene_cam[0];  // first sub-frame in the cast's frame
+  const Eigen::Matrix3f R = T_mid_0.linear().cast<float>();
+  const Eigen::Vector3f t = T_mid_0.translation().cast<float>();
   const float imax = static_cast<float>(W2_ - 1), jmax = static_cast<float>(H2_ - 1);
   // (n + 1) / 2 taps (3 px of image motion apart, the background being smooth), centred in equal parts of the
   // exposure; tap k lies at exposure fraction (k + 0.5) / taps, sub-frame 0 at 0.5 / n and n - 1 at 1 - 0.5 / n
@@ -866,56 +1009,104 @@ void Renderer::blurBackground(const Eigen::Isometry3d& T_scene_mid, const std::v
   {
     tap_at[k] = ((k + 0.5f) / taps - 0.5f / n) * span;
   }
+  // One sample (the scalar form of the loop below, used at the row ends).
+  auto blurSample = [&](int i, int j) -> float
+  {
+    const float x = half_x_[j * W2_ + i], y = half_y_[j * W2_ + i], z = half_depth_.ptr<float>(j)[i];
+    // the point seen by this sample at the first sub-frame at the cast depth z: z * ray in frame 0 -> the cast's frame
+    float gi0 = static_cast<float>(i), gj0 = static_cast<float>(j);
+    const float px = z * (R(0, 0) * x + R(0, 1) * y + R(0, 2)) + t.x();
+    const float py = z * (R(1, 0) * x + R(1, 1) * y + R(1, 2)) + t.y();
+    const float pz = z * (R(2, 0) * x + R(2, 1) * y + R(2, 2)) + t.z();
+    if (pz > 1e-6f)
+    {
+      const float dx = px / pz - x, dy = py / pz - y;
+      const std::array<float, 4>& a = half_jac_[j * W2_ + i];
+      const float si = gi0 + a[0] * dx + a[1] * dy, sj = gj0 + a[2] * dx + a[3] * dy;
+      // a sample without a ray (NaN) keeps its own value
+      if (si == si && sj == sj)
+      {
+        gi0 = si;
+        gj0 = sj;
+      }
+    }
+    const float di = (2.0f * static_cast<float>(i) - gi0) - gi0, dj = (2.0f * static_cast<float>(j) - gj0) - gj0;
+    float sum = 0.0f;
+    for (std::size_t k = 0; k < taps; ++k)
+    {
+      const float si = std::min(imax, std::max(0.0f, gi0 + tap_at[k] * di));
+      const float sj = std::min(jmax, std::max(0.0f, gj0 + tap_at[k] * dj));
+      const int i0 = std::min(static_cast<int>(si), W2_ - 2), j0 = std::min(static_cast<int>(sj), H2_ - 2);
+      const float fx = si - i0, fy = sj - j0;
+      const float* r0 = half_cast_.ptr<float>(j0) + i0;
+      const float* r1 = r0 + W2_;
+      const float top = r0[0] + fx * (r0[1] - r0[0]), bot = r1[0] + fx * (r1[1] - r1[0]);
+      sum += top + fy * (bot - top);
+    }
+    return w * sum;
+  };
+  // Four samples at a time: the same operations lane by lane (the taps summed in the same order); only the four
+  // bilinear neighbours are fetched one at a time.
+  const v_float32x4 r00 = cv::v_setall_f32(R(0, 0)), r01 = cv::v_setall_f32(R(0, 1)), r02 = cv::v_setall_f32(R(0, 2));
+  const v_float32x4 r10 = cv::v_setall_f32(R(1, 0)), r11 = cv::v_setall_f32(R(1, 1)), r12 = cv::v_setall_f32(R(1, 2));
+  const v_float32x4 r20 = cv::v_setall_f32(R(2, 0)), r21 = cv::v_setall_f32(R(2, 1)), r22 = cv::v_setall_f32(R(2, 2));
+  const v_float32x4 tx = cv::v_setall_f32(t.x()), ty = cv::v_setall_f32(t.y()), tz = cv::v_setall_f32(t.z());
+  const v_float32x4 zero = cv::v_setzero_f32(), two = cv::v_setall_f32(2.0f), vw = cv::v_setall_f32(w);
+  const v_float32x4 vimax = cv::v_setall_f32(imax), vjmax = cv::v_setall_f32(jmax);
+  const v_int32x4 ilast = cv::v_setall_s32(W2_ - 2), jlast = cv::v_setall_s32(H2_ - 2);
+  const v_float32x4 lane = cv::v_float32x4(0.0f, 1.0f, 2.0f, 3.0f);
+  const float* cast = half_cast_.ptr<float>(0);
+  alignas(16) int idx[4];
+  alignas(16) float c00[4], c10[4], c01[4], c11[4];
   for (int j = 0; j < H2_; ++j)
   {
     const float* hx = &half_x_[j * W2_];
     const float* hy = &half_y_[j * W2_];
-    const std::array<float, 4>* jac = &half_jac_[j * W2_];
+    const float* jac = half_jac_[j * W2_].data();
     const float* dep = half_depth_.ptr<float>(j);
     float* out = half_radiance_.ptr<float>(j);
-    for (int i = 0; i < W2_; ++i)
+    const v_float32x4 gj = cv::v_setall_f32(static_cast<float>(j));
+    int i = 0;
+    for (; i + 4 <= W2_; i += 4)
     {
-      const float x = hx[i], y = hy[i], z = dep[i];
-      // the point seen by sample p of sub-frame k at the cast depth z: z * ray(p) in frame k -> the cast's frame
-      float gi[2], gj[2];
-      {
-        const int e = 0;
-        const Eigen::Matrix3f& R = ends[e].R;
-        const Eigen::Vector3f& t = ends[e].t;
-        const float px = z * (R(0, 0) * x + R(0, 1) * y + R(0, 2)) + t.x();
-        const float py = z * (R(1, 0) * x + R(1, 1) * y + R(1, 2)) + t.y();
-        const float pz = z * (R(2, 0) * x + R(2, 1) * y + R(2, 2)) + t.z();
-        gi[e] = static_cast<float>(i);
-        gj[e] = static_cast<float>(j);
-        if (pz > 1e-6f)
-        {
-          const float dx = px / pz - x, dy = py / pz - y;
-          const std::array<float, 4>& a = jac[i];
-          const float si = gi[e] + a[0] * dx + a[1] * dy, sj = gj[e] + a[2] * dx + a[3] * dy;
-          // a sample without a ray (NaN) keeps its own value
-          if (si == si && sj == sj)
-          {
-            gi[e] = si;
-            gj[e] = sj;
-          }
-        }
-      }
-      gi[1] = 2.0f * static_cast<float>(i) - gi[0];
-      gj[1] = 2.0f * static_cast<float>(j) - gj[0];
-      const float di = gi[1] - gi[0], dj = gj[1] - gj[0];
-      float sum = 0.0f;
+      const v_float32x4 x = cv::v_load(hx + i), y = cv::v_load(hy + i), z = cv::v_load(dep + i);
+      const v_float32x4 gi = cv::v_setall_f32(static_cast<float>(i)) + lane;  // exact: small integers
+      const v_float32x4 px = z * (r00 * x + r01 * y + r02) + tx;
+      const v_float32x4 py = z * (r10 * x + r11 * y + r12) + ty;
+      const v_float32x4 pz = z * (r20 * x + r21 * y + r22) + tz;
+      v_float32x4 a0, a1, a2, a3;
+      cv::v_load_deinterleave(jac + 4 * i, a0, a1, a2, a3);
+      const v_float32x4 dx = px / pz - x, dy = py / pz - y;
+      const v_float32x4 si = gi + a0 * dx + a1 * dy, sj = gj + a2 * dx + a3 * dy;
+      const v_float32x4 moved = (pz > cv::v_setall_f32(1e-6f)) & (si == si) & (sj == sj);
+      const v_float32x4 gi0 = cv::v_select(moved, si, gi), gj0 = cv::v_select(moved, sj, gj);
+      const v_float32x4 di = (two * gi - gi0) - gi0, dj = (two * gj - gj0) - gj0;
+      v_float32x4 sum = zero;
       for (std::size_t k = 0; k < taps; ++k)
       {
-        const float si = std::min(imax, std::max(0.0f, gi[0] + tap_at[k] * di));
-        const float sj = std::min(jmax, std::max(0.0f, gj[0] + tap_at[k] * dj));
-        const int i0 = std::min(static_cast<int>(si), W2_ - 2), j0 = std::min(static_cast<int>(sj), H2_ - 2);
-        const float fx = si - i0, fy = sj - j0;
-        const float* r0 = half_cast_.ptr<float>(j0) + i0;
-        const float* r1 = r0 + W2_;
-        const float top = r0[0] + fx * (r0[1] - r0[0]), bot = r1[0] + fx * (r1[1] - r1[0]);
-        sum += top + fy * (bot - top);
+        const v_float32x4 at = cv::v_setall_f32(tap_at[k]);
+        const v_float32x4 ti = cv::v_min(cv::v_max(gi0 + at * di, zero), vimax);
+        const v_float32x4 tj = cv::v_min(cv::v_max(gj0 + at * dj, zero), vjmax);
+        const v_int32x4 i0 = cv::v_min(cv::v_trunc(ti), ilast), j0 = cv::v_min(cv::v_trunc(tj), jlast);
+        cv::v_store(idx, j0 * cv::v_setall_s32(W2_) + i0);
+        for (int l = 0; l < 4; ++l)
+        {
+          const float* r0 = cast + idx[l];
+          c00[l] = r0[0];
+          c10[l] = r0[1];
+          c01[l] = r0[W2_];
+          c11[l] = r0[W2_ + 1];
+        }
+        const v_float32x4 fx = ti - cv::v_cvt_f32(i0), fy = tj - cv::v_cvt_f32(j0);
+        const v_float32x4 v00 = cv::v_load(c00), v10 = cv::v_load(c10), v01 = cv::v_load(c01), v11 = cv::v_load(c11);
+        const v_float32x4 top = v00 + fx * (v10 - v00), bot = v01 + fx * (v11 - v01);
+        sum = sum + (top + fy * (bot - top));
       }
-      out[i] = w * sum;
+      cv::v_store(out + i, vw * sum);
+    }
+    for (; i < W2_; ++i)
+    {
+      out[i] = blurSample(i, j);
     }
   }
 }
@@ -936,13 +1127,12 @@ void Renderer::upsampleBackground(bool keep_background)
       rw[i] = r0[i] + wy * (r1[i] - r0[i]);
     }
     float* out = radiance_.ptr<float>(v);
-    float* dout = depth_.ptr<float>(v);
+    float* __restrict dout = depth_.ptr<float>(v);
+    upsampleRow2x(rw, W2_ - 1, out, W_);
+    // nearest: pixel 2m and 2m + 1 -> sample m
     for (int u = 0; u < W_; ++u)
     {
-      const int a = up_i0_[u], b = up_i1_[u];
-      const float wx = up_wx_[u];
-      out[u] = rw[a] + wx * (rw[b] - rw[a]);
-      dout[u] = dn[wx < 0.5f ? a : b];
+      dout[u] = dn[std::min(u >> 1, W2_ - 1)];
     }
     if (keep_background)
     {
@@ -997,9 +1187,22 @@ void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_c
   const int gn = (kTile + 1) * (kTile + 1);
   std::vector<float> gq0(gn), gq1(gn), gq2(gn), gX(gn), gY(gn);
   std::vector<int> gcode(gn), gflags(gn);
-  const std::size_t ns = sample_weights_.size();
+  const std::size_t ns = sample_count_;
+  const float* sw0 = sample_w_[0].data();
+  const float* sw1 = sample_w_[1].data();
+  const float* sw2 = sample_w_[2].data();
+  const float* sw3 = sample_w_[3].data();
+  std::vector<float> values_buffer(sample_w_[0].size());
+  float* values = values_buffer.data();
+  alignas(16) int code4[4];
+  const v_float32x4 zero = cv::v_setzero_f32();
+  const v_float32x4 vhalf = cv::v_setall_f32(half), vminus_half = cv::v_setall_f32(-half);
+  const v_float32x4 vinv_cell = cv::v_setall_f32(inv_cell), vcells = cv::v_setall_f32(static_cast<float>(cells));
+  const v_float32x4 vcell_max = cv::v_setall_f32(static_cast<float>(cells) - 0.5f);
+  const v_int32x4 vcells_i = cv::v_setall_s32(cells);
+  const v_float32x4 vE = cv::v_setall_f32(E), vgain = cv::v_setall_f32(gain), vgrad = cv::v_setall_f32(grad);
+  const v_float32x4 voffset = cv::v_setall_f32(offset);
   const float taken = static_cast<float>(ns);
-  const float cells_f = static_cast<float>(cells);
   // Culls a block of pixels by the rays of its corners: false when the printed square cannot touch it.
   auto mayTouch = [&](int u0, int v0, int u1, int v1)
   {
@@ -1102,25 +1305,41 @@ void Renderer::drawTag(const TagTexture& tex, const Eigen::Isometry3d& T_scene_c
           }
           continue;
         }
-        // supersample the pixel square (branch-free: a sample off the printed square or behind the camera adds 0)
+        // supersample the pixel square, four samples at a time (a sample off the printed square or behind the
+        // camera adds 0); the values are then summed in sample order, as one sample at a time would
+        const v_float32x4 g2[4] = {cv::v_setall_f32(gq2[k00]), cv::v_setall_f32(gq2[k10]), cv::v_setall_f32(gq2[k01]),
+                                   cv::v_setall_f32(gq2[k11])};
+        const v_float32x4 g0[4] = {cv::v_setall_f32(gq0[k00]), cv::v_setall_f32(gq0[k10]), cv::v_setall_f32(gq0[k01]),
+                                   cv::v_setall_f32(gq0[k11])};
+        const v_float32x4 g1[4] = {cv::v_setall_f32(gq1[k00]), cv::v_setall_f32(gq1[k10]), cv::v_setall_f32(gq1[k01]),
+                                   cv::v_setall_f32(gq1[k11])};
+        v_int32x4 on4 = cv::v_setzero_s32();
+        for (std::size_t s = 0; s < ns; s += 4)
+        {
+          const v_float32x4 w0 = cv::v_load(sw0 + s), w1 = cv::v_load(sw1 + s), w2 = cv::v_load(sw2 + s),
+                            w3 = cv::v_load(sw3 + s);
+          const v_float32x4 q2 = w0 * g2[0] + w1 * g2[1] + w2 * g2[2] + w3 * g2[3];
+          const v_float32x4 q0 = w0 * g0[0] + w1 * g0[1] + w2 * g0[2] + w3 * g0[3];
+          const v_float32x4 q1 = w0 * g1[0] + w1 * g1[1] + w2 * g1[2] + w3 * g1[3];
+          const v_float32x4 X = q0 / q2, Y = q1 / q2;
+          const v_float32x4 cf = (X + vhalf) * vinv_cell, rf = (vhalf - Y) * vinv_cell;
+          const v_float32x4 inside = (q2 > zero) & (cf >= zero) & (rf >= zero) & (cf < vcells) & (rf < vcells);
+          // clamped so that the cell index stays in range for every sample (NaN -> 0)
+          const v_int32x4 ci = cv::v_trunc(cv::v_min(cv::v_max(cf, zero), vcell_max));
+          const v_int32x4 ri = cv::v_trunc(cv::v_min(cv::v_max(rf, zero), vcell_max));
+          cv::v_store(code4, ri * vcells_i + ci);
+          const v_float32x4 r = cv::v_float32x4(refl[code4[0]], refl[code4[1]], refl[code4[2]], refl[code4[3]]);
+          const v_float32x4 Xc = cv::v_min(cv::v_max(X, vminus_half), vhalf);
+          const v_float32x4 value = vE * r * (vgain + vgrad * Xc) + voffset;
+          cv::v_store(values + s, cv::v_select(inside, value, zero));
+          on4 = on4 - cv::v_reinterpret_as_s32(inside);  // inside lanes are all ones = -1
+        }
         float sum = 0.0f;
-        int on = 0;
         for (std::size_t s = 0; s < ns; ++s)
         {
-          const auto& w = sample_weights_[s];
-          const float q2 = w[0] * gq2[k00] + w[1] * gq2[k10] + w[2] * gq2[k01] + w[3] * gq2[k11];
-          const float q0 = w[0] * gq0[k00] + w[1] * gq0[k10] + w[2] * gq0[k01] + w[3] * gq0[k11];
-          const float q1 = w[0] * gq1[k00] + w[1] * gq1[k10] + w[2] * gq1[k01] + w[3] * gq1[k11];
-          const float X = q0 / q2, Y = q1 / q2;
-          const float cf = (X + half) * inv_cell, rf = (half - Y) * inv_cell;
-          const bool inside = q2 > 0.0f && cf >= 0.0f && rf >= 0.0f && cf < cells_f && rf < cells_f;
-          // clamped so that the cell index stays in range for every sample (NaN -> 0)
-          const int ci = static_cast<int>(std::min(cells_f - 0.5f, std::max(0.0f, cf)));
-          const int ri = static_cast<int>(std::min(cells_f - 0.5f, std::max(0.0f, rf)));
-          const float value = shade(ri * cells + ci, std::min(half, std::max(-half, X)));
-          sum += inside ? value : 0.0f;
-          on += inside ? 1 : 0;
+          sum += values[s];
         }
+        const int on = cv::v_reduce_sum(on4);
         if (on == 0)
         {
           continue;
@@ -1334,7 +1553,9 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
   const std::size_t table = noise_.size() - W_;
   const float sigma = static_cast<float>(fx.noise_sigma);
   const float vignetting = static_cast<float>(fx.vignetting);
-  std::vector<float> vig_row(W_);
+  // per-row buffers: vignetting factor, water-table index, transmission and forward-scatter weight
+  std::vector<float> vig_row(W_), t_row(water ? W_ : 0), s_row(turbid ? W_ : 0);
+  std::vector<int> k_row(water ? W_ : 0);
   for (int v = 0; v < H_; ++v)
   {
     const float* __restrict rad = img.ptr<float>(v);
@@ -1351,51 +1572,41 @@ cv::Mat Renderer::render(const std::vector<Eigen::Isometry3d>& T_scene_cam, std:
     }
     const float* __restrict nz = &noise_[rng() % table];
     uint8_t* __restrict o = out.ptr<uint8_t>(v);
-    if (water)
+    if (!water)
     {
-      const float* dep = depth_.ptr<float>(v);
-      const float* rf = &range_factor_[v * W_];
-      const float* bl = nullptr;
-      if (turbid)
-      {
-        const float sy = 0.5f * v - 0.25f;
-        const int a = static_cast<int>(std::floor(sy));
-        const float wy = sy - a;
-        const float* h0 = scatter_half_.ptr<float>(std::clamp(a, 0, hh - 1));
-        const float* h1 = scatter_half_.ptr<float>(std::clamp(a + 1, 0, hh - 1));
-        for (int i = 0; i < hw; ++i)
-        {
-          half_row[i] = h0[i] + wy * (h1[i] - h0[i]);
-        }
-        for (int u = 0; u < W_; ++u)
-        {
-          const int i0 = std::min(up_i0_[u], hw - 1), i1 = std::min(up_i1_[u], hw - 1);
-          blurred_row[u] = half_row[i0] + up_wx_[u] * (half_row[i1] - half_row[i0]);
-        }
-        bl = blurred_row.data();
-      }
-      for (int u = 0; u < W_; ++u)
-      {
-        const float range = dep[u] * rf[u];
-        const int k = range < max_range ? static_cast<int>(range * inv_step) : last;
-        const float t = transmission[k];
-        float I = rad[u] * t + B * (1.0f - t);
-        if (turbid)
-        {
-          I += scatter[k] * (bl[u] - I);
-        }
-        const float x = I * vig[u] + sigma * nz[u] + 0.5f;
-        o[u] = static_cast<uint8_t>(std::min(std::max(x, 0.0f), 255.0f));
-      }
+      finishRow(rad, nullptr, nullptr, nullptr, vig, nz, 0.0f, sigma, W_, o);
+      continue;
     }
-    else
+    const float* dep = depth_.ptr<float>(v);
+    const float* rf = &range_factor_[v * W_];
+    const float* bl = nullptr;
+    if (turbid)
+    {
+      const float sy = 0.5f * v - 0.25f;
+      const int a = static_cast<int>(std::floor(sy));
+      const float wy = sy - a;
+      const float* h0 = scatter_half_.ptr<float>(std::clamp(a, 0, hh - 1));
+      const float* h1 = scatter_half_.ptr<float>(std::clamp(a + 1, 0, hh - 1));
+      for (int i = 0; i < hw; ++i)
+      {
+        half_row[i] = h0[i] + wy * (h1[i] - h0[i]);
+      }
+      upsampleRow2x(half_row.data(), hw - 1, blurred_row.data(), W_);
+      bl = blurred_row.data();
+    }
+    waterTableIndices(dep, rf, inv_step, max_range, last, W_, k_row.data());
+    for (int u = 0; u < W_; ++u)  // table look-ups (gathers)
+    {
+      t_row[u] = transmission[k_row[u]];
+    }
+    if (turbid)
     {
       for (int u = 0; u < W_; ++u)
       {
-        const float x = rad[u] * vig[u] + sigma * nz[u] + 0.5f;
-        o[u] = static_cast<uint8_t>(std::min(std::max(x, 0.0f), 255.0f));
+        s_row[u] = scatter[k_row[u]];
       }
     }
+    finishRow(rad, t_row.data(), turbid ? s_row.data() : nullptr, bl, vig, nz, B, sigma, W_, o);
   }
   return out;
 }
