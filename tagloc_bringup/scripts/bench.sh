@@ -3,7 +3,7 @@
 # after `make build` and `catkin_make tagloc_bench` (the Makefile's bench target does both).
 #   tagloc_bringup/scripts/bench.sh [--quick]
 # Prints: the CPU; per-frame costs on rendered 1280x720 frames with 1, 3 and 6 tags (plain full-frame path and tracking
-# path, 1 and 2 threads); a 587-tag map against a 10-tag one; the 587-tag map's load time; the renderer's frames/s;
+# path, 1 and 2 threads); a 587-tag map against a 10-tag one; the 587-tag map's load time; the renderer's frames/s (every scene and sequence);
 # the nodelet's end-to-end latency with a 60 FPS lab bag; one registration call's duration.
 set -u
 export PATH=/usr/bin:/bin:$PATH
@@ -23,8 +23,12 @@ echo
 echo "== per-frame work on rendered 1280x720 frames ($BIN/tagloc_bench_localisation --frames $FRAMES --repeat $REPEAT)"
 "$BIN/tagloc_bench_localisation" --frames "$FRAMES" --repeat "$REPEAT" --map-out "$OUT/map587.yaml"
 echo
-echo "== renderer, moving lab sequence with motion blur (tagloc_render --scene lab --sequence localisation --bench 20)"
-"$BIN/tagloc_render" --scene lab --sequence localisation --bench 20 --out "$OUT/render" 2>&1 | tail -2
+echo "== renderer, every bundled scene and sequence with motion blur, one thread (tagloc_render --scene S --sequence Q --bench 20)"
+for scene in lab tank netpen_frame; do
+  for sequence in registration localisation; do
+    "$BIN/tagloc_render" --scene "$scene" --sequence "$sequence" --bench 20 --out "$OUT/render" 2>&1 | tail -1
+  done
+done
 echo
 echo "== end-to-end latency, 60 FPS lab bag (tagloc_make_bags --fps 60 --seconds $SECONDS_60), image in -> ~pose out"
 if [ ! -f "$OUT/bag60/lab_localisation.bag" ] || [ "$SECONDS_60" != "$(cat "$OUT/bag60/seconds" 2>/dev/null)" ]; then
