@@ -62,11 +62,12 @@ cv::Mat render(const Eigen::Isometry3d& T_cam_tag, const CameraModel& cam, int i
   return lo;
 }
 
-std::unique_ptr<tagloc::Detector> makeDetector(double decimate, double sigma = 0.0)
+std::unique_ptr<tagloc::Detector> makeDetector(double decimate, double sigma = 0.0, bool refine_corners = true)
 {
   tagloc::DetectorParams p;
   p.quad_decimate = decimate;
   p.quad_sigma = sigma;
+  p.refine_corners = refine_corners;
   std::string error;
   auto d = tagloc::Detector::create(p, &error);
   EXPECT_TRUE(d) << error;
@@ -329,16 +330,6 @@ CornerStats compareOnRenderedViews(const tagloc::Detector& a, const tagloc::Dete
   return st;
 }
 
-std::unique_ptr<tagloc::Detector> makeDetector(double decimate, bool refine_corners)
-{
-  tagloc::DetectorParams p;
-  p.quad_decimate = decimate;
-  p.refine_corners = refine_corners;
-  std::string error;
-  auto d = tagloc::Detector::create(p, &error);
-  EXPECT_TRUE(d) << error;
-  return d;
-}
 }  // namespace
 
 TEST(RefineCorners, MoreAccurateThanLibapriltagAlone)
@@ -350,8 +341,8 @@ TEST(RefineCorners, MoreAccurateThanLibapriltagAlone)
   // of the synthetic scenes (tagloc_bringup's tagloc_sim-test, CornerPixelBiasIsZero).
   for (double decimate : {1.0, 2.0})
   {
-    auto refined = makeDetector(decimate, true);
-    auto plain = makeDetector(decimate, false);
+    auto refined = makeDetector(decimate, 0.0, true);
+    auto plain = makeDetector(decimate, 0.0, false);
     for (const auto& [blur, noise] : std::vector<std::pair<double, double>>{{0.0, 0.0}, {0.8, 2.0}})
     {
       const CornerStats st =
