@@ -109,7 +109,8 @@ std::array<Eigen::Vector3d, 4> tagCornersInTagFrame(double size);
  * @param gray the whole 8-bit image the quad was found in (pixels are read around the quad only)
  * @param corners pixels (OpenCV convention), a convex quad in any orientation; refined in place
  * @param bits_across the black border square's width in bits (8 for tag36h11): sets the search range to at most
- * 0.75 bit, so that the next edge inside or outside the border stays out of reach
+ * half a bit (measured best on 23-39 px tags: RMS pose error at 5 m 4.9 mm, against 10.7 mm at 0.75 bit), so that the
+ * next edge inside or outside the border stays out of reach
  * @param camera optional: when it distorts, the edges are straight lines of its undistorted normalised image plane
  * (sampled and fitted there, the profiles still read across the curved edge in pixels), so that the corners of a
  * tag whose edges distortion curves are right too; without (or for an undistorted camera), lines in pixels

@@ -110,7 +110,7 @@ bool intersect(const Line2& a, const Line2& b, Eigen::Vector2d* p)
 constexpr int kEdgeSamples = 32;           // points per edge (libapriltag uses max(16, length / 8))
 constexpr double kEdgeEndFraction = 0.15;  // no samples this close to a corner (fraction of the edge)
 constexpr double kProfileStepPx = 0.5;     // step of the grey profile across the edge
-constexpr double kMaxSearchPx = 2.0;       // half-range of the profile (also at most 0.75 bit)
+constexpr double kMaxSearchPx = 2.0;       // half-range of the profile (also at most half a bit)
 constexpr int kMaxProfile = 2 * 4 + 3;     // profile samples for the largest half-range (4 steps)
 constexpr double kConvergedPx = 1e-6;      // stop when no corner moves more than this
 constexpr int kMaxIterations = 60;
@@ -483,11 +483,11 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
   {
     c[k] = plane.fromPixel(start[k]);
   }
-  // Half-range of the profile: kMaxSearchPx, or 0.75 bit on small tags (the bit edges next to the border stay out
+  // Half-range of the profile: kMaxSearchPx, or half a bit on small tags (the bit edges next to the border stay out
   // of reach), on the profile's grid.
   const double bit = perimeter / (4.0 * bits_across);
   const int steps = std::max(
-      2, std::min(static_cast<int>(std::min(kMaxSearchPx, 0.75 * bit) / kProfileStepPx), (kMaxProfile - 3) / 2));
+      2, std::min(static_cast<int>(std::min(kMaxSearchPx, 0.5 * bit) / kProfileStepPx), (kMaxProfile - 3) / 2));
   // Polarity of the border from the start (the same for all four edges, else this is not a tag's border).
   Eigen::Vector2d centre = 0.25 * (c[0] + c[1] + c[2] + c[3]);
   int polarity = 0;
