@@ -46,8 +46,8 @@ max_hamming: 0                # int 0..3: corrected bits accepted
 # above) runs when no recent pose is known, when the windows find no map tag, and every tracking_full_frame_every frames.
 tracking: true                # bool: false = every frame is a full-frame detection
 tracking_full_frame_every: 60 # int >= 0, frames (0 = full frame only on loss); each costs a full detection (~20 ms)
-tracking_quad_decimate: 2.0   # double >= 1: quad_decimate inside the windows (1 = full resolution: slower, and less
-                              # accurate on the lab bag than 2, docs/PERFORMANCE.md)
+tracking_quad_decimate: 2.0   # double >= 1: quad_decimate inside the windows (1 = full resolution: 3x slower, and
+                              # with refine_corners the same corners, docs/PERFORMANCE.md)
 tracking_margin: 0.5          # double >= 0: window = predicted box grown by this fraction of its size on each side
 tracking_min_margin: 16.0     # double >= 0, pixels: ... and by at least this
 tracking_max_age: 0.5         # double > 0, s: an older last pose is not used for prediction
