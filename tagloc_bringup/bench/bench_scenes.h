@@ -44,7 +44,7 @@ inline Eigen::Isometry3d cameraPose(int k, int frames)
   const double a = 2.0 * M_PI * k / frames;
   const Eigen::Vector3d pos(2.9 + 0.25 * std::sin(a), 2.2 + 0.15 * std::sin(2 * a), 1.2 + 0.1 * std::cos(a));
   const Eigen::Vector3d at(2.9 + 0.1 * std::sin(a + 1.0), 0.0, 1.2);
-  return sim::lookAt(pos, at);
+  return lookAt(pos, at);
 }
 
 }  // namespace bench

@@ -6,6 +6,7 @@
 #include <random>
 
 #include "tagloc_localisation/fused_pose.h"
+#include "tagloc_localisation/se3.h"
 
 namespace tagloc
 {
@@ -14,20 +15,8 @@ namespace
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kSize = 0.224;
 
-/// Camera pose looking from eye at target (optical frame: z forward, x right, y down), up = world up.
-Eigen::Isometry3d lookAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target,
-                         const Eigen::Vector3d& up = Eigen::Vector3d::UnitY())
-{
-  const Eigen::Vector3d z = (target - eye).normalized();
-  const Eigen::Vector3d x = z.cross(up).normalized();
-  const Eigen::Vector3d y = z.cross(x);
-  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-  T.linear().col(0) = x;
-  T.linear().col(1) = y;
-  T.linear().col(2) = z;
-  T.translation() = eye;
-  return T;
-}
+/// Image up of the test cameras: the tags' wall is the plane z = 0, so world y is up (tagloc::lookAt's up).
+const Eigen::Vector3d kUp = Eigen::Vector3d::UnitY();
 
 /// A lab-like map: tags 0-4 on the wall z = 0 (facing +z), tag 5 on the floor-side wall x = -1.5 (facing +x).
 TagMap labMap()
@@ -157,7 +146,7 @@ TEST(FusedPose, ExactCornersGiveExactPose)
   const TagMap map = labMap();
   const CameraModel camera = labCamera();
   std::mt19937 rng(1);
-  const Eigen::Isometry3d T_world_cam = lookAt({0.4, 0.3, 2.2}, {0.5, 0.1, 0.0});
+  const Eigen::Isometry3d T_world_cam = lookAt({0.4, 0.3, 2.2}, {0.5, 0.1, 0.0}, kUp);
   const Eigen::Isometry3d T_world_base = T_world_cam * invert(mount());
   const auto obs = observe(map, {0, 1, 2, 3, 4, 5}, T_world_cam, camera, 0.0, &rng);
   ASSERT_GE(obs.size(), 4u);
@@ -182,7 +171,7 @@ TEST(FusedPose, BestTagIsEq6WithEq5)
   const TagMap map = labMap();
   const CameraModel camera = labCamera();
   std::mt19937 rng(2);
-  const Eigen::Isometry3d T_world_cam = lookAt({0.4, 0.3, 2.2}, {0.5, 0.1, 0.0});
+  const Eigen::Isometry3d T_world_cam = lookAt({0.4, 0.3, 2.2}, {0.5, 0.1, 0.0}, kUp);
   const auto obs = observe(map, {0, 1, 2, 3, 4}, T_world_cam, camera, 0.5, &rng);
   ASSERT_GE(obs.size(), 3u);
   Localiser loc(params(Estimator::kBestTag));
@@ -209,7 +198,7 @@ TEST(FusedPose, TagsNotInTheMapAreReportedAndNeverUsed)
   stranger.T_world_tag.translation() += Eigen::Vector3d(0.1, 0.3, 0.05);
   truth.tags[42] = stranger;
   const CameraModel camera = labCamera();
-  const Eigen::Isometry3d T_world_cam = lookAt({0.4, 0.3, 2.2}, {0.5, 0.1, 0.0});
+  const Eigen::Isometry3d T_world_cam = lookAt({0.4, 0.3, 2.2}, {0.5, 0.1, 0.0}, kUp);
   std::mt19937 rng(3);
   const auto with = observe(truth, {0, 1, 2, 42}, T_world_cam, camera, 0.5, &rng);
   ASSERT_EQ(with.size(), 4u);
@@ -239,7 +228,7 @@ TEST(FusedPose, QualityGates)
   const TagMap map = labMap();
   const CameraModel camera = labCamera();
   std::mt19937 rng(4);
-  const Eigen::Isometry3d T_world_cam = lookAt({0.4, 0.3, 2.2}, {0.5, 0.1, 0.0});
+  const Eigen::Isometry3d T_world_cam = lookAt({0.4, 0.3, 2.2}, {0.5, 0.1, 0.0}, kUp);
   auto obs = observe(map, {0, 1, 2}, T_world_cam, camera, 0.3, &rng);
   ASSERT_EQ(obs.size(), 3u);
   obs[1].detection.decision_margin = 5.0;
@@ -315,7 +304,7 @@ Eigen::Isometry3d randomView(std::mt19937* rng, const Eigen::Vector3d& target, d
   const double dist = d(*rng);
   const Eigen::Vector3d dir = Eigen::Vector3d(0.5 * u(*rng), 0.3 * u(*rng), 1.0).normalized();
   const Eigen::Vector3d jitter(0.15 * u(*rng), 0.15 * u(*rng), 0.0);
-  Eigen::Isometry3d T = lookAt(target + dist * dir, target + jitter);
+  Eigen::Isometry3d T = lookAt(target + dist * dir, target + jitter, kUp);
   T.linear() = T.linear() * Eigen::AngleAxisd(0.2 * u(*rng), Eigen::Vector3d::UnitZ()).toRotationMatrix();
   return T;
 }
@@ -433,7 +422,7 @@ TEST(FusedPose, CovarianceIsExpressedInTheWorldFrame)
   // rotations or positions in the base frame neither would hold.
   const TagMap map = labMap();
   const CameraModel camera = labCamera();
-  const Eigen::Isometry3d T_world_cam = lookAt({0.3, 0.2, 2.5}, {0.4, 0.1, 0.0});
+  const Eigen::Isometry3d T_world_cam = lookAt({0.3, 0.2, 2.5}, {0.4, 0.1, 0.0}, kUp);
   std::mt19937 rng(8);
   const auto obs = observe(map, {0, 1}, T_world_cam, camera, 0.0, &rng);
   ASSERT_EQ(obs.size(), 2u);
@@ -479,7 +468,7 @@ TEST(FusedPose, FlipRejectedByOtherTagsAndByThePreviousPose)
     const double a = angle(rng), az = kPi * u(rng), d = dist(rng);
     const Eigen::Vector3d eye =
         d * Eigen::Vector3d(std::sin(a) * std::cos(az), std::sin(a) * std::sin(az), std::cos(a));
-    const Eigen::Isometry3d T_world_cam = lookAt(eye, {0.45, 0.45, 0.0});
+    const Eigen::Isometry3d T_world_cam = lookAt(eye, {0.45, 0.45, 0.0}, kUp);
     const Eigen::Isometry3d truth = T_world_cam * invert(mount());
     const auto exact = observe(map, {0}, T_world_cam, camera, 0.0, &rng);
     const auto single = observe(map, {0}, T_world_cam, camera, sigma, &rng);
@@ -503,7 +492,7 @@ TEST(FusedPose, FlipRejectedByOtherTagsAndByThePreviousPose)
     fused_flips += flipped(ef);
     // Fused, single tag, with the previous pose 1/60 s earlier (1 cm away) as prior.
     Localiser lp(params(Estimator::kFused, sigma));
-    const Eigen::Isometry3d T_prev = lookAt(eye + Eigen::Vector3d(0.01, 0.0, 0.0), {0.45, 0.45, 0.0});
+    const Eigen::Isometry3d T_prev = lookAt(eye + Eigen::Vector3d(0.01, 0.0, 0.0), {0.45, 0.45, 0.0}, kUp);
     const auto prev_obs = observe(map, {0, 4}, T_prev, camera, 0.0, &rng);
     ASSERT_TRUE(lp.estimate(prev_obs, map, camera, mount(), 10.0).valid);
     const PoseEstimate ep = lp.estimate(single, map, camera, mount(), 10.0 + 1.0 / 60.0);
@@ -600,8 +589,8 @@ TEST(FusedPose, StalePriorIsIgnored)
   const TagMap map = labMap();
   const CameraModel camera = labCamera();
   std::mt19937 rng(11);
-  const Eigen::Isometry3d T_a = lookAt({0.2, 0.1, 2.0}, {0.3, 0.0, 0.0});
-  const Eigen::Isometry3d T_b = lookAt({1.2, 0.3, 1.7}, {0.6, 0.0, 0.0});
+  const Eigen::Isometry3d T_a = lookAt({0.2, 0.1, 2.0}, {0.3, 0.0, 0.0}, kUp);
+  const Eigen::Isometry3d T_b = lookAt({1.2, 0.3, 1.7}, {0.6, 0.0, 0.0}, kUp);
   Localiser loc(params(Estimator::kFused));
   ASSERT_TRUE(loc.estimate(observe(map, {0, 1, 2}, T_a, camera, 0.0, &rng), map, camera, mount(), 5.0).valid);
   Eigen::Isometry3d T_prev;

@@ -23,20 +23,6 @@ inline CameraModel labCamera()
   return CameraModel::pinhole(1280, 720, 523.9381, 523.9381, 643.8251, 340.0925);
 }
 
-/// Optical-frame camera at eye looking at target (world z up): T_world_cam.
-inline Eigen::Isometry3d lookAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target)
-{
-  const Eigen::Vector3d z = (target - eye).normalized();
-  const Eigen::Vector3d x = z.cross(Eigen::Vector3d::UnitZ()).normalized();
-  const Eigen::Vector3d y = z.cross(x);
-  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-  T.linear().col(0) = x;
-  T.linear().col(1) = y;
-  T.linear().col(2) = z;
-  T.translation() = eye;
-  return T;
-}
-
 /// A tag at position p whose face (tag +z) points along normal, upright (tag +y toward world +z, or +y for floors).
 inline Eigen::Isometry3d tagFacing(const Eigen::Vector3d& p, const Eigen::Vector3d& normal)
 {

@@ -15,16 +15,12 @@
 
 #include "tagloc_bringup/scene.h"
 #include "tagloc_localisation/camera_model.h"
+#include "tagloc_localisation/se3.h"  // lookAt
 
 namespace tagloc
 {
 namespace sim
 {
-/// Optical-frame pose at `position` looking at `target`, image x horizontal (rolled about the optical axis by 0)
-/// with respect to `up`. Throws nothing; a target straight above/below uses the scene y as up.
-Eigen::Isometry3d lookAt(const Eigen::Vector3d& position, const Eigen::Vector3d& target,
-                         const Eigen::Vector3d& up = Eigen::Vector3d::UnitZ());
-
 /// What the camera sees of one tag (exact, from the scene geometry).
 struct TagView
 {

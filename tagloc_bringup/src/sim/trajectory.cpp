@@ -113,24 +113,6 @@ TagView viewOf(const Scene& scene, const CameraModel& camera, const Eigen::Isome
 }
 }  // namespace
 
-Eigen::Isometry3d lookAt(const Eigen::Vector3d& position, const Eigen::Vector3d& target, const Eigen::Vector3d& up)
-{
-  const Eigen::Vector3d z = (target - position).normalized();
-  Eigen::Vector3d x = z.cross(up);
-  if (x.norm() < 1e-6)
-  {
-    x = z.cross(Eigen::Vector3d::UnitY());
-  }
-  x.normalize();
-  const Eigen::Vector3d y = z.cross(x);
-  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-  T.linear().col(0) = x;
-  T.linear().col(1) = y;
-  T.linear().col(2) = z;
-  T.translation() = position;
-  return T;
-}
-
 std::vector<TagView> tagViews(const Scene& scene, const CameraModel& camera, const Eigen::Isometry3d& T_scene_cam,
                               double margin_px)
 {

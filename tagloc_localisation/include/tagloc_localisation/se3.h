@@ -37,6 +37,12 @@ Eigen::Vector3d rollPitchYawOf(const Eigen::Matrix3d& R);
 /// Pose from `x y z yaw pitch roll`, the order of tf's static_transform_publisher and the camera_mount arg.
 Eigen::Isometry3d fromXyzYawPitchRoll(double x, double y, double z, double yaw, double pitch, double roll);
 
+/// Pose of a REP-103 optical frame (z forward, x right, y down) at `position` looking at `target`: z toward the
+/// target, x = z x `up` (the image x horizontal with respect to `up`), y = z x x. A target straight along `up` uses
+/// +y as up instead.
+Eigen::Isometry3d lookAt(const Eigen::Vector3d& position, const Eigen::Vector3d& target,
+                         const Eigen::Vector3d& up = Eigen::Vector3d::UnitZ());
+
 /// Rotation angle of R in [0, pi].
 double rotationAngle(const Eigen::Matrix3d& R);
 

@@ -74,6 +74,24 @@ Eigen::Isometry3d fromXyzYawPitchRoll(double x, double y, double z, double yaw, 
   return T;
 }
 
+Eigen::Isometry3d lookAt(const Eigen::Vector3d& position, const Eigen::Vector3d& target, const Eigen::Vector3d& up)
+{
+  const Eigen::Vector3d z = (target - position).normalized();
+  Eigen::Vector3d x = z.cross(up);
+  if (x.norm() < 1e-6)
+  {
+    x = z.cross(Eigen::Vector3d::UnitY());
+  }
+  x.normalize();
+  const Eigen::Vector3d y = z.cross(x);
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear().col(0) = x;
+  T.linear().col(1) = y;
+  T.linear().col(2) = z;
+  T.translation() = position;
+  return T;
+}
+
 double rotationAngle(const Eigen::Matrix3d& R)
 {
   // atan2 form is accurate near 0 and pi, unlike acos((trace - 1) / 2).
