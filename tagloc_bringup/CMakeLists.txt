@@ -24,6 +24,7 @@ add_library(tagloc_sim
   src/sim/scene.cpp
   src/sim/renderer.cpp
   src/sim/trajectory.cpp
+  src/sim/adversarial.cpp
 )
 target_include_directories(tagloc_sim PUBLIC include ${catkin_INCLUDE_DIRS} PRIVATE ${YAML_CPP_INCLUDE_DIR})
 target_compile_definitions(tagloc_sim PRIVATE TAGLOC_SCENES_DIR="${CMAKE_CURRENT_SOURCE_DIR}/scenes")
@@ -74,6 +75,12 @@ target_link_libraries(tagloc_render tagloc_sim ${OpenCV_LIBS})
 target_include_directories(tagloc_render PRIVATE ${catkin_INCLUDE_DIRS})
 target_compile_options(tagloc_render PRIVATE ${TAGLOC_WARNINGS})
 install(TARGETS tagloc_render RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+
+add_executable(tagloc_corner_noise src/tools/corner_noise.cpp)
+target_link_libraries(tagloc_corner_noise tagloc_sim ${OpenCV_LIBS})
+target_include_directories(tagloc_corner_noise PRIVATE ${catkin_INCLUDE_DIRS})
+target_compile_options(tagloc_corner_noise PRIVATE ${TAGLOC_WARNINGS})
+install(TARGETS tagloc_corner_noise RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
 
 # ---- tests ---------------------------------------------------------------------------------------------------------
 if(CATKIN_ENABLE_TESTING)

@@ -33,6 +33,7 @@ add_library(tagloc_core
   src/core/tag_map.cpp
   src/core/tag_graph.cpp
   src/core/vehicle_pose.cpp
+  src/core/corner_noise.cpp
 )
 target_include_directories(tagloc_core PUBLIC include ${EIGEN3_INCLUDE_DIR} ${OpenCV_INCLUDE_DIRS}
   PRIVATE ${YAML_CPP_INCLUDE_DIR} ${CERES_INCLUDE_DIRS})

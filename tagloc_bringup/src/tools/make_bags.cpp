@@ -2,12 +2,14 @@
  * tagloc_make_bags: writes the synthetic sequences of a scene as rosbags, plus the ground-truth map.
  *
  *   tagloc_make_bags --scene lab --out DIR [--fps N | --full-rate] [--seconds S] [--only registration|localisation]
- *                    [--compression none|lz4|bz2] [--move-tag ID DX DY DZ]
+ *                    [--compression none|lz4|bz2] [--move-tag ID DX DY DZ] [--adversarial N [--first-seed S]]
  *
  * Files: DIR/<scene>_registration.bag, DIR/<scene>_localisation.bag, DIR/<scene>_truth_map.yaml (tagloc_map/1, world
  * frame = the reference tag's frame), DIR/<scene>_scene.yaml (copy of the scene). Frame rates default to the scene's
  * fixtures (small test bags); --full-rate uses the camera's fps. --move-tag renders tag ID displaced by (DX, DY, DZ) m
  * in the scene frame while the truth map stays the original one (a moved tag; files <scene>_moved<ID>_*).
+ * --adversarial N replaces the localisation path with the seeded adversarial episodes of seeds S .. S + N - 1
+ * (tagloc_bringup/adversarial.h; files <scene>_adversarial_*, localisation only).
  * No ROS master is needed.
  */
 #include <ros/time.h>
@@ -22,6 +24,7 @@
 #include <string>
 
 #include "sim_messages.h"
+#include "tagloc_bringup/adversarial.h"
 #include "tagloc_bringup/renderer.h"
 #include "tagloc_bringup/scene.h"
 #include "tagloc_bringup/trajectory.h"
@@ -36,7 +39,7 @@ void usage()
 {
   std::cerr << "usage: tagloc_make_bags --scene NAME|FILE.yaml --out DIR [--fps N | --full-rate] [--seconds S]\n"
                "                        [--only registration|localisation] [--compression none|lz4|bz2]\n"
-               "                        [--move-tag ID DX DY DZ]\n"
+               "                        [--move-tag ID DX DY DZ] [--adversarial N [--first-seed S]]\n"
                "  bundled scenes: lab, tank, netpen_frame (in "
             << bundledScenesDir() << ")\n";
 }
@@ -129,6 +132,8 @@ int main(int argc, char** argv)
   Eigen::Vector3d move_by = Eigen::Vector3d::Zero();
   double fps = 0.0, seconds = 0.0;
   bool full_rate = false;
+  AdversarialOptions adversarial;
+  adversarial.count = 0;
   for (int i = 1; i < argc; ++i)
   {
     const std::string a = argv[i];
@@ -164,6 +169,10 @@ int main(int argc, char** argv)
         move_by[k] = std::atof(value("--move-tag").c_str());
       }
     }
+    else if (a == "--adversarial")
+      adversarial.count = static_cast<unsigned>(std::max(0, std::atoi(value("--adversarial").c_str())));
+    else if (a == "--first-seed")
+      adversarial.first_seed = static_cast<unsigned>(std::max(0, std::atoi(value("--first-seed").c_str())));
     else if (a == "-h" || a == "--help")
     {
       usage();
@@ -205,6 +214,24 @@ int main(int argc, char** argv)
     std::cerr << "tagloc_make_bags: cannot create the folder " << out << "\n";
     return 1;
   }
+  if (adversarial.count > 0)
+  {
+    std::vector<AdversarialEpisode> episodes;
+    if (!makeAdversarialPath(&scene, adversarial, &episodes, &error))
+    {
+      std::cerr << "tagloc_make_bags: " << error << "\n";
+      return 1;
+    }
+    for (const AdversarialEpisode& e : episodes)
+    {
+      std::printf(
+          "  episode seed %u at %.1f s: tag %d alone at %.2f m, %.1f deg; then tag %d; near %d beside grazing %d "
+          "(%.0f deg, %.0f px)\n",
+          e.seed, e.t_start, e.streak_tag, e.streak_distance, e.streak_angle * 180.0 / M_PI, e.second_tag, e.near_tag,
+          e.grazing_tag, e.grazing_angle * 180.0 / M_PI, e.grazing_size_px);
+    }
+    only = "localisation";
+  }
   // --move-tag: the images show the tag displaced; the truth map, the scene copy and the base-pose truth stay the
   // original scene's (a map made before the tag moved).
   Scene render_scene = scene;
@@ -226,6 +253,10 @@ int main(int argc, char** argv)
       return 1;
     }
     suffix = "_moved" + std::to_string(move_tag);
+  }
+  if (adversarial.count > 0)
+  {
+    suffix += "_adversarial";
   }
   const std::string prefix = out + "/" + scene.name + suffix;
   const auto wall0 = std::chrono::steady_clock::now();

@@ -46,6 +46,13 @@ struct Detection
   double decision_margin = 0.0;
   std::array<Eigen::Vector2d, 4> corners;  ///< pixels, order of tagCornersInTagFrame()
   Eigen::Vector2d center = Eigen::Vector2d::Zero();
+  /// The corners came from the converged edge fit (refine_corners); false: libapriltag's own corners.
+  bool refined = false;
+  /// With `refined`: covariance of each corner (pixels^2, image axes) that the scatter of the edge points about
+  /// their fitted lines implies (EdgeFitCovariance in refineCorners()); zero otherwise. The localiser's corner-noise
+  /// model starts from it (corner_noise.h).
+  std::array<Eigen::Matrix2d, 4> fit_covariance{Eigen::Matrix2d::Zero(), Eigen::Matrix2d::Zero(),
+                                                Eigen::Matrix2d::Zero(), Eigen::Matrix2d::Zero()};
 };
 
 /// Names of the families the detector knows.
@@ -114,11 +121,18 @@ std::array<Eigen::Vector3d, 4> tagCornersInTagFrame(double size);
  * @param camera optional: when it distorts, the edges are straight lines of its undistorted normalised image plane
  * (sampled and fitted there, the profiles still read across the curved edge in pixels), so that the corners of a
  * tag whose edges distortion curves are right too; without (or for an undistorted camera), lines in pixels
+ * @param fit_covariance optional: the covariance of each refined corner in pixels^2 implied by the edge points'
+ * scatter about their lines: per line, the weighted perpendicular residual s over n_eff independent points (n_eff =
+ * the points used, at most one per pixel of the sampled edge length) gives the variance of the line's offset
+ * s^2 / n_eff and of its angle s^2 / (n_eff var_along); a corner, the intersection of two lines, takes both lines'
+ * perpendicular variances at the corner through the inverse of the 2x2 matrix of their normals (a wider spread along
+ * the more oblique direction when the edges meet at a sharp angle)
  * @return false (corners unchanged) when the quad is too small (edges under 8 px), an edge runs out of the image,
  * has no contrast of one sign, or the corners do not converge or move by more than 2 px
  */
 bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners, int bits_across = 8,
-                   const CameraModel* camera = nullptr);
+                   const CameraModel* camera = nullptr,
+                   std::array<Eigen::Matrix2d, 4>* fit_covariance = nullptr);
 
 }  // namespace tagloc
 

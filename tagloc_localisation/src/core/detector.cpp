@@ -85,10 +85,12 @@ inline bool bilinear(const cv::Mat& gray, double x, double y, double* value)
   return true;
 }
 
-/// A line through `point` along the unit vector `direction`.
+/// A line through `point` along the unit vector `direction`; with a fit, the variances of its perpendicular offset
+/// at `point` and of its angle (fit-plane units), from the scatter of the fitted points.
 struct Line2
 {
   Eigen::Vector2d point, direction;
+  double var_offset = 0.0, var_angle = 0.0;
 };
 
 /// Intersection of two lines; false when they are (nearly) parallel.
@@ -251,6 +253,15 @@ bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& 
   }
   line->point = mean;
   line->direction = dir;
+  // Scatter about the line: perpendicular (the eigenvalue left over) and along it; points closer than a pixel
+  // apart read the same pixels, so at most one independent point per pixel of the sampled length counts.
+  const double var_perp = std::max(0.0, tr - big);
+  const double var_along = std::max(1e-12, big);
+  const double sampled_px = (1.0 - 2.0 * kEdgeEndFraction) * (plane.toPixel(b) - plane.toPixel(a)).norm();
+  const double n_eff = std::max(2.0, std::min(static_cast<double>(used), sampled_px));
+  const double s2 = var_perp * used / std::max(1, used - 2);
+  line->var_offset = s2 / n_eff;
+  line->var_angle = s2 / (n_eff * var_along);
   return true;
 }
 
@@ -436,8 +447,10 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
     }
     d.center = Eigen::Vector2d(det->c[0] - kApriltagPixelOffset + roi.x, det->c[1] - kApriltagPixelOffset + roi.y);
     // On the whole image, not the window: the refinement must read the same pixels whatever the crop.
-    if (params_.refine_corners && refineCorners(gray, &d.corners, impl_->family.family->width_at_border, camera))
+    if (params_.refine_corners &&
+        refineCorners(gray, &d.corners, impl_->family.family->width_at_border, camera, &d.fit_covariance))
     {
+      d.refined = true;
       // the centre follows the corners: intersection of the diagonals
       Line2 d02{d.corners[0], (d.corners[2] - d.corners[0]).normalized()};
       Line2 d13{d.corners[1], (d.corners[3] - d.corners[1]).normalized()};
@@ -455,7 +468,7 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
 }
 
 bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_io, int bits_across,
-                   const CameraModel* camera)
+                   const CameraModel* camera, std::array<Eigen::Matrix2d, 4>* fit_covariance)
 {
   if (gray.empty() || gray.type() != CV_8UC1 || bits_across < 1)
   {
@@ -537,6 +550,27 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
     if (moved < kConvergedPx)
     {
       *corners_io = pixels;
+      if (fit_covariance)
+      {
+        for (int k = 0; k < 4; ++k)
+        {
+          // corner k = lines (k + 3) % 4 and k; each line's perpendicular variance at the corner
+          const Line2& la = lines[(k + 3) % 4];
+          const Line2& lb = lines[k];
+          const auto perpVar = [&](const Line2& l)
+          {
+            const double s = (c[k] - l.point).dot(l.direction);
+            return l.var_offset + s * s * l.var_angle;
+          };
+          Eigen::Matrix2d N;
+          N.row(0) = Eigen::Vector2d(-la.direction.y(), la.direction.x()).transpose();
+          N.row(1) = Eigen::Vector2d(-lb.direction.y(), lb.direction.x()).transpose();
+          const Eigen::Matrix2d Ni = N.inverse();
+          const Eigen::Matrix2d C = Ni * Eigen::Vector2d(perpVar(la), perpVar(lb)).asDiagonal() * Ni.transpose();
+          const Eigen::Matrix2d J = plane.jacobian(c[k]);
+          (*fit_covariance)[k] = J * C * J.transpose();
+        }
+      }
       return true;
     }
   }

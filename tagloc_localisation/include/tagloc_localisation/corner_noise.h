@@ -1,0 +1,68 @@
+/**
+ * @file corner_noise.h
+ * @brief Noise of each detected corner (ROS-free): the covariance, in pixels^2, that the localiser weights a corner
+ * with and that its pose covariance comes from.
+ *
+ * A refined corner (DetectorParams::refine_corners) starts from what its own edge fit measured (the scatter of the
+ * edge points about the two lines that meet there, Detection::fit_covariance): that grows with the image noise, the
+ * blur and low contrast (turbid water), and along the sharper diagonal of a foreshortened corner. On top of it comes
+ * what the scatter cannot see, a bias of the edge fit that grows as the tag gets small in the image and as it is
+ * seen more obliquely (bit edges within reach of the profile, perspective across the profile, aliasing):
+ *
+ *   C = fit_scale^2 * C_fit + (floor_px^2 + (bias_px * (bias_size_px / size_px)^bias_exponent
+ *       * (1 + bias_oblique * tan^2(viewing angle)))^2) * I
+ *
+ * The constants are calibrated against the renderer's exact corners over distances, angles and the bundled scenes'
+ * cameras and water (`tagloc_corner_noise`, docs/accuracy/localisation.md). A corner that was not refined gets the
+ * isotropic `unrefined_sigma_px`. `fixed_sigma_px` > 0 replaces the whole model by one sigma for every corner.
+ */
+#pragma once
+
+#include <Eigen/Core>
+#include <array>
+
+#include "tagloc_localisation/detector.h"
+
+namespace tagloc
+{
+struct TagObservation;
+
+struct CornerNoiseParams
+{
+  double fixed_sigma_px = 0.0;  ///< > 0: every corner gets this sigma (pixels, per axis) and the model is off
+  double fit_scale = 1.0;       ///< multiplies the edge fit's standard deviation
+  double floor_px = 0.01;       ///< isotropic floor, pixels
+  double bias_px = 0.02;        ///< bias sigma of a tag of bias_size_px seen face-on, pixels
+  double bias_size_px = 50.0;   ///< pixels (sqrt of the tag's area in the image)
+  double bias_exponent = 1.0;   ///< growth of the bias as the tag shrinks
+  double bias_oblique = 0.0;    ///< growth of the bias with tan^2 of the viewing angle
+  double unrefined_sigma_px = 0.3;  ///< libapriltag's corners without the edge fit, pixels
+};
+
+class CornerNoiseModel
+{
+public:
+  explicit CornerNoiseModel(const CornerNoiseParams& params = {}) : params_(params) {}
+  const CornerNoiseParams& params() const
+  {
+    return params_;
+  }
+
+  /**
+   * @brief Covariance of each corner of a detection, pixels^2 (image axes, distorted pixels like the corners).
+   * @param observation the tag's own pose solution (for its viewing angle); nullptr: taken as face-on
+   */
+  std::array<Eigen::Matrix2d, 4> cornerCovariances(const Detection& detection,
+                                                   const TagObservation* observation) const;
+
+  /// The isotropic part (floor and bias), pixels, for a tag of `size_px` seen `viewing_angle` (rad) off its normal.
+  double biasSigma(double size_px, double viewing_angle) const;
+
+private:
+  CornerNoiseParams params_;
+};
+
+/// Size of a quad in the image: sqrt of its area, pixels.
+double quadSizePx(const std::array<Eigen::Vector2d, 4>& corners);
+
+}  // namespace tagloc
