@@ -61,6 +61,31 @@ add_custom_command(
   DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/lab.yaml
   COMMENT "tagloc_fixtures: writing the lab bags into ${TAGLOC_FIXTURES_DIR}"
   VERBATIM)
+# The estimator's adversarial sequences of every bundled scene (20 seeded episodes each, tagloc_bringup/adversarial.h)
+# and the tank's and netpen_frame's own localisation paths.
+set(TAGLOC_ADVERSARIAL_SEEDS 20)
+foreach(scene lab tank netpen_frame)
+  set(files ${TAGLOC_FIXTURES_DIR}/${scene}_adversarial_localisation.bag ${TAGLOC_FIXTURES_DIR}/${scene}_adversarial_truth_map.yaml)
+  add_custom_command(
+    OUTPUT ${files}
+    COMMAND $<TARGET_FILE:tagloc_make_bags> --scene ${CMAKE_CURRENT_SOURCE_DIR}/scenes/${scene}.yaml
+            --out ${TAGLOC_FIXTURES_DIR} --adversarial ${TAGLOC_ADVERSARIAL_SEEDS}
+    DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/${scene}.yaml
+    COMMENT "tagloc_fixtures: writing the ${scene} adversarial bag into ${TAGLOC_FIXTURES_DIR}"
+    VERBATIM)
+  list(APPEND TAGLOC_FIXTURE_FILES ${files})
+endforeach()
+foreach(scene tank netpen_frame)
+  set(files ${TAGLOC_FIXTURES_DIR}/${scene}_localisation.bag ${TAGLOC_FIXTURES_DIR}/${scene}_truth_map.yaml)
+  add_custom_command(
+    OUTPUT ${files}
+    COMMAND $<TARGET_FILE:tagloc_make_bags> --scene ${CMAKE_CURRENT_SOURCE_DIR}/scenes/${scene}.yaml
+            --out ${TAGLOC_FIXTURES_DIR} --only localisation
+    DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/${scene}.yaml
+    COMMENT "tagloc_fixtures: writing the ${scene} localisation bag into ${TAGLOC_FIXTURES_DIR}"
+    VERBATIM)
+  list(APPEND TAGLOC_FIXTURE_FILES ${files})
+endforeach()
 add_custom_target(tagloc_fixtures DEPENDS ${TAGLOC_FIXTURE_FILES})
 
 install(TARGETS tagloc_sim tagloc_sim_ros tagloc_make_bags tagloc_sim_camera
@@ -81,6 +106,12 @@ target_link_libraries(tagloc_corner_noise tagloc_sim ${OpenCV_LIBS})
 target_include_directories(tagloc_corner_noise PRIVATE ${catkin_INCLUDE_DIRS})
 target_compile_options(tagloc_corner_noise PRIVATE ${TAGLOC_WARNINGS})
 install(TARGETS tagloc_corner_noise RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+
+add_executable(tagloc_evaluate_localiser src/tools/evaluate_localiser.cpp)
+target_link_libraries(tagloc_evaluate_localiser tagloc_sim ${OpenCV_LIBS})
+target_include_directories(tagloc_evaluate_localiser PRIVATE ${catkin_INCLUDE_DIRS})
+target_compile_options(tagloc_evaluate_localiser PRIVATE ${TAGLOC_WARNINGS})
+install(TARGETS tagloc_evaluate_localiser RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
 
 # ---- tests ---------------------------------------------------------------------------------------------------------
 if(CATKIN_ENABLE_TESTING)

@@ -245,7 +245,7 @@ bool LocalisationRos::readParameters()
       bad(name, std::to_string(*value), "must be >= 0 (0 disables)");
     }
   };
-  positive("corner_sigma", &l.corner_sigma_px);
+  nonNegative("corner_sigma", &l.corner_sigma_px);
   nonNegative("min_decision_margin", &l.min_decision_margin);
   nonNegative("max_tag_reprojection_error", &l.max_tag_reprojection_px);
   nonNegative("max_distance", &l.max_distance);
@@ -256,7 +256,8 @@ bool LocalisationRos::readParameters()
   nonNegative("prior_max_age", &l.prior_max_age);
   positive("prior_translation_sigma", &l.prior_translation_sigma);
   positive("prior_rotation_sigma", &l.prior_rotation_sigma);
-  nonNegative("prior_gate", &l.prior_gate);
+  positive("decisive_chi2", &l.decisive_chi2);
+  positive("evidence_time", &l.evidence_time);
   positive("eq6_distance_scale", &l.weights.distance_scale);
   positive("eq6_angle_scale", &l.weights.angle_scale);
   pnh_.param("max_iterations", l.max_iterations, l.max_iterations);
@@ -504,11 +505,11 @@ void LocalisationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
       if (estimate.valid)
       {
         tracker_->update(estimate.T_world_cam, image->header.stamp.toSec());
+        ambiguous_ += estimate.ambiguous;
       }
       else
       {
         last_problem_ = estimate.message;
-        ambiguous_ += estimate.ambiguous;
         NODELET_WARN_THROTTLE(5.0, "no pose: %s", estimate.message.c_str());
       }
     }
@@ -641,7 +642,7 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   stat.add("frames with pose", frames_with_pose_);
   stat.add("frames without pose", frames_without_pose_);
   stat.add("frames with a map tag but no pose", frames_with_map_tag_no_pose_);
-  stat.add("ambiguous single-tag frames refused", ambiguous_);
+  stat.add("ambiguous frames (pose published with the mixture covariance)", ambiguous_);
   stat.add("tags dropped as outliers", outliers_);
   stat.add("tags seen (last frame)", last_tags_seen_);
   stat.add("tags used (last frame)", last_tags_used_);

@@ -451,17 +451,49 @@ TEST(FusedPose, CovarianceIsExpressedInTheWorldFrame)
   EXPECT_LT(c(5, 5), 0.2 * c(4, 4));
 }
 
-TEST(FusedPose, FlipRejectedByOtherTagsAndByThePreviousPose)
+/// A seeded camera 2.6-3.8 m from tag 0, 3-10 degrees off its normal, drifting 1 cm per frame: the far frontal
+/// single-tag view whose two planar solutions are hard to tell apart. Returns the camera poses of `frames` images.
+std::vector<Eigen::Isometry3d> farFrontalStreak(std::mt19937* rng, int frames)
 {
-  // Tag 0 seen from about 3 m, 15-30 degrees off its normal: its two planar solutions are hard to tell apart and the
-  // single-tag best solution is sometimes the mirrored one. A flip is an estimate nearer the mirrored pose (the
-  // second planar solution of the noise-free corners) than the truth. Another tag in view, or the previous pose,
-  // decides.
+  std::uniform_real_distribution<double> u(-1.0, 1.0), angle(3.0 * kPi / 180.0, 10.0 * kPi / 180.0),
+      dist(2.6, 3.8);
+  const double a = angle(*rng), az = kPi * u(*rng), d = dist(*rng);
+  const Eigen::Vector3d eye = d * Eigen::Vector3d(std::sin(a) * std::cos(az), std::sin(a) * std::sin(az), std::cos(a));
+  const Eigen::Vector3d drift = 0.01 * Eigen::Vector3d(u(*rng), u(*rng), 0.3 * u(*rng)).normalized();
+  const Eigen::Vector3d target(0.1 * u(*rng), 0.1 * u(*rng), 0.0);
+  std::vector<Eigen::Isometry3d> out;
+  for (int k = 0; k < frames; ++k)
+  {
+    out.push_back(lookAt(eye + k * drift, target, kUp));
+  }
+  return out;
+}
+
+/// The estimate is nearer the mirrored pose (the other planar solution of the exact corners of `tag`) than the truth.
+bool flipped(const PoseEstimate& e, const TagMap& map, int tag, const Eigen::Isometry3d& T_world_cam,
+             const CameraModel& camera)
+{
+  std::mt19937 none(0);
+  const auto exact = observe(map, {tag}, T_world_cam, camera, 0.0, &none);
+  if (exact.size() != 1 || !std::isfinite(exact[0].reprojection_error_alt))
+  {
+    return false;
+  }
+  const Eigen::Isometry3d truth = T_world_cam * invert(mount());
+  const Eigen::Isometry3d mirror = vehiclePoseFromTag(map.tags.at(tag).T_world_tag, exact[0].T_cam_tag_alt, mount());
+  return rotationDistance(e.T_world_base, mirror) < rotationDistance(e.T_world_base, truth);
+}
+
+TEST(FusedPose, FlipRejectedByASecondTagInTheSameFrame)
+{
+  // Tag 0 seen from about 3 m, 15-30 degrees off its normal, 1 px noise: the single-tag best solution is sometimes
+  // the mirrored one. Another tag in view decides in that frame, fresh or after a history of single-tag frames
+  // (whatever branch that history followed).
   const TagMap map = labMap();
   const CameraModel camera = labCamera();
   const double sigma = 1.0;
   std::mt19937 rng(9);
-  int best_tag_flips = 0, fused_flips = 0, prior_flips = 0, prior_refused = 0, n = 0;
+  int best_tag_flips = 0, fused_flips = 0, after_history_flips = 0, n = 0;
   for (int trial = 0; trial < 300; ++trial)
   {
     std::uniform_real_distribution<double> u(-1.0, 1.0), angle(15.0 * kPi / 180.0, 30.0 * kPi / 180.0), dist(2.5, 3.5);
@@ -469,60 +501,106 @@ TEST(FusedPose, FlipRejectedByOtherTagsAndByThePreviousPose)
     const Eigen::Vector3d eye =
         d * Eigen::Vector3d(std::sin(a) * std::cos(az), std::sin(a) * std::sin(az), std::cos(a));
     const Eigen::Isometry3d T_world_cam = lookAt(eye, {0.45, 0.45, 0.0}, kUp);
-    const Eigen::Isometry3d truth = T_world_cam * invert(mount());
-    const auto exact = observe(map, {0}, T_world_cam, camera, 0.0, &rng);
     const auto single = observe(map, {0}, T_world_cam, camera, sigma, &rng);
     const auto pair = observe(map, {0, 4}, T_world_cam, camera, sigma, &rng);
-    if (exact.size() != 1 || single.size() != 1 || pair.size() != 2 || !std::isfinite(exact[0].reprojection_error_alt))
+    if (single.size() != 1 || pair.size() != 2)
     {
       continue;
     }
-    const Eigen::Isometry3d mirror = vehiclePoseFromTag(map.tags.at(0).T_world_tag, exact[0].T_cam_tag_alt, mount());
-    const auto flipped = [&](const PoseEstimate& e)
-    { return rotationDistance(e.T_world_base, mirror) < rotationDistance(e.T_world_base, truth); };
     ++n;
     Localiser lb(params(Estimator::kBestTag, sigma));
     const PoseEstimate eb = lb.estimate(single, map, camera, mount(), 0.0);
     ASSERT_TRUE(eb.valid);
-    best_tag_flips += flipped(eb);
-    // Fused with another tag 1.3 m from tag 0.
+    best_tag_flips += flipped(eb, map, 0, T_world_cam, camera);
     Localiser lf(params(Estimator::kFused, sigma));
     const PoseEstimate ef = lf.estimate(pair, map, camera, mount(), 0.0);
     ASSERT_TRUE(ef.valid);
-    fused_flips += flipped(ef);
-    // Fused, single tag, with the previous pose 1/60 s earlier (1 cm away) as prior.
-    Localiser lp(params(Estimator::kFused, sigma));
-    const Eigen::Isometry3d T_prev = lookAt(eye + Eigen::Vector3d(0.01, 0.0, 0.0), {0.45, 0.45, 0.0}, kUp);
-    const auto prev_obs = observe(map, {0, 4}, T_prev, camera, 0.0, &rng);
-    ASSERT_TRUE(lp.estimate(prev_obs, map, camera, mount(), 10.0).valid);
-    const PoseEstimate ep = lp.estimate(single, map, camera, mount(), 10.0 + 1.0 / 60.0);
-    if (ep.valid)
+    fused_flips += flipped(ef, map, 0, T_world_cam, camera);
+    // Ten single-tag frames first (the tracks follow both branches, maybe preferring the wrong one), then the pair.
+    Localiser lh(params(Estimator::kFused, sigma));
+    for (int k = 0; k < 10; ++k)
     {
-      prior_flips += flipped(ep);
+      ASSERT_TRUE(lh.estimate(observe(map, {0}, T_world_cam, camera, sigma, &rng), map, camera, mount(), 0.1 * k).valid);
     }
-    else
-    {
-      // Both planar solutions of the noisy corners near the mirrored pose: refused, not flipped.
-      EXPECT_TRUE(ep.ambiguous) << ep.message;
-      ++prior_refused;
-    }
-    // Without the prior (too old) the fused single-tag estimate is the best-tag one.
-    const PoseEstimate stale = lp.estimate(single, map, camera, mount(), 20.0);
-    ASSERT_TRUE(stale.valid);
-    EXPECT_EQ(flipped(stale), flipped(eb));
+    const PoseEstimate eh = lh.estimate(pair, map, camera, mount(), 1.0);
+    ASSERT_TRUE(eh.valid);
+    after_history_flips += flipped(eh, map, 0, T_world_cam, camera);
+    EXPECT_LT(rotationDistance(eh.T_world_base, ef.T_world_base), 1e-6) << "the history changed a decided image";
   }
   ASSERT_GT(n, 200);
-  std::cout << "ambiguous views: " << n << ", best_tag flips " << best_tag_flips << ", fused flips " << fused_flips
-            << ", fused single tag with prior flips " << prior_flips << " (refused " << prior_refused << ")"
-            << std::endl;
+  std::cout << "ambiguous views: " << n << ", best_tag flips " << best_tag_flips << ", fused with a second tag "
+            << fused_flips << ", after ten single-tag frames " << after_history_flips << std::endl;
   EXPECT_GT(best_tag_flips, 5) << "the scenario must be ambiguous for the test to mean something";
   EXPECT_EQ(fused_flips, 0);
-  // With only the previous pose to help, a few views remain whose noisy corners have a single minimum, near the
-  // mirrored pose (both planar solutions converge there; a start from the previous pose too): no estimator using
-  // these corners can tell, and their covariance is wide enough to cover the jump. The prior must remove at least
-  // 80 % of the flips, and refuse few frames.
-  EXPECT_LE(prior_flips, best_tag_flips / 5);
-  EXPECT_LT(prior_refused, best_tag_flips / 2);
+  EXPECT_EQ(after_history_flips, 0);
+}
+
+TEST(FusedPose, SingleTagStreakFollowsBothBranchesAndCoversTheAlternative)
+{
+  // 40 seeded streaks of 30 frames of a far frontal single tag (0.2 px noise): per image the planar solutions are
+  // close to a tie and best_tag picks the mirrored one often. The fused estimator keeps both branches as tracks and
+  // their accumulated evidence decides: it is on the wrong branch far less often, never for more than 10 frames in
+  // a row, and while the branches cannot be told apart its covariance covers the alternative.
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  const double sigma = 0.2;
+  std::mt19937 rng(21);
+  int frames = 0, best_flips = 0, fused_flips = 0, longest = 0, flagged_flips = 0;
+  double nees_sum = 0.0;
+  for (int seed = 0; seed < 40; ++seed)
+  {
+    Localiser lf(params(Estimator::kFused, sigma)), lb(params(Estimator::kBestTag, sigma));
+    int run = 0;
+    const auto poses = farFrontalStreak(&rng, 30);
+    for (std::size_t k = 0; k < poses.size(); ++k)
+    {
+      const auto obs = observe(map, {0}, poses[k], camera, sigma, &rng);
+      ASSERT_EQ(obs.size(), 1u);
+      const PoseEstimate ef = lf.estimate(obs, map, camera, mount(), 0.1 * k);
+      const PoseEstimate eb = lb.estimate(obs, map, camera, mount(), 0.1 * k);
+      ASSERT_TRUE(ef.valid && eb.valid);
+      ++frames;
+      best_flips += flipped(eb, map, 0, poses[k], camera);
+      const bool f = flipped(ef, map, 0, poses[k], camera);
+      fused_flips += f;
+      flagged_flips += f && ef.ambiguous;
+      run = f ? run + 1 : 0;
+      longest = std::max(longest, run);
+      nees_sum += std::min(100.0, nees(poseError(poses[k] * invert(mount()), ef.T_world_base), ef.covariance));
+    }
+  }
+  std::cout << "far frontal streaks: " << frames << " frames, best_tag flips " << best_flips << ", fused flips "
+            << fused_flips << " (" << flagged_flips << " flagged ambiguous), longest fused run " << longest
+            << ", mean NEES (capped at 100) " << nees_sum / frames << std::endl;
+  EXPECT_GT(best_flips, frames / 20) << "the scenario must be ambiguous for the test to mean something";
+  EXPECT_LE(fused_flips, best_flips / 3);
+  EXPECT_LE(longest, 10);
+  EXPECT_GT(nees_sum / frames, 2.0);
+  EXPECT_LT(nees_sum / frames, 12.0);
+}
+
+TEST(FusedPose, TrackHistoryNeverOverridesADecisiveImage)
+{
+  // A fused localiser that has followed a camera 1 m to the side for a second gets an image whose tags decide: the
+  // result is the image's own best pose (the same as a fresh localiser's), not the tracked one.
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  std::mt19937 rng(31);
+  const Eigen::Isometry3d T_a = lookAt({0.2, 0.1, 2.0}, {0.3, 0.0, 0.0}, kUp);
+  const Eigen::Isometry3d T_b = lookAt({0.3, 0.1, 2.05}, {0.35, 0.0, 0.0}, kUp);  // 10 cm away: within the gate
+  Localiser loc(params(Estimator::kFused, 0.1));
+  for (int k = 0; k < 10; ++k)
+  {
+    ASSERT_TRUE(loc.estimate(observe(map, {0, 1, 2}, T_a, camera, 0.1, &rng), map, camera, mount(), 0.1 * k).valid);
+  }
+  const auto obs_b = observe(map, {0, 1, 2}, T_b, camera, 0.1, &rng);
+  Localiser fresh(params(Estimator::kFused, 0.1));
+  const PoseEstimate ref = fresh.estimate(obs_b, map, camera, mount(), 1.0);
+  const PoseEstimate est = loc.estimate(obs_b, map, camera, mount(), 1.0);
+  ASSERT_TRUE(est.valid && ref.valid);
+  EXPECT_LT(translationError(est.T_world_base, ref.T_world_base), 1e-6);
+  EXPECT_FALSE(est.ambiguous);
+  EXPECT_EQ(est.candidates, 1);
 }
 
 TEST(FusedPose, MovedTagIsDroppedAndReported)

@@ -27,6 +27,9 @@ namespace tagloc
 {
 struct TagObservation;
 
+/// Covariance of each of a tag's four corners, pixels^2 (image axes).
+using CornerCovariances = std::array<Eigen::Matrix2d, 4>;
+
 struct CornerNoiseParams
 {
   double fixed_sigma_px = 0.0;  ///< > 0: every corner gets this sigma (pixels, per axis) and the model is off
@@ -52,7 +55,7 @@ public:
    * @brief Covariance of each corner of a detection, pixels^2 (image axes, distorted pixels like the corners).
    * @param observation the tag's own pose solution (for its viewing angle); nullptr: taken as face-on
    */
-  std::array<Eigen::Matrix2d, 4> cornerCovariances(const Detection& detection,
+  CornerCovariances cornerCovariances(const Detection& detection,
                                                    const TagObservation* observation) const;
 
   /// The isotropic part (floor and bias), pixels, for a tag of `size_px` seen `viewing_angle` (rad) off its normal.

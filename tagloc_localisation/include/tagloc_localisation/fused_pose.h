@@ -24,6 +24,7 @@
 #include <vector>
 
 #include "tagloc_localisation/camera_model.h"
+#include "tagloc_localisation/corner_noise.h"
 #include "tagloc_localisation/se3.h"
 #include "tagloc_localisation/tag_map.h"
 #include "tagloc_localisation/tag_pose.h"
@@ -46,8 +47,10 @@ bool parseEstimator(const std::string& name, Estimator* estimator);
 struct LocaliserParams
 {
   Estimator estimator = Estimator::kFused;
-  /// Standard deviation of a detected corner, per image axis, pixels (the corner-noise model of the covariance).
-  double corner_sigma_px = 0.5;
+  /// > 0: every corner gets this standard deviation per image axis (pixels) and the corner-noise model is off;
+  /// 0 (default): each corner's covariance comes from the corner-noise model `noise` (corner_noise.h).
+  double corner_sigma_px = 0.0;
+  CornerNoiseParams noise;  ///< the corner-noise model (its fixed_sigma_px is set from corner_sigma_px)
   /// Quality gates on each detection before it is used (0 disables a gate).
   double min_decision_margin = 0.0;      ///< AprilTag decision margin
   double max_tag_reprojection_px = 3.0;  ///< RMS corner error of the tag's own best single-tag solution, pixels
@@ -61,18 +64,22 @@ struct LocaliserParams
   /// Fused: a tag counts as consistent with a single-tag hypothesis when its RMS corner error under it is below
   /// this (pixels); looser than outlier_threshold_px because a single tag's pose extrapolates worse.
   double hypothesis_gate_px = 15.0;
-  /// Fused: the previous pose is a prior for choosing between planar solutions when it is at most this old (s);
-  /// 0 disables the prior.
+  /// Fused, "the image decides": a candidate pose whose corner chi-square (all usable tags, each capped at its
+  /// outlier level) exceeds the best candidate's by more than this is rejected by the image, whatever the past says
+  /// (9.2 = odds of 100:1). Only candidates within it are ties that the history of the hypothesis tracks breaks.
+  double decisive_chi2 = 9.2;
+  /// Fused: a hypothesis track (one planar branch followed over the images) lives while it is updated at least
+  /// this often (s); 0 = no tracks, every image on its own.
   double prior_max_age = 1.0;
-  double prior_translation_sigma = 0.1;  ///< metres
-  double prior_rotation_sigma = 0.1;     ///< radians
-  /// Fused: with a fresh prior and a single tag used, no pose when the jump from the previous pose, normalised by the
-  /// pose's covariance plus the prior sigmas (a 6-dof chi-square), exceeds this (the view is ambiguous and the pose
-  /// would flip); default = chi-square(6) 99.9 %; 0 disables.
-  double prior_gate = 22.5;
+  /// Fused: motion allowed between consecutive images for a candidate to continue a track (1 sigma), metres / rad.
+  double prior_translation_sigma = 0.1;
+  double prior_rotation_sigma = 0.1;
+  /// Fused: memory of a track's evidence (s): each image's chi-square excess is added to the track's score, which
+  /// decays by exp(-dt / evidence_time).
+  double evidence_time = 3.0;
   int max_iterations = 20;  ///< Ceres iterations per solve
-  /// Fused: how many of the best-scoring distinct single-tag hypotheses are refined (the refined pose with the
-  /// lowest capped reprojection cost wins); 1 = only the best.
+  /// Fused: how many of the best-scoring distinct single-tag planar solutions are refined per image (the live tracks'
+  /// poses are refined too); 1 = only the best.
   int max_hypotheses = 4;
   TagChoiceWeights weights;  ///< Eq. 6 weights
 };
@@ -108,17 +115,28 @@ struct PoseEstimate
   int initial_tag = -1;      ///< id of the tag the estimate started from (-1: from the previous pose)
   bool initial_alt = false;  ///< the start used that tag's second planar solution
   double rms_px = 0.0;       ///< RMS corner error of the used tags under the pose, pixels
-  bool ambiguous = false;    ///< no pose because a single-tag view jumped from the previous pose
-  std::string message;       ///< why there is no pose, when !valid
+  /// The image left another candidate pose within decisive_chi2 whose probability (image and track history) is
+  /// above 1 %: the covariance is the mixture's, about this pose, so that it covers the alternative.
+  bool ambiguous = false;
+  double alternative_probability = 0.0;  ///< probability of the candidates other than this pose (0..1)
+  int candidates = 0;                    ///< distinct candidate poses the image left within decisive_chi2
+  std::string message;                   ///< why there is no pose, when !valid
 };
 
 /**
  * @brief Covariance of T_world_base (file comment's convention) from the corners of the given tags: (J^T J)^-1 with
- * J the Jacobian of the corner residuals / sigma with respect to [dp, dtheta]. Distortion enters through the local
- * Jacobian of the distortion at each corner.
+ * J the Jacobian of the whitened corner residuals (each corner's pixel residual through the inverse square root of
+ * its covariance, pixels^2) with respect to [dp, dtheta]. Distortion enters through the local Jacobian of the
+ * distortion at each corner.
  * @param tags map tags, with detections[i] the detection of tags[i]
  * @return nothing when there are no corners or J^T J is singular.
  */
+std::optional<Matrix6d> poseCovariance(const Eigen::Isometry3d& T_world_base, const Eigen::Isometry3d& T_base_cam,
+                                       const CameraModel& camera, const std::vector<MapTag>& tags,
+                                       const std::vector<Detection>& detections,
+                                       const std::vector<CornerCovariances>& corner_covariances);
+
+/// The same with one isotropic corner sigma (pixels per axis) for every corner.
 std::optional<Matrix6d> poseCovariance(const Eigen::Isometry3d& T_world_base, const Eigen::Isometry3d& T_base_cam,
                                        const CameraModel& camera, const std::vector<MapTag>& tags,
                                        const std::vector<Detection>& detections, double corner_sigma_px);
@@ -132,8 +150,9 @@ Vector6d poseError(const Eigen::Isometry3d& T_world_base_true, const Eigen::Isom
 double nees(const Vector6d& error, const Matrix6d& covariance);
 
 /**
- * @brief Per-image pose estimator. Keeps the previous fused pose as a prior for planar-ambiguity resolution.
- * Not thread-safe; one instance per image stream.
+ * @brief Per-image pose estimator. The fused estimator follows each planar branch that the images leave open as a
+ * track with its accumulated evidence: the image decides between candidates it can tell apart, the tracks only
+ * break its ties (fused_pose.cpp, estimateFused). Not thread-safe; one instance per image stream.
  */
 class Localiser
 {
@@ -147,6 +166,7 @@ public:
   void setParams(const LocaliserParams& params)
   {
     params_ = params;
+    noise_ = CornerNoiseModel(noiseParams(params));
   }
 
   /**
@@ -180,13 +200,27 @@ public:
 
 private:
   PoseEstimate estimateBestTag(const std::vector<TagObservation>& observations, const std::vector<int>& usable,
-                               const TagMap& map, const CameraModel& camera, const Eigen::Isometry3d& T_base_cam,
+                               const std::vector<CornerCovariances>& covariances, const TagMap& map,
+                               const CameraModel& camera, const Eigen::Isometry3d& T_base_cam,
                                PoseEstimate result) const;
   PoseEstimate estimateFused(const std::vector<TagObservation>& observations, const std::vector<int>& usable,
-                             const TagMap& map, const CameraModel& camera, const Eigen::Isometry3d& T_base_cam,
-                             double stamp, PoseEstimate result) const;
+                             const std::vector<CornerCovariances>& covariances, const TagMap& map,
+                             const CameraModel& camera, const Eigen::Isometry3d& T_base_cam, double stamp,
+                             PoseEstimate result);
+
+  static CornerNoiseParams noiseParams(const LocaliserParams& params);
+
+  /// One planar branch followed over the images: its last pose and its accumulated chi-square excess.
+  struct Track
+  {
+    Eigen::Isometry3d T_world_cam = Eigen::Isometry3d::Identity();
+    double stamp = 0.0;
+    double score = 0.0;
+  };
 
   LocaliserParams params_;
+  CornerNoiseModel noise_;
+  std::vector<Track> tracks_;
   bool has_prior_ = false;
   double prior_stamp_ = 0.0;
   Eigen::Isometry3d prior_T_world_cam_ = Eigen::Isometry3d::Identity();

@@ -28,10 +28,10 @@ double CornerNoiseModel::biasSigma(double size_px, double viewing_angle) const
   return std::sqrt(p.floor_px * p.floor_px + bias * bias);
 }
 
-std::array<Eigen::Matrix2d, 4> CornerNoiseModel::cornerCovariances(const Detection& detection,
+CornerCovariances CornerNoiseModel::cornerCovariances(const Detection& detection,
                                                                    const TagObservation* observation) const
 {
-  std::array<Eigen::Matrix2d, 4> out;
+  CornerCovariances out;
   const CornerNoiseParams& p = params_;
   if (p.fixed_sigma_px > 0.0)
   {

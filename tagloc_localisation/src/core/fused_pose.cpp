@@ -15,18 +15,21 @@ namespace tagloc
 namespace
 {
 /// One tag's corners, prepared for the residuals: world points, measured ideal (undistorted) pixels and the 2x2
-/// whitening matrix W_k = D_k / sigma, D_k = d(distorted pixel) / d(ideal pixel) at the measured corner, so that
-/// W_k * (ideal residual) is, to first order, the distorted-pixel residual over sigma.
+/// whitening matrix W_k = L_k^-1 D_k, D_k = d(distorted pixel) / d(ideal pixel) at the measured corner and
+/// L_k L_k^T the corner's covariance (distorted pixels^2), so that W_k * (ideal residual) is, to first order, the
+/// distorted-pixel residual whitened by its covariance. `cap` is the tag's outlier level in chi-square: the
+/// chi-square of its 8 residuals at an RMS of outlier_threshold_px.
 struct TagCorners
 {
   int obs_index = -1;
   std::array<Eigen::Vector3d, 4> p_world;
   std::array<Eigen::Vector2d, 4> ideal;
   std::array<Eigen::Matrix2d, 4> W;
+  double cap = 0.0;
 };
 
-bool prepareCorners(const MapTag& tag, const Detection& detection, const CameraModel& camera, double sigma,
-                    TagCorners* out)
+bool prepareCorners(const MapTag& tag, const Detection& detection, const CameraModel& camera,
+                    const CornerCovariances& covariances, TagCorners* out)
 {
   const auto corners = tagCornersInTagFrame(tag.size);
   const double fx = camera.fx(), fy = camera.fy();
@@ -49,13 +52,32 @@ bool prepareCorners(const MapTag& tag, const Detection& detection, const CameraM
       Jn.col(a) = (camera.distortNormalised(n + dn) - camera.distortNormalised(n - dn)) / (2.0 * h);
     }
     const Eigen::Matrix2d D = Jn * Eigen::Vector2d(1.0 / fx, 1.0 / fy).asDiagonal();
-    if (!D.allFinite())
+    const Eigen::LLT<Eigen::Matrix2d> llt(covariances[k]);
+    if (!D.allFinite() || !covariances[k].allFinite() || llt.info() != Eigen::Success)
     {
       return false;
     }
-    out->W[k] = D / sigma;
+    out->W[k] = llt.matrixL().solve(D);
   }
   return true;
+}
+
+/// Chi-square of the tag's corners for the camera pose T_cam_world (infinity when a corner is behind the camera).
+double tagChi2(const TagCorners& c, const CameraModel& camera, const Eigen::Isometry3d& T_cam_world)
+{
+  double chi2 = 0.0;
+  for (int k = 0; k < 4; ++k)
+  {
+    const Eigen::Vector3d p = T_cam_world * c.p_world[k];
+    if (!(p.z() > 1e-9))
+    {
+      return std::numeric_limits<double>::infinity();
+    }
+    const Eigen::Vector2d r(camera.fx() * p.x() / p.z() + camera.cx() - c.ideal[k].x(),
+                            camera.fy() * p.y() / p.z() + camera.cy() - c.ideal[k].y());
+    chi2 += (c.W[k] * r).squaredNorm();
+  }
+  return chi2;
 }
 
 /// Whitened pixel residual of corner k of c for the point p (camera frame) through the ideal pinhole (fx, fy, cx, cy):
@@ -182,8 +204,8 @@ Eigen::Isometry3d fromParams(const double* x)
 }
 
 /// Least squares on the whitened corner residuals of `tags`, starting from and writing to T_cam_world.
-/// robust_scale > 0: Cauchy loss on each tag's chi-square with that scale (in sigmas); 0: plain least squares.
-bool solvePose(const std::vector<TagCorners>& tags, const CameraModel& camera, int max_iterations, double robust_scale,
+/// robust: Cauchy loss on each tag's chi-square with the tag's outlier level as its scale; else plain least squares.
+bool solvePose(const std::vector<TagCorners>& tags, const CameraModel& camera, int max_iterations, bool robust,
                Eigen::Isometry3d* T_cam_world)
 {
   if (tags.empty())
@@ -196,7 +218,7 @@ bool solvePose(const std::vector<TagCorners>& tags, const CameraModel& camera, i
   for (const TagCorners& c : tags)
   {
     problem.AddResidualBlock(new ceres::AutoDiffCostFunction<TagResidual, 8, 6>(new TagResidual(c, camera)),
-                             robust_scale > 0.0 ? new ceres::CauchyLoss(robust_scale) : nullptr, x);
+                             robust ? new ceres::CauchyLoss(std::sqrt(c.cap)) : nullptr, x);
   }
   ceres::Solver::Options options;
   options.linear_solver_type = ceres::DENSE_QR;
@@ -289,7 +311,22 @@ std::optional<Matrix6d> poseCovariance(const Eigen::Isometry3d& T_world_base, co
                                        const CameraModel& camera, const std::vector<MapTag>& tags,
                                        const std::vector<Detection>& detections, double corner_sigma_px)
 {
-  if (tags.empty() || tags.size() != detections.size() || !(corner_sigma_px > 0.0))
+  if (!(corner_sigma_px > 0.0))
+  {
+    return std::nullopt;
+  }
+  CornerCovariances iso;
+  iso.fill(corner_sigma_px * corner_sigma_px * Eigen::Matrix2d::Identity());
+  return poseCovariance(T_world_base, T_base_cam, camera, tags, detections,
+                        std::vector<CornerCovariances>(tags.size(), iso));
+}
+
+std::optional<Matrix6d> poseCovariance(const Eigen::Isometry3d& T_world_base, const Eigen::Isometry3d& T_base_cam,
+                                       const CameraModel& camera, const std::vector<MapTag>& tags,
+                                       const std::vector<Detection>& detections,
+                                       const std::vector<CornerCovariances>& corner_covariances)
+{
+  if (tags.empty() || tags.size() != detections.size() || tags.size() != corner_covariances.size())
   {
     return std::nullopt;
   }
@@ -297,7 +334,7 @@ std::optional<Matrix6d> poseCovariance(const Eigen::Isometry3d& T_world_base, co
   for (std::size_t i = 0; i < tags.size(); ++i)
   {
     TagCorners c;
-    if (!prepareCorners(tags[i], detections[i], camera, corner_sigma_px, &c))
+    if (!prepareCorners(tags[i], detections[i], camera, corner_covariances[i], &c))
     {
       return std::nullopt;
     }
@@ -344,11 +381,19 @@ double nees(const Vector6d& error, const Matrix6d& covariance)
   return error.dot(llt.solve(error));
 }
 
-Localiser::Localiser(const LocaliserParams& params) : params_(params) {}
+Localiser::Localiser(const LocaliserParams& params) : params_(params), noise_(noiseParams(params)) {}
+
+CornerNoiseParams Localiser::noiseParams(const LocaliserParams& params)
+{
+  CornerNoiseParams n = params.noise;
+  n.fixed_sigma_px = params.corner_sigma_px;
+  return n;
+}
 
 void Localiser::reset()
 {
   has_prior_ = false;
+  tracks_.clear();
 }
 
 PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations, const TagMap& map,
@@ -404,20 +449,25 @@ PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations
   }
   if (has_prior_ && stamp < prior_stamp_)
   {
-    has_prior_ = false;  // time went backwards (bag restarted)
+    reset();  // time went backwards (bag restarted)
   }
   if (usable.empty())
   {
     result.message = observations.empty() ? "no tag detected" : "no usable map tag in view";
     return result;
   }
+  std::vector<CornerCovariances> covariances(observations.size());
+  for (int i : usable)
+  {
+    covariances[i] = noise_.cornerCovariances(observations[i].detection, &observations[i]);
+  }
   if (params_.estimator == Estimator::kBestTag)
   {
-    result = estimateBestTag(observations, usable, map, camera, T_base_cam, std::move(result));
+    result = estimateBestTag(observations, usable, covariances, map, camera, T_base_cam, std::move(result));
   }
   else
   {
-    result = estimateFused(observations, usable, map, camera, T_base_cam, stamp, std::move(result));
+    result = estimateFused(observations, usable, covariances, map, camera, T_base_cam, stamp, std::move(result));
   }
   if (result.valid)
   {
@@ -429,8 +479,9 @@ PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations
 }
 
 PoseEstimate Localiser::estimateBestTag(const std::vector<TagObservation>& observations, const std::vector<int>& usable,
-                                        const TagMap& map, const CameraModel& camera,
-                                        const Eigen::Isometry3d& T_base_cam, PoseEstimate result) const
+                                        const std::vector<CornerCovariances>& covariances, const TagMap& map,
+                                        const CameraModel& camera, const Eigen::Isometry3d& T_base_cam,
+                                        PoseEstimate result) const
 {
   std::vector<TagObservation> candidates;
   for (int i : usable)
@@ -442,8 +493,7 @@ PoseEstimate Localiser::estimateBestTag(const std::vector<TagObservation>& obser
   const MapTag& tag = map.tags.at(o.detection.id);
   result.T_world_base = vehiclePoseFromTag(tag.T_world_tag, o.T_cam_tag, T_base_cam);
   result.T_world_cam = result.T_world_base * T_base_cam;
-  const auto cov =
-      poseCovariance(result.T_world_base, T_base_cam, camera, {tag}, {o.detection}, params_.corner_sigma_px);
+  const auto cov = poseCovariance(result.T_world_base, T_base_cam, camera, {tag}, {o.detection}, {covariances[best]});
   if (!cov)
   {
     result.message = "tag " + std::to_string(tag.id) + ": singular covariance";
@@ -464,36 +514,61 @@ PoseEstimate Localiser::estimateBestTag(const std::vector<TagObservation>& obser
 }
 
 PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observations, const std::vector<int>& usable,
-                                      const TagMap& map, const CameraModel& camera, const Eigen::Isometry3d& T_base_cam,
-                                      double stamp, PoseEstimate result) const
+                                      const std::vector<CornerCovariances>& covariances, const TagMap& map,
+                                      const CameraModel& camera, const Eigen::Isometry3d& T_base_cam, double stamp,
+                                      PoseEstimate result)
 {
-  const double sigma = params_.corner_sigma_px;
-  const bool use_prior = has_prior_ && params_.prior_max_age > 0.0 && stamp - prior_stamp_ <= params_.prior_max_age;
+  const double thr = params_.outlier_threshold_px;
+  const double gate = params_.hypothesis_gate_px;
+  // Tracks not updated for prior_max_age (or from the future: time went back) are over.
+  const bool use_tracks = params_.prior_max_age > 0.0;
+  tracks_.erase(std::remove_if(tracks_.begin(), tracks_.end(),
+                               [&](const Track& t)
+                               { return !use_tracks || stamp - t.stamp > params_.prior_max_age || stamp < t.stamp; }),
+                tracks_.end());
 
-  const auto priorChi2 = [&](const Eigen::Isometry3d& T_world_cam)
+  // Every usable tag's corners, whitened by their covariances, and its outlier level in chi-square.
+  std::vector<TagCorners> corners(observations.size());
+  std::vector<double> mean_var(observations.size(), 0.0);
+  std::vector<int> ready;
+  for (int j : usable)
   {
-    if (!use_prior)
+    TagCorners& c = corners[j];
+    c.obs_index = j;
+    if (!prepareCorners(map.tags.at(observations[j].detection.id), observations[j].detection, camera, covariances[j],
+                        &c))
     {
-      return 0.0;
+      result.tags[j].status = TagStatus::kGated;
+      result.tags[j].reason = "its corners cannot be undistorted or their covariance is not positive";
+      continue;
     }
-    const double dt = (T_world_cam.translation() - prior_T_world_cam_.translation()).norm();
-    const double dr = rotationDistance(T_world_cam, prior_T_world_cam_);
-    return dt * dt / (params_.prior_translation_sigma * params_.prior_translation_sigma) +
-           dr * dr / (params_.prior_rotation_sigma * params_.prior_rotation_sigma);
-  };
+    for (const Eigen::Matrix2d& C : covariances[j])
+    {
+      mean_var[j] += 0.125 * C.trace();
+    }
+    c.cap = 8.0 * thr * thr / mean_var[j];
+    ready.push_back(j);
+  }
+  if (ready.empty())
+  {
+    result.message = "no usable map tag in view";
+    return result;
+  }
   const auto rmsOf = [&](const Eigen::Isometry3d& T_world_cam, int j)
   { return tagRms(T_world_cam, map.tags.at(observations[j].detection.id), observations[j].detection, camera); };
-  // Capped chi-square of all usable tags' corners under a pose (MSAC): a tag farther than `cap_px` costs the same
-  // however far it is.
+  // Capped chi-square of all usable tags under a pose (MSAC): a tag beyond `cap_px` RMS costs its chi-square at
+  // cap_px, however far it is; `within` gets the tags inside.
   const auto cappedCost = [&](const Eigen::Isometry3d& T_world_cam, double cap_px, std::vector<int>* within)
   {
-    const double cap = 4.0 * cap_px * cap_px / (sigma * sigma);
+    const Eigen::Isometry3d T_cam_world = invert(T_world_cam);
     double cost = 0.0;
-    for (int j : usable)
+    for (int j : ready)
     {
+      const double cap = 8.0 * cap_px * cap_px / mean_var[j];
       const double rms = rmsOf(T_world_cam, j);
-      cost += std::isfinite(rms) ? std::min(4.0 * rms * rms / (sigma * sigma), cap) : cap;
-      if (within && rms <= cap_px)
+      const bool in = rms <= cap_px;
+      cost += in ? std::min(tagChi2(corners[j], camera, T_cam_world), cap) : cap;
+      if (in && within)
       {
         within->push_back(j);
       }
@@ -502,74 +577,52 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
   };
   const auto cornersOf = [&](const std::vector<int>& ids)
   {
-    std::vector<TagCorners> corners;
+    std::vector<TagCorners> out;
     for (int j : ids)
     {
-      TagCorners c;
-      c.obs_index = j;
-      if (prepareCorners(map.tags.at(observations[j].detection.id), observations[j].detection, camera, sigma, &c))
-      {
-        corners.push_back(c);
-      }
+      out.push_back(corners[j]);
     }
-    return corners;
+    return out;
   };
 
-  // 1. Hypotheses: both planar solutions of every usable tag, scored by the capped chi-square of all usable tags'
-  //    corners under them (cap at hypothesis_gate_px) plus the prior; ties go to Eq. 6's order, then to the better
-  //    planar solution.
-  struct Hypothesis
+  // 1. Starts: both planar solutions of every usable tag, scored by the capped chi-square of all tags under them
+  //    (cap at hypothesis_gate_px); the best max_hypotheses distinct ones are refined, and so is the last pose of
+  //    every live track.
+  struct Start
   {
-    int obs = -1;
+    int obs = -1;  ///< -1: a track's last pose
     bool alt = false;
     Eigen::Isometry3d T_world_cam;
     double cost = 0.0;
     double eq6 = 0.0;
     std::vector<int> consistent;
   };
-  std::vector<Hypothesis> hypotheses;
-  for (int i : usable)
+  std::vector<Start> starts;
+  for (int i : ready)
   {
     const TagObservation& o = observations[i];
-    const MapTag& tag_i = map.tags.at(o.detection.id);
     for (const bool alt : {false, true})
     {
       if (alt && !std::isfinite(o.reprojection_error_alt))
       {
         continue;  // the other planar solution is behind the camera
       }
-      Hypothesis h;
+      Start h;
       h.obs = i;
       h.alt = alt;
-      h.T_world_cam = tag_i.T_world_tag * invert(alt ? o.T_cam_tag_alt : o.T_cam_tag);
+      h.T_world_cam = map.tags.at(o.detection.id).T_world_tag * invert(alt ? o.T_cam_tag_alt : o.T_cam_tag);
       h.eq6 = reliabilityScore(o, params_.weights);
-      h.cost = cappedCost(h.T_world_cam, params_.hypothesis_gate_px, &h.consistent) + priorChi2(h.T_world_cam);
+      h.cost = cappedCost(h.T_world_cam, gate, &h.consistent);
       if (std::find(h.consistent.begin(), h.consistent.end(), i) == h.consistent.end())
       {
         h.consistent.push_back(i);
       }
-      hypotheses.push_back(h);
+      starts.push_back(h);
     }
   }
-  if (use_prior)
-  {
-    // The previous pose as a start of its own: when noise merges a tag's two planar solutions into the mirrored
-    // pose, the minimum near the previous pose may still exist.
-    Hypothesis h;
-    h.T_world_cam = prior_T_world_cam_;
-    h.cost = cappedCost(h.T_world_cam, params_.hypothesis_gate_px, &h.consistent);
-    if (!h.consistent.empty())
-    {
-      hypotheses.push_back(h);
-    }
-  }
-  std::stable_sort(hypotheses.begin(), hypotheses.end(),
-                   [](const Hypothesis& a, const Hypothesis& b)
+  std::stable_sort(starts.begin(), starts.end(),
+                   [](const Start& a, const Start& b)
                    {
-                     if (a.obs < 0 || b.obs < 0)
-                     {
-                       return a.obs < 0 && b.obs >= 0;  // the prior first: always refined
-                     }
                      if (a.cost != b.cost)
                      {
                        return a.cost < b.cost;
@@ -580,83 +633,104 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
                      }
                      return !a.alt && b.alt;
                    });
-
-  // 2. Refine the best few distinct hypotheses: a robust solve (Cauchy loss on each tag's chi-square, scale = the
-  //    outlier threshold) on the tags consistent with the hypothesis; every usable tag within outlier_threshold_px
-  //    of that pose is an inlier; plain least squares on the inliers (the covariance's model), dropping the worst tag
-  //    while it disagrees and re-admitting tags that agree. The refined pose with the lowest capped cost (cap at
-  //    outlier_threshold_px) plus prior wins.
-  struct Refined
+  std::vector<Start> chosen_starts;
+  const auto distinct = [](const Eigen::Isometry3d& a, const Eigen::Isometry3d& b, double eps)
+  { return (a.translation() - b.translation()).norm() >= eps || rotationDistance(a, b) >= eps; };
+  for (const Start& h : starts)
   {
-    bool ok = false;
-    const Hypothesis* from = nullptr;
+    if (static_cast<int>(chosen_starts.size()) >= std::max(1, params_.max_hypotheses))
+    {
+      break;
+    }
+    if (std::all_of(chosen_starts.begin(), chosen_starts.end(),
+                    [&](const Start& c) { return distinct(c.T_world_cam, h.T_world_cam, 1e-6); }))
+    {
+      chosen_starts.push_back(h);
+    }
+  }
+  for (const Track& t : tracks_)
+  {
+    Start h;
+    h.T_world_cam = t.T_world_cam;
+    h.cost = cappedCost(h.T_world_cam, gate, &h.consistent);
+    if (!h.consistent.empty())
+    {
+      chosen_starts.push_back(h);
+    }
+  }
+
+  // 2. Refine each start into a candidate: a robust solve (Cauchy loss on each tag's chi-square, scaled by its outlier
+  //    level) on the tags consistent with the start; every usable tag within outlier_threshold_px of that pose is an
+  //    inlier; plain least squares on the inliers (the covariance's model), dropping the worst tag while it disagrees
+  //    and re-admitting tags that agree. A candidate's cost is the capped chi-square of all usable tags under it.
+  struct Candidate
+  {
+    const Start* from = nullptr;
     Eigen::Isometry3d T_world_cam;
     std::vector<int> inliers;
-    double score = 0.0;
+    double cost = 0.0;
+    double score = 0.0;  ///< cost excess over the best candidate plus its track's history
   };
-  const auto refine = [&](const Hypothesis& h)
+  const auto refine = [&](const Start& h, Candidate* r)
   {
-    Refined r;
-    r.from = &h;
+    r->from = &h;
     Eigen::Isometry3d T_cam_world = invert(h.T_world_cam);
     if (h.consistent.size() > 1)
     {
       Eigen::Isometry3d T = T_cam_world;
-      if (solvePose(cornersOf(h.consistent), camera, params_.max_iterations, 2.0 * params_.outlier_threshold_px / sigma,
-                    &T))
+      if (solvePose(cornersOf(h.consistent), camera, params_.max_iterations, true, &T))
       {
         T_cam_world = T;
       }
     }
-    cappedCost(invert(T_cam_world), params_.outlier_threshold_px, &r.inliers);
-    if (r.inliers.empty())
+    cappedCost(invert(T_cam_world), thr, &r->inliers);
+    if (r->inliers.empty())
     {
       if (h.obs < 0)
       {
-        return r;
+        return false;
       }
-      r.inliers = {h.obs};
+      r->inliers = {h.obs};
     }
     Eigen::Isometry3d T_world_cam = invert(T_cam_world);
-    for (std::size_t round = 0; round <= usable.size(); ++round)  // bounded: each round re-admits a tag or ends
+    for (std::size_t round = 0; round <= ready.size(); ++round)  // bounded: each round re-admits a tag or ends
     {
       while (true)
       {
         Eigen::Isometry3d T = T_cam_world;
-        if (solvePose(cornersOf(r.inliers), camera, params_.max_iterations, 0.0, &T))
+        if (solvePose(cornersOf(r->inliers), camera, params_.max_iterations, false, &T))
         {
           T_cam_world = T;
         }
         T_world_cam = invert(T_cam_world);
         double worst_rms = -1.0;
         std::size_t worst = 0;
-        for (std::size_t k = 0; k < r.inliers.size(); ++k)
+        for (std::size_t k = 0; k < r->inliers.size(); ++k)
         {
-          const double rms = rmsOf(T_world_cam, r.inliers[k]);
+          const double rms = rmsOf(T_world_cam, r->inliers[k]);
           if (!(rms <= worst_rms))
           {
             worst_rms = rms;
             worst = k;
           }
         }
-        if (r.inliers.size() > 1 && !(worst_rms <= params_.outlier_threshold_px))
+        if (r->inliers.size() > 1 && !(worst_rms <= thr))
         {
-          r.inliers.erase(r.inliers.begin() + static_cast<long>(worst));
+          r->inliers.erase(r->inliers.begin() + static_cast<long>(worst));
           continue;
         }
-        if (!(worst_rms <= params_.outlier_threshold_px))
+        if (!(worst_rms <= thr))
         {
-          return r;  // the only tag left disagrees with its own pose
+          return false;  // the only tag left disagrees with its own pose
         }
         break;
       }
       bool readmitted = false;
-      for (int j : usable)
+      for (int j : ready)
       {
-        if (std::find(r.inliers.begin(), r.inliers.end(), j) == r.inliers.end() &&
-            rmsOf(T_world_cam, j) <= params_.outlier_threshold_px)
+        if (std::find(r->inliers.begin(), r->inliers.end(), j) == r->inliers.end() && rmsOf(T_world_cam, j) <= thr)
         {
-          r.inliers.push_back(j);
+          r->inliers.push_back(j);
           readmitted = true;
         }
       }
@@ -665,101 +739,209 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
         break;
       }
     }
-    std::sort(r.inliers.begin(), r.inliers.end());
-    r.T_world_cam = T_world_cam;
-    r.score = cappedCost(T_world_cam, params_.outlier_threshold_px, nullptr) + priorChi2(T_world_cam);
-    r.ok = true;
-    return r;
+    std::sort(r->inliers.begin(), r->inliers.end());
+    r->T_world_cam = T_world_cam;
+    r->cost = cappedCost(T_world_cam, thr, nullptr);
+    return true;
   };
-  Refined chosen;
-  std::vector<Eigen::Isometry3d> tried;
-  for (const Hypothesis& h : hypotheses)
+  std::vector<Candidate> candidates;
+  for (const Start& h : chosen_starts)
   {
-    if (static_cast<int>(tried.size()) >= std::max(1, params_.max_hypotheses) + (use_prior ? 1 : 0))
-    {
-      break;
-    }
-    bool duplicate = false;
-    for (const Eigen::Isometry3d& T : tried)
-    {
-      duplicate = duplicate || ((T.translation() - h.T_world_cam.translation()).norm() < 1e-6 &&
-                                rotationDistance(T, h.T_world_cam) < 1e-6);
-    }
-    if (duplicate)
+    Candidate c;
+    if (!refine(h, &c))
     {
       continue;
     }
-    tried.push_back(h.T_world_cam);
-    const Refined r = refine(h);
-    if (r.ok && (!chosen.ok || r.score < chosen.score))
+    // Starts that converge to the same minimum are one candidate (the cheaper start's).
+    auto same = std::find_if(candidates.begin(), candidates.end(),
+                             [&](const Candidate& o) { return !distinct(o.T_world_cam, c.T_world_cam, 1e-4); });
+    if (same == candidates.end())
     {
-      chosen = r;
+      candidates.push_back(c);
+    }
+    else if (c.cost < same->cost)
+    {
+      *same = c;
     }
   }
-  if (!chosen.ok)
+  if (candidates.empty())
   {
-    result.message = "no tag agrees with its own pose within " + fmt(params_.outlier_threshold_px) + " px";
+    result.message = "no tag agrees with its own pose within " + fmt(thr) + " px";
     return result;
   }
-  result.initial_tag = chosen.from->obs >= 0 ? observations[chosen.from->obs].detection.id : -1;
-  result.initial_alt = chosen.from->alt;
-  const std::vector<int>& inliers = chosen.inliers;
-  const Eigen::Isometry3d T_world_cam = chosen.T_world_cam;
 
-  // 3. Outputs.
-  std::vector<MapTag> used_tags;
-  std::vector<Detection> used_detections;
-  double sum_sq = 0.0;
-  for (int j : usable)
+  // 3. The image decides: only candidates within decisive_chi2 of the best are possible. Their ties are broken by
+  //    the tracks: each live track continues through the nearest possible candidate within its motion gate (one
+  //    each), its score decaying with evidence_time and growing by the candidate's excess; a possible candidate
+  //    no track reaches starts a new track, level with the best continued one plus one. A track whose branch the
+  //    image rejects (no possible candidate near it) ends in this frame.
+  double best_cost = std::numeric_limits<double>::infinity();
+  for (const Candidate& c : candidates)
   {
-    const MapTag& tag = map.tags.at(observations[j].detection.id);
+    best_cost = std::min(best_cost, c.cost);
+  }
+  std::vector<Candidate> possible;
+  for (const Candidate& c : candidates)
+  {
+    if (c.cost - best_cost <= params_.decisive_chi2)
+    {
+      possible.push_back(c);
+      possible.back().score = c.cost - best_cost;
+    }
+  }
+  std::vector<int> track_of(possible.size(), -1);
+  if (use_tracks)
+  {
+    struct Pair
+    {
+      double d;
+      int track, candidate;
+    };
+    std::vector<Pair> pairs;
+    const double st = params_.prior_translation_sigma, sr = params_.prior_rotation_sigma;
+    for (std::size_t t = 0; t < tracks_.size(); ++t)
+    {
+      for (std::size_t c = 0; c < possible.size(); ++c)
+      {
+        const double dt = (tracks_[t].T_world_cam.translation() - possible[c].T_world_cam.translation()).norm() / st;
+        const double dr = rotationDistance(tracks_[t].T_world_cam, possible[c].T_world_cam) / sr;
+        const double d = dt * dt + dr * dr;
+        if (d <= 25.0)
+        {
+          pairs.push_back({d, static_cast<int>(t), static_cast<int>(c)});
+        }
+      }
+    }
+    std::sort(pairs.begin(), pairs.end(), [](const Pair& a, const Pair& b) { return a.d < b.d; });
+    std::vector<bool> track_used(tracks_.size(), false);
+    for (const Pair& p : pairs)
+    {
+      if (!track_used[p.track] && track_of[p.candidate] < 0)
+      {
+        track_used[p.track] = true;
+        track_of[p.candidate] = p.track;
+      }
+    }
+    std::vector<Track> next;
+    double level = std::numeric_limits<double>::infinity();
+    for (std::size_t c = 0; c < possible.size(); ++c)
+    {
+      if (track_of[c] >= 0)
+      {
+        const Track& t = tracks_[track_of[c]];
+        possible[c].score += std::exp(-(stamp - t.stamp) / std::max(1e-3, params_.evidence_time)) * t.score;
+        level = std::min(level, possible[c].score);
+      }
+    }
+    for (std::size_t c = 0; c < possible.size(); ++c)
+    {
+      if (track_of[c] < 0 && std::isfinite(level))
+      {
+        possible[c].score += level + 1.0;
+      }
+    }
+    double low = std::numeric_limits<double>::infinity();
+    for (const Candidate& c : possible)
+    {
+      low = std::min(low, c.score);
+    }
+    for (Candidate& c : possible)
+    {
+      c.score -= low;
+      if (c.score <= 4.0 * params_.decisive_chi2)
+      {
+        next.push_back(Track{c.T_world_cam, stamp, c.score});
+      }
+    }
+    tracks_ = next;
+  }
+  std::size_t chosen = 0;
+  for (std::size_t c = 1; c < possible.size(); ++c)
+  {
+    if (possible[c].score < possible[chosen].score ||
+        (possible[c].score == possible[chosen].score && possible[c].cost < possible[chosen].cost))
+    {
+      chosen = c;
+    }
+  }
+  const Candidate& pick = possible[chosen];
+  result.initial_tag = pick.from->obs >= 0 ? observations[pick.from->obs].detection.id : -1;
+  result.initial_alt = pick.from->alt;
+  result.candidates = static_cast<int>(possible.size());
+
+  // 4. Outputs; the covariance of a pose whose alternatives keep some probability is the mixture's about it.
+  const auto usedOf = [&](const Candidate& c, std::vector<MapTag>* tags, std::vector<Detection>* dets,
+                          std::vector<CornerCovariances>* covs)
+  {
+    for (int j : c.inliers)
+    {
+      tags->push_back(map.tags.at(observations[j].detection.id));
+      dets->push_back(observations[j].detection);
+      covs->push_back(covariances[j]);
+    }
+  };
+  const std::vector<int>& inliers = pick.inliers;
+  const Eigen::Isometry3d T_world_cam = pick.T_world_cam;
+  double sum_sq = 0.0;
+  for (int j : ready)
+  {
     TagReport& r = result.tags[j];
-    r.rms_px = tagRms(T_world_cam, tag, observations[j].detection, camera);
+    r.rms_px = rmsOf(T_world_cam, j);
     if (std::find(inliers.begin(), inliers.end(), j) != inliers.end())
     {
       r.status = TagStatus::kUsed;
-      used_tags.push_back(tag);
-      used_detections.push_back(observations[j].detection);
       sum_sq += r.rms_px * r.rms_px;
     }
     else
     {
       r.status = TagStatus::kOutlier;
       r.reason = "corners " + fmt(r.rms_px) + " px RMS from the fused pose of " + std::to_string(inliers.size()) +
-                 " other tag(s) (threshold " + fmt(params_.outlier_threshold_px) + " px): moved or damaged?";
+                 " other tag(s) (threshold " + fmt(thr) + " px): moved or damaged?";
     }
   }
   result.T_world_cam = T_world_cam;
   result.T_world_base = T_world_cam * invert(T_base_cam);
-  result.num_used = static_cast<int>(used_tags.size());
+  result.num_used = static_cast<int>(inliers.size());
   result.rms_px = std::sqrt(sum_sq / result.num_used);
-  const auto cov = poseCovariance(result.T_world_base, T_base_cam, camera, used_tags, used_detections, sigma);
+  std::vector<MapTag> used_tags;
+  std::vector<Detection> used_detections;
+  std::vector<CornerCovariances> used_covariances;
+  usedOf(pick, &used_tags, &used_detections, &used_covariances);
+  const auto cov = poseCovariance(result.T_world_base, T_base_cam, camera, used_tags, used_detections, used_covariances);
   if (!cov)
   {
     result.message = "singular covariance";
     return result;
   }
   result.covariance = *cov;
-  if (use_prior && inliers.size() == 1 && params_.prior_gate > 0.0)
+  double total = 0.0;
+  for (const Candidate& c : possible)
   {
-    // A single tag whose pose jumps from a fresh previous pose, by more than its own covariance and the prior's
-    // sigmas allow, is an ambiguous view (the corners fit the mirrored pose): no pose rather than a flip.
-    const Eigen::Isometry3d prior_T_world_base = prior_T_world_cam_ * invert(T_base_cam);
-    Matrix6d S = result.covariance;
-    S.diagonal().head<3>().array() += params_.prior_translation_sigma * params_.prior_translation_sigma;
-    S.diagonal().tail<3>().array() += params_.prior_rotation_sigma * params_.prior_rotation_sigma;
-    const double chi2 = nees(poseError(prior_T_world_base, result.T_world_base), S);
-    if (chi2 > params_.prior_gate)
-    {
-      const double dt = (result.T_world_base.translation() - prior_T_world_base.translation()).norm();
-      const double dr = rotationDistance(result.T_world_base, prior_T_world_base);
-      result.message = "single tag " + std::to_string(observations[inliers[0]].detection.id) + ": pose jumps " +
-                       fmt(dt, 3) + " m, " + fmt(dr * 180.0 / 3.14159265358979323846, 1) +
-                       " deg from the previous pose (ambiguous view, chi2 " + fmt(chi2, 1) + ")";
-      result.ambiguous = true;
-      return result;
-    }
+    total += std::exp(-0.5 * (c.score - pick.score));
   }
+  result.alternative_probability = 1.0 - 1.0 / total;
+  if (possible.size() > 1 && result.alternative_probability > 1e-4)
+  {
+    Matrix6d mixture = (1.0 / total) * result.covariance;
+    for (std::size_t c = 0; c < possible.size(); ++c)
+    {
+      if (c == chosen)
+      {
+        continue;
+      }
+      const double w = std::exp(-0.5 * (possible[c].score - pick.score)) / total;
+      const Eigen::Isometry3d T_world_base_c = possible[c].T_world_cam * invert(T_base_cam);
+      std::vector<MapTag> tags_c;
+      std::vector<Detection> dets_c;
+      std::vector<CornerCovariances> covs_c;
+      usedOf(possible[c], &tags_c, &dets_c, &covs_c);
+      const auto cov_c = poseCovariance(T_world_base_c, T_base_cam, camera, tags_c, dets_c, covs_c);
+      const Vector6d d = poseError(T_world_base_c, result.T_world_base);
+      mixture += w * ((cov_c ? *cov_c : result.covariance) + d * d.transpose());
+    }
+    result.covariance = 0.5 * (mixture + mixture.transpose());
+  }
+  result.ambiguous = result.alternative_probability > 0.01;
   result.valid = true;
   return result;
 }

@@ -1,15 +1,15 @@
-<!-- Shared by the localisation rostests: the lab localisation bag played with clock into tagloc_manager /
-     tagloc_localisation, with the camera mount static tf. -->
+<!-- Shared by the localisation rostests: a synthetic localisation bag (default the lab's) played with clock into
+     tagloc_manager / tagloc_localisation, with the camera mount static tf. -->
 <launch>
   <arg name="fixtures"/>
+  <arg name="bag" default="$(arg fixtures)/lab_localisation.bag"/>
   <arg name="estimator" default="fused"/>
   <arg name="map_path" default="$(arg fixtures)/lab_truth_map.yaml"/>
   <arg name="bag_rate" default="1.0"/>
   <arg name="quad_decimate" default="2.0"/>
   <arg name="tracking" default="true"/>
-  <!-- corner noise of the synthetic camera + detector (refine_corners on), measured on this bag against its exact
-       corners: 0.052 px per axis (0.082 px with libapriltag's corners alone) -->
-  <arg name="corner_sigma" default="0.05"/>
+  <!-- 0: the corner-noise model of the nodelet's default (its covariance is what the tests check) -->
+  <arg name="corner_sigma" default="0.0"/>
   <param name="use_sim_time" value="true"/>
 
   <node pkg="tf2_ros" type="static_transform_publisher" name="camera_mount"
@@ -26,11 +26,11 @@
     <param name="world_frame" value="map"/>
     <param name="base_frame" value="base_link"/>
     <param name="camera_frame" value="camera_optical_frame"/>
-    <!-- never drop a frame in the test, however slow the machine: the bag is 10 Hz and ~340 frames -->
-    <param name="queue_size" value="1000"/>
+    <!-- never drop a frame in the test, however slow the machine: the bags are 10 Hz and 340-2000 frames -->
+    <param name="queue_size" value="3000"/>
     <remap from="image" to="/camera/image_raw"/>
   </node>
   <!-- -d: the nodelet subscribes before the first image; -k: stays up at the end so the checker reads its last poses -->
   <node pkg="rosbag" type="play" name="bag" required="true"
-        args="--clock -d 3 -k -r $(arg bag_rate) $(arg fixtures)/lab_localisation.bag"/>
+        args="--clock -d 3 -k -r $(arg bag_rate) $(arg bag)"/>
 </launch>

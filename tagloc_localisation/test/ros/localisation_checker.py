@@ -10,8 +10,13 @@ ground truth by stamp (exactly), and asserts against tolerances given as private
   ~max_rms (m), ~max_error (m), ~max_rotation_rms (deg), ~min_localised (fraction of frames with a fully visible
   map tag that get a pose), ~max_rotation_error (deg; a 180 deg flip shows here), ~nees_min, ~nees_max (mean NEES;
   a negative value skips the check), ~timeout (s, wall), ~idle_timeout (s, wall, no new pose once the bag ended),
-  ~report (path of a JSON file with the figures; empty = none), ~label.
-Also asserts that no pose is published for frames in which no map tag is visible at all.
+  ~report (path of a JSON file with the figures; empty = none), ~label,
+  ~max_lockins (lock-ins allowed; negative skips the check): a lock-in is a run of frames with a rotation error
+  above 2 deg longer than 3 frames while a second usable map tag (<= 60 deg off its normal, >= 25 px) is fully
+  visible, or longer than 10 frames at all (a frame without a pose ends no run: it is not a correct pose).
+Also asserts that no pose is published for frames in which no map tag is visible at all. The report gives the
+figures per frame class, from the truth alone: one tag (and among them far frontal: >= 2.5 m, <= 10 deg off the
+normal), several tags with one grazing (>= 55 deg off its normal), several good tags.
 """
 import json
 import threading
@@ -160,11 +165,12 @@ class LocalisationChecker(unittest.TestCase):
 
     @staticmethod
     def visibility(T_world_base, T_base_cam, info, tags):
-        """(fully visible ids, any corner of any map tag visible) for one frame."""
+        """(fully visible ids, any corner of any map tag visible, {id: (distance m, viewing angle deg, size px)} of
+        the fully visible ones) for one frame."""
         T_cam_world = np.linalg.inv(T_world_base @ T_base_cam)
         K = np.array(info.K).reshape(3, 3)
         D = np.array(info.D) if info.distortion_model in ('plumb_bob', 'rational_polynomial') else np.zeros(5)
-        full, any_visible = [], False
+        full, any_visible, geometry = [], False, {}
         for t in tags:
             s = t['size'] / 2.0
             corners = np.array([[-s, -s, 0, 1], [s, -s, 0, 1], [s, s, 0, 1], [-s, s, 0, 1]]).T
@@ -184,9 +190,14 @@ class LocalisationChecker(unittest.TestCase):
             inside = (px[:, 0] >= 0) & (px[:, 0] <= info.width - 1) & (px[:, 1] >= 0) & (px[:, 1] <= info.height - 1)
             if np.all(inside):
                 full.append(t['id'])
+                dist = float(np.linalg.norm(centre))
+                angle = math.degrees(math.acos(max(-1.0, min(1.0, normal_cam.dot(-centre) / dist))))
+                x, y = px[:, 0], px[:, 1]
+                area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+                geometry[t['id']] = (dist, angle, math.sqrt(area))
             if np.any(inside):
                 any_visible = True
-        return full, any_visible
+        return full, any_visible, geometry
 
     def test_trajectory(self):
         label = rospy.get_param('~label', 'localisation')
@@ -202,8 +213,8 @@ class LocalisationChecker(unittest.TestCase):
             tags.append({'id': t['id'], 'size': t['size'], 'T': T})
         frames = {}
         for k, (t, T) in truth.items():
-            full, any_visible = self.visibility(T, T_base_cam, info, tags)
-            frames[k] = {'t': t, 'T': T, 'full': full, 'any': any_visible}
+            full, any_visible, geometry = self.visibility(T, T_base_cam, info, tags)
+            frames[k] = {'t': t, 'T': T, 'full': full, 'any': any_visible, 'geometry': geometry}
         last_stamp = max(f['t'] for f in frames.values())
 
         # Wait (bounded) until the bag has played to its end and no new pose arrived for idle_timeout.
@@ -222,8 +233,10 @@ class LocalisationChecker(unittest.TestCase):
         self.assertGreaterEqual(rospy.Time.now().to_sec(), last_stamp, 'the bag did not play to its end in time')
 
         # Errors, by number of fully visible tags.
-        groups = {'one tag': [], 'several tags': [], 'all': []}
-        localised = {'one tag': [0, 0], 'several tags': [0, 0], 'all': [0, 0]}
+        names = ['one tag', 'far frontal', 'several tags', 'grazing beside near', 'several good', 'all']
+        groups = {name: [] for name in names}
+        localised = {name: [0, 0] for name in names}
+        lock = {'run': 0, 'run_second': 0, 'counted': False, 'count': 0, 'at': []}
         unexpected = []
         worst = []
         unmatched = [k for k in self.poses if k not in frames]
@@ -234,8 +247,14 @@ class LocalisationChecker(unittest.TestCase):
                 unexpected.append(f['t'])
             if n_full == 0:
                 continue
-            g = 'one tag' if n_full == 1 else 'several tags'
-            for name in (g, 'all'):
+            geo = f['geometry'].values()
+            if n_full == 1:
+                cls = ['one tag'] + (['far frontal'] if all(d >= 2.5 and a <= 10.0 for d, a, _ in geo) else [])
+            else:
+                cls = ['several tags', 'grazing beside near' if any(a >= 55.0 for _, a, _ in geo) else 'several good']
+            cls.append('all')
+            second_usable = sum(1 for _, a, px in geo if a <= 60.0 and px >= 25.0) >= 2
+            for name in cls:
                 localised[name][1] += 1
                 localised[name][0] += got is not None
             if got is None:
@@ -250,9 +269,18 @@ class LocalisationChecker(unittest.TestCase):
                 nees = float(e @ np.linalg.solve(C, e))
             except np.linalg.LinAlgError:
                 nees = float('inf')
-            for name in (g, 'all'):
+            for name in cls:
                 groups[name].append((np.linalg.norm(dp), np.linalg.norm(dth), nees, math.sqrt(np.trace(C[:3, :3])),
                                      math.sqrt(np.trace(C[3:, 3:]))))
+            if np.degrees(np.linalg.norm(dth)) > 2.0:
+                lock['run'] += 1
+                lock['run_second'] = lock['run_second'] + 1 if second_usable else 0
+                if not lock['counted'] and (lock['run'] > 10 or lock['run_second'] > 3):
+                    lock['count'] += 1
+                    lock['counted'] = True
+                    lock['at'].append(f['t'])
+            else:
+                lock.update(run=0, run_second=0, counted=False)
             worst.append((float(np.degrees(np.linalg.norm(dth))), float(np.linalg.norm(dp)), f['t'], f['full'], nees,
                           self.corner_errors(k)))
 
@@ -270,7 +298,7 @@ class LocalisationChecker(unittest.TestCase):
         report = {'label': label, 'frames': len(frames), 'poses': len(self.poses),
                   'frames_without_any_map_tag': sum(1 for f in frames.values() if not f['any']),
                   'poses_without_any_map_tag': len(unexpected), 'unmatched_poses': len(unmatched),
-                  'duplicate_poses': self.duplicates}
+                  'duplicate_poses': self.duplicates, 'lock_ins': lock['count'], 'lock_in_times': lock['at'][:10]}
         for name in groups:
             report[name] = stats(groups[name])
             n_ok, n = localised[name]
@@ -319,6 +347,9 @@ class LocalisationChecker(unittest.TestCase):
             self.assertGreaterEqual(all_stats['nees_mean'], nees_min)
         if nees_max >= 0:
             self.assertLessEqual(all_stats['nees_mean'], nees_max)
+        max_lockins = rospy.get_param('~max_lockins', -1)
+        if max_lockins >= 0:
+            self.assertLessEqual(lock['count'], max_lockins, 'lock-ins at t = %s' % lock['at'][:10])
 
 
 if __name__ == '__main__':

@@ -1,0 +1,286 @@
+/**
+ * tagloc_evaluate_localiser: both per-image estimators (fused and the paper's best_tag) on rendered sequences of a
+ * scene against the exact ground truth, per frame class, in one process (renderer, core detector, tag poses,
+ * Localiser; no ROS master).
+ *
+ *   tagloc_evaluate_localiser --scene NAME|FILE.yaml [--adversarial N [--first-seed S]] [--fps F] [--decimate D]
+ *                             [--frames-csv FILE]
+ *
+ * Without --adversarial the scene's own localisation path is played (the bags' frames); with it, the seeded
+ * adversarial episodes of tagloc_bringup/adversarial.h. Frames are rendered as tagloc_make_bags renders them (motion
+ * blur, frame seeds 1000000 + k), detected on the full frame (refine_corners on, the scene's camera) and given to a
+ * fused and a best_tag Localiser with the localisation.yaml defaults and the exact map.
+ *
+ * Frame classes, from the truth alone (tags whose whole printed square is in the image and faces the camera):
+ * `one tag` exactly one; `far frontal` one, >= 2.5 m and <= 10 deg off its normal; `grazing beside near` two or
+ * more, one of them >= 55 deg off its normal; `several good` two or more, none >= 55 deg.
+ * Per class and estimator: frames, localised, position error RMS / max, rotation error RMS / max, mean NEES, and
+ * for fused the frames more than 3 sigma (its own position covariance) worse than best_tag. Lock-ins: runs of
+ * frames with a rotation error above 2 deg longer than 3 frames while a second usable tag (<= 60 deg, >= 25 px) is
+ * in view, or longer than 10 frames at all.
+ */
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "tagloc_bringup/adversarial.h"
+#include "tagloc_bringup/renderer.h"
+#include "tagloc_bringup/scene.h"
+#include "tagloc_bringup/trajectory.h"
+#include "tagloc_localisation/detector.h"
+#include "tagloc_localisation/fused_pose.h"
+#include "tagloc_localisation/se3.h"
+#include "tagloc_localisation/tag_pose.h"
+
+using namespace tagloc;
+using namespace tagloc::sim;
+
+namespace
+{
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kDeg = kPi / 180.0;
+
+struct Stats
+{
+  int n = 0, localised = 0;
+  double e2 = 0.0, emax = 0.0, r2 = 0.0, rmax = 0.0, nees = 0.0, esum = 0.0;
+  int worse3 = 0;
+  void add(double e, double r, double ne)
+  {
+    ++localised;
+    e2 += e * e;
+    esum += e;
+    emax = std::max(emax, e);
+    r2 += r * r;
+    rmax = std::max(rmax, r);
+    nees += std::isfinite(ne) ? ne : 1e6;
+  }
+};
+
+/// Lock-in counter over one estimator's frames.
+struct LockIns
+{
+  int run = 0, run_with_second = 0, count = 0;
+  bool counted = false;
+  void add(bool bad, bool second_usable)
+  {
+    if (!bad)
+    {
+      run = run_with_second = 0;
+      counted = false;
+      return;
+    }
+    ++run;
+    run_with_second = second_usable ? run_with_second + 1 : 0;
+    if (!counted && (run > 10 || run_with_second > 3))
+    {
+      ++count;
+      counted = true;
+    }
+  }
+};
+
+const char* kClasses[] = {"one tag", "far frontal", "grazing beside near", "several good", "all with a tag"};
+}  // namespace
+
+int main(int argc, char** argv)
+{
+  std::string scene_arg, frames_csv;
+  AdversarialOptions adv;
+  adv.count = 0;
+  double fps = 10.0, decimate = 2.0;
+  for (int i = 1; i < argc; ++i)
+  {
+    const std::string a = argv[i];
+    const bool has = i + 1 < argc;
+    if (a == "--scene" && has)
+      scene_arg = argv[++i];
+    else if (a == "--adversarial" && has)
+      adv.count = static_cast<unsigned>(std::max(0, std::atoi(argv[++i])));
+    else if (a == "--first-seed" && has)
+      adv.first_seed = static_cast<unsigned>(std::max(0, std::atoi(argv[++i])));
+    else if (a == "--fps" && has)
+      fps = std::atof(argv[++i]);
+    else if (a == "--decimate" && has)
+      decimate = std::atof(argv[++i]);
+    else if (a == "--frames-csv" && has)
+      frames_csv = argv[++i];
+    else
+    {
+      std::cerr << "usage: tagloc_evaluate_localiser --scene NAME|FILE.yaml [--adversarial N [--first-seed S]] "
+                   "[--fps F] [--decimate D] [--frames-csv FILE]\n";
+      return 2;
+    }
+  }
+  Scene scene;
+  std::string error;
+  if (scene_arg.empty() || !(fps > 0.0) || !loadScene(resolveScenePath(scene_arg), &scene, &error))
+  {
+    std::cerr << "tagloc_evaluate_localiser: " << (error.empty() ? "--scene and a positive --fps needed" : error)
+              << "\n";
+    return 2;
+  }
+  if (adv.count > 0)
+  {
+    std::vector<AdversarialEpisode> episodes;
+    if (!makeAdversarialPath(&scene, adv, &episodes, &error))
+    {
+      std::cerr << "tagloc_evaluate_localiser: " << error << "\n";
+      return 1;
+    }
+    std::printf("tagloc_evaluate_localiser: %zu adversarial episodes (seeds %u-%u)\n", episodes.size(),
+                adv.first_seed, adv.first_seed + adv.count - 1);
+  }
+  auto path = LocalisationPath::create(scene, &error);
+  if (!path)
+  {
+    std::cerr << "tagloc_evaluate_localiser: " << error << "\n";
+    return 1;
+  }
+  Renderer renderer(scene);
+  const CameraModel& camera = renderer.camera();
+  DetectorParams dp;
+  dp.family = scene.family;
+  dp.quad_decimate = decimate;
+  auto detector = Detector::create(dp, &error);
+  if (!detector)
+  {
+    std::cerr << "tagloc_evaluate_localiser: " << error << "\n";
+    return 1;
+  }
+  const TagMap map = scene.truthMap();
+  const Eigen::Isometry3d T_map_scene = invert(scene.T_scene_map());
+  LocaliserParams fp, bp;
+  bp.estimator = Estimator::kBestTag;
+  Localiser fused(fp), best(bp);
+  std::ofstream csv;
+  if (!frames_csv.empty())
+  {
+    csv.open(frames_csv);
+    csv << "frame,t,class,visible,fused_ok,fused_err,fused_rot_deg,fused_nees,fused_ambiguous,best_ok,best_err,"
+           "best_rot_deg,best_nees\n";
+  }
+  Stats stats[5][2];
+  LockIns locks[2];
+  int frames_with_tag = 0;
+  const unsigned n = static_cast<unsigned>(std::floor(path->duration() * fps + 1e-9)) + 1;
+  for (unsigned k = 0; k < n; ++k)
+  {
+    const double t = k / fps;
+    const double stamp = scene.start_time + 1000.0 + t;
+    const Eigen::Isometry3d T_scene_cam = path->cameraPose(t);
+    const cv::Mat img =
+        renderer.render(exposurePoses(*path, t, scene.exposure, camera, scene.effects.motion_blur), 1000000 + k);
+    const Eigen::Isometry3d truth = T_map_scene * T_scene_cam * invert(scene.T_base_cam);
+    // classes from the truth
+    int visible = 0, grazing = 0, usable_second = 0;
+    bool far_frontal = false;
+    for (const TagView& v : tagViews(scene, camera, T_scene_cam, 0.0))
+    {
+      if (!v.fully_visible)
+      {
+        continue;
+      }
+      ++visible;
+      grazing += v.viewing_angle >= 55.0 * kDeg;
+      usable_second += v.viewing_angle <= 60.0 * kDeg && v.size_px >= 25.0;
+      far_frontal = v.distance >= 2.5 && v.viewing_angle <= 10.0 * kDeg;
+    }
+    std::vector<int> classes;
+    if (visible == 1)
+    {
+      classes.push_back(0);
+      if (far_frontal)
+      {
+        classes.push_back(1);
+      }
+    }
+    if (visible >= 2)
+    {
+      classes.push_back(grazing > 0 ? 2 : 3);
+    }
+    if (visible >= 1)
+    {
+      classes.push_back(4);
+      ++frames_with_tag;
+    }
+    std::vector<TagObservation> obs;
+    for (const Detection& d : detector->detect(img, cv::Rect(), &camera))
+    {
+      const auto it = map.tags.find(d.id);
+      const auto o = estimateTagPose(d, it != map.tags.end() ? it->second.size : scene.tag_size, camera);
+      if (o)
+      {
+        obs.push_back(*o);
+      }
+    }
+    const PoseEstimate e[2] = {fused.estimate(obs, map, camera, scene.T_base_cam, stamp),
+                               best.estimate(obs, map, camera, scene.T_base_cam, stamp)};
+    double err[2] = {-1, -1}, rot[2] = {-1, -1}, ne[2] = {-1, -1};
+    for (int m = 0; m < 2; ++m)
+    {
+      if (e[m].valid)
+      {
+        err[m] = (e[m].T_world_base.translation() - truth.translation()).norm();
+        rot[m] = rotationDistance(e[m].T_world_base, truth) / kDeg;
+        ne[m] = nees(poseError(truth, e[m].T_world_base), e[m].covariance);
+        for (int c : classes)
+        {
+          stats[c][m].add(err[m], rot[m], ne[m]);
+        }
+      }
+      for (int c : classes)
+      {
+        ++stats[c][m].n;
+      }
+      locks[m].add(e[m].valid && rot[m] > 2.0, usable_second >= 2);
+    }
+    if (e[0].valid && e[1].valid)
+    {
+      const double sigma = std::sqrt(Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(e[0].covariance.topLeftCorner<3, 3>())
+                                         .eigenvalues()
+                                         .maxCoeff());
+      if (err[0] - err[1] > 3.0 * sigma)
+      {
+        for (int c : classes)
+        {
+          ++stats[c][0].worse3;
+        }
+      }
+    }
+    if (csv)
+    {
+      csv << k << "," << t << "," << (classes.empty() ? -1 : classes.front()) << "," << visible << "," << e[0].valid
+          << "," << err[0] << "," << rot[0] << "," << ne[0] << "," << e[0].ambiguous << "," << e[1].valid << ","
+          << err[1] << "," << rot[1] << "," << ne[1] << "\n";
+    }
+  }
+  std::printf("tagloc_evaluate_localiser: scene %s, %s, %u frames at %.0f Hz, %d with a map tag fully visible\n",
+              scene.name.c_str(), adv.count > 0 ? "adversarial episodes" : "its localisation path", n, fps,
+              frames_with_tag);
+  std::printf("| frames | estimator | n | localised | RMS mm | mean mm | max mm | rot RMS deg | rot max deg | mean NEES | "
+              "> 3 sigma worse than best_tag |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+  for (int c = 0; c < 5; ++c)
+  {
+    for (int m = 0; m < 2; ++m)
+    {
+      const Stats& s = stats[c][m];
+      if (s.n == 0)
+      {
+        continue;
+      }
+      const int L = std::max(1, s.localised);
+      std::printf("| %s | %s | %d | %d (%.1f %%) | %.2f | %.2f | %.1f | %.3f | %.2f | %.2f | %s |\n", kClasses[c],
+                  m == 0 ? "fused" : "best_tag", s.n, s.localised, 100.0 * s.localised / s.n,
+                  1e3 * std::sqrt(s.e2 / L), 1e3 * s.esum / L, 1e3 * s.emax, std::sqrt(s.r2 / L), s.rmax, s.nees / L,
+                  m == 0 ? std::to_string(s.worse3).c_str() : "");
+    }
+  }
+  std::printf("lock-ins: fused %d, best_tag %d\n", locks[0].count, locks[1].count);
+  return 0;
+}
