@@ -12,15 +12,21 @@ diagnostics_min_rate: 1.0     # double, Hz: input/output rate below this is a di
 
 # --- estimator ---
 estimator: fused              # string: fused (all map tags' corners, least squares) | best_tag (paper Eq. 6 + Eq. 5)
-corner_sigma: 0.5             # double, pixels: std of a detected corner per image axis (the covariance's noise model)
+corner_sigma: 0.0             # double, pixels: 0 = each corner's covariance from the corner-noise model (the edge
+                              # fit's own scatter plus a size and obliquity term, calibrated on the synthetic scenes);
+                              # > 0 = this std per image axis for every corner instead
 outlier_threshold: 3.0        # double, pixels: fused drops a tag whose corners are farther (RMS) from the fused pose
 hypothesis_gate: 15.0         # double, pixels: a tag counts as consistent with a single-tag start below this RMS
+hypothesis_chi2: 26.1         # double, chi-square(8): ... or when its corners are where that start, with its own
+                              # covariance, predicts them (99.9 %)
 max_hypotheses: 4             # int: best distinct single-tag starts refined per image (fused)
 max_iterations: 20            # int: Ceres iterations per solve
-prior_max_age: 1.0            # double, s: the previous pose helps choose planar solutions while younger (0 = never)
-prior_translation_sigma: 0.1  # double, m: motion allowed between images for that choice
+decisive_chi2: 9.2            # double, chi-square: a candidate pose the image makes this much less likely than the
+                              # best (100:1) is rejected, whatever the history says
+prior_max_age: 1.0            # double, s: a hypothesis track not continued for this long ends (0 = no tracks)
+prior_translation_sigma: 0.1  # double, m: motion between consecutive images for a candidate to continue a track
 prior_rotation_sigma: 0.1     # double, rad
-prior_gate: 22.5              # double, chi-square(6): single-tag pose jumping more from the prior = no pose (0 = off)
+evidence_time: 3.0            # double, s: memory of a track's accumulated evidence
 eq6_distance_scale: 1.0       # double, m: Eq. 6 score = distance / this + viewing angle / eq6_angle_scale
 eq6_angle_scale: 0.5          # double, rad
 

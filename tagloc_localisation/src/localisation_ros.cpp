@@ -253,6 +253,7 @@ bool LocalisationRos::readParameters()
   nonNegative("min_border_distance", &l.min_border_distance_px);
   positive("outlier_threshold", &l.outlier_threshold_px);
   positive("hypothesis_gate", &l.hypothesis_gate_px);
+  positive("hypothesis_chi2", &l.hypothesis_chi2);
   nonNegative("prior_max_age", &l.prior_max_age);
   positive("prior_translation_sigma", &l.prior_translation_sigma);
   positive("prior_rotation_sigma", &l.prior_rotation_sigma);

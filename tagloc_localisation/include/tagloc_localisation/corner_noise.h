@@ -9,8 +9,10 @@
  * what the scatter cannot see, a bias of the edge fit that grows as the tag gets small in the image and as it is
  * seen more obliquely (bit edges within reach of the profile, perspective across the profile, aliasing):
  *
- *   C = fit_scale^2 * C_fit + (floor_px^2 + (bias_px * (bias_size_px / size_px)^bias_exponent
- *       * (1 + bias_oblique * tan^2(viewing angle)))^2) * I
+ *   C = fit_scale^2 * C_fit + (floor_px^2 + (small_tag_px * 50 / size_px)^2
+ *       + (oblique_px * tan^2(min(viewing angle, 75 deg)) * 50 / size_px)^2) * I
+ *
+ * with size_px the square root of the tag's area in the image.
  *
  * The constants are calibrated against the renderer's exact corners over distances, angles and the bundled scenes'
  * cameras and water (`tagloc_corner_noise`, docs/accuracy/localisation.md). A corner that was not refined gets the
@@ -33,12 +35,11 @@ using CornerCovariances = std::array<Eigen::Matrix2d, 4>;
 struct CornerNoiseParams
 {
   double fixed_sigma_px = 0.0;  ///< > 0: every corner gets this sigma (pixels, per axis) and the model is off
-  double fit_scale = 1.0;       ///< multiplies the edge fit's standard deviation
-  double floor_px = 0.01;       ///< isotropic floor, pixels
-  double bias_px = 0.02;        ///< bias sigma of a tag of bias_size_px seen face-on, pixels
-  double bias_size_px = 50.0;   ///< pixels (sqrt of the tag's area in the image)
-  double bias_exponent = 1.0;   ///< growth of the bias as the tag shrinks
-  double bias_oblique = 0.0;    ///< growth of the bias with tan^2 of the viewing angle
+  // Calibrated by tagloc_corner_noise + fit_corner_noise.py over the bundled scenes (docs/accuracy/localisation.md).
+  double fit_scale = 1.444;   ///< multiplies the edge fit's standard deviation
+  double floor_px = 0.0315;   ///< isotropic floor, pixels
+  double small_tag_px = 0.0245;  ///< bias sigma of a 50 px tag, growing as 1 / size, pixels
+  double oblique_px = 0.0041;    ///< bias sigma of a 50 px tag per tan^2 of its viewing angle, pixels
   double unrefined_sigma_px = 0.3;  ///< libapriltag's corners without the edge fit, pixels
 };
 

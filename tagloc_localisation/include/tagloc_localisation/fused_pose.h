@@ -64,6 +64,9 @@ struct LocaliserParams
   /// Fused: a tag counts as consistent with a single-tag hypothesis when its RMS corner error under it is below
   /// this (pixels); looser than outlier_threshold_px because a single tag's pose extrapolates worse.
   double hypothesis_gate_px = 15.0;
+  /// Fused: ... or when its corners' chi-square against where the single-tag pose predicts them, with that pose's
+  /// own covariance, is below this (8 degrees of freedom; 26.1 = 99.9 %).
+  double hypothesis_chi2 = 26.1;
   /// Fused, "the image decides": a candidate pose whose corner chi-square (all usable tags, each capped at its
   /// outlier level) exceeds the best candidate's by more than this is rejected by the image, whatever the past says
   /// (9.2 = odds of 100:1). Only candidates within it are ties that the history of the hypothesis tracks breaks.

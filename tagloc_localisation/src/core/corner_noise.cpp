@@ -22,10 +22,11 @@ double quadSizePx(const std::array<Eigen::Vector2d, 4>& corners)
 double CornerNoiseModel::biasSigma(double size_px, double viewing_angle) const
 {
   const CornerNoiseParams& p = params_;
-  const double t = std::tan(std::clamp(viewing_angle, 0.0, 1.45));
-  const double bias = p.bias_px * std::pow(p.bias_size_px / std::max(size_px, 1.0), p.bias_exponent) *
-                      (1.0 + p.bias_oblique * t * t);
-  return std::sqrt(p.floor_px * p.floor_px + bias * bias);
+  constexpr double kMaxAngle = 75.0 * 3.14159265358979323846 / 180.0;
+  const double t = std::tan(std::clamp(viewing_angle, 0.0, kMaxAngle));
+  const double small = p.small_tag_px * 50.0 / std::max(size_px, 1.0);
+  const double oblique = p.oblique_px * t * t * 50.0 / std::max(size_px, 1.0);
+  return std::sqrt(p.floor_px * p.floor_px + small * small + oblique * oblique);
 }
 
 CornerCovariances CornerNoiseModel::cornerCovariances(const Detection& detection,

@@ -179,6 +179,20 @@ struct PerturbedTagResidual
   Eigen::Matrix3d R_cw0_;
 };
 
+/// Whitened residuals of one tag's corners at T_world_base and their Jacobian with respect to the perturbation
+/// e = [dp, dtheta] of T_world_base (fused_pose.h's convention). False when a corner is behind the camera.
+bool perturbedResidual(const TagCorners& c, const CameraModel& camera, const Eigen::Isometry3d& T_world_base,
+                       const Eigen::Isometry3d& T_base_cam, Eigen::Matrix<double, 8, 1>* r,
+                       Eigen::Matrix<double, 8, 6, Eigen::RowMajor>* J)
+{
+  ceres::AutoDiffCostFunction<PerturbedTagResidual, 8, 6> cost(
+      new PerturbedTagResidual(c, camera, T_world_base, T_base_cam));
+  double e[6] = {0, 0, 0, 0, 0, 0};
+  const double* params[1] = {e};
+  double* jacobians[1] = {J->data()};
+  return cost.Evaluate(params, r->data(), jacobians);
+}
+
 void toParams(const Eigen::Isometry3d& T_cam_world, double* x)
 {
   const Eigen::AngleAxisd aa(T_cam_world.linear());
@@ -338,14 +352,9 @@ std::optional<Matrix6d> poseCovariance(const Eigen::Isometry3d& T_world_base, co
     {
       return std::nullopt;
     }
-    ceres::AutoDiffCostFunction<PerturbedTagResidual, 8, 6> cost(
-        new PerturbedTagResidual(c, camera, T_world_base, T_base_cam));
-    double e[6] = {0, 0, 0, 0, 0, 0};
-    const double* params[1] = {e};
-    double residuals[8];
+    Eigen::Matrix<double, 8, 1> r;
     Eigen::Matrix<double, 8, 6, Eigen::RowMajor> J;
-    double* jacobians[1] = {J.data()};
-    if (!cost.Evaluate(params, residuals, jacobians))
+    if (!perturbedResidual(c, camera, T_world_base, T_base_cam, &r, &J))
     {
       return std::nullopt;
     }
@@ -613,6 +622,27 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
       h.T_world_cam = map.tags.at(o.detection.id).T_world_tag * invert(alt ? o.T_cam_tag_alt : o.T_cam_tag);
       h.eq6 = reliabilityScore(o, params_.weights);
       h.cost = cappedCost(h.T_world_cam, gate, &h.consistent);
+      // A tag farther than the pixel gate is still consistent when its corners are where this single-tag pose,
+      // with its own uncertainty, predicts them (a far tag's pose extrapolates badly to another tag).
+      const auto cov_i = poseCovariance(h.T_world_cam, Eigen::Isometry3d::Identity(), camera,
+                                        {map.tags.at(o.detection.id)}, {o.detection}, {covariances[i]});
+      for (int j : ready)
+      {
+        if (j == i || !cov_i || std::find(h.consistent.begin(), h.consistent.end(), j) != h.consistent.end())
+        {
+          continue;
+        }
+        Eigen::Matrix<double, 8, 1> r;
+        Eigen::Matrix<double, 8, 6, Eigen::RowMajor> J;
+        if (perturbedResidual(corners[j], camera, h.T_world_cam, Eigen::Isometry3d::Identity(), &r, &J))
+        {
+          const Eigen::Matrix<double, 8, 8> S = Eigen::Matrix<double, 8, 8>::Identity() + J * *cov_i * J.transpose();
+          if (r.dot(S.ldlt().solve(r)) <= params_.hypothesis_chi2)
+          {
+            h.consistent.push_back(j);
+          }
+        }
+      }
       if (std::find(h.consistent.begin(), h.consistent.end(), i) == h.consistent.end())
       {
         h.consistent.push_back(i);
@@ -752,9 +782,14 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
     {
       continue;
     }
-    // Starts that converge to the same minimum are one candidate (the cheaper start's).
+    // Starts that converge to the same minimum (to the solver's tolerance on a flat cost: 2 mm, 0.1 deg) are one
+    // candidate, the cheaper start's; the two planar branches of a tag lie degrees apart.
     auto same = std::find_if(candidates.begin(), candidates.end(),
-                             [&](const Candidate& o) { return !distinct(o.T_world_cam, c.T_world_cam, 1e-4); });
+                             [&](const Candidate& o)
+                             {
+                               return (o.T_world_cam.translation() - c.T_world_cam.translation()).norm() < 2e-3 &&
+                                      rotationDistance(o.T_world_cam, c.T_world_cam) < 1.75e-3;
+                             });
     if (same == candidates.end())
     {
       candidates.push_back(c);

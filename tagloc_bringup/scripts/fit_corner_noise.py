@@ -1,0 +1,89 @@
+#!/usr/bin/env python3
+"""Fits the corner-noise model of tagloc_localisation/corner_noise.h to corners measured by tagloc_corner_noise.
+
+  tagloc_corner_noise --scene lab --views 600 --csv lab.csv   (and the other scenes)
+  fit_corner_noise.py lab.csv tank.csv netpen_frame.csv
+
+Maximum likelihood of the 2-d Gaussian model C = fit_scale^2 F + b^2 I,
+b^2 = floor^2 + (small * 50 / size_px)^2 + (oblique * tan^2(min(angle, 75 deg)) * 50 / size_px)^2
+over every corner of every file, then the table of the fitted model per bin of size and angle: RMS error per axis,
+the RMS the model predicts, mean e'C^-1e (2 = consistent).
+"""
+import csv
+import math
+import sys
+
+import numpy as np
+from scipy.optimize import minimize
+
+
+def load(paths):
+    rows = []
+    for p in paths:
+        with open(p) as f:
+            for r in csv.DictReader(f):
+                if r['refined'] != '1':
+                    continue
+                rows.append([float(r[k]) for k in ('ex', 'ey', 'fxx', 'fxy', 'fyy', 'size_px', 'angle_deg')] +
+                            [r['scene']])
+    return rows
+
+
+def covs(x, d):
+    scale, floor, small, obl = x
+    t2 = np.tan(np.radians(np.clip(d['angle'], 0, 75))) ** 2
+    b2 = floor ** 2 + (small * 50.0 / d["size"]) ** 2 + (obl * t2 * 50.0 / d["size"]) ** 2
+    s2 = scale ** 2
+    return s2 * d['fxx'] + b2, s2 * d['fxy'], s2 * d['fyy'] + b2
+
+
+def nll(x, d):
+    a, c, e = covs(x, d)
+    det = a * e - c * c
+    if np.any(det <= 0):
+        return 1e30
+    ex, ey = d['ex'], d['ey']
+    q = (e * ex * ex - 2 * c * ex * ey + a * ey * ey) / det
+    return float(np.sum(np.log(det) + q))
+
+
+def main():
+    rows = load(sys.argv[1:])
+    a = np.array([r[:7] for r in rows])
+    d = {'ex': a[:, 0], 'ey': a[:, 1], 'fxx': a[:, 2], 'fxy': a[:, 3], 'fyy': a[:, 4], 'size': a[:, 5],
+         'angle': a[:, 6]}
+    x0 = [1.0, 0.02, 0.02, 0.01]
+    res = minimize(lambda x: nll([abs(v) for v in x], d), x0, method='Nelder-Mead',
+                   options={'maxiter': 4000, 'xatol': 1e-5, 'fatol': 1e-3})
+    x = [abs(v) for v in res.x]
+    print('corners %d; fit_scale %.3f floor_px %.4f small_tag_px %.4f oblique_px %.4f' % (len(rows), *x))
+    A, C, E = covs(x, d)
+    det = A * E - C * C
+    q = (E * d['ex'] ** 2 - 2 * C * d['ex'] * d['ey'] + A * d['ey'] ** 2) / det
+    sizes = [(0, 30), (30, 45), (45, 70), (70, 110), (110, 1e9)]
+    angles = [(0, 20), (20, 40), (40, 55), (55, 65), (65, 90)]
+    scenes = sorted(set(r[7] for r in rows))
+    sc = np.array([r[7] for r in rows])
+    print('| scene | size px | angle deg | corners | RMS error px | model RMS px | mean e\'C^-1e |')
+    print('|---|---|---|---|---|---|---|')
+    for s in scenes + ['all']:
+        for lo, hi in sizes:
+            for alo, ahi in angles:
+                m = (d['size'] >= lo) & (d['size'] < hi) & (d['angle'] >= alo) & (d['angle'] < ahi)
+                if s != 'all':
+                    m &= sc == s
+                if m.sum() < 8:
+                    continue
+                err = math.sqrt(np.mean(d['ex'][m] ** 2 + d['ey'][m] ** 2) / 2)
+                pred = math.sqrt(np.mean(A[m] + E[m]) / 2)
+                print('| %s | %s | %s | %d | %.3f | %.3f | %.2f |' % (
+                    s, '%d-%d' % (lo, hi) if hi < 1e9 else '>= %d' % lo, '%d-%d' % (alo, ahi), m.sum(), err, pred,
+                    np.mean(q[m])))
+        m = np.ones(len(rows), bool) if s == 'all' else sc == s
+        print('| %s | all | all | %d | %.3f | %.3f | %.2f |' % (
+            s, m.sum(), math.sqrt(np.mean(d['ex'][m] ** 2 + d['ey'][m] ** 2) / 2), math.sqrt(np.mean(A[m] + E[m]) / 2),
+            np.mean(q[m])))
+
+
+if __name__ == '__main__':
+    main()
