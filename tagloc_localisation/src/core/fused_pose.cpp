@@ -806,25 +806,20 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
   }
 
   // 3. The image decides: only candidates within decisive_chi2 of the best are possible. Their ties are broken by
-  //    the tracks: each live track continues through the nearest possible candidate within its motion gate (one
-  //    each), its score decaying with evidence_time and growing by the candidate's excess; a possible candidate
-  //    no track reaches starts a new track, level with the best continued one plus one. A track whose branch the
-  //    image rejects (no possible candidate near it) ends in this frame.
+  //    the tracks: each live track continues through the nearest candidate within its motion gate (one each), its
+  //    score decaying with evidence_time and growing by the candidate's excess over the cheapest; a possible
+  //    candidate no track reaches starts a new track, level with the best continued one plus one. A branch the
+  //    image rejects cannot be the pose in this frame, and its track, far behind, ends.
   double best_cost = std::numeric_limits<double>::infinity();
   for (const Candidate& c : candidates)
   {
     best_cost = std::min(best_cost, c.cost);
   }
-  std::vector<Candidate> possible;
-  for (const Candidate& c : candidates)
+  // Every candidate's score: its excess over the cheapest, plus (decayed) the score of the track it continues.
+  for (Candidate& c : candidates)
   {
-    if (c.cost - best_cost <= params_.decisive_chi2)
-    {
-      possible.push_back(c);
-      possible.back().score = c.cost - best_cost;
-    }
+    c.score = c.cost - best_cost;
   }
-  std::vector<int> track_of(possible.size(), -1);
   if (use_tracks)
   {
     struct Pair
@@ -836,10 +831,10 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
     const double st = params_.prior_translation_sigma, sr = params_.prior_rotation_sigma;
     for (std::size_t t = 0; t < tracks_.size(); ++t)
     {
-      for (std::size_t c = 0; c < possible.size(); ++c)
+      for (std::size_t c = 0; c < candidates.size(); ++c)
       {
-        const double dt = (tracks_[t].T_world_cam.translation() - possible[c].T_world_cam.translation()).norm() / st;
-        const double dr = rotationDistance(tracks_[t].T_world_cam, possible[c].T_world_cam) / sr;
+        const double dt = (tracks_[t].T_world_cam.translation() - candidates[c].T_world_cam.translation()).norm() / st;
+        const double dr = rotationDistance(tracks_[t].T_world_cam, candidates[c].T_world_cam) / sr;
         const double d = dt * dt + dr * dr;
         if (d <= 25.0)
         {
@@ -848,6 +843,7 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
       }
     }
     std::sort(pairs.begin(), pairs.end(), [](const Pair& a, const Pair& b) { return a.d < b.d; });
+    std::vector<int> track_of(candidates.size(), -1);
     std::vector<bool> track_used(tracks_.size(), false);
     for (const Pair& p : pairs)
     {
@@ -857,38 +853,80 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
         track_of[p.candidate] = p.track;
       }
     }
-    std::vector<Track> next;
+    const auto decay = [&](const Track& t)
+    { return std::exp(-(stamp - t.stamp) / std::max(1e-3, params_.evidence_time)); };
     double level = std::numeric_limits<double>::infinity();
-    for (std::size_t c = 0; c < possible.size(); ++c)
+    for (std::size_t c = 0; c < candidates.size(); ++c)
     {
       if (track_of[c] >= 0)
       {
-        const Track& t = tracks_[track_of[c]];
-        possible[c].score += std::exp(-(stamp - t.stamp) / std::max(1e-3, params_.evidence_time)) * t.score;
-        level = std::min(level, possible[c].score);
+        candidates[c].score += decay(tracks_[track_of[c]]) * tracks_[track_of[c]].score;
+        if (candidates[c].cost - best_cost <= params_.decisive_chi2)
+        {
+          level = std::min(level, candidates[c].score);
+        }
       }
     }
-    for (std::size_t c = 0; c < possible.size(); ++c)
+    // A possible candidate that no track reaches starts a branch of its own, level with the best continued one
+    // (plus one: continuity wins a perfect tie). Candidates the image rejects start nothing.
+    std::vector<Track> next;
+    for (std::size_t c = 0; c < candidates.size(); ++c)
     {
-      if (track_of[c] < 0 && std::isfinite(level))
+      if (track_of[c] < 0 && candidates[c].cost - best_cost <= params_.decisive_chi2)
       {
-        possible[c].score += level + 1.0;
+        candidates[c].score += std::isfinite(level) ? level + 1.0 : 0.0;
+      }
+      if (track_of[c] >= 0 || candidates[c].cost - best_cost <= params_.decisive_chi2)
+      {
+        next.push_back(Track{candidates[c].T_world_cam, stamp, candidates[c].score});
+      }
+    }
+    // A track this image gave no candidate (its branch has no minimum here) keeps its evidence until prior_max_age.
+    for (std::size_t t = 0; t < tracks_.size(); ++t)
+    {
+      if (!track_used[t])
+      {
+        next.push_back(tracks_[t]);
       }
     }
     double low = std::numeric_limits<double>::infinity();
-    for (const Candidate& c : possible)
+    for (const Candidate& c : candidates)
     {
-      low = std::min(low, c.score);
-    }
-    for (Candidate& c : possible)
-    {
-      c.score -= low;
-      if (c.score <= 4.0 * params_.decisive_chi2)
+      if (c.cost - best_cost <= params_.decisive_chi2)
       {
-        next.push_back(Track{c.T_world_cam, stamp, c.score});
+        low = std::min(low, c.score);
       }
     }
-    tracks_ = next;
+    for (Candidate& c : candidates)
+    {
+      c.score -= low;
+    }
+    tracks_.clear();
+    for (Track& t : next)
+    {
+      // Scores relative to the best possible candidate; a branch far behind (4 x decisive_chi2) ends.
+      t.score = t.stamp == stamp ? t.score - low : t.score - low / decay(t);
+      if (t.score <= 4.0 * params_.decisive_chi2)
+      {
+        tracks_.push_back(t);
+      }
+    }
+    // At most kMaxTracks branches, the best ones (each costs a refinement per image).
+    constexpr std::size_t kMaxTracks = 6;
+    if (tracks_.size() > kMaxTracks)
+    {
+      std::sort(tracks_.begin(), tracks_.end(), [](const Track& a, const Track& b) { return a.score < b.score; });
+      tracks_.resize(kMaxTracks);
+    }
+  }
+  // The image decides: only candidates within decisive_chi2 of the cheapest are possible; the scores break ties.
+  std::vector<Candidate> possible;
+  for (const Candidate& c : candidates)
+  {
+    if (c.cost - best_cost <= params_.decisive_chi2)
+    {
+      possible.push_back(c);
+    }
   }
   std::size_t chosen = 0;
   for (std::size_t c = 1; c < possible.size(); ++c)
