@@ -457,8 +457,7 @@ TEST(FusedPose, CovarianceIsExpressedInTheWorldFrame)
 /// poses of `frames` images.
 std::vector<Eigen::Isometry3d> farSingleTagStreak(std::mt19937* rng, int frames)
 {
-  std::uniform_real_distribution<double> u(-1.0, 1.0), angle(12.0 * kPi / 180.0, 25.0 * kPi / 180.0),
-      dist(2.6, 3.6);
+  std::uniform_real_distribution<double> u(-1.0, 1.0), angle(12.0 * kPi / 180.0, 25.0 * kPi / 180.0), dist(2.6, 3.6);
   const double a = angle(*rng), az = kPi * u(*rng), d = dist(*rng);
   const Eigen::Vector3d eye = d * Eigen::Vector3d(std::sin(a) * std::cos(az), std::sin(a) * std::sin(az), std::cos(a));
   const Eigen::Vector3d drift = 0.01 * Eigen::Vector3d(u(*rng), u(*rng), 0.3 * u(*rng)).normalized();
@@ -529,7 +528,8 @@ TEST(FusedPose, FlipRejectedByASecondTagInTheSameFrame)
     Localiser lh(params(Estimator::kFused, sigma));
     for (int k = 0; k < 10; ++k)
     {
-      ASSERT_TRUE(lh.estimate(observe(map, {0}, T_world_cam, camera, sigma, &rng), map, camera, mount(), 0.1 * k).valid);
+      ASSERT_TRUE(
+          lh.estimate(observe(map, {0}, T_world_cam, camera, sigma, &rng), map, camera, mount(), 0.1 * k).valid);
     }
     const PoseEstimate eh = lh.estimate(pair, map, camera, mount(), 1.0);
     ASSERT_TRUE(eh.valid);
@@ -620,10 +620,10 @@ TEST(FusedPose, GrazingFarTagDoesNotSpoilANearOne)
   int n = 0, worse3 = 0;
   for (int trial = 0; trial < 2000 && n < 150; ++trial)
   {
-    std::uniform_real_distribution<double> u(-1.0, 1.0), angle(15.0 * kPi / 180.0, 30.0 * kPi / 180.0),
-        dist(1.5, 2.0);
+    std::uniform_real_distribution<double> u(-1.0, 1.0), angle(15.0 * kPi / 180.0, 30.0 * kPi / 180.0), dist(1.5, 2.0);
     const double a = angle(rng), az = kPi * u(rng), d = dist(rng);
-    const Eigen::Vector3d eye = d * Eigen::Vector3d(std::sin(a) * std::cos(az), std::sin(a) * std::sin(az), std::cos(a));
+    const Eigen::Vector3d eye =
+        d * Eigen::Vector3d(std::sin(a) * std::cos(az), std::sin(a) * std::sin(az), std::cos(a));
     const Eigen::Isometry3d T_world_cam = lookAt(eye, 0.6 * far_tag.T_world_tag.translation(), kUp);
     std::mt19937 none(0);
     auto obs = observe(map, {0, 1}, T_world_cam, camera, 0.0, &none);
@@ -666,14 +666,14 @@ TEST(FusedPose, GrazingFarTagDoesNotSpoilANearOne)
     sum_fused += e_f;
     sum_best += e_b;
     sum_equal += translationError(ee.T_world_base, truth);
-    const double sigma =
-        std::sqrt(Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(ef.covariance.topLeftCorner<3, 3>()).eigenvalues().maxCoeff());
+    const double sigma = std::sqrt(
+        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(ef.covariance.topLeftCorner<3, 3>()).eigenvalues().maxCoeff());
     worse3 += e_f - e_b > 3.0 * sigma;
   }
   ASSERT_GT(n, 100);
-  std::cout << "grazing beside near: " << n << " views, mean error fused " << 1e3 * sum_fused / n << " mm, near tag alone "
-            << 1e3 * sum_best / n << " mm, equal weights " << 1e3 * sum_equal / n << " mm; fused > 3 sigma worse "
-            << worse3 << std::endl;
+  std::cout << "grazing beside near: " << n << " views, mean error fused " << 1e3 * sum_fused / n
+            << " mm, near tag alone " << 1e3 * sum_best / n << " mm, equal weights " << 1e3 * sum_equal / n
+            << " mm; fused > 3 sigma worse " << worse3 << std::endl;
   EXPECT_LE(sum_fused, sum_best);
   EXPECT_LT(sum_fused, sum_equal);
   EXPECT_EQ(worse3, 0);

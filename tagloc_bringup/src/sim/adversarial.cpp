@@ -15,7 +15,7 @@ namespace sim
 namespace
 {
 constexpr double kDeg = 3.14159265358979323846 / 180.0;
-constexpr int kAttempts = 20000;
+constexpr int kAttempts = 3000;  // per part: a scene without such a view gives up quickly
 
 /// A camera position and the point it looks at (scene frame).
 struct Shot
@@ -92,7 +92,12 @@ public:
       const double d = uniform(2.6, 3.9);
       a->position = c + d * offNormal(tag, 0.0, 8.0 * kDeg);
       const Eigen::Vector3d in_plane_x = tag.T_scene_tag.linear().col(0), in_plane_y = tag.T_scene_tag.linear().col(1);
-      a->look_at = c + uniform(-0.3, 0.3) * in_plane_x + uniform(-0.2, 0.2) * in_plane_y;
+      // near the image centre first; then anywhere in the middle of the image (where other tags near it stay out of
+      // the view, as on a frame with tags close together)
+      a->look_at =
+          i < kAttempts / 2
+              ? Eigen::Vector3d(c + uniform(-0.3, 0.3) * in_plane_x + uniform(-0.2, 0.2) * in_plane_y)
+              : Eigen::Vector3d(c + d * (uniform(-0.45, 0.45) * in_plane_x + uniform(-0.25, 0.25) * in_plane_y));
       Eigen::Vector3d drift(uniform(-1, 1), uniform(-1, 1), uniform(-0.3, 0.3));
       b->position = a->position + uniform(0.08, 0.25) * drift.normalized();
       b->look_at = a->look_at + uniform(-0.15, 0.15) * in_plane_x + uniform(-0.1, 0.1) * in_plane_y;
@@ -232,7 +237,7 @@ bool makeAdversarialPath(Scene* scene, const AdversarialOptions& options, std::v
     // The streak and the second tag are planned together (a streak with no second tag near it is drawn again); the
     // grazing pair has no such tie. A seed with no grazing pair in the scene keeps parts 1 and 2.
     bool planned = false;
-    for (int retry = 0; retry < 20 && !planned; ++retry)
+    for (int retry = 0; retry < 3 && !planned; ++retry)
     {
       planned = planner.streak(&e, &s1, &s2) && planner.enter(&e, s2, &s3);
     }
@@ -262,7 +267,8 @@ bool makeAdversarialPath(Scene* scene, const AdversarialOptions& options, std::v
   {
     if (error)
     {
-      *error = scene->name + ": no adversarial episode found (no tag can be seen alone, far and frontal, from the reach box)";
+      *error = scene->name +
+               ": no adversarial episode found (no tag can be seen alone, far and frontal, from the reach box)";
     }
     return false;
   }

@@ -121,8 +121,8 @@ int main(int argc, char** argv)
     const double d = std::exp(U(std::log(0.6), std::log(6.5)));
     const double angle = U(0.0, 78.0) * kPi / 180.0, az = U(0.0, 2.0 * kPi);
     const Eigen::Vector3d dir =
-        tag.T_scene_tag.linear() * Eigen::Vector3d(std::sin(angle) * std::cos(az), std::sin(angle) * std::sin(az),
-                                                   std::cos(angle));
+        tag.T_scene_tag.linear() *
+        Eigen::Vector3d(std::sin(angle) * std::cos(az), std::sin(angle) * std::sin(az), std::cos(angle));
     const Eigen::Vector3d c = tag.T_scene_tag.translation();
     const Eigen::Vector3d p = c + d * dir;
     if (std::abs(dir.z()) > 0.95)
@@ -177,8 +177,8 @@ int main(int argc, char** argv)
         {
           out << scene.name << "," << v << "," << det.id << "," << truth->distance << ","
               << truth->viewing_angle * 180.0 / kPi << "," << truth->size_px << "," << det.refined << "," << e.x()
-              << "," << e.y() << "," << F(0, 0) << "," << F(0, 1) << "," << F(1, 1) << "," << M(0, 0) << ","
-              << M(0, 1) << "," << M(1, 1) << "\n";
+              << "," << e.y() << "," << F(0, 0) << "," << F(0, 1) << "," << F(1, 1) << "," << M(0, 0) << "," << M(0, 1)
+              << "," << M(1, 1) << "\n";
         }
       }
     }

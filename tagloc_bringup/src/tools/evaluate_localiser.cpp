@@ -133,8 +133,8 @@ int main(int argc, char** argv)
       std::cerr << "tagloc_evaluate_localiser: " << error << "\n";
       return 1;
     }
-    std::printf("tagloc_evaluate_localiser: %zu adversarial episodes (seeds %u-%u)\n", episodes.size(),
-                adv.first_seed, adv.first_seed + adv.count - 1);
+    std::printf("tagloc_evaluate_localiser: %zu adversarial episodes (seeds %u-%u)\n", episodes.size(), adv.first_seed,
+                adv.first_seed + adv.count - 1);
   }
   auto path = LocalisationPath::create(scene, &error);
   if (!path)
@@ -242,9 +242,10 @@ int main(int argc, char** argv)
     }
     if (e[0].valid && e[1].valid)
     {
-      const double sigma = std::sqrt(Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(e[0].covariance.topLeftCorner<3, 3>())
-                                         .eigenvalues()
-                                         .maxCoeff());
+      const double sigma =
+          std::sqrt(Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(e[0].covariance.topLeftCorner<3, 3>())
+                        .eigenvalues()
+                        .maxCoeff());
       if (err[0] - err[1] > 3.0 * sigma)
       {
         for (int c : classes)
@@ -263,8 +264,9 @@ int main(int argc, char** argv)
   std::printf("tagloc_evaluate_localiser: scene %s, %s, %u frames at %.0f Hz, %d with a map tag fully visible\n",
               scene.name.c_str(), adv.count > 0 ? "adversarial episodes" : "its localisation path", n, fps,
               frames_with_tag);
-  std::printf("| frames | estimator | n | localised | RMS mm | mean mm | max mm | rot RMS deg | rot max deg | mean NEES | "
-              "> 3 sigma worse than best_tag |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+  std::printf(
+      "| frames | estimator | n | localised | RMS mm | mean mm | max mm | rot RMS deg | rot max deg | mean NEES | "
+      "> 3 sigma worse than best_tag |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (int c = 0; c < 5; ++c)
   {
     for (int m = 0; m < 2; ++m)
@@ -276,8 +278,8 @@ int main(int argc, char** argv)
       }
       const int L = std::max(1, s.localised);
       std::printf("| %s | %s | %d | %d (%.1f %%) | %.2f | %.2f | %.1f | %.3f | %.2f | %.2f | %s |\n", kClasses[c],
-                  m == 0 ? "fused" : "best_tag", s.n, s.localised, 100.0 * s.localised / s.n,
-                  1e3 * std::sqrt(s.e2 / L), 1e3 * s.esum / L, 1e3 * s.emax, std::sqrt(s.r2 / L), s.rmax, s.nees / L,
+                  m == 0 ? "fused" : "best_tag", s.n, s.localised, 100.0 * s.localised / s.n, 1e3 * std::sqrt(s.e2 / L),
+                  1e3 * s.esum / L, 1e3 * s.emax, std::sqrt(s.r2 / L), s.rmax, s.nees / L,
                   m == 0 ? std::to_string(s.worse3).c_str() : "");
     }
   }

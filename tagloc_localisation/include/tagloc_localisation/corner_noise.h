@@ -36,10 +36,10 @@ struct CornerNoiseParams
 {
   double fixed_sigma_px = 0.0;  ///< > 0: every corner gets this sigma (pixels, per axis) and the model is off
   // Calibrated by tagloc_corner_noise + fit_corner_noise.py over the bundled scenes (docs/accuracy/localisation.md).
-  double fit_scale = 1.444;   ///< multiplies the edge fit's standard deviation
-  double floor_px = 0.0315;   ///< isotropic floor, pixels
-  double small_tag_px = 0.0245;  ///< bias sigma of a 50 px tag, growing as 1 / size, pixels
-  double oblique_px = 0.0041;    ///< bias sigma of a 50 px tag per tan^2 of its viewing angle, pixels
+  double fit_scale = 1.444;         ///< multiplies the edge fit's standard deviation
+  double floor_px = 0.0315;         ///< isotropic floor, pixels
+  double small_tag_px = 0.0245;     ///< bias sigma of a 50 px tag, growing as 1 / size, pixels
+  double oblique_px = 0.0041;       ///< bias sigma of a 50 px tag per tan^2 of its viewing angle, pixels
   double unrefined_sigma_px = 0.3;  ///< libapriltag's corners without the edge fit, pixels
 };
 
@@ -56,8 +56,7 @@ public:
    * @brief Covariance of each corner of a detection, pixels^2 (image axes, distorted pixels like the corners).
    * @param observation the tag's own pose solution (for its viewing angle); nullptr: taken as face-on
    */
-  CornerCovariances cornerCovariances(const Detection& detection,
-                                                   const TagObservation* observation) const;
+  CornerCovariances cornerCovariances(const Detection& detection, const TagObservation* observation) const;
 
   /// The isotropic part (floor and bias), pixels, for a tag of `size_px` seen `viewing_angle` (rad) off its normal.
   double biasSigma(double size_px, double viewing_angle) const;

@@ -131,8 +131,7 @@ std::array<Eigen::Vector3d, 4> tagCornersInTagFrame(double size);
  * has no contrast of one sign, or the corners do not converge or move by more than 2 px
  */
 bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners, int bits_across = 8,
-                   const CameraModel* camera = nullptr,
-                   std::array<Eigen::Matrix2d, 4>* fit_covariance = nullptr);
+                   const CameraModel* camera = nullptr, std::array<Eigen::Matrix2d, 4>* fit_covariance = nullptr);
 
 }  // namespace tagloc
 

@@ -30,7 +30,7 @@ double CornerNoiseModel::biasSigma(double size_px, double viewing_angle) const
 }
 
 CornerCovariances CornerNoiseModel::cornerCovariances(const Detection& detection,
-                                                                   const TagObservation* observation) const
+                                                      const TagObservation* observation) const
 {
   CornerCovariances out;
   const CornerNoiseParams& p = params_;

@@ -980,7 +980,8 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
   std::vector<Detection> used_detections;
   std::vector<CornerCovariances> used_covariances;
   usedOf(pick, &used_tags, &used_detections, &used_covariances);
-  const auto cov = poseCovariance(result.T_world_base, T_base_cam, camera, used_tags, used_detections, used_covariances);
+  const auto cov =
+      poseCovariance(result.T_world_base, T_base_cam, camera, used_tags, used_detections, used_covariances);
   if (!cov)
   {
     result.message = "singular covariance";
