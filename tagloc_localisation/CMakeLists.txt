@@ -13,7 +13,7 @@ set(CATKIN_DEPS roscpp nodelet pluginlib tf2 tf2_ros tf2_eigen tf2_geometry_msgs
 find_package(catkin REQUIRED COMPONENTS ${CATKIN_DEPS})
 find_package(Eigen3 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc calib3d)
-find_package(apriltag REQUIRED)
+include(cmake/tagloc_apriltag.cmake) # AprilTag 3 of any shape: TAGLOC_APRILTAG_LIBRARIES
 find_package(yaml-cpp REQUIRED)
 find_package(Ceres REQUIRED)
 
@@ -35,8 +35,8 @@ add_library(tagloc_core
   src/core/vehicle_pose.cpp
 )
 target_include_directories(tagloc_core PUBLIC include ${EIGEN3_INCLUDE_DIR} ${OpenCV_INCLUDE_DIRS}
-  PRIVATE ${YAML_CPP_INCLUDE_DIR} ${CERES_INCLUDE_DIRS})
-target_link_libraries(tagloc_core PUBLIC ${OpenCV_LIBS} PRIVATE apriltag::apriltag apriltag::apriltag-utils ${YAML_CPP_LIBRARIES} ${CERES_LIBRARIES})
+  PRIVATE ${YAML_CPP_INCLUDE_DIR} ${CERES_INCLUDE_DIRS} ${TAGLOC_APRILTAG_INCLUDE_DIRS})
+target_link_libraries(tagloc_core PUBLIC ${OpenCV_LIBS} PRIVATE ${TAGLOC_APRILTAG_LIBRARIES} ${YAML_CPP_LIBRARIES} ${CERES_LIBRARIES})
 target_compile_options(tagloc_core PRIVATE ${TAGLOC_WARNINGS})
 
 install(TARGETS tagloc_core
@@ -56,7 +56,8 @@ if(CATKIN_ENABLE_TESTING)
     test/core/test_vehicle_pose.cpp
     test/core/test_detector.cpp
   )
-  target_link_libraries(tagloc_core-test tagloc_core apriltag::apriltag)
+  target_link_libraries(tagloc_core-test tagloc_core ${TAGLOC_APRILTAG_LIBRARIES})
+  target_include_directories(tagloc_core-test PRIVATE ${TAGLOC_APRILTAG_INCLUDE_DIRS})
   target_compile_options(tagloc_core-test PRIVATE ${TAGLOC_WARNINGS})
 endif()
 
