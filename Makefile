@@ -5,6 +5,7 @@
 #   make demo          setup + build + the whole pipeline on a bundled synthetic scene (SCENE=..., rviz:=true)
 #   make bench         setup + build + the benchmarks
 #   make format        clang-format in place; make format-check fails on any difference
+#   make legacy-check  build and test in a Debian bullseye root (ROS 1 of the Noetic generation), host untouched
 
 SHELL := /bin/bash
 # Debian's ROS 1 lives in /usr; a python3 earlier on PATH (pyenv, venv) has no ROS modules.
@@ -32,11 +33,29 @@ APT_PACKAGES := \
   libapriltag-dev libceres-dev libopencv-dev libyaml-cpp-dev libeigen3-dev \
   googletest libgtest-dev libbenchmark-dev \
   python3-numpy python3-yaml python3-matplotlib python3-opencv \
-  tf2-tools xvfb xauth imagemagick clang-format
+  tf2-tools xvfb xauth imagemagick clang-format debootstrap
+
+# The Debian bullseye package list (the Noetic generation: roscpp 1.15, gcc 10, CMake 3.18, OpenCV 4.5, Ceres 1.14),
+# installed by make legacy-check in its bullseye root only. The same names as above; not needed there: rviz (no
+# test starts it), python3-matplotlib (plots of make demo), google benchmark (unused), the screenshot and format tools.
+APT_PACKAGES_BULLSEYE := \
+  build-essential cmake pkg-config \
+  catkin ros-core ros-core-dev rosout \
+  libroscpp-dev librostest-dev python3-rostest python3-rosbag librosbag-dev \
+  python3-roslaunch python3-rosmaster python3-rostopic python3-rosservice python3-rosnode python3-rospy \
+  libnodeletlib-dev libnodeletlib-tools libnodelet-dev pluginlib-dev \
+  libtf2-ros-dev libtf2-geometry-msgs-dev libtf2-eigen-dev libtf2-msgs-dev \
+  libcv-bridge-dev python3-cv-bridge libimage-transport-dev \
+  libdiagnostic-updater-dev libstd-srvs-dev \
+  python3-std-srvs python3-std-msgs python3-sensor-msgs python3-geometry-msgs python3-nav-msgs \
+  python3-visualization-msgs python3-tf2-ros python3-tf2-msgs python3-rosgraph-msgs python3-diagnostic-msgs \
+  libapriltag-dev libceres-dev libopencv-dev libyaml-cpp-dev libeigen3-dev \
+  googletest libgtest-dev \
+  python3-numpy python3-yaml python3-opencv
 
 CATKIN := catkin_make --source $(ROOT) --build $(ROOT)/build -DCMAKE_BUILD_TYPE=$(BUILD_TYPE) -j$(JOBS)
 
-.PHONY: setup build test demo bench format format-check clean
+.PHONY: setup build test demo bench format format-check clean legacy-check
 
 setup:
 	@missing=$$(for p in $(APT_PACKAGES); do \
@@ -72,6 +91,10 @@ format:
 
 format-check:
 	@clang-format --dry-run -Werror $(FORMAT_FILES)
+
+# Build and test in a Debian bullseye root under build/legacy (kept: a second run is quick); see .ci/legacy_check.sh.
+legacy-check: setup
+	@LEGACY_PACKAGES="$(APT_PACKAGES_BULLSEYE)" JOBS=$(JOBS) .ci/legacy_check.sh
 
 clean:
 	rm -rf build devel
