@@ -127,7 +127,7 @@ if [ "$(cat "$stamp" 2> /dev/null)" != "$wanted" ]; then
 fi
 say "$SUITE: $(in_root 'dpkg-query -W -f "\${Package} \${Version}\n" libroscpp-dev libnodeletlib-dev libtf2-dev \
   libcv-bridge-dev g++ cmake libopencv-dev libceres-dev libeigen3-dev libyaml-cpp-dev libapriltag-dev python3 \
-  2> /dev/null' | awk '{ split($2, v, /[-+~]/); printf "%s%s %s", (NR > 1 ? ", " : ""), $1, v[1] }')"
+  2> /dev/null' | awk '{ sub(/^[0-9]+:/, "", $2); split($2, v, /[-+~]/); printf "%s%s %s", (NR > 1 ? ", " : ""), $1, v[1] }')"
 
 # ---- 3. the checkout, copied into the root (mtimes kept: a second run rebuilds only what changed) ---------------
 rm -rf "$ROOTFS/tagloc/src"
@@ -147,7 +147,13 @@ in_root "cd /tagloc && mkdir -p devel && $CATKIN && \
   > "$LOGS/build.log" 2>&1 || fail_log "$LOGS/build.log" "the workspace does not build on $SUITE"
 stage "$SUITE: built"
 
-# ---- 5. every gtest and rostest (none needs a display) -------------------------------------------------------------
+# ---- 5. the AprilTag finder against the three shapes of AprilTag 3, on this CMake -----------------------------------
+shapes=$(in_root "/tagloc/src/tagloc_localisation/cmake/check_apriltag_shapes.sh /tmp/apriltag-shapes" 2>&1) ||
+  shapes_failed=1
+sed "s/^/legacy-check: $SUITE: /" <<< "$shapes"
+[ -z "${shapes_failed:-}" ] || die "the AprilTag finder is wrong for a shape above"
+
+# ---- 6. every gtest and rostest (none needs a display) -------------------------------------------------------------
 say "$SUITE: running the gtests and rostests"
 set +e
 in_root "cd /tagloc && rm -rf build/test_results && source devel/setup.bash && $CATKIN run_tests -j1; \
