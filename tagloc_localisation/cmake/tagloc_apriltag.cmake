@@ -56,18 +56,21 @@ else()
   set(TAGLOC_APRILTAG_SOURCE "pkg-config apriltag ${TAGLOC_APRILTAG_PC_VERSION} (${TAGLOC_APRILTAG_LIBRARIES})")
 endif()
 
-# Every libapriltag function tagloc calls (zarray_size/zarray_get are inline in the header).
-include(CheckCSourceCompiles)
+# Every libapriltag function tagloc calls, from C++ and with the headers included as tagloc includes them
+# (zarray_size/zarray_get are inline in the header; bullseye's family and pose headers need the extern "C").
+include(CheckCXXSourceCompiles)
 if(NOT TAGLOC_APRILTAG_LINKS)
   unset(TAGLOC_APRILTAG_LINKS CACHE) # a failed check is tried again at the next configure, a passed one is kept
 endif()
 set(CMAKE_REQUIRED_LIBRARIES ${TAGLOC_APRILTAG_LIBRARIES} m)
 set(CMAKE_REQUIRED_INCLUDES ${TAGLOC_APRILTAG_INCLUDE_DIRS})
 set(CMAKE_REQUIRED_QUIET ON)
-check_c_source_compiles([[
+check_cxx_source_compiles([[
 #include <apriltag/apriltag.h>
-#include <apriltag/apriltag_pose.h>
 #include <apriltag/common/image_u8.h>
+extern "C"
+{
+#include <apriltag/apriltag_pose.h>
 #include <apriltag/tag16h5.h>
 #include <apriltag/tag25h9.h>
 #include <apriltag/tag36h11.h>
@@ -76,6 +79,7 @@ check_c_source_compiles([[
 #include <apriltag/tagCustom48h12.h>
 #include <apriltag/tagStandard41h12.h>
 #include <apriltag/tagStandard52h13.h>
+}
 int main(int argc, char** argv)
 {
   (void)argv;

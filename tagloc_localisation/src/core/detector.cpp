@@ -3,6 +3,8 @@
 #include <apriltag/apriltag.h>
 #include <apriltag/common/image_u8.h>
 #include <apriltag/common/zarray.h>
+extern "C"  // the family headers of AprilTag 3 as Debian bullseye ships it have no extern "C" of their own
+{
 #include <apriltag/tag16h5.h>
 #include <apriltag/tag25h9.h>
 #include <apriltag/tag36h11.h>
@@ -11,6 +13,7 @@
 #include <apriltag/tagCustom48h12.h>
 #include <apriltag/tagStandard41h12.h>
 #include <apriltag/tagStandard52h13.h>
+}
 
 #include <Eigen/LU>
 

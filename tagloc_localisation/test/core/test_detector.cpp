@@ -1,7 +1,10 @@
 #include <apriltag/apriltag.h>
+extern "C"  // apriltag_pose.h and the family headers of Debian bullseye's AprilTag 3 have no extern "C"
+{
 #include <apriltag/apriltag_pose.h>
-#include <apriltag/common/zarray.h>
 #include <apriltag/tag36h11.h>
+}
+#include <apriltag/common/zarray.h>
 #include <gtest/gtest.h>
 
 #include <cstdlib>
