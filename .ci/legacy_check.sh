@@ -140,7 +140,12 @@ else
 fi
 
 # ---- 4. build -----------------------------------------------------------------------------------------------------
-CATKIN="catkin_make --source /tagloc/src --build /tagloc/build -DCMAKE_BUILD_TYPE=Release -j$JOBS"
+# Bullseye's catkin (0.8.9) takes gtest/gmock from cmake-extras' GMockConfig.cmake when it is installed (catkin
+# depends on it), and then links a test of a second package against a target it defined only for the first
+# ("No rule to make target 'gmock_main'"). Without that config, catkin builds gtest/gmock from /usr/src/googletest
+# itself, as it does on bookworm.
+CATKIN="catkin_make --source /tagloc/src --build /tagloc/build -DCMAKE_BUILD_TYPE=Release \
+  -DCMAKE_DISABLE_FIND_PACKAGE_GMock=ON -j$JOBS"
 say "$SUITE: building the workspace (-j$JOBS)"
 in_root "cd /tagloc && mkdir -p devel && $CATKIN && \
   { [ build/catkin_generated/setup_cached.sh -nt devel/lib/python3/dist-packages ] || cmake build > /dev/null; }" \
@@ -163,7 +168,8 @@ status=$?
 set -e
 stage "$SUITE: tests run"
 if [ $status != 0 ]; then
-  grep -E "^\[ +FAILED +\]|FAILURE|ERROR:|failures: [1-9]|errors: [1-9]" "$LOGS/test.log" | head -n 40 | sed 's/^/  | /'
+  { grep -E "^\[ +FAILED +\]|FAILURE|ERROR:|failures: [1-9]|errors: [1-9]|\*\*\* |error:" "$LOGS/test.log" || true; } |
+    head -n 40 | sed 's/^/  | /'
   say "$SUITE: full test log: ${LOGS#"$ROOT"/}/test.log"
 fi
 say "$SUITE: ${summary#tests: } (total $(($(date +%s) - T0)) s)"
