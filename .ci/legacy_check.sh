@@ -147,6 +147,11 @@ fi
 CATKIN="catkin_make --source /tagloc/src --build /tagloc/build -DCMAKE_BUILD_TYPE=Release \
   -DCMAKE_DISABLE_FIND_PACKAGE_GMock=ON -j$JOBS"
 say "$SUITE: building the workspace (-j$JOBS)"
+if grep -qs '^GMOCK_SOURCE_DIR:PATH' "$ROOTFS/tagloc/build/CMakeCache.txt"; then
+  # A build configured with cmake-extras' GMock (before the option above): forget its gtest/gmock entries.
+  in_root "cd /tagloc/build && cmake -U 'GMOCK*' -U 'GTEST*' -DCMAKE_DISABLE_FIND_PACKAGE_GMock=ON ." \
+    > "$LOGS/build.log" 2>&1 || fail_log "$LOGS/build.log" "reconfiguring the build"
+fi
 in_root "cd /tagloc && mkdir -p devel && $CATKIN && \
   { [ build/catkin_generated/setup_cached.sh -nt devel/lib/python3/dist-packages ] || cmake build > /dev/null; }" \
   > "$LOGS/build.log" 2>&1 || fail_log "$LOGS/build.log" "the workspace does not build on $SUITE"
@@ -170,6 +175,8 @@ stage "$SUITE: tests run"
 if [ $status != 0 ]; then
   { grep -E "^\[ +FAILED +\]|FAILURE|ERROR:|failures: [1-9]|errors: [1-9]|\*\*\* |error:" "$LOGS/test.log" || true; } |
     head -n 40 | sed 's/^/  | /'
+  grep -q 'Invoking "make .*run_tests.*" failed' "$LOGS/test.log" &&
+    say "$SUITE: the tests did not all build or run (make run_tests failed): see the lines above"
   say "$SUITE: full test log: ${LOGS#"$ROOT"/}/test.log"
 fi
 say "$SUITE: ${summary#tests: } (total $(($(date +%s) - T0)) s)"
