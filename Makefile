@@ -32,7 +32,8 @@ APT_PACKAGES := \
   libapriltag-dev libceres-dev libopencv-dev libyaml-cpp-dev libeigen3-dev \
   googletest libgtest-dev libbenchmark-dev \
   python3-numpy python3-yaml python3-matplotlib python3-opencv \
-  tf2-tools xvfb xauth imagemagick clang-format
+  tf2-tools xvfb xauth imagemagick clang-format \
+  clang libclang-rt-dev
 
 CATKIN := catkin_make --source $(ROOT) --build $(ROOT)/build -DCMAKE_BUILD_TYPE=$(BUILD_TYPE) -j$(JOBS)
 
