@@ -52,6 +52,7 @@ if(CATKIN_ENABLE_TESTING)
     test/core/test_camera_model.cpp
     test/core/test_tag_pose.cpp
     test/core/test_tag_map.cpp
+    test/core/test_tag_map_limits.cpp
     test/core/test_tag_graph.cpp
     test/core/test_vehicle_pose.cpp
     test/core/test_detector.cpp

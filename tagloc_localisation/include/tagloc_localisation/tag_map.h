@@ -6,6 +6,7 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <cstddef>
 #include <functional>
 #include <map>
 #include <string>
@@ -45,17 +46,31 @@ struct TagMap
   }
 };
 
+/**
+ * @brief Largest map text the loader parses, bytes (1 MiB). A map of all 587 tag36h11 tags with one edge per tag is
+ * about 210 kB; yaml-cpp's node tree takes about 80 bytes of memory per byte of text, so the bound keeps a parse under
+ * ~100 MB and about a second of CPU. Larger files are rejected before they are read.
+ */
+constexpr std::size_t kMaxMapFileBytes = 1u << 20;
+
 /// The YAML text of a map (starts with a comment giving the schema and units).
 std::string tagMapToYaml(const TagMap& map);
 
 /**
- * @brief Parses a map. Every key is checked; unknown keys are ignored.
+ * @brief Parses a map. Every key is checked; unknown keys are ignored. Never throws: a text longer than
+ * kMaxMapFileBytes, empty, not YAML, nested deeper than yaml-cpp's parser allows, or whose contents break a rule of
+ * docs/MAP_FORMAT.md (ids unique and within the family, sizes > 0, finite numbers, unit quaternions, ...) is an
+ * error, as is running out of memory. `*map` is only written on success.
  * @param source name used in error messages (the file path)
  * @param error set to "<source>: <key>: <problem>" on failure
  */
 bool tagMapFromYaml(const std::string& text, const std::string& source, TagMap* map, std::string* error);
 
-/// Reads and parses a map file; a missing or unreadable file is an error naming it.
+/**
+ * @brief Reads and parses a map file (see tagMapFromYaml). A missing or unreadable file, one that is not a regular
+ * file (a directory, a device such as /dev/zero, a pipe) or one larger than kMaxMapFileBytes is an error naming it,
+ * found before its contents are read. Never throws; `*map` is only written on success.
+ */
 bool loadTagMap(const std::string& path, TagMap* map, std::string* error);
 
 /// Writes the map atomically (see writeFileAtomically).

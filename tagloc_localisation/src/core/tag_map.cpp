@@ -1,15 +1,19 @@
 #include "tagloc_localisation/tag_map.h"
 
 #include <fcntl.h>
+#ifdef __GLIBC__
+#include <malloc.h>
+#endif
 #include <sys/stat.h>
 #include <unistd.h>
+#include <yaml-cpp/depthguard.h>
 #include <yaml-cpp/yaml.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
-#include <fstream>
 #include <iomanip>
 #include <set>
 #include <sstream>
@@ -33,6 +37,14 @@ std::string fmt(double v)
     s += ".0";
   }
   return s;
+}
+
+/// A string as a YAML scalar: plain when it reads back as itself, else quoted and escaped (yaml-cpp's emitter).
+std::string yamlString(const std::string& s)
+{
+  YAML::Emitter e;
+  e << s;
+  return e.c_str();
 }
 
 void writePose(std::ostream& os, const Eigen::Isometry3d& T)
@@ -61,14 +73,18 @@ YAML::Node require(const YAML::Node& parent, const std::string& key, const std::
   return n;
 }
 
-std::string where(const YAML::Node& n)
+std::string where(const YAML::Mark& m)
 {
-  const YAML::Mark m = n.Mark();
   if (m.line < 0)
   {
     return "";
   }
   return " (line " + std::to_string(m.line + 1) + ")";
+}
+
+std::string where(const YAML::Node& n)
+{
+  return where(n.Mark());
 }
 
 template <typename T>
@@ -137,6 +153,26 @@ int getId(const YAML::Node& node, const std::string& key, const std::string& pat
   return id;
 }
 
+std::string tooLarge(std::size_t bytes)
+{
+  return "(file): " + std::to_string(bytes) + " bytes, more than the " + std::to_string(kMaxMapFileBytes) +
+         " a map file may have (a map of 587 tags and their edges is about 210 kB)";
+}
+
+/// After a parse of `bytes` of text: returns the heap memory freed by yaml-cpp's node tree to the system. Small maps
+/// leave too little to matter.
+void releaseFreedMemory(std::size_t bytes)
+{
+#ifdef __GLIBC__
+  if (bytes > 64 * 1024)
+  {
+    ::malloc_trim(0);
+  }
+#else
+  (void)bytes;
+#endif
+}
+
 void parse(const YAML::Node& root, TagMap* out)
 {
   if (!root.IsMap())
@@ -159,6 +195,12 @@ void parse(const YAML::Node& root, TagMap* out)
   if (map.world_frame.empty())
   {
     throw ParseError{"world_frame", "must not be empty"};
+  }
+  // A tf frame name; it is also printed in logs, where control characters would do harm.
+  if (std::any_of(map.world_frame.begin(), map.world_frame.end(), [](char c) { return c < 0x20 || c > 0x7e; }))
+  {
+    throw ParseError{"world_frame",
+                     "must be printable ASCII (a tf frame name such as map)" + where(root["world_frame"])};
   }
   map.reference_tag = getId(root, "reference_tag", "", max_id);
   const YAML::Node tags = require(root, "tags", "");
@@ -246,8 +288,8 @@ std::string tagMapToYaml(const TagMap& map)
         "# child in parent (H_child^parent), the frames averaged and their spread (translation_std m,\n"
         "# rotation_std rad). Readers ignore keys they do not know.\n";
   os << "format: " << kFormat << "\n";
-  os << "family: " << map.family << "\n";
-  os << "world_frame: " << map.world_frame << "\n";
+  os << "family: " << yamlString(map.family) << "\n";
+  os << "world_frame: " << yamlString(map.world_frame) << "\n";
   os << "reference_tag: " << map.reference_tag << "\n";
   os << "tags:\n";
   for (const auto& kv : map.tags)
@@ -274,42 +316,129 @@ std::string tagMapToYaml(const TagMap& map)
 
 bool tagMapFromYaml(const std::string& text, const std::string& source, TagMap* map, std::string* error)
 {
+  auto fail = [&](const std::string& what)
+  {
+    if (error)
+    {
+      *error = source + ": " + what;
+    }
+    return false;
+  };
+  if (text.size() > kMaxMapFileBytes)
+  {
+    return fail(tooLarge(text.size()));
+  }
+  bool ok = false;
+  std::string what;
   try
   {
-    parse(YAML::Load(text), map);
-    return true;
+    const YAML::Node root = YAML::Load(text);
+    if (!root.IsDefined() || root.IsNull())
+    {
+      throw ParseError{"(top level)",
+                       "empty: expected a map with keys format, family, world_frame, reference_tag, tags"};
+    }
+    parse(root, map);
+    ok = true;
   }
   catch (const ParseError& e)
   {
-    if (error)
-    {
-      *error = source + ": " + e.key + ": " + e.problem;
-    }
+    what = e.key + ": " + e.problem;
+  }
+  catch (const YAML::DeepRecursion& e)
+  {
+    what = "(top level): nested more than " + std::to_string(e.depth() - 1) +
+           " levels deep (a map needs 4): not a map file" + where(e.mark);
   }
   catch (const YAML::Exception& e)
   {
-    if (error)
-    {
-      *error = source + ": not valid YAML: " + e.what();
-    }
+    what = std::string("not valid YAML: ") + e.what();
   }
-  return false;
+  catch (const std::bad_alloc&)
+  {
+    what = "(top level): out of memory while parsing";
+  }
+  catch (const std::exception& e)
+  {
+    what = std::string("(top level): cannot be parsed: ") + e.what();
+  }
+  // The node tree is gone: give its memory back to the system (glibc keeps freed small blocks otherwise).
+  releaseFreedMemory(text.size());
+  return ok ? true : fail(what);
 }
 
 bool loadTagMap(const std::string& path, TagMap* map, std::string* error)
 {
-  std::ifstream in(path, std::ios::binary);
-  if (!in)
+  auto fail = [&](const std::string& what)
   {
     if (error)
     {
-      *error = path + ": cannot open the map file: " + std::strerror(errno);
+      *error = path + ": " + what;
     }
     return false;
+  };
+  // O_NONBLOCK: opening a pipe must not wait for a writer (it is then refused as not a regular file).
+  const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  if (fd < 0)
+  {
+    return fail(std::string("cannot open the map file: ") + std::strerror(errno));
   }
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return tagMapFromYaml(ss.str(), path, map, error);
+  struct FdCloser
+  {
+    int fd;
+    ~FdCloser()
+    {
+      ::close(fd);
+    }
+  } closer{fd};
+  struct stat st;
+  if (::fstat(fd, &st) != 0)
+  {
+    return fail(std::string("cannot read the map file: ") + std::strerror(errno));
+  }
+  if (!S_ISREG(st.st_mode))
+  {
+    return fail(std::string("(file): not a regular file (") +
+                (S_ISDIR(st.st_mode) ? "a directory" : "a device, pipe or socket") + ")");
+  }
+  if (static_cast<unsigned long long>(st.st_size) > kMaxMapFileBytes)
+  {
+    return fail(tooLarge(static_cast<std::size_t>(st.st_size)));
+  }
+  // Read at most one byte more than the limit: a file that grew since fstat is still refused.
+  std::string text;
+  try
+  {
+    text.resize(kMaxMapFileBytes + 1);
+  }
+  catch (const std::bad_alloc&)
+  {
+    return fail("(file): out of memory");
+  }
+  std::size_t done = 0;
+  while (done < text.size())
+  {
+    const ssize_t n = ::read(fd, &text[done], text.size() - done);
+    if (n < 0)
+    {
+      if (errno == EINTR)
+      {
+        continue;
+      }
+      return fail(std::string("cannot read the map file: ") + std::strerror(errno));
+    }
+    if (n == 0)
+    {
+      break;
+    }
+    done += static_cast<std::size_t>(n);
+  }
+  if (done > kMaxMapFileBytes)
+  {
+    return fail(tooLarge(done));
+  }
+  text.resize(done);
+  return tagMapFromYaml(text, path, map, error);
 }
 
 bool saveTagMap(const std::string& path, const TagMap& map, std::string* error)

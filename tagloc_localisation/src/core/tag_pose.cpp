@@ -122,7 +122,12 @@ std::optional<TagObservation> estimateTagPose(const Detection& detection, double
     {
       continue;
     }
-    candidates.push_back({T, reprojectionError(T, size, camera, detection.corners)});
+    const double err = reprojectionError(T, size, camera, detection.corners);
+    if (!std::isfinite(err))  // a corner behind the camera (or not projectable): the tag is not in front of it
+    {
+      continue;
+    }
+    candidates.push_back({T, err});
   }
   if (candidates.empty())
   {
