@@ -48,7 +48,7 @@ struct TagMap
 
 /**
  * @brief Largest map text the loader parses, bytes (1 MiB). A map of all 587 tag36h11 tags with one edge per tag is
- * about 210 kB; yaml-cpp's node tree takes about 80 bytes of memory per byte of text, so the bound keeps a parse under
+ * about 265 kB; yaml-cpp's node tree takes about 80 bytes of memory per byte of text, so the bound keeps a parse under
  * ~100 MB and about a second of CPU. Larger files are rejected before they are read.
  */
 constexpr std::size_t kMaxMapFileBytes = 1u << 20;

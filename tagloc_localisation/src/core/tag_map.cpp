@@ -156,7 +156,7 @@ int getId(const YAML::Node& node, const std::string& key, const std::string& pat
 std::string tooLarge(std::size_t bytes)
 {
   return "(file): " + std::to_string(bytes) + " bytes, more than the " + std::to_string(kMaxMapFileBytes) +
-         " a map file may have (a map of 587 tags and their edges is about 210 kB)";
+         " a map file may have (a map of 587 tags and their edges is about 265 kB)";
 }
 
 /// After a parse of `bytes` of text: returns the heap memory freed by yaml-cpp's node tree to the system. Small maps

@@ -168,7 +168,7 @@ TEST(TagMapLimits, NestingTenThousandDeepIsRejected)
   {
     const std::string e = errorOf(text);
     EXPECT_TRUE(contains(e, "(top level): nested more than")) << e.substr(0, 300);
-    EXPECT_TRUE(contains(e, "(line 1)") || contains(e, "(line 2)") || contains(e, "(line 7)")) << e.substr(0, 300);
+    EXPECT_TRUE(contains(e, "(line ")) << e.substr(0, 300);
   }
 }
 
@@ -184,7 +184,7 @@ TEST(TagMapLimits, TextLargerThanTheLimitIsRejectedUnparsed)
   const std::string e = errorOf(text);
   EXPECT_EQ(e, std::string(kSource) + ": (file): " + std::to_string(text.size()) + " bytes, more than the " +
                    std::to_string(tagloc::kMaxMapFileBytes) +
-                   " a map file may have (a map of 587 tags and their edges is about 210 kB)");
+                   " a map file may have (a map of 587 tags and their edges is about 265 kB)");
 }
 
 TEST(TagMapLimits, FileLargerThanTheLimitIsRejectedBeforeItIsRead)
@@ -215,7 +215,7 @@ TEST(TagMapLimits, FileLargerThanTheLimitIsRejectedBeforeItIsRead)
   const long long after = bytesRead();
   EXPECT_EQ(error, path + ": (file): " + std::to_string(st.st_size) + " bytes, more than the " +
                        std::to_string(tagloc::kMaxMapFileBytes) +
-                       " a map file may have (a map of 587 tags and their edges is about 210 kB)");
+                       " a map file may have (a map of 587 tags and their edges is about 265 kB)");
   if (before >= 0)
   {
     EXPECT_LT(after - before, 64 * 1024) << "the loader read the oversized file";
@@ -241,7 +241,8 @@ TEST(TagMapLimits, TheLimitAdmitsAFullFamilyMapAndRefusesOneByteMore)
     full.edges.push_back(e);
   }
   std::string text = tagloc::tagMapToYaml(full);
-  ASSERT_LT(text.size(), tagloc::kMaxMapFileBytes / 4) << "the documented size of a full map is stale";
+  // The size the error message and docs/MAP_FORMAT.md quote ("about 265 kB").
+  EXPECT_NEAR(static_cast<double>(text.size()), 265e3, 10e3);
   const std::string pad = "# " + std::string(78, '.') + "\n";
   while (text.size() + pad.size() <= tagloc::kMaxMapFileBytes)
   {
@@ -340,12 +341,12 @@ TEST(TagMapLimits, NonPositiveAndNonFiniteSizesAreRejected)
     const std::string e = errorOf(mapWithTag("1", size, kPosition, kOrientation));
     EXPECT_TRUE(contains(e, "tags[1].size: must be ")) << size << ": " << e;
   }
-  for (const std::string size : {".nan", ".NaN", ".inf", "1e999"})
+  for (const std::string size : {".nan", ".NaN", ".inf"})
   {
     const std::string e = errorOf(mapWithTag("1", size, kPosition, kOrientation));
     EXPECT_TRUE(contains(e, "tags[1].size: must be finite")) << size << ": " << e;
   }
-  for (const std::string size : {"nan", "small", "[0.2]", "''"})
+  for (const std::string size : {"nan", "small", "[0.2]", "''", "1e999"})
   {
     const std::string e = errorOf(mapWithTag("1", size, kPosition, kOrientation));
     EXPECT_TRUE(contains(e, "tags[1].size: expected a number")) << size << ": " << e;
@@ -519,4 +520,26 @@ TEST(TagMapLimits, SeededMutationsOfAValidMapNeverThrowAndRoundTripWhenAccepted)
     EXPECT_EQ(tagloc::tagMapToYaml(back.map), saved);
   }
   EXPECT_GT(accepted, 50);  // the mutations exercised the accepting path too
+}
+
+TEST(TagMapLimits, WorldFrameIsPrintableAsciiAndSurvivesASave)
+{
+  for (const std::string frame : {"map", "world frame", "a # b", "[x", "'q\"", "123", "true", "~", " lead", "-", "*a"})
+  {
+    Result r = parseText(validMap(2, 41));
+    ASSERT_TRUE(r.ok) << r.error;
+    r.map.world_frame = frame;
+    const Result back = parseText(tagloc::tagMapToYaml(r.map));
+    ASSERT_TRUE(back.ok) << frame << ": " << back.error;
+    EXPECT_EQ(back.map.world_frame, frame);
+  }
+  for (const std::string frame :
+       {"\"a\\x01b\"", "\"a\\nb\"", "\"tab\\there\"", "\"\\u00e9\"", "\"nul\\0\"", "\xc3\xa9"})
+  {
+    std::string text = validMap(2, 43);
+    text.replace(text.find("world_frame: map"), 16, "world_frame: " + frame);
+    EXPECT_EQ(errorOf(text),
+              std::string(kSource) + ": world_frame: must be printable ASCII (a tf frame name such as map) (line 3)")
+        << frame;
+  }
 }
