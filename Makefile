@@ -5,6 +5,8 @@
 #   make demo          setup + build + the whole pipeline on a bundled synthetic scene (SCENE=..., rviz:=true)
 #   make bench         setup + build + the benchmarks
 #   make format        clang-format in place; make format-check fails on any difference
+#   make fuzz          setup + the libFuzzer targets, FUZZ_SECONDS (default 600) each (docs/ROBUSTNESS.md)
+#   make test-sanitize setup + the gtests built with AddressSanitizer and UBSan in build-sanitize/, run
 
 SHELL := /bin/bash
 # Debian's ROS 1 lives in /usr; a python3 earlier on PATH (pyenv, venv) has no ROS modules.
@@ -37,7 +39,7 @@ APT_PACKAGES := \
 
 CATKIN := catkin_make --source $(ROOT) --build $(ROOT)/build -DCMAKE_BUILD_TYPE=$(BUILD_TYPE) -j$(JOBS)
 
-.PHONY: setup build test demo bench format format-check clean
+.PHONY: setup build test demo bench format format-check clean fuzz fuzz-build fuzz-run test-sanitize
 
 setup:
 	@missing=$$(for p in $(APT_PACKAGES); do \
@@ -55,6 +57,7 @@ build: setup
 	@[ build/catkin_generated/setup_cached.sh -nt devel/lib/python3/dist-packages ] || cmake build > /dev/null
 
 test: build
+	@$(MAKE) --no-print-directory fuzz-run FUZZ_SECONDS=$(FUZZ_TEST_SECONDS)
 	@rm -rf build/test_results
 	source devel/setup.bash && $(CATKIN) run_tests -j1
 	source devel/setup.bash && catkin_test_results --verbose build/test_results
@@ -67,6 +70,71 @@ demo: build
 bench: build
 	source devel/setup.bash && $(CATKIN) tagloc_bench && tagloc_bringup/scripts/bench.sh
 
+# ---- fuzzing (docs/ROBUSTNESS.md) -----------------------------------------------------------------------------------
+# libFuzzer targets built by clang with ASan and UBSan, a plain CMake project in build/fuzz (not part of catkin's).
+# `make test` runs each for FUZZ_TEST_SECONDS (0 = skip the fuzzers), `make fuzz` for FUZZ_SECONDS. What they find is
+# written to build/fuzz/artifacts/; `build/fuzz/fuzz_<target> <file>` replays it.
+FUZZ_TARGETS := map detect
+FUZZ_SECONDS ?= 600
+FUZZ_TEST_SECONDS ?= 60
+FUZZ_SRC := $(ROOT)/tagloc_localisation/fuzz
+FUZZ_BUILD := $(ROOT)/build/fuzz
+
+fuzz-build: setup
+	@mkdir -p $(FUZZ_BUILD)
+	@cmake -S $(FUZZ_SRC) -B $(FUZZ_BUILD) -DCMAKE_CXX_COMPILER=clang++ > $(FUZZ_BUILD)/configure.log || \
+	  { cat $(FUZZ_BUILD)/configure.log; exit 1; }
+	cmake --build $(FUZZ_BUILD) -j$(JOBS)
+
+fuzz-run:
+	@if [ "$(FUZZ_SECONDS)" = 0 ]; then echo "fuzz: skipped (FUZZ_SECONDS=0)"; exit 0; fi; \
+	$(MAKE) --no-print-directory fuzz-build && mkdir -p $(FUZZ_BUILD)/artifacts && \
+	for t in $(FUZZ_TARGETS); do \
+	  mkdir -p $(FUZZ_BUILD)/corpus/$$t; \
+	  dict=$$([ -f $(FUZZ_SRC)/$$t.dict ] && echo -dict=$(FUZZ_SRC)/$$t.dict); \
+	  echo "fuzz_$$t: $(FUZZ_SECONDS) s (log: $(FUZZ_BUILD)/fuzz_$$t.log)"; \
+	  if ! $(FUZZ_BUILD)/fuzz_$$t $(FUZZ_BUILD)/corpus/$$t $(FUZZ_SRC)/corpus/$$t $$dict -max_total_time=$(FUZZ_SECONDS) \
+	      -timeout=20 -rss_limit_mb=2048 -print_final_stats=1 -artifact_prefix=$(FUZZ_BUILD)/artifacts/fuzz_$$t- \
+	      > $(FUZZ_BUILD)/fuzz_$$t.log 2>&1; then \
+	    tail -n 60 $(FUZZ_BUILD)/fuzz_$$t.log; \
+	    echo "fuzz_$$t FAILED: the input is in $(FUZZ_BUILD)/artifacts/; replay: $(FUZZ_BUILD)/fuzz_$$t <file>"; exit 1; \
+	  fi; \
+	  grep -E '^(Done|stat::number_of_executed_units|stat::peak_rss_mb)' $(FUZZ_BUILD)/fuzz_$$t.log | tr '\n' ' '; echo; \
+	done
+
+fuzz:
+	@$(MAKE) --no-print-directory fuzz-run FUZZ_SECONDS=$(FUZZ_SECONDS)
+
+# ---- the gtests under AddressSanitizer + UBSan (docs/ROBUSTNESS.md) ------------------------------------------------
+# A second catkin workspace build in build-sanitize/ (gcc, RelWithDebInfo); only the gtests and what they link are
+# built. Any sanitizer report fails the run.
+SANITIZE_DIR := $(ROOT)/build-sanitize
+SANITIZE_FLAGS := -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer
+SANITIZE_GTESTS := tagloc_core-test tagloc_fused_pose-test tagloc_registration_core-test tagloc_sim-test \
+  tagloc_tracking-test
+SANITIZE_CATKIN := catkin_make --source $(ROOT) --build $(SANITIZE_DIR)/build -DCATKIN_DEVEL_PREFIX=$(SANITIZE_DIR)/devel \
+  -DCMAKE_BUILD_TYPE=RelWithDebInfo "-DCMAKE_CXX_FLAGS=$(SANITIZE_FLAGS)" "-DCMAKE_C_FLAGS=$(SANITIZE_FLAGS)" \
+  "-DCMAKE_EXE_LINKER_FLAGS=$(SANITIZE_FLAGS)" "-DCMAKE_SHARED_LINKER_FLAGS=$(SANITIZE_FLAGS)" -j$(JOBS)
+SANITIZE_ENV := ASAN_OPTIONS=detect_leaks=1:strict_string_checks=1:detect_stack_use_after_return=1:check_initialization_order=1 \
+  UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+
+test-sanitize: setup
+	@mkdir -p $(SANITIZE_DIR) && touch $(SANITIZE_DIR)/CATKIN_IGNORE
+	$(SANITIZE_CATKIN) $(SANITIZE_GTESTS)
+	@rm -rf $(SANITIZE_DIR)/test_results && mkdir -p $(SANITIZE_DIR)/test_results
+	@source $(SANITIZE_DIR)/devel/setup.bash && failed=""; \
+	for t in $(SANITIZE_GTESTS); do \
+	  bin=$$(find $(SANITIZE_DIR)/devel/lib -name $$t -type f | head -n 1); \
+	  echo "test-sanitize: $$t"; \
+	  if [ -z "$$bin" ]; then echo "$$t was not built"; failed="$$failed $$t"; continue; fi; \
+	  if ! $(SANITIZE_ENV) $$bin --gtest_output=xml:$(SANITIZE_DIR)/test_results/$$t.xml > $(SANITIZE_DIR)/test_results/$$t.log 2>&1; then \
+	    tail -n 80 $(SANITIZE_DIR)/test_results/$$t.log; failed="$$failed $$t"; \
+	  fi; \
+	  grep -E '^\[  (PASSED|FAILED)  \]' $(SANITIZE_DIR)/test_results/$$t.log | head -n 1; \
+	done; \
+	if [ -n "$$failed" ]; then echo "test-sanitize FAILED:$$failed (logs: $(SANITIZE_DIR)/test_results/)"; exit 1; fi
+	@/usr/bin/python3 .ci/test_summary.py $(SANITIZE_DIR)/test_results
+
 FORMAT_FILES = $(shell git ls-files '*.cpp' '*.h' '*.hpp')
 format:
 	@clang-format -i $(FORMAT_FILES)
@@ -75,4 +143,4 @@ format-check:
 	@clang-format --dry-run -Werror $(FORMAT_FILES)
 
 clean:
-	rm -rf build devel
+	rm -rf build devel build-sanitize
