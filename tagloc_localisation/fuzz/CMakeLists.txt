@@ -23,13 +23,8 @@ set(CORE ${CMAKE_CURRENT_SOURCE_DIR}/../src/core)
 set(SANITIZE -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
 
 # The core sources the two paths run through, instrumented for coverage (fuzzer-no-link) and the sanitizers.
-add_library(tagloc_fuzz_core STATIC
-  ${CORE}/se3.cpp
-  ${CORE}/camera_model.cpp
-  ${CORE}/detector.cpp
-  ${CORE}/tag_pose.cpp
-  ${CORE}/tag_map.cpp
-)
+set(CORE_SOURCES ${CORE}/se3.cpp ${CORE}/camera_model.cpp ${CORE}/detector.cpp ${CORE}/tag_pose.cpp ${CORE}/tag_map.cpp)
+add_library(tagloc_fuzz_core STATIC ${CORE_SOURCES})
 target_include_directories(tagloc_fuzz_core PUBLIC ../include ${EIGEN3_INCLUDE_DIR} ${OpenCV_INCLUDE_DIRS}
   PRIVATE ${YAML_CPP_INCLUDE_DIR})
 target_compile_options(tagloc_fuzz_core PUBLIC ${SANITIZE} -fsanitize=fuzzer-no-link PRIVATE -Wall -Wextra -Werror)
@@ -42,3 +37,14 @@ foreach(target fuzz_map fuzz_detect)
   target_compile_options(${target} PRIVATE -Wall -Wextra -Werror)
   target_link_options(${target} PRIVATE ${SANITIZE} -fsanitize=fuzzer)
 endforeach()
+
+# What a map load costs (not a fuzzer; no sanitizers): cmake --build build/fuzz --target map_load_cost
+add_library(tagloc_map_plain STATIC EXCLUDE_FROM_ALL ${CORE_SOURCES})
+target_include_directories(tagloc_map_plain PUBLIC ../include ${EIGEN3_INCLUDE_DIR} ${OpenCV_INCLUDE_DIRS}
+  PRIVATE ${YAML_CPP_INCLUDE_DIR})
+target_compile_options(tagloc_map_plain PRIVATE -O2 -Wall -Wextra -Werror)
+target_link_libraries(tagloc_map_plain PUBLIC ${OpenCV_LIBS} apriltag::apriltag apriltag::apriltag-utils
+  ${YAML_CPP_LIBRARIES})
+add_executable(map_load_cost EXCLUDE_FROM_ALL map_load_cost.cpp)
+target_link_libraries(map_load_cost tagloc_map_plain)
+target_compile_options(map_load_cost PRIVATE -O2 -Wall -Wextra -Werror)
