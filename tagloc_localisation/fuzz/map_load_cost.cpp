@@ -91,12 +91,11 @@ int main(int argc, char** argv)
   const double cpu0 = cpuSeconds(), wall0 = wallSeconds();
   const bool ok = tagloc::loadTagMap(path, &map, &error);
   const double cpu = cpuSeconds() - cpu0, wall = wallSeconds() - wall0;
+  const std::string outcome =
+      ok ? "loaded " + std::to_string(map.tags.size()) + " tags, " + std::to_string(map.edges.size()) + " edges"
+         : "refused: " + error.substr(error.find(": ") + 2);
   std::printf("%lld bytes: %s, CPU %.3f s, wall %.3f s, resident before %.1f MB, peak %.1f MB, after %.1f MB\n", size,
-              ok ? ("loaded " + std::to_string(map.tags.size()) + " tags, " + std::to_string(map.edges.size()) +
-                    " edges")
-                       .c_str()
-                 : ("refused: " + error.substr(error.find(": ") + 2)).c_str(),
-              cpu, wall, before_kb / 1024.0, peakKb() / 1024.0, residentKb() / 1024.0);
+              outcome.c_str(), cpu, wall, before_kb / 1024.0, peakKb() / 1024.0, residentKb() / 1024.0);
   std::remove(path.c_str());
   return 0;
 }
