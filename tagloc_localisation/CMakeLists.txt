@@ -19,7 +19,7 @@ find_package(Ceres REQUIRED)
 
 catkin_package(
   INCLUDE_DIRS include ${EIGEN3_INCLUDE_DIR}
-  LIBRARIES tagloc_core
+  LIBRARIES tagloc_core tagloc_ros_common
   CATKIN_DEPENDS ${CATKIN_DEPS}
   DEPENDS OpenCV
 )
@@ -63,6 +63,13 @@ endif()
 # ---- localisation: per-image estimators (ROS-free, part of tagloc_core), ROS wrapper, nodelet, node -------------
 target_sources(tagloc_core PRIVATE src/core/fused_pose.cpp src/core/tag_tracker.cpp)
 
+# ROS helpers shared by both nodelets (image checks and mono8, camera_info, messages, parameters): ros_common.h.
+add_library(tagloc_ros_common src/ros_common.cpp)
+target_include_directories(tagloc_ros_common PUBLIC include ${catkin_INCLUDE_DIRS})
+target_link_libraries(tagloc_ros_common PUBLIC tagloc_core ${catkin_LIBRARIES})
+add_dependencies(tagloc_ros_common ${catkin_EXPORTED_TARGETS})
+target_compile_options(tagloc_ros_common PRIVATE ${TAGLOC_WARNINGS})
+
 # ROS wrapper (one library), nodelet plugin, standalone node.
 add_library(tagloc_localisation_ros src/localisation_ros.cpp)
 target_include_directories(tagloc_localisation_ros PUBLIC include ${catkin_INCLUDE_DIRS})
@@ -78,7 +85,7 @@ add_executable(tagloc_localisation_node src/localisation_node.cpp)
 target_link_libraries(tagloc_localisation_node tagloc_localisation_ros ${catkin_LIBRARIES})
 target_compile_options(tagloc_localisation_node PRIVATE ${TAGLOC_WARNINGS})
 
-install(TARGETS tagloc_localisation_ros tagloc_localisation_nodelet tagloc_localisation_node
+install(TARGETS tagloc_ros_common tagloc_localisation_ros tagloc_localisation_nodelet tagloc_localisation_node
   ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
@@ -89,6 +96,10 @@ if(CATKIN_ENABLE_TESTING)
   catkin_add_gtest(tagloc_fused_pose-test test/test_fused_pose.cpp)
   target_link_libraries(tagloc_fused_pose-test tagloc_core)
   target_compile_options(tagloc_fused_pose-test PRIVATE ${TAGLOC_WARNINGS})
+
+  catkin_add_gtest(tagloc_ros_common-test test/ros/test_ros_common.cpp)
+  target_link_libraries(tagloc_ros_common-test tagloc_ros_common)
+  target_compile_options(tagloc_ros_common-test PRIVATE ${TAGLOC_WARNINGS})
 
   # rostests on the synthetic lab bags, written into the build folder by the target tagloc_fixtures (tagloc_bringup,
   # configured after this package: target dependencies are resolved when the build system is generated, so naming it

@@ -14,6 +14,7 @@ find_package(catkin REQUIRED COMPONENTS ${CATKIN_DEPS})
 find_package(Eigen3 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc)
 find_package(Ceres REQUIRED)
+find_package(yaml-cpp REQUIRED)
 
 catkin_package(
   INCLUDE_DIRS include
@@ -27,9 +28,11 @@ catkin_package(
 set(TAGLOC_CORE_LIBRARIES ${catkin_LIBRARIES})
 list(FILTER TAGLOC_CORE_LIBRARIES INCLUDE REGEX "tagloc_core")
 add_library(tagloc_registration_core
+  src/core/pair_collector.cpp
   src/core/pair_estimator.cpp
   src/core/pose_graph.cpp
   src/core/registrar.cpp
+  src/core/registration_params.cpp
 )
 target_include_directories(tagloc_registration_core PUBLIC include ${catkin_INCLUDE_DIRS} ${EIGEN3_INCLUDE_DIR}
   PRIVATE ${CERES_INCLUDE_DIRS})
@@ -64,8 +67,14 @@ if(CATKIN_ENABLE_TESTING)
     test/test_pair_estimator.cpp
     test/test_pose_graph.cpp
     test/test_registrar.cpp
+    test/test_pair_collector.cpp
+    test/test_registration_params.cpp
   )
-  target_link_libraries(tagloc_registration_core-test tagloc_registration_core)
+  target_link_libraries(tagloc_registration_core-test tagloc_registration_core ${YAML_CPP_LIBRARIES})
+  target_include_directories(tagloc_registration_core-test PRIVATE ${YAML_CPP_INCLUDE_DIR})
+  # The defaults test reads the package's parameter file and README (one source of truth: the parameter struct).
+  target_compile_definitions(tagloc_registration_core-test PRIVATE
+    TAGLOC_REGISTRATION_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
   target_compile_options(tagloc_registration_core-test PRIVATE ${TAGLOC_WARNINGS})
 
   find_package(rostest REQUIRED)

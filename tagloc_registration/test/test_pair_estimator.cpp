@@ -72,9 +72,13 @@ TEST(Gates, EachGateRejects)
   bad.corners[2] += Eigen::Vector2d(8.0, -6.0);
   EXPECT_EQ(checkGates(*estimateTagPose(bad, kSize, camera), camera, gates), GateResult::kReprojectionError);
 
+  // The default (1.0) keeps ambiguous views; a lower limit rejects them.
   TagObservation a = o;
   a.ambiguity_ratio = 0.99;
-  EXPECT_EQ(checkGates(a, camera, gates), GateResult::kAmbiguity);
+  EXPECT_EQ(checkGates(a, camera, gates), GateResult::kPass);
+  QualityGates strict = gates;
+  strict.max_ambiguity_ratio = 0.95;
+  EXPECT_EQ(checkGates(a, camera, strict), GateResult::kAmbiguity);
 
   const Eigen::Isometry3d oblique = frontal(1.5, 1.35);
   const TagObservation ob = observe(oblique);

@@ -122,6 +122,26 @@ TEST(Registrar, RepeatRefinesTheEdge)
   EXPECT_NE(again.message.find("now averages 30 frames"), std::string::npos) << again.message;
 }
 
+TEST(Registrar, AnEdgeKeepsAtMostMaxEdgeFrames)
+{
+  Scene s;
+  RegistrarParams p = params();
+  p.max_edge_frames = 40;
+  Registrar r(p);
+  ASSERT_TRUE(r.addPair(0, 1, s.dwell(0, 1)).ok);
+  ASSERT_TRUE(r.addPair(1, 0, s.dwell(1, 0)).ok);  // 30 frames
+  const std::vector<Eigen::Isometry3d> before = {r.map().tags.at(1).T_world_tag};
+  const AddPairResult third = r.addPair(0, 1, s.dwell(0, 1));  // 45 > 40
+  EXPECT_FALSE(third.ok);
+  EXPECT_NE(third.message.find("would hold 45 frames, more than the 40 an edge keeps"), std::string::npos)
+      << third.message;
+  EXPECT_EQ(r.estimates()[0].frames_total, 30u);  // unchanged
+  EXPECT_TRUE(r.map().tags.at(1).T_world_tag.isApprox(before[0], 0.0));
+  EXPECT_TRUE(r.addPair(0, 1, s.dwell(0, 1, 10)).ok);  // exactly 40
+  EXPECT_EQ(r.estimates()[0].frames_total, 40u);
+  EXPECT_TRUE(r.addPair(1, 2, s.dwell(1, 2)).ok);  // other edges are not limited by it
+}
+
 TEST(Registrar, InvertedRepeatIsTheSamePair)
 {
   Scene s;

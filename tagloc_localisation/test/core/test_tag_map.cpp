@@ -1,7 +1,9 @@
 #include <gtest/gtest.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <csignal>
 #include <cstdlib>
 #include <fstream>
 #include <random>
@@ -288,12 +290,54 @@ TEST(TagMap, TemporaryFileIsCompleteBeforeTheRename)
 
 TEST(TagMap, UnwritableFolderFailsAndKeepsTheOldFile)
 {
+  // The save goes to the very path of the old file, in a folder where no temporary file can be created: read-only
+  // for a normal user; for root (whom permissions do not stop) a file name so long that the temporary name next to
+  // it exceeds NAME_MAX, which fails the same way.
+  const std::string dir = tempDir();
+  const bool root = ::geteuid() == 0;
+  const std::string path = dir + "/" + (root ? std::string(250, 'm') : std::string("map.yaml"));
+  writeFile(path, "old\n");
+  ASSERT_EQ(readFile(path), "old\n");
+  if (!root)
+  {
+    ASSERT_EQ(::chmod(dir.c_str(), 0500), 0);
+  }
+  std::string error;
+  EXPECT_FALSE(tagloc::saveTagMap(path, sampleMap(), &error));
+  EXPECT_NE(error.find("cannot create a temporary file in " + dir), std::string::npos) << error;
+  EXPECT_EQ(readFile(path), "old\n");
+  EXPECT_EQ(countFiles(dir), 1);
+  ::chmod(dir.c_str(), 0700);
+  EXPECT_FALSE(tagloc::saveTagMap("", sampleMap(), &error));
+  // The same path is writable again: the save replaces the old file (so the checks above can tell).
+  if (!root)
+  {
+    ASSERT_TRUE(tagloc::saveTagMap(path, sampleMap(), &error)) << error;
+    EXPECT_NE(readFile(path), "old\n");
+  }
+}
+
+TEST(TagMap, FailedWriteKeepsTheOldFile)
+{
+  // A write that fails half-way (file size limit, as on a full disk): the old file at that path stays as it was and
+  // no temporary file is left behind.
   const std::string dir = tempDir();
   const std::string path = dir + "/map.yaml";
   writeFile(path, "old\n");
+  struct rlimit saved;
+  ASSERT_EQ(::getrlimit(RLIMIT_FSIZE, &saved), 0);
+  const auto previous_handler = std::signal(SIGXFSZ, SIG_IGN);
+  struct rlimit small = saved;
+  small.rlim_cur = 64;  // bytes, less than any map
+  ASSERT_EQ(::setrlimit(RLIMIT_FSIZE, &small), 0);
   std::string error;
-  EXPECT_FALSE(tagloc::saveTagMap(dir + "/no/such/folder/map.yaml", sampleMap(), &error));
-  EXPECT_NE(error.find("cannot create a temporary file"), std::string::npos) << error;
+  const bool saved_ok = tagloc::saveTagMap(path, sampleMap(), &error);
+  ::setrlimit(RLIMIT_FSIZE, &saved);
+  std::signal(SIGXFSZ, previous_handler);
+  EXPECT_FALSE(saved_ok);
+  EXPECT_NE(error.find("write failed"), std::string::npos) << error;
   EXPECT_EQ(readFile(path), "old\n");
-  EXPECT_FALSE(tagloc::saveTagMap("", sampleMap(), &error));
+  EXPECT_EQ(countFiles(dir), 1);
+  ASSERT_TRUE(tagloc::saveTagMap(path, sampleMap(), &error)) << error;  // without the limit it is replaced
+  EXPECT_NE(readFile(path), "old\n");
 }

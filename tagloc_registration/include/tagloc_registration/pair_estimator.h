@@ -26,7 +26,9 @@ struct QualityGates
   int max_hamming = 0;                  ///< corrected bits
   double min_decision_margin = 30.0;    ///< AprilTag decoder margin
   double max_reprojection_error = 1.5;  ///< RMS corner error of the chosen solution, pixels
-  double max_ambiguity_ratio = 0.95;    ///< best/alt reprojection error; near 1 = the two planar solutions tie
+  /// best/alt reprojection error; near 1 = the two planar solutions tie. 1.0 keeps ambiguous views: the consensus
+  /// of all frames of the pair then chooses their planar solution (estimatePair).
+  double max_ambiguity_ratio = 1.0;
   double max_viewing_angle = 1.2217;    ///< radians (70 deg) between tag normal and the ray to the camera
   double min_distance = 0.2;            ///< metres
   double max_distance = 6.0;            ///< metres

@@ -30,6 +30,9 @@ struct RegistrarParams
   /// A repeat of a pair fails when its new frames differ from the stored edge by more than this many standard
   /// deviations (Mahalanobis distance over the 6 DoF, covariances = the bounds scaled by the measured spread).
   double repeat_max_mahalanobis = 6.0;
+  /// Frames one edge keeps over all its calls (memory and estimation time stay bounded); a call that would store more
+  /// fails and says so.
+  unsigned max_edge_frames = 2000;
   PairEstimatorParams estimator;
 };
 

@@ -4,9 +4,10 @@
  * tf world_frame -> tag_<id>, ~markers and the live ~detections. The estimation itself is tagloc::Registrar
  * (ROS-free).
  *
- * Threads: images arrive on the node handle's callback queue (the nodelet manager's); the services run on their own
- * queue with one AsyncSpinner thread, so a register_pair call can wait (bounded, in ROS time) for frames while the
- * image callback keeps running. While a call collects frames every image is processed; otherwise images are
+ * Threads: images arrive on the node handle's callback queue (the nodelet manager's); register_pair runs on its own
+ * queue with one AsyncSpinner thread, so a call can wait (bounded, in ROS time) for frames while the image callback
+ * keeps running; save_map and reset run on a third queue and thread, so a running call never delays them. The
+ * call's logic (which frames count, when it ends, the failure message) is tagloc::PairCollector (ROS-free). While a call collects frames every image is processed; otherwise images are
  * processed for the ~detections preview only, at most ~preview_rate per second (wall time) and only while someone
  * subscribes.
  */
@@ -23,8 +24,6 @@
 #include <tagloc_msgs/SaveMap.h>
 #include <tf2_ros/static_transform_broadcaster.h>
 
-#include <array>
-#include <chrono>
 #include <condition_variable>
 #include <memory>
 #include <mutex>
@@ -35,7 +34,10 @@
 
 #include "tagloc_localisation/camera_model.h"
 #include "tagloc_localisation/detector.h"
+#include "tagloc_localisation/ros_common.h"
+#include "tagloc_registration/pair_collector.h"
 #include "tagloc_registration/registrar.h"
+#include "tagloc_registration/registration_params.h"
 
 namespace tagloc
 {
@@ -63,47 +65,30 @@ public:
   }
 
 private:
-  /// Per-tag counts of one registration request.
-  struct TagStats
-  {
-    unsigned seen = 0;    ///< images in which the tag was detected
-    unsigned passed = 0;  ///< ... and passed the gates
-    std::array<unsigned, kNumGateResults> failed{};
-  };
-  struct Request
-  {
-    unsigned long serial = 0;  ///< tells a call from an earlier call of the same pair
-    int parent = -1;
-    int child = -1;
-    unsigned min_frames = 0;
-    ros::Time start;
-    bool active = false;
-    bool done = false;
-    unsigned images = 0;        ///< images processed for this request
-    unsigned both_seen = 0;     ///< images with both tags detected
-    unsigned old_images = 0;    ///< stamped before the call: ignored
-    unsigned bad_images = 0;    ///< encoding or camera_info problems
-    std::string image_problem;  ///< the last of those
-    TagStats parent_stats, child_stats;
-    std::vector<PairFrame> frames;
-  };
-
   bool readParameters();
   void imageCallback(const sensor_msgs::ImageConstPtr& image, const sensor_msgs::CameraInfoConstPtr& info);
-  /// Counts an image the running call (serial) could not use: bad encoding, size or camera_info.
-  void countBadImage(unsigned long serial, const std::string& problem);
+  /// The work of imageCallback (which catches and reports whatever this throws, and drops the frame).
+  void processImage(const sensor_msgs::ImageConstPtr& image, const sensor_msgs::CameraInfoConstPtr& info);
+  /// Detects the tags, feeds the running call (serial, 0 = preview only) and publishes ~detections.
+  void detectAndPublish(const std_msgs::Header& header, const cv::Mat& gray, const CameraModel& camera,
+                        unsigned long call);
+  /// Counts an image the running call (serial) could not use and reports the problem (throttled).
+  void badImage(unsigned long serial, const std::string& problem);
   /// True when a frame no call needs should be processed for ~detections now (rate-bounded; image thread only).
   bool previewDue();
   /// Reports, once, images whose header frame_id differs from ~camera_frame; the diagnostics follow the frame
   /// (image thread only).
   void checkCameraFrame(const std::string& frame_id);
-  /// Camera from camera_info (cached while it does not change); nullptr and a reason when invalid.
-  const CameraModel* cameraFor(const sensor_msgs::CameraInfo& info, std::string* error);
   bool registerPairCallback(tagloc_msgs::RegisterPair::Request& req, tagloc_msgs::RegisterPair::Response& res);
+  void registerPair(const tagloc_msgs::RegisterPair::Request& req, tagloc_msgs::RegisterPair::Response& res);
+  /// Runs one call of the collector until it ends (service thread; waits on frames_cv_).
+  CollectOutcome collect(const PairRequest& request);
+  /// Registers the frames of a call that collected enough of them; fills the response.
+  void registerFrames(const CollectOutcome& outcome, tagloc_msgs::RegisterPair::Response& res);
   bool saveMapCallback(tagloc_msgs::SaveMap::Request& req, tagloc_msgs::SaveMap::Response& res);
+  void saveMap(const tagloc_msgs::SaveMap::Request& req, tagloc_msgs::SaveMap::Response& res);
   bool resetCallback(std_srvs::Trigger::Request& req, std_srvs::Trigger::Response& res);
-  /// Message explaining why a request collected too few frames.
-  std::string explainFailure(const Request& r, double timeout) const;
+  void setLastCall(const std::string& message, bool ok);
   /// Diagnostics: the map (tags, edges, unconnected tags), the last call, the camera.
   void diagnose(diagnostic_updater::DiagnosticStatusWrapper& status);
   /// tf world_frame -> tag_<id> (one static broadcaster, one vector), ~markers and ~report from the registrar.
@@ -112,51 +97,35 @@ private:
   ros::NodeHandle nh_;
   ros::NodeHandle pnh_;
   std::string name_;
-
-  // Parameters.
-  std::string tag_family_ = "tag36h11";
-  double tag_size_ = 0.224;
-  int reference_tag_ = 0;
-  std::string world_frame_ = "map";
-  std::string map_path_;
-  int min_frames_ = 15;
-  double timeout_ = 5.0;
-  double clock_stall_timeout_ = 10.0;
-  int queue_size_ = 5;
-  double preview_rate_ = 5.0;                          ///< Hz (wall), 0 = off
-  std::string camera_frame_ = "camera_optical_frame";  ///< expected image frame_id (only checked), "" = no check
-  QualityGates gates_;
-  DetectorParams detector_params_;
-  RegistrarParams registrar_params_;
+  RegistrationParams params_;  ///< read once in start(); map_path is re-read by save_map
+  CollectorParams collector_params_;
 
   std::unique_ptr<Detector> detector_;
   std::unique_ptr<Registrar> registrar_;
 
-  // Camera cache (image thread only).
-  std::optional<CameraModel> camera_;
-  sensor_msgs::CameraInfo camera_info_;
-  std::string camera_error_;
-  std::chrono::steady_clock::time_point next_preview_;  ///< (image thread only)
-  bool camera_frame_reported_ = false;                  ///< (image thread only)
-  std::optional<std::string> last_frame_id_;            ///< (image thread only)
+  // Image thread only.
+  CameraInfoCache camera_cache_;
+  std::unique_ptr<RateLimiter> preview_;
+  bool camera_frame_reported_ = false;
+  std::optional<std::string> last_frame_id_;
 
-  // Shared between the image thread and the service thread.
+  // Shared between the image thread and the service threads.
   std::mutex mutex_;
   std::condition_variable frames_cv_;
-  Request request_;
-  unsigned long calls_ = 0;  ///< register_pair calls started (Request::serial)
+  std::unique_ptr<PairCollector> collector_;
   bool shutting_down_ = false;
   std::set<int> connected_;     ///< tags connected to the reference in the current map (~detections in_map)
   std::string frame_mismatch_;  ///< the camera frame report (diagnostics), empty while the frames agree
   std::string camera_problem_;  ///< camera_info problem of the last image (diagnostics), empty when fine
   std::string image_topic_;
 
-  std::mutex map_mutex_;  ///< registrar_ (services only, but publishMap may be called from either)
+  std::mutex map_mutex_;  ///< registrar_, last_call_, last_call_ok_, last_loop_
 
   std::unique_ptr<image_transport::ImageTransport> it_;
   image_transport::CameraSubscriber camera_sub_;
-  ros::CallbackQueue service_queue_;
-  std::unique_ptr<ros::AsyncSpinner> service_spinner_;
+  /// register_pair waits on its own queue and thread, save_map and reset on another: a long call blocks neither.
+  ros::CallbackQueue register_queue_, map_queue_;
+  std::unique_ptr<ros::AsyncSpinner> register_spinner_, map_spinner_;
   ros::ServiceServer register_srv_, save_srv_, reset_srv_;
   ros::Publisher markers_pub_;
   ros::Publisher report_pub_;

@@ -169,6 +169,14 @@ AddPairResult Registrar::addPair(int parent, int child, const std::vector<PairFr
     candidate.child = child;
     candidate.frames = frames;
   }
+  if (candidate.frames.size() > params_.max_edge_frames)
+  {
+    result.message = "pair " + std::to_string(parent) + " -> " + std::to_string(child) + " would hold " +
+                     std::to_string(candidate.frames.size()) + " frames, more than the " +
+                     std::to_string(params_.max_edge_frames) +
+                     " an edge keeps; it is registered well enough (or call reset and register it again)";
+    return result;
+  }
   const PairEstimate fresh = estimatePair(frames, params_.estimator);
   if (!fresh.ok)
   {
