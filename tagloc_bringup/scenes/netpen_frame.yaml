@@ -1,7 +1,7 @@
 # tagloc synthetic scene, format tagloc_scene/1 (full schema: docs/SIMULATION.md).
 # Units: lengths metres, angles radians, times seconds, grey levels 0..255, reflectances 0..1.
 # Frames: `scene` is this file's fixed frame (z up). A tag pose is T_scene_tag: position + rpy [roll, pitch, yaw]
-# (R = Rz(yaw) Ry(pitch) Rx(roll)) or quaternion [x, y, z, w]; tag frame of INTERFACE.md (x right, y up as printed,
+# (R = Rz(yaw) Ry(pitch) Rx(roll)) or quaternion [x, y, z, w]; tag frame of docs/FRAMES.md (x right, y up as printed,
 # z out of the face). The world frame `map` of the ground truth is the reference tag's frame.
 #   name, seed, start_time (stamp of the first frame, s)
 #   camera: width, height, fx, fy, cx, cy (pixels), distortion_model (plumb_bob | rational_polynomial | equidistant),

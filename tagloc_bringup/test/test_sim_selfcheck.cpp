@@ -1,7 +1,7 @@
 /**
  * Self-check of the synthetic camera against the core library: render known tag poses, detect them with
  * tagloc::Detector, estimate their poses with estimateTagPose, and compare with the truth. These tests pin the frame
- * conventions (INTERFACE.md's tag frame, REP-103 optical camera, OpenCV pixel centres) for every other component.
+ * conventions (the tag frame of docs/FRAMES.md, REP-103 optical camera, OpenCV pixel centres) for every other component.
  */
 #include <gtest/gtest.h>
 
@@ -105,7 +105,7 @@ const Detection* findId(const std::vector<Detection>& dets, int id)
 }
 }  // namespace
 
-// The tag frame of INTERFACE.md seen frontally: x right, y up, z out of the face toward the camera. Seen from +z with
+// The tag frame (docs/FRAMES.md) seen frontally: x right, y up, z out of the face toward the camera. Seen from +z with
 // the image upright, T_cam_tag's rotation is diag(1, -1, -1), and the corners come in the order bottom-left,
 // bottom-right, top-right, top-left.
 TEST(SimSelfCheck, FrontalTagFrameConvention)

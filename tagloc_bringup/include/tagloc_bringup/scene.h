@@ -5,7 +5,7 @@
  * (format tagloc_scene/1, schema in docs/SIMULATION.md and at the top of every bundled scene).
  *
  * Frames: `scene` is the scene's own fixed frame (z up); every tag pose is T_scene_tag (tag frame of
- * INTERFACE.md: origin at the tag centre, x right, y up as the tag is seen upright, z out of the face).
+ * docs/FRAMES.md: origin at the tag centre, x right, y up as the tag is seen upright, z out of the face).
  * The camera is REP-103 optical, mounted on base_link (REP-103 body) by T_base_cam. The world frame `map` of the
  * ground truth is the reference tag's frame. Lengths in metres, angles in radians, times in seconds, grey levels
  * 0..255.
