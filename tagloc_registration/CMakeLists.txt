@@ -79,14 +79,15 @@ if(CATKIN_ENABLE_TESTING)
 
   find_package(rostest REQUIRED)
   # Maps are written inside the build folder, so that test runs of several checkouts on one machine never share a file.
-  add_rostest(test/registration_services.test DEPENDENCIES tagloc_registration_nodelet
-    ARGS map_path:=${CMAKE_BINARY_DIR}/tagloc_registration_services_test_map.yaml)
   # The lab bag comes from the sim part of tagloc_bringup (target tagloc_fixtures, possibly configured after this
   # package: target dependencies are resolved when the build system is generated).
   if(TARGET tagloc_fixtures OR EXISTS ${CMAKE_SOURCE_DIR}/tagloc_bringup/scenes/lab.yaml)
+    add_rostest(test/registration_services.test DEPENDENCIES tagloc_fixtures tagloc_registration_nodelet
+      ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures
+      map_path:=${CMAKE_BINARY_DIR}/tagloc_registration_services_test_map.yaml)
     add_rostest(test/registration_lab.test DEPENDENCIES tagloc_fixtures tagloc_registration_nodelet
       ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures map_path:=${CMAKE_BINARY_DIR}/tagloc_registration_lab_test_map.yaml)
   else()
-    message(STATUS "tagloc_registration: no tagloc_fixtures (sim not merged yet): the lab rostest is skipped")
+    message(STATUS "tagloc_registration: no tagloc_fixtures: the services and lab rostests are skipped")
   endif()
 endif()

@@ -50,13 +50,14 @@ class PipelineTest(unittest.TestCase):
         res, rec = tagloc_demo.run_localisation(os.path.join(fixtures, "lab_localisation.bag"), rate, map_path)
         self.assertTrue(res.success, res.message)
         ids = set(est)
-        n_view, n_pose, errs, rots, stray = 0, 0, [], [], 0
+        n_view, n_pose, errs, rots, stray = 0, 0, [], [], []
         with rec.lock:
             for stamp, tp in rec.truth.items():
                 in_view = sum(1 for i in rec.visible.get(stamp, []) if i in ids)
                 e = rec.est.get(stamp)
                 if in_view == 0:
-                    stray += e is not None
+                    if e is not None:  # a pose without a fully visible map tag: how far off is it?
+                        stray.append(np.linalg.norm(pose_matrix(e.pose)[:3, 3] - pose_matrix(tp)[:3, 3]))
                     continue
                 n_view += 1
                 if e is None:
@@ -71,13 +72,19 @@ class PipelineTest(unittest.TestCase):
         rot_rms = math.sqrt(np.mean(rots ** 2)) if len(rots) else float("inf")
         localised = n_pose / float(n_view)
         print("pipeline: %d frames with a map tag, %d poses (%.1f %%), RMS %.2f cm, max %.2f cm, rotation RMS %.3f deg, "
-              "%d poses without a fully visible map tag" % (n_view, n_pose, 100 * localised, 100 * rms,
-                                                           100 * errs.max(), rot_rms, stray))
+              "%d poses without a fully visible map tag (largest error %.2f cm)"
+              % (n_view, n_pose, 100 * localised, 100 * rms, 100 * errs.max(), rot_rms, len(stray),
+                 100 * max(stray, default=0.0)))
         self.assertGreaterEqual(localised, float(rospy.get_param("~min_localised")))
         self.assertLessEqual(rms, float(rospy.get_param("~max_rms")))
         self.assertLessEqual(errs.max(), float(rospy.get_param("~max_error")))
         self.assertLessEqual(rot_rms, float(rospy.get_param("~max_rotation_rms_deg")))
         self.assertEqual(int(np.sum(rots > 90.0)), 0, "180-degree flips")
+        # Without a fully visible map tag there is nothing to localise from: a pose there is an error, unless a tag
+        # at the image border was still detected, and then it must be as good as the others.
+        self.assertLessEqual(len(stray), int(rospy.get_param("~max_stray_poses", 0)),
+                             "%d poses without a fully visible map tag" % len(stray))
+        self.assertLessEqual(max(stray, default=0.0), float(rospy.get_param("~max_error")), "stray pose errors")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 /**
  * Self-check of the synthetic camera against the core library: render known tag poses, detect them with
  * tagloc::Detector, estimate their poses with estimateTagPose, and compare with the truth. These tests pin the frame
- * conventions (the tag frame of docs/FRAMES.md, REP-103 optical camera, OpenCV pixel centres) for every other component.
+ * conventions (the tag frame of docs/FRAMES.md, REP-103 optical camera, OpenCV pixel centres) for every other
+ * component.
  */
 #include <gtest/gtest.h>
 

@@ -83,8 +83,8 @@ std::string checkImage(const sensor_msgs::Image& image)
   const std::uint64_t row = static_cast<std::uint64_t>(image.width) * static_cast<std::uint64_t>(bpp);
   if (static_cast<std::uint64_t>(image.step) < row)
   {
-    return "image step " + std::to_string(image.step) + " is smaller than width x " + std::to_string(bpp) +
-           " bytes (" + std::to_string(row) + ")";
+    return "image step " + std::to_string(image.step) + " is smaller than width x " + std::to_string(bpp) + " bytes (" +
+           std::to_string(row) + ")";
   }
   const std::uint64_t needed = static_cast<std::uint64_t>(image.height) * static_cast<std::uint64_t>(image.step);
   if (static_cast<std::uint64_t>(image.data.size()) < needed)

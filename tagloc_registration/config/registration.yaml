@@ -42,7 +42,7 @@ repeat_max_mahalanobis: 6.0   # a repeat whose new frames differ from the edge b
 pose_graph: true              # least squares over all edges when they form loops (else Eq. 4 chain only)
 
 # --- detector (libapriltag) ------------------------------------------------------------------------------------------
-quad_decimate: 2.0            # >= 1; 2 costs ~16 ms per 720p frame, 1 ~80-190 ms
+quad_decimate: 2.0            # >= 1; 2 is several times faster than 1 on noisy 720p frames (docs/PERFORMANCE.md)
 quad_sigma: 0.0               # px, Gaussian blur before quad finding
 refine_edges: true
 refine_corners: true          # tagloc's converged edge fit after libapriltag (docs/CORE.md, detector)

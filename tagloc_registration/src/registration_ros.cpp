@@ -300,8 +300,7 @@ void RegistrationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
   }
 }
 
-void RegistrationRos::processImage(const sensor_msgs::ImageConstPtr& image,
-                                   const sensor_msgs::CameraInfoConstPtr& info)
+void RegistrationRos::processImage(const sensor_msgs::ImageConstPtr& image, const sensor_msgs::CameraInfoConstPtr& info)
 {
   checkCameraFrame(image->header.frame_id);
   std::string camera_error;
@@ -348,8 +347,8 @@ void RegistrationRos::detectAndPublish(const std_msgs::Header& header, const cv:
   array.header = header;
   for (std::size_t i = 0; i < views.size(); ++i)
   {
-    array.detections.push_back(toDetectionMsg(detections[i], views[i].obs ? &*views[i].obs : nullptr,
-                                              params_.tag_size));
+    array.detections.push_back(
+        toDetectionMsg(detections[i], views[i].obs ? &*views[i].obs : nullptr, params_.tag_size));
   }
   {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -594,8 +593,8 @@ bool RegistrationRos::resetCallback(std_srvs::Trigger::Request&, std_srvs::Trigg
     return true;
   }
   res.success = true;
-  res.message = "all registrations forgotten; the map holds the reference tag " +
-                std::to_string(params_.reference_tag) + " only";
+  res.message =
+      "all registrations forgotten; the map holds the reference tag " + std::to_string(params_.reference_tag) + " only";
   NODELET_INFO_STREAM(res.message);
   return true;
 }

@@ -183,7 +183,7 @@ TEST(PairCollector, WaitsForASimulatedClockToStart)
   EXPECT_EQ(c.state(), CollectState::kWaitingForClock);
   EXPECT_TRUE(c.running());
   EXPECT_EQ(c.tick(0.0, 55.0), CollectState::kWaitingForClock);
-  EXPECT_EQ(c.admit(0.0, ""), 0u);  // no frame counts before the clock runs
+  EXPECT_EQ(c.admit(0.0, ""), 0u);                               // no frame counts before the clock runs
   EXPECT_EQ(c.tick(0.0, 60.0), CollectState::kWaitingForClock);  // exactly the stall timeout: still waiting
   EXPECT_EQ(c.tick(20.0, 60.5), CollectState::kCollecting);      // the clock starts at 20 s
   EXPECT_EQ(c.admit(19.9, ""), 0u);
@@ -401,8 +401,8 @@ TEST(RateLimiter, SteadyCadenceAndHalfAPeriodAfterAPause)
   EXPECT_TRUE(r.due(10.4));   // late: the slot after stays 10.625
   EXPECT_FALSE(r.due(10.6));
   EXPECT_TRUE(r.due(10.625));
-  EXPECT_TRUE(r.due(20.0));    // after a pause
-  EXPECT_FALSE(r.due(20.1));   // at least half a period
+  EXPECT_TRUE(r.due(20.0));   // after a pause
+  EXPECT_FALSE(r.due(20.1));  // at least half a period
   EXPECT_TRUE(r.due(20.125));
 }
 

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <yaml-cpp/yaml.h>
 
+#include <cmath>
 #include <fstream>
 #include <map>
 #include <regex>
@@ -108,7 +109,8 @@ TEST(RegistrationParams, DefaultsAreThoseOfTheReadme)
                   });
   for (const auto& [name, value] : readme)
   {
-    EXPECT_TRUE(visited.count(name)) << "README lists " << name << " (" << value << "), which the nodelet does not read";
+    EXPECT_TRUE(visited.count(name)) << "README lists " << name << " (" << value
+                                     << "), which the nodelet does not read";
   }
   EXPECT_EQ(readme.at("map_path"), "$HOME/.ros/tagloc_map.yaml");
 }

@@ -3,6 +3,8 @@
 
 #include <sensor_msgs/image_encodings.h>
 
+#include <boost/make_shared.hpp>
+
 #include <cmath>
 #include <limits>
 
@@ -176,9 +178,9 @@ TEST(RosCommon, PoseAndTransformMessagesRoundTrip)
   const geometry_msgs::Pose p = toPoseMsg(T);
   EXPECT_DOUBLE_EQ(p.position.y, -2.0);
   EXPECT_GE(p.orientation.w, 0.0);  // w >= 0 convention
-  const Eigen::Isometry3d back = fromTranslationQuaternion(
-      Eigen::Vector3d(p.position.x, p.position.y, p.position.z),
-      Eigen::Quaterniond(p.orientation.w, p.orientation.x, p.orientation.y, p.orientation.z));
+  const Eigen::Isometry3d back =
+      fromTranslationQuaternion(Eigen::Vector3d(p.position.x, p.position.y, p.position.z),
+                                Eigen::Quaterniond(p.orientation.w, p.orientation.x, p.orientation.y, p.orientation.z));
   EXPECT_TRUE(back.isApprox(T, 1e-12));
   const auto t = toTransformMsg(T, "map", "tag_3", ros::Time(12, 5));
   EXPECT_EQ(t.header.frame_id, "map");
@@ -237,9 +239,9 @@ TEST(RosCommon, DetectionMessageCarriesThePoseOnlyWithAnObservation)
 
 TEST(RosCommon, ParameterMessageNamesTheParameterTheValueAndTheFix)
 {
-  EXPECT_EQ(ParameterReader::message("tag_size", "<value>big</value>", "wrong type (expected a number)",
-                                     "fix config/x.yaml"),
-            "parameter ~tag_size = <value>big</value>: wrong type (expected a number); fix config/x.yaml");
+  EXPECT_EQ(
+      ParameterReader::message("tag_size", "<value>big</value>", "wrong type (expected a number)", "fix config/x.yaml"),
+      "parameter ~tag_size = <value>big</value>: wrong type (expected a number); fix config/x.yaml");
 }
 
 }  // namespace

@@ -164,14 +164,14 @@ private:
   unsigned long calls_ = 0;  ///< calls started (the serial of the current one)
   PairRequest request_;
   std::string abort_message_;
-  double wall_start_ = 0.0;   ///< wall time the call started (clock start-up wait)
-  double start_ = 0.0;        ///< ROS time frames count from
-  double last_now_ = 0.0;     ///< last ROS time seen
-  double last_change_ = 0.0;  ///< wall time ROS time last changed
-  unsigned images_ = 0;       ///< images taken
-  unsigned both_seen_ = 0;    ///< ... with both tags detected
-  unsigned old_images_ = 0;   ///< stamped before the call: ignored
-  unsigned bad_images_ = 0;   ///< encoding, size or camera_info problems
+  double wall_start_ = 0.0;    ///< wall time the call started (clock start-up wait)
+  double start_ = 0.0;         ///< ROS time frames count from
+  double last_now_ = 0.0;      ///< last ROS time seen
+  double last_change_ = 0.0;   ///< wall time ROS time last changed
+  unsigned images_ = 0;        ///< images taken
+  unsigned both_seen_ = 0;     ///< ... with both tags detected
+  unsigned old_images_ = 0;    ///< stamped before the call: ignored
+  unsigned bad_images_ = 0;    ///< encoding, size or camera_info problems
   std::string image_problem_;  ///< the last of those
   TagStats parent_stats_, child_stats_;
   std::vector<PairFrame> frames_;
@@ -182,9 +182,7 @@ class RateLimiter
 {
 public:
   /// rate: Hz, 0 = never due.
-  explicit RateLimiter(double rate) : rate_(rate)
-  {
-  }
+  explicit RateLimiter(double rate) : rate_(rate) {}
   /// True (and the next slot booked) when a frame at wall_now seconds is due.
   bool due(double wall_now);
 

@@ -29,10 +29,10 @@ struct QualityGates
   /// best/alt reprojection error; near 1 = the two planar solutions tie. 1.0 keeps ambiguous views: the consensus
   /// of all frames of the pair then chooses their planar solution (estimatePair).
   double max_ambiguity_ratio = 1.0;
-  double max_viewing_angle = 1.2217;    ///< radians (70 deg) between tag normal and the ray to the camera
-  double min_distance = 0.2;            ///< metres
-  double max_distance = 6.0;            ///< metres
-  double image_border = 2.0;            ///< every corner at least this many pixels inside the image
+  double max_viewing_angle = 1.2217;  ///< radians (70 deg) between tag normal and the ray to the camera
+  double min_distance = 0.2;          ///< metres
+  double max_distance = 6.0;          ///< metres
+  double image_border = 2.0;          ///< every corner at least this many pixels inside the image
 };
 
 enum class GateResult

@@ -7,9 +7,9 @@
  * Threads: images arrive on the node handle's callback queue (the nodelet manager's); register_pair runs on its own
  * queue with one AsyncSpinner thread, so a call can wait (bounded, in ROS time) for frames while the image callback
  * keeps running; save_map and reset run on a third queue and thread, so a running call never delays them. The
- * call's logic (which frames count, when it ends, the failure message) is tagloc::PairCollector (ROS-free). While a call collects frames every image is processed; otherwise images are
- * processed for the ~detections preview only, at most ~preview_rate per second (wall time) and only while someone
- * subscribes.
+ * call's logic (which frames count, when it ends, the failure message) is tagloc::PairCollector (ROS-free). While a
+ * call collects frames every image is processed; otherwise images are processed for the ~detections preview only, at
+ * most ~preview_rate per second (wall time) and only while someone subscribes.
  */
 #pragma once
 

@@ -68,9 +68,7 @@ std::vector<TagView> viewTags(const std::vector<Detection>& detections, double t
   return views;
 }
 
-PairCollector::PairCollector(const CollectorParams& params) : params_(params)
-{
-}
+PairCollector::PairCollector(const CollectorParams& params) : params_(params) {}
 
 unsigned long PairCollector::start(const PairRequest& request, double wall_now)
 {

@@ -10,8 +10,9 @@ namespace tagloc
 std::vector<ParameterError> checkParameters(const RegistrationParams& p)
 {
   std::vector<ParameterError> errors;
-  const auto fail = [&](const std::string& name, const std::string& value, const std::string& why)
-  { errors.push_back({name, value, why}); };
+  const auto fail = [&](const std::string& name, const std::string& value, const std::string& why) {
+    errors.push_back({name, value, why});
+  };
   const auto num = [](double v) { return std::to_string(v); };
 
   const int max_id = familyMaxId(p.tag_family);
