@@ -63,18 +63,21 @@ class ImagePublisher:
 def settled_view(bag_path):
     """(parent, child, image, camera_info) of the first frame of the lab bag that dwells on a pair."""
     import rosbag
-    pair, image, info = None, None, None
+    pair, images, infos = None, {}, {}
     with rosbag.Bag(bag_path) as bag:
         for topic, msg, _ in bag.read_messages(topics=["/sim/pair_in_view", "/camera/image_raw",
                                                        "/camera/camera_info"]):
-            if topic == "/sim/pair_in_view" and pair is None and msg.settled:
-                pair = (msg.parent_id, msg.child_id, msg.header.stamp)
-            elif pair is not None and topic == "/camera/image_raw" and msg.header.stamp == pair[2]:
-                image = msg
-            elif pair is not None and topic == "/camera/camera_info" and msg.header.stamp == pair[2]:
-                info = msg
-            if image is not None and info is not None:
-                return pair[0], pair[1], image, info
+            stamp = msg.header.stamp
+            if topic == "/sim/pair_in_view":
+                if pair is None and msg.settled:
+                    pair = (msg.parent_id, msg.child_id, stamp)
+            else:
+                store = images if topic == "/camera/image_raw" else infos
+                store[stamp] = msg
+                for old in [t for t in store if t < stamp - rospy.Duration(1.0)]:
+                    del store[old]  # keep the last second only
+            if pair is not None and pair[2] in images and pair[2] in infos:
+                return pair[0], pair[1], images[pair[2]], infos[pair[2]]
     return None
 
 
@@ -246,6 +249,7 @@ class Services(unittest.TestCase):
         logs = []
         sub = rospy.Subscriber("/rosout", Log, lambda m: logs.append(m) if m.level == Log.ERROR and "camera_info rejected" in m.msg else None,
                                queue_size=100)
+        time.sleep(1.0)  # until the subscription to every node's /rosout is connected
         K = [100.0, 0.0, float("nan"), 0.0, 100.0, 24.0, 0.0, 0.0, 1.0]
         with ImagePublisher(K=K) as pub:
             res = self.register(RegisterPairRequest(parent_id=0, child_id=1, min_frames=0, timeout=2.0))
