@@ -3,6 +3,7 @@
 #include <ros/console.h>
 #include <sensor_msgs/image_encodings.h>
 
+#include <cstdlib>
 #include <cstring>
 
 #include "tagloc_localisation/se3.h"
@@ -243,6 +244,12 @@ std::string ParameterReader::rawValue(const std::string& name) const
   XmlRpc::XmlRpcValue raw;
   pnh_.getParam(name, raw);
   return raw.toXml();
+}
+
+std::string defaultMapPath()
+{
+  const char* home = std::getenv("HOME");
+  return std::string(home ? home : ".") + "/.ros/tagloc_map.yaml";
 }
 
 std::string describeImage(const sensor_msgs::Image& image)

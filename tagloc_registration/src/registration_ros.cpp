@@ -8,19 +8,12 @@
 #include <visualization_msgs/MarkerArray.h>
 
 #include <chrono>
-#include <cstdlib>
 #include <sstream>
 
 namespace tagloc
 {
 namespace
 {
-std::string defaultMapPath()
-{
-  const char* home = std::getenv("HOME");
-  return std::string(home ? home : ".") + "/.ros/tagloc_map.yaml";
-}
-
 /// Seconds of a steady clock (the collector's wall time).
 double wallNow()
 {

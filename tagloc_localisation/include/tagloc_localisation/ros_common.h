@@ -155,6 +155,9 @@ private:
   bool ok_ = true;
 };
 
+/// The default map file of both nodelets: $HOME/.ros/tagloc_map.yaml (./.ros/tagloc_map.yaml without $HOME).
+std::string defaultMapPath();
+
 /// A short description of an image for error messages: "mono8 1280x720 step 1280, 921600 bytes, stamp 12.345 s,
 /// frame 'camera'".
 std::string describeImage(const sensor_msgs::Image& image);

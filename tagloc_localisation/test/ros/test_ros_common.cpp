@@ -6,6 +6,7 @@
 #include <boost/make_shared.hpp>
 
 #include <cmath>
+#include <cstdlib>
 #include <limits>
 
 #include "tagloc_localisation/ros_common.h"
@@ -235,6 +236,20 @@ TEST(RosCommon, DetectionMessageCarriesThePoseOnlyWithAnObservation)
   EXPECT_DOUBLE_EQ(full.ambiguity_ratio, 0.5);
   EXPECT_DOUBLE_EQ(full.distance, 2.0);
   EXPECT_DOUBLE_EQ(full.viewing_angle, 0.1);
+}
+
+TEST(RosCommon, DefaultMapPathIsInHome)
+{
+  const char* home = std::getenv("HOME");
+  const std::string saved = home ? home : "";
+  ::setenv("HOME", "/tmp/tagloc_home", 1);
+  EXPECT_EQ(defaultMapPath(), "/tmp/tagloc_home/.ros/tagloc_map.yaml");
+  ::unsetenv("HOME");
+  EXPECT_EQ(defaultMapPath(), "./.ros/tagloc_map.yaml");
+  if (home)
+  {
+    ::setenv("HOME", saved.c_str(), 1);
+  }
 }
 
 TEST(RosCommon, ParameterMessageNamesTheParameterTheValueAndTheFix)
