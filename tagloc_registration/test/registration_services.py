@@ -60,6 +60,11 @@ class ImagePublisher:
         self.thread.join(5.0)
 
 
+def rosservice_names():
+    import rosservice
+    return rosservice.get_service_list()
+
+
 def settled_view(bag_path):
     """(parent, child, image, camera_info) of the first frame of the lab bag that dwells on a pair."""
     import rosbag
@@ -206,6 +211,24 @@ class Services(unittest.TestCase):
         again = self.report(lambda r: len(r["edges"] or []) == 1)
         self.assertEqual(again["edges"][0]["frames_given"], 5)
         self.reset()
+
+    def test_wrong_type_parameter_is_fatal(self):
+        # ~tag_size: "big" (a string for a number): a FATAL naming it and its value, and no service of that nodelet.
+        run_id = rospy.get_param("/run_id")
+        logs = [os.path.join(d, "rosout.log") for d in (os.environ.get("ROS_LOG_DIR", ""),
+                                                         os.path.expanduser("~/.ros/log/" + run_id))]
+        text, deadline = "", time.monotonic() + 20.0
+        while "tag_size" not in text and time.monotonic() < deadline:
+            text = "".join(open(p).read() for p in logs if os.path.isfile(p))
+            time.sleep(0.2)
+        lines = [l for l in text.splitlines() if "parameter ~tag_size" in l]
+        self.assertEqual(len(lines), 1, lines)
+        self.assertIn("FATAL", lines[0])
+        self.assertIn("big", lines[0])
+        self.assertIn("wrong type (expected a number)", lines[0])
+        services = rosservice_names()
+        self.assertIn(NS + "/register_pair", services)
+        self.assertFalse([s for s in services if s.startswith(NS + "_bad/")], services)
 
     def test_request_limits_are_clear_errors(self):
         for min_frames in (1, 2, 1001, 1000000):
