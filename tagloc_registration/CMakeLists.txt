@@ -14,6 +14,7 @@ find_package(catkin REQUIRED COMPONENTS ${CATKIN_DEPS})
 find_package(Eigen3 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc)
 find_package(Ceres REQUIRED)
+find_package(yaml-cpp REQUIRED)
 
 catkin_package(
   INCLUDE_DIRS include
@@ -27,9 +28,11 @@ catkin_package(
 set(TAGLOC_CORE_LIBRARIES ${catkin_LIBRARIES})
 list(FILTER TAGLOC_CORE_LIBRARIES INCLUDE REGEX "tagloc_core")
 add_library(tagloc_registration_core
+  src/core/pair_collector.cpp
   src/core/pair_estimator.cpp
   src/core/pose_graph.cpp
   src/core/registrar.cpp
+  src/core/registration_params.cpp
 )
 target_include_directories(tagloc_registration_core PUBLIC include ${catkin_INCLUDE_DIRS} ${EIGEN3_INCLUDE_DIR}
   PRIVATE ${CERES_INCLUDE_DIRS})
@@ -64,20 +67,27 @@ if(CATKIN_ENABLE_TESTING)
     test/test_pair_estimator.cpp
     test/test_pose_graph.cpp
     test/test_registrar.cpp
+    test/test_pair_collector.cpp
+    test/test_registration_params.cpp
   )
-  target_link_libraries(tagloc_registration_core-test tagloc_registration_core)
+  target_link_libraries(tagloc_registration_core-test tagloc_registration_core ${YAML_CPP_LIBRARIES})
+  target_include_directories(tagloc_registration_core-test PRIVATE ${YAML_CPP_INCLUDE_DIR})
+  # The defaults test reads the package's parameter file and README (one source of truth: the parameter struct).
+  target_compile_definitions(tagloc_registration_core-test PRIVATE
+    TAGLOC_REGISTRATION_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
   target_compile_options(tagloc_registration_core-test PRIVATE ${TAGLOC_WARNINGS})
 
   find_package(rostest REQUIRED)
   # Maps are written inside the build folder, so that test runs of several checkouts on one machine never share a file.
-  add_rostest(test/registration_services.test DEPENDENCIES tagloc_registration_nodelet
-    ARGS map_path:=${CMAKE_BINARY_DIR}/tagloc_registration_services_test_map.yaml)
   # The lab bag comes from the sim part of tagloc_bringup (target tagloc_fixtures, possibly configured after this
   # package: target dependencies are resolved when the build system is generated).
   if(TARGET tagloc_fixtures OR EXISTS ${CMAKE_SOURCE_DIR}/tagloc_bringup/scenes/lab.yaml)
+    add_rostest(test/registration_services.test DEPENDENCIES tagloc_fixtures tagloc_registration_nodelet
+      ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures
+      map_path:=${CMAKE_BINARY_DIR}/tagloc_registration_services_test_map.yaml)
     add_rostest(test/registration_lab.test DEPENDENCIES tagloc_fixtures tagloc_registration_nodelet
       ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures map_path:=${CMAKE_BINARY_DIR}/tagloc_registration_lab_test_map.yaml)
   else()
-    message(STATUS "tagloc_registration: no tagloc_fixtures (sim not merged yet): the lab rostest is skipped")
+    message(STATUS "tagloc_registration: no tagloc_fixtures: the services and lab rostests are skipped")
   endif()
 endif()
