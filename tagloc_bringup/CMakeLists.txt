@@ -99,7 +99,13 @@ target_link_libraries(tagloc_bench_latency ${catkin_LIBRARIES})
 target_include_directories(tagloc_bench_latency PRIVATE ${catkin_INCLUDE_DIRS})
 target_compile_options(tagloc_bench_latency PRIVATE ${TAGLOC_WARNINGS})
 add_dependencies(tagloc_bench_latency ${catkin_EXPORTED_TARGETS})
-add_custom_target(tagloc_bench DEPENDS tagloc_bench_localisation tagloc_bench_latency tagloc_render tagloc_make_bags
+add_executable(tagloc_bench_ros bench/bench_ros.cpp)
+target_include_directories(tagloc_bench_ros PRIVATE src/ros ${catkin_INCLUDE_DIRS})
+target_link_libraries(tagloc_bench_ros tagloc_sim_ros ${catkin_LIBRARIES})
+target_compile_options(tagloc_bench_ros PRIVATE ${TAGLOC_WARNINGS})
+add_dependencies(tagloc_bench_ros ${catkin_EXPORTED_TARGETS})
+add_custom_target(tagloc_bench DEPENDS tagloc_bench_localisation tagloc_bench_latency tagloc_bench_ros tagloc_render
+  tagloc_make_bags
   tagloc_fixtures tagloc_localisation_nodelet tagloc_registration_nodelet)
 if(CATKIN_ENABLE_TESTING)
   # The tracking path's poses equal the full-frame path's where both see the same tags (rendered lab frames).

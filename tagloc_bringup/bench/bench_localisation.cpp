@@ -21,6 +21,7 @@
 #include <fstream>
 #include <iostream>
 #include <map>
+#include <memory>
 #include <numeric>
 #include <string>
 #include <thread>
@@ -360,6 +361,89 @@ int main(int argc, char** argv)
     TagTrackerParams plain;
     plain.enabled = false;
     printRow(std::to_string(total) + "-tag map / full d2", run(images[6], camera, map, T_base_cam, dp, plain, repeat));
+  }
+
+  // Small tags: recall against quad_decimate 1 on the far-tag scene (12 tags of 40 down to 20 px).
+  {
+    const sim::Scene far = tagloc::bench::farScene(lab, 12, lab.camera().fx());
+    sim::Renderer renderer(far);
+    const TagMap map = far.truthMap();
+    const Eigen::Isometry3d T_map_scene = invert(far.T_scene_map());
+    struct Row
+    {
+      std::string label;
+      int found = 0, of = 0;
+      std::vector<double> ms;
+      std::map<int, int> by_tag;
+    };
+    std::vector<Row> rows(6);
+    rows[0].label = "full frame d1 (reference)";
+    rows[1].label = "full frame d1.5";
+    rows[2].label = "full frame d2 (quad_decimate default)";
+    rows[3].label = "full frame d3";
+    rows[4].label = "windows, small_tag 48 px (default)";
+    rows[5].label = "windows, all at d2 (small_tag 0)";
+    std::vector<std::unique_ptr<Detector>> full;
+    for (double d : {1.0, 1.5, 2.0, 3.0})
+    {
+      DetectorParams dp;
+      dp.quad_decimate = d;
+      full.push_back(Detector::create(dp, &error));
+    }
+    TagTrackerParams small_default, small_off;
+    small_off.small_tag_px = 0.0;
+    auto track_default = TagTracker::create(DetectorParams(), small_default, &error);
+    auto track_off = TagTracker::create(DetectorParams(), small_off, &error);
+    track_default->setMap(map);
+    track_off->setMap(map);
+    const int n_far = std::max(8, frames / 2);
+    for (int k = 0; k < n_far; ++k)
+    {
+      const Eigen::Isometry3d T_scene_cam = tagloc::bench::cameraPose(k * frames / n_far, frames);
+      const cv::Mat img = renderer.render(T_scene_cam, 9000u + k);
+      std::vector<std::vector<Detection>> got(6);
+      for (int r = 0; r < 4; ++r)
+      {
+        const auto t0 = Clock::now();
+        got[r] = full[r]->detect(img, cv::Rect(), &camera);
+        rows[r].ms.push_back(ms(t0, Clock::now()));
+      }
+      for (int r = 4; r < 6; ++r)
+      {
+        TagTracker& t = *(r == 4 ? track_default : track_off);
+        t.reset();
+        t.update(T_map_scene * T_scene_cam, 1.0 + k);  // the true pose: the windows of a tracked camera
+        const auto t0 = Clock::now();
+        got[r] = t.track(img, camera, 1.0 + k).detections;
+        rows[r].ms.push_back(ms(t0, Clock::now()));
+      }
+      for (int r = 0; r < 6; ++r)
+      {
+        for (const Detection& ref : got[0])
+        {
+          const bool hit =
+              std::any_of(got[r].begin(), got[r].end(), [&](const Detection& d) { return d.id == ref.id; });
+          rows[r].found += hit;
+          rows[r].by_tag[ref.id] += hit;
+          ++rows[r].of;
+        }
+      }
+    }
+    std::printf(
+        "\nSmall tags: recall against quad_decimate 1 on the far-tag scene (12 tags from 40 px (tag 0) down to 20 px "
+        "(tag 11), %d views of the sway; windows: TagTracker::track with the true pose)\n\n| detector | found / "
+        "found by d1 | recall | ms p50 | per tag (of %d views), 40 px ... 20 px |\n|---|---|---|---|---|\n",
+        n_far, n_far);
+    for (const Row& r : rows)
+    {
+      std::string per_tag;
+      for (int id = 0; id < 12; ++id)
+      {
+        per_tag += std::to_string(r.by_tag.count(id) ? r.by_tag.at(id) : 0) + (id < 11 ? " " : "");
+      }
+      std::printf("| %s | %d / %d | %.1f %% | %.2f | %s |\n", r.label.c_str(), r.found, r.of,
+                  100.0 * r.found / std::max(1, r.of), percentile(r.ms, 0.5), per_tag.c_str());
+    }
   }
 
   // Map load time.

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
 
 #include "tagloc_bringup/scene.h"
@@ -30,6 +31,34 @@ inline sim::Scene benchScene(const sim::Scene& lab, int n)
     Eigen::Vector3d p = n == 1   ? Eigen::Vector3d(2.9, 0.005, 1.2)
                         : n <= 3 ? Eigen::Vector3d(xs[i], 0.005, 1.2)
                                  : Eigen::Vector3d(xs[i % 3], 0.005, zs[i / 3]);
+    t.T_scene_tag = Eigen::Translation3d(p) * Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitZ()) *
+                    Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitX());
+    t.illumination = lab.tags[i % lab.tags.size()].illumination;
+    s.tags.push_back(t);
+  }
+  return s;
+}
+
+/// Tag side in pixels of far-tag scene tag `i` of `n` (seen frontally from 2.2 m): 40 px down to 20 px.
+inline double farTagPixels(int i, int n)
+{
+  return 40.0 - 20.0 * i / std::max(1, n - 1);
+}
+
+/**
+ * The lab scene with `n` (<= 12) small tags (ids 0..n-1) on the south wall in a 4 x 3 grid, sized to be
+ * farTagPixels(i) pixels wide from 2.2 m (tag 0 the largest, 40 px; the last 20 px): far tags, without walking away.
+ */
+inline sim::Scene farScene(const sim::Scene& lab, int n, double fx)
+{
+  sim::Scene s = lab;
+  s.tags.clear();
+  for (int i = 0; i < n; ++i)
+  {
+    sim::SceneTag t;
+    t.id = i;
+    t.size = farTagPixels(i, n) * 2.2 / fx;
+    const Eigen::Vector3d p(1.6 + 0.87 * (i % 4), 0.005, 1.9 - 0.7 * (i / 4));
     t.T_scene_tag = Eigen::Translation3d(p) * Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitZ()) *
                     Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitX());
     t.illumination = lab.tags[i % lab.tags.size()].illumination;

@@ -1,8 +1,14 @@
 // The tracking detector (tagloc::TagTracker) against the plain full-frame detector on rendered 1280x720 lab frames:
 // where both see the same tags, the corners, the tag poses and the fused vehicle pose are the same (float rounding)
 // with refine_corners, the default; libapriltag's corners alone differ by a fraction of a pixel (also checked).
+// Also: loss of track, track() with search seeds, full-resolution windows for small tags, the search thread.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <chrono>
+#include <condition_variable>
+#include <memory>
+#include <mutex>
 #include <utility>
 #include <vector>
 
@@ -225,20 +231,171 @@ TEST_F(TrackingTest, LossFallsBackToTheFullFrame)
   // No pose yet: full frame.
   const TrackedFrame first = tracker->detect(image, camera, 1.0);
   EXPECT_TRUE(first.full_frame);
+  EXPECT_FALSE(first.lost);
   EXPECT_EQ(first.detections.size(), 3u);
-  // A wrong last pose (turned away by 90 degrees): windows find no map tag, the full frame runs in the same call.
   const Eigen::Isometry3d T_map_scene = invert(scene.T_scene_map());
-  const Eigen::Isometry3d wrong =
-      T_map_scene * bench::cameraPose(0, 40) * Eigen::AngleAxisd(0.5, Eigen::Vector3d::UnitY());
-  tracker->update(wrong, 1.0);
-  const TrackedFrame second = tracker->detect(image, camera, 1.02);
-  EXPECT_TRUE(second.full_frame);
-  EXPECT_EQ(second.detections.size(), 3u);
+  const Eigen::Isometry3d T_map_cam = T_map_scene * bench::cameraPose(0, 40);
+  // A wrong last pose turned away by 90 degrees: no map tag is predicted in view, the track is lost and the full
+  // frame runs in the same call.
+  tracker->update(T_map_cam * Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitY()), 1.0);
+  const TrackedFrame turned = tracker->detect(image, camera, 1.02);
+  EXPECT_TRUE(turned.lost);
+  EXPECT_EQ(turned.predicted, 0);
+  EXPECT_TRUE(turned.full_frame);
+  EXPECT_EQ(turned.detections.size(), 3u);
+  // A wrong last pose 0.5 m too high: windows are predicted (and searched) above the tags, find none: lost, full
+  // frame.
+  tracker->reset();
+  tracker->update(T_map_cam * Eigen::Translation3d(0.0, -0.5, 0.0), 2.0);
+  const TrackedFrame shifted = tracker->detect(image, camera, 2.02);
+  EXPECT_EQ(shifted.predicted, 3);
+  EXPECT_FALSE(shifted.windows.empty());
+  EXPECT_TRUE(shifted.lost);
+  EXPECT_TRUE(shifted.full_frame);
+  EXPECT_EQ(shifted.detections.size(), 3u);
+  // The right pose: tracked in windows, not lost.
+  tracker->reset();
+  tracker->update(T_map_cam, 3.0);
+  const TrackedFrame right = tracker->detect(image, camera, 3.02);
+  EXPECT_FALSE(right.lost);
+  EXPECT_FALSE(right.full_frame);
+  EXPECT_EQ(right.detections.size(), 3u);
   // A stale pose (older than max_prediction_age): full frame without trying windows.
-  tracker->update(T_map_scene * bench::cameraPose(0, 40), 2.0);
-  const TrackedFrame third = tracker->detect(image, camera, 2.0 + 2 * tracker->params().max_prediction_age);
+  tracker->update(T_map_cam, 4.0);
+  const TrackedFrame third = tracker->detect(image, camera, 4.0 + 2 * tracker->params().max_prediction_age);
   EXPECT_TRUE(third.full_frame);
   EXPECT_FALSE(third.lost);
+  EXPECT_TRUE(third.windows.empty());
+}
+
+// track(): the windows only. On loss it returns no detection and asks for a search; the search's tags seed windows
+// for the tags the prediction does not cover (here: all of them, no pose), once.
+TEST_F(TrackingTest, TrackNeverRunsTheFullFrame)
+{
+  const sim::Scene scene = bench::benchScene(lab_, 3);
+  sim::Renderer renderer(scene);
+  const CameraModel camera = scene.camera();
+  std::string error;
+  auto tracker = TagTracker::create(DetectorParams(), TagTrackerParams(), &error);
+  ASSERT_TRUE(tracker) << error;
+  tracker->setMap(scene.truthMap());
+  const cv::Mat image = renderer.render(bench::cameraPose(0, 40), 5u);
+  const TrackedFrame none = tracker->track(image, camera, 1.0);
+  EXPECT_TRUE(none.needs_search);
+  EXPECT_FALSE(none.full_frame);
+  EXPECT_TRUE(none.detections.empty());
+  EXPECT_TRUE(none.windows.empty());
+  EXPECT_TRUE(tracker->searchDue(1.0));
+  tracker->searchStarted(1.0);
+  EXPECT_FALSE(tracker->searchDue(1.0 + 0.5 * tracker->params().search_period));
+  EXPECT_TRUE(tracker->searchDue(1.0 + tracker->params().search_period));
+
+  auto full = Detector::create(DetectorParams(), &error);
+  const std::vector<Detection> found = full->detect(image, cv::Rect(), &camera);
+  ASSERT_EQ(found.size(), 3u);
+  tracker->addSeeds(found, 1.0);
+  const TrackedFrame seeded = tracker->track(image, camera, 1.02);
+  EXPECT_FALSE(seeded.needs_search);
+  EXPECT_EQ(seeded.seeded, 3);
+  ASSERT_EQ(seeded.detections.size(), 3u);
+  for (std::size_t i = 0; i < found.size(); ++i)
+  {
+    EXPECT_EQ(seeded.detections[i].id, found[i].id);
+    for (int c = 0; c < 4; ++c)
+    {
+      EXPECT_LT((seeded.detections[i].corners[c] - found[i].corners[c]).norm(), 1e-6);
+    }
+  }
+  // Seeds are used once.
+  EXPECT_TRUE(tracker->track(image, camera, 1.04).needs_search);
+}
+
+// Windows of tags predicted below small_tag_px are searched at full resolution; the others at
+// window_quad_decimate.
+TEST_F(TrackingTest, SmallTagsGetFullResolutionWindows)
+{
+  const sim::Scene scene = bench::farScene(lab_, 12, lab_.camera().fx());
+  sim::Renderer renderer(scene);
+  const CameraModel camera = scene.camera();
+  const Eigen::Isometry3d T_map_cam = invert(scene.T_scene_map()) * bench::cameraPose(0, 40);
+  const cv::Mat image = renderer.render(bench::cameraPose(0, 40), 9u);
+  std::string error;
+  for (double small : {0.0, 30.0, 1000.0})
+  {
+    TagTrackerParams tp;
+    tp.small_tag_px = small;
+    tp.margin_fraction = 0.25;  // one window per tag (no two merge)
+    tp.min_margin_px = 8.0;
+    auto tracker = TagTracker::create(DetectorParams(), tp, &error);
+    ASSERT_TRUE(tracker) << error;
+    tracker->setMap(scene.truthMap());
+    tracker->update(T_map_cam, 1.0);
+    const TrackedFrame t = tracker->track(image, camera, 1.0);
+    ASSERT_EQ(t.windows.size(), 12u) << "small_tag_px " << small;
+    ASSERT_EQ(t.window_full_res.size(), 12u);
+    const int full_res = static_cast<int>(std::count(t.window_full_res.begin(), t.window_full_res.end(), true));
+    if (small == 0.0)
+    {
+      EXPECT_EQ(full_res, 0);
+    }
+    else if (small == 1000.0)
+    {
+      EXPECT_EQ(full_res, 12);
+      EXPECT_EQ(t.detections.size(), 12u) << "every tag of 20-40 px is found at full resolution";
+    }
+    else
+    {
+      EXPECT_GT(full_res, 0);
+      EXPECT_LT(full_res, 12);
+    }
+  }
+}
+
+// The search thread: one image at a time, the result on the worker thread, a busy worker refuses.
+TEST_F(TrackingTest, FullFrameSearchRunsOneImageAtATime)
+{
+  const sim::Scene scene = bench::benchScene(lab_, 3);
+  sim::Renderer renderer(scene);
+  auto camera = std::make_shared<const CameraModel>(scene.camera());
+  auto image = std::make_shared<cv::Mat>(renderer.render(bench::cameraPose(0, 40), 5u));
+  std::mutex mutex;
+  std::condition_variable cv;
+  std::vector<FullFrameSearch::Result> results;
+  std::string error;
+  auto search = FullFrameSearch::create(
+      DetectorParams(),
+      [&](FullFrameSearch::Result&& r)
+      {
+        std::lock_guard<std::mutex> lock(mutex);
+        results.push_back(std::move(r));
+        cv.notify_all();
+      },
+      &error);
+  ASSERT_TRUE(search) << error;
+  EXPECT_FALSE(search->busy());
+  FullFrameSearch::Job job;
+  job.gray = *image;
+  job.owner = image;
+  job.camera = camera;
+  job.stamp = 7.0;
+  job.purpose = FullFrameSearch::Purpose::kAcquire;
+  job.generation = 3;
+  ASSERT_TRUE(search->submit(job));
+  job.stamp = 8.0;
+  const bool second = search->submit(job);  // refused unless the first one already finished
+  {
+    std::unique_lock<std::mutex> lock(mutex);
+    ASSERT_TRUE(cv.wait_for(lock, std::chrono::seconds(30), [&] { return results.size() >= (second ? 2u : 1u); }));
+  }
+  std::unique_lock<std::mutex> lock(mutex);
+  EXPECT_EQ(results[0].job.stamp, 7.0);
+  EXPECT_EQ(results[0].job.generation, 3u);
+  EXPECT_EQ(results[0].job.purpose, FullFrameSearch::Purpose::kAcquire);
+  EXPECT_TRUE(results[0].error.empty());
+  EXPECT_EQ(results[0].detections.size(), 3u);
+  lock.unlock();
+  search.reset();  // joins
+  EXPECT_LE(results.size(), 2u);
 }
 
 TEST_F(TrackingTest, PredictionIgnoresTagsOutOfView)

@@ -4,15 +4,17 @@
 #   tagloc_bringup/scripts/bench.sh [--quick]
 # Prints: the CPU; per-frame costs on rendered 1280x720 frames with 1, 3 and 6 tags (plain full-frame path and tracking
 # path, 1 and 2 threads); a 587-tag map against a 10-tag one; the 587-tag map's load time; the renderer's frames/s (every scene and sequence);
-# the nodelet's end-to-end latency with a 60 FPS lab bag; one registration call's duration.
+# the nodelet's end-to-end latency with a 60 FPS lab bag; over ROS, what the vehicle pays: localisation.launch fed by
+# a separate process at 30 and 60 Hz with 1, 3 and 6 tags (CPU of the launch's process tree from /proc, idle CPU,
+# latency, frames without a pose; tagloc_bench_ros) and how soon far tags are found; one registration call's duration.
 set -u
 export PATH=/usr/bin:/bin:$PATH
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 set +u; source "$ROOT/devel/setup.bash"; set -u
 BIN=$ROOT/devel/lib/tagloc_bringup
 OUT=$ROOT/build/tagloc_bench
-FRAMES=40; REPEAT=3; SECONDS_60=6
-[ "${1:-}" = "--quick" ] && { FRAMES=20; REPEAT=2; SECONDS_60=3; }
+FRAMES=40; REPEAT=3; SECONDS_60=6; ROS_SECONDS=10; IDLE_SECONDS=10
+[ "${1:-}" = "--quick" ] && { FRAMES=20; REPEAT=2; SECONDS_60=3; ROS_SECONDS=4; IDLE_SECONDS=4; }
 mkdir -p "$OUT"
 export ROS_MASTER_URI=http://localhost:${TAGLOC_BENCH_PORT:-11871}
 export ROS_LOG_DIR=$OUT/ros_log
@@ -42,6 +44,28 @@ for tracking in false true; do
     map_path:="$MAP" tracking:=$tracking out:="$OUT/latency.txt" >"$OUT/latency_$tracking.log" 2>&1
 done
 cat "$OUT/latency.txt" 2>/dev/null || echo "latency: no result (see $OUT/latency_*.log)"
+echo
+echo "== over ROS: roslaunch tagloc_bringup localisation.launch rviz:=false, 1280x720 mono8 frames published by"
+echo "   tagloc_bench_ros (another process) for $ROS_SECONDS s per row; CPU = the launch's whole process tree (/proc)"
+# A master of its own (roscore, not part of the measured tree), then the launch as a user starts it.
+roscore -p "${TAGLOC_BENCH_PORT:-11871}" >"$OUT/roscore.log" 2>&1 &
+CORE=$!
+for _ in $(seq 100); do rosparam list >/dev/null 2>&1 && break; sleep 0.2; done
+for mode in rows far; do
+  roslaunch tagloc_bringup localisation.launch rviz:=false map_path:="$OUT/bench_ros_map_1.yaml" \
+    >"$OUT/ros_launch_$mode.log" 2>&1 &
+  LAUNCH=$!
+  if [ "$mode" = rows ]; then
+    timeout 600 "$BIN/tagloc_bench_ros" --pid "$LAUNCH" --seconds "$ROS_SECONDS" --idle "$IDLE_SECONDS" \
+      --map-dir "$OUT" 2>"$OUT/bench_ros.err" || echo "tagloc_bench_ros failed (see $OUT/bench_ros.err)"
+  else
+    echo
+    timeout 300 "$BIN/tagloc_bench_ros" --pid "$LAUNCH" --far --rates 30 --idle 2 --map-dir "$OUT" \
+      2>"$OUT/bench_ros_far.err" | grep -v '^idle' || echo "tagloc_bench_ros --far failed (see $OUT/bench_ros_far.err)"
+  fi
+  kill -INT "$LAUNCH"; wait "$LAUNCH" 2>/dev/null
+done
+kill -INT "$CORE"; wait "$CORE" 2>/dev/null
 echo
 rm -f "$OUT/registration.txt"
 echo "== one registration call (pair 0-1 of the lab registration bag, min_frames 15, frames at 10 Hz)"

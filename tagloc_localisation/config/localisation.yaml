@@ -7,6 +7,7 @@
 publish_tf: true              # bool: broadcast world_frame -> base_frame (or -> odom_frame when set)
 odom_frame: ""                # string: empty = no odom frame; set = publish world -> odom (REP-105)
 path_max_length: 10000        # int, poses kept in ~path (0 = unbounded)
+path_publish_rate: 2.0        # double, Hz: ~path is republished at most this often (when it changed), not per pose
 queue_size: 5                 # int, images queued by the subscriber (>= 1)
 diagnostics_min_rate: 1.0     # double, Hz: input/output rate below this is a diagnostics warning
 
@@ -42,12 +43,17 @@ nthreads: 1                   # int >= 1 (2 threads measured no faster on this 2
 max_hamming: 0                # int 0..3: corrected bits accepted
 
 # Tracking detector (tag_tracker.h, docs/PERFORMANCE.md): map tags are searched in windows around where they are
-# predicted from the last poses (constant velocity) and the map, at full resolution; the full frame (quad_decimate
-# above) runs when no recent pose is known, when the windows find no map tag, and every tracking_full_frame_every frames.
-tracking: true                # bool: false = every frame is a full-frame detection
-tracking_full_frame_every: 60 # int >= 0, frames (0 = full frame only on loss); each costs a full detection (~20 ms)
+# predicted from the last poses (constant velocity) and the map. The full frame (quad_decimate above) runs on a
+# search thread of the nodelet, never in the image callback: when no recent pose is known or the windows find no map
+# tag (that frame's pose then comes late, from the search), and in the background every tracking_search_period s or
+# tracking_full_frame_every frames, whichever comes first (its tags not covered by the prediction get windows).
+tracking: true                # bool: false = every frame is a full-frame detection, in the callback
+tracking_full_frame_every: 60 # int >= 0, frames: a background full-frame search at least this often (0 = by time only)
+tracking_search_period: 0.5   # double >= 0, s: ... and at least this often (0 = by frames only)
 tracking_quad_decimate: 2.0   # double >= 1: quad_decimate inside the windows (1 = full resolution: 3x slower, and
                               # with refine_corners the same corners, docs/PERFORMANCE.md)
+tracking_small_tag: 48.0      # double >= 0, pixels: a window with a tag predicted smaller than this is searched at
+                              # full resolution (decimation loses far tags; 0 = never)
 tracking_margin: 0.5          # double >= 0: window = predicted box grown by this fraction of its size on each side
 tracking_min_margin: 16.0     # double >= 0, pixels: ... and by at least this
 tracking_max_age: 0.5         # double > 0, s: an older last pose is not used for prediction

@@ -7,8 +7,11 @@
 #include <tagloc_msgs/TagDetectionArray.h>
 #include <tf2_eigen/tf2_eigen.h>
 
+#include <algorithm>
+#include <boost/make_shared.hpp>
 #include <chrono>
 #include <cstdlib>
+#include <iomanip>
 #include <sstream>
 
 namespace tagloc
@@ -70,13 +73,25 @@ LocalisationRos::LocalisationRos(ros::NodeHandle nh, ros::NodeHandle pnh, const 
     return;
   }
   localiser_.setParams(params_.localiser);
-  tf_listener_ = std::make_unique<tf2_ros::TransformListener>(tf_buffer_, nh_);
+  if (params_.tracker.enabled)
+  {
+    search_ = FullFrameSearch::create(
+        params_.detector, [this](FullFrameSearch::Result&& r) { searchDone(std::move(r)); }, &error);
+    if (!search_)
+    {
+      NODELET_FATAL("tagloc localisation: detector parameters rejected: %s; nothing is subscribed", error.c_str());
+      return;
+    }
+  }
+  // tf callbacks on the nodelet's own queue: no dedicated listener thread polling at 100 Hz.
+  tf_listener_ = std::make_unique<tf2_ros::TransformListener>(tf_buffer_, nh_, false);
 
   pose_pub_ = pnh_.advertise<geometry_msgs::PoseWithCovarianceStamped>("pose", 10);
   path_pub_ = pnh_.advertise<nav_msgs::Path>("path", 1, true);
   detections_pub_ = pnh_.advertise<tagloc_msgs::TagDetectionArray>("detections", 10);
   reload_srv_ = pnh_.advertiseService("reload_map", &LocalisationRos::reloadMap, this);
-  path_.header.frame_id = params_.world_frame;
+  path_timer_ =
+      nh_.createSteadyTimer(ros::WallDuration(1.0 / params_.path_publish_rate), &LocalisationRos::publishPath, this);
 
   {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -87,8 +102,10 @@ LocalisationRos::LocalisationRos(ros::NodeHandle nh, ros::NodeHandle pnh, const 
     }
     else
     {
-      NODELET_ERROR("%s; no pose until a map loads (fix the file or ~map_path, then call ~reload_map)",
-                    message.c_str());
+      NODELET_ERROR(
+          "%s; no pose until a map loads (write or fix the file, or set ~map_path, then call ~reload_map); "
+          "reported once, then in diagnostics",
+          message.c_str());
     }
   }
 
@@ -112,6 +129,11 @@ LocalisationRos::LocalisationRos(ros::NodeHandle nh, ros::NodeHandle pnh, const 
                (params_.odom_frame.empty() ? params_.base_frame : params_.odom_frame).c_str());
 }
 
+LocalisationRos::~LocalisationRos()
+{
+  search_.reset();  // joins the search thread before anything its result would touch goes away
+}
+
 bool LocalisationRos::readParameters()
 {
   bool ok = true;
@@ -130,6 +152,7 @@ bool LocalisationRos::readParameters()
   pnh_.param("tag_size", p.tag_size, p.tag_size);
   pnh_.param("queue_size", p.queue_size, p.queue_size);
   pnh_.param("path_max_length", p.path_max_length, p.path_max_length);
+  pnh_.param("path_publish_rate", p.path_publish_rate, p.path_publish_rate);
   for (const auto& [name, value] : {std::pair<const char*, const std::string*>{"world_frame", &p.world_frame},
                                     {"base_frame", &p.base_frame},
                                     {"camera_frame", &p.camera_frame}})
@@ -154,6 +177,10 @@ bool LocalisationRos::readParameters()
   if (p.path_max_length < 0)
   {
     bad("path_max_length", std::to_string(p.path_max_length), "must be >= 0 (0 = unbounded)");
+  }
+  if (!(p.path_publish_rate > 0.0))
+  {
+    bad("path_publish_rate", std::to_string(p.path_publish_rate), "must be > 0 (Hz)");
   }
 
   // Detector.
@@ -196,13 +223,23 @@ bool LocalisationRos::readParameters()
   TagTrackerParams& tr = p.tracker;
   pnh_.param("tracking", tr.enabled, tr.enabled);
   pnh_.param("tracking_full_frame_every", tr.full_frame_every, tr.full_frame_every);
+  pnh_.param("tracking_search_period", tr.search_period, tr.search_period);
   pnh_.param("tracking_quad_decimate", tr.window_quad_decimate, tr.window_quad_decimate);
+  pnh_.param("tracking_small_tag", tr.small_tag_px, tr.small_tag_px);
   pnh_.param("tracking_margin", tr.margin_fraction, tr.margin_fraction);
   pnh_.param("tracking_min_margin", tr.min_margin_px, tr.min_margin_px);
   pnh_.param("tracking_max_age", tr.max_prediction_age, tr.max_prediction_age);
   if (tr.full_frame_every < 0)
   {
-    bad("tracking_full_frame_every", std::to_string(tr.full_frame_every), "must be >= 0 (0 = only on loss)");
+    bad("tracking_full_frame_every", std::to_string(tr.full_frame_every), "must be >= 0 (0 = by time only)");
+  }
+  if (!(tr.search_period >= 0.0))
+  {
+    bad("tracking_search_period", std::to_string(tr.search_period), "must be >= 0 (s, 0 = frames only)");
+  }
+  if (!(tr.small_tag_px >= 0.0))
+  {
+    bad("tracking_small_tag", std::to_string(tr.small_tag_px), "must be >= 0 (pixels, 0 = never full resolution)");
   }
   if (!(tr.window_quad_decimate >= 1.0))
   {
@@ -307,6 +344,7 @@ bool LocalisationRos::loadMap(const std::string& path, std::string* message)
     warned_world_ = true;
   }
   map_ = std::move(map);
+  ++map_generation_;
   map_file_ = path;
   map_error_.clear();
   localiser_.reset();
@@ -332,9 +370,9 @@ bool LocalisationRos::reloadMap(std_srvs::Trigger::Request&, std_srvs::Trigger::
   std::string path;
   pnh_.param<std::string>("map_path", path, params_.map_path);
   std::lock_guard<std::mutex> lock(mutex_);
-  std::optional<TagMap> previous = map_;
+  const bool had_map = map_.has_value();
   std::string message;
-  res.success = loadMap(path, &message);
+  res.success = loadMap(path, &message);  // leaves map_ as it was on failure
   if (res.success)
   {
     params_.map_path = path;
@@ -343,19 +381,18 @@ bool LocalisationRos::reloadMap(std_srvs::Trigger::Request&, std_srvs::Trigger::
   }
   else
   {
-    res.message = message + (previous ? "; still using " + map_file_ : "; no map in use");
-    map_ = previous;
+    res.message = message + (had_map ? "; still using " + map_file_ : "; no map in use");
     NODELET_ERROR("%s", res.message.c_str());
   }
   return true;
 }
 
-const CameraModel* LocalisationRos::cameraFor(const sensor_msgs::CameraInfo& info, std::string* error)
+std::shared_ptr<const CameraModel> LocalisationRos::cameraFor(const sensor_msgs::CameraInfo& info, std::string* error)
 {
   if (camera_ && info.width == camera_info_.width && info.height == camera_info_.height && info.K == camera_info_.K &&
       info.D == camera_info_.D && info.distortion_model == camera_info_.distortion_model)
   {
-    return &*camera_;
+    return camera_;
   }
   if (info.K[0] == 0.0)
   {
@@ -363,39 +400,62 @@ const CameraModel* LocalisationRos::cameraFor(const sensor_msgs::CameraInfo& inf
     return nullptr;
   }
   std::vector<double> K(info.K.begin(), info.K.end());
-  camera_ = CameraModel::create(static_cast<int>(info.width), static_cast<int>(info.height), K, info.distortion_model,
-                                info.D, error);
-  if (!camera_)
+  std::optional<CameraModel> camera = CameraModel::create(static_cast<int>(info.width), static_cast<int>(info.height),
+                                                          K, info.distortion_model, info.D, error);
+  if (!camera)
   {
     *error = "camera_info rejected: " + *error;
     return nullptr;
   }
+  // A new object (not assigned in place): a search in progress keeps the camera of its image.
+  camera_ = std::make_shared<const CameraModel>(std::move(*camera));
   camera_info_ = info;
-  return &*camera_;
+  return camera_;
+}
+
+std::string LocalisationRos::describe(const sensor_msgs::Image& image)
+{
+  std::ostringstream os;
+  os << "image stamp " << std::fixed << std::setprecision(3) << image.header.stamp.toSec() << ", " << image.width << "x"
+     << image.height << " " << image.encoding << ", step " << image.step << ", " << image.data.size()
+     << " bytes, frame '" << image.header.frame_id << "'";
+  return os.str();
 }
 
 void LocalisationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
                                     const sensor_msgs::CameraInfoConstPtr& info)
 {
-  const auto t0 = std::chrono::steady_clock::now();
-  std::lock_guard<std::mutex> lock(mutex_);
-  ++frames_in_;
-  input_rate_->tick();
-  bool pose_published = false;
-  bool map_tag_seen = false;
-  const auto finish = [&]()
+  // Nothing may escape into the manager's thread: OpenCV, Ceres, yaml-cpp, tf2, allocation failures. The frame is
+  // dropped and reported with the input that caused it.
+  std::string what;
+  try
   {
-    if (!pose_published)
-    {
-      ++frames_without_pose_;
-      frames_with_map_tag_no_pose_ += map_tag_seen;
-    }
-    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    time_sum_ms_ += ms;
-    time_max_ms_ = std::max(time_max_ms_, ms);
-    ++time_count_;
-  };
+    processImage(image, info);
+    return;
+  }
+  catch (const std::bad_alloc& e)
+  {
+    what = std::string("out of memory (std::bad_alloc: ") + e.what() + ")";
+  }
+  catch (const std::exception& e)
+  {
+    what = e.what();
+  }
+  catch (...)
+  {
+    what = "unknown exception";
+  }
+  const std::string input = describe(*image) + "; camera_info " + std::to_string(info->width) + "x" +
+                            std::to_string(info->height) + " " + info->distortion_model;
+  NODELET_ERROR_THROTTLE(5.0, "frame dropped: %s (%s)", what.c_str(), input.c_str());
+  std::lock_guard<std::mutex> lock(mutex_);
+  ++frames_dropped_;
+  last_problem_ = "frame dropped: " + what + " (" + input + ")";
+}
 
+bool LocalisationRos::prepareFrame(const sensor_msgs::ImageConstPtr& image, const sensor_msgs::CameraInfoConstPtr& info,
+                                   Frame* frame)
+{
   if (image->header.frame_id != params_.camera_frame && !warned_frame_)
   {
     NODELET_WARN(
@@ -405,68 +465,216 @@ void LocalisationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
     warned_frame_ = true;
   }
   std::string error;
-  const CameraModel* camera = cameraFor(*info, &error);
-  if (!camera)
+  frame->camera = cameraFor(*info, &error);
+  if (!frame->camera)
   {
     last_problem_ = error;
     NODELET_ERROR_THROTTLE(5.0, "%s", error.c_str());
-    finish();
-    return;
+    return false;
   }
-  if (static_cast<int>(image->width) != camera->width() || static_cast<int>(image->height) != camera->height())
+  const CameraModel& camera = *frame->camera;
+  if (static_cast<int>(image->width) != camera.width() || static_cast<int>(image->height) != camera.height())
   {
     last_problem_ = "image size differs from camera_info's";
     NODELET_ERROR_THROTTLE(5.0, "image %ux%u but camera_info says %dx%d; no pose", image->width, image->height,
-                           camera->width(), camera->height());
-    finish();
-    return;
+                           camera.width(), camera.height());
+    return false;
   }
-  cv_bridge::CvImageConstPtr gray;
   try
   {
     namespace enc = sensor_msgs::image_encodings;
     const std::string& e = image->encoding;
     if (e == enc::MONO8)
     {
-      gray = cv_bridge::toCvShare(image);  // zero copy
+      frame->gray = cv_bridge::toCvShare(image);  // zero copy
     }
     else if (e == enc::MONO16 || e == enc::BGR8 || e == enc::RGB8 || e == enc::BGRA8 || e == enc::RGBA8)
     {
-      gray = cv_bridge::toCvShare(image, enc::MONO8);  // converts (one copy)
+      frame->gray = cv_bridge::toCvShare(image, enc::MONO8);  // converts (one copy)
     }
     else
     {
       last_problem_ = "unsupported encoding " + e;
       NODELET_ERROR_THROTTLE(5.0, "image encoding '%s' not supported (mono8, mono16, bgr8, rgb8, bgra8, rgba8)",
                              e.c_str());
-      finish();
-      return;
+      return false;
     }
   }
   catch (const cv_bridge::Exception& ex)
   {
     last_problem_ = std::string("cv_bridge: ") + ex.what();
-    NODELET_ERROR_THROTTLE(5.0, "cv_bridge: %s", ex.what());
+    NODELET_ERROR_THROTTLE(5.0, "cv_bridge: %s (%s)", ex.what(), describe(*image).c_str());
+    return false;
+  }
+  frame->image = image;
+  frame->info = info;
+  return true;
+}
+
+void LocalisationRos::processImage(const sensor_msgs::ImageConstPtr& image, const sensor_msgs::CameraInfoConstPtr& info)
+{
+  const auto t0 = std::chrono::steady_clock::now();
+  std::lock_guard<std::mutex> lock(mutex_);
+  ++frames_in_;
+  input_rate_->tick();
+  const auto finish = [&]()
+  {
+    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    time_sum_ms_ += ms;
+    time_max_ms_ = std::max(time_max_ms_, ms);
+    ++time_count_;
+  };
+  auto frame = std::make_shared<Frame>();
+  if (!prepareFrame(image, info, frame.get()))
+  {
     finish();
     return;
   }
-
+  const double stamp = image->header.stamp.toSec();
+  if (!search_)
+  {
+    // The plain path (~tracking false): the full frame, here.
+    const auto t_detect = std::chrono::steady_clock::now();
+    const TrackedFrame tracked = tracker_->detect(frame->gray->image, *frame->camera, stamp);
+    detect_sum_ms_ += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_detect).count();
+    full_frames_ += tracked.full_frame;
+    localise(*frame, tracked.detections);
+    finish();
+    return;
+  }
+  if (!map_)
+  {
+    // No map: nothing to track or localise; the tags are still reported (~detections) from a search now and then.
+    last_problem_ = map_error_;
+    if (tracker_->searchDue(stamp) && startSearch(frame, FullFrameSearch::Purpose::kAcquire))
+    {
+      tracker_->searchStarted(stamp);
+    }
+    finish();
+    return;
+  }
   const auto t_detect = std::chrono::steady_clock::now();
-  const TrackedFrame tracked = tracker_->detect(gray->image, *camera, image->header.stamp.toSec());
-  const std::vector<Detection>& detections = tracked.detections;
-  const auto t_detected = std::chrono::steady_clock::now();
-  full_frames_ += tracked.full_frame;
-  lost_frames_ += tracked.lost;
-  detect_sum_ms_ += std::chrono::duration<double, std::milli>(t_detected - t_detect).count();
+  const TrackedFrame tracked = tracker_->track(frame->gray->image, *frame->camera, stamp);
+  detect_sum_ms_ += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_detect).count();
+  windows_ += tracked.windows.size();
+  full_res_windows_ +=
+      static_cast<unsigned long>(std::count(tracked.window_full_res.begin(), tracked.window_full_res.end(), true));
+  seeded_windows_ += static_cast<unsigned long>(tracked.seeded);
+  if (tracked.needs_search)
+  {
+    // Nothing tracked: the full frame runs on the search thread and this frame's pose comes from there, late; the
+    // frames that arrive meanwhile get none (the search is busy), the ones after it are tracked again.
+    lost_frames_ += tracked.lost;
+    if (startSearch(frame, FullFrameSearch::Purpose::kAcquire))
+    {
+      ++acquisitions_;
+      tracker_->searchStarted(stamp);
+    }
+    finish();
+    return;
+  }
+  localise(*frame, tracked.detections);
+  finish();
+  // The periodic full-frame search for tags the tracking does not cover, in the background.
+  if (tracker_->searchDue(stamp) && startSearch(frame, FullFrameSearch::Purpose::kSeed))
+  {
+    tracker_->searchStarted(stamp);
+  }
+}
+
+bool LocalisationRos::startSearch(const std::shared_ptr<const Frame>& frame, FullFrameSearch::Purpose purpose)
+{
+  FullFrameSearch::Job job;
+  job.gray = frame->gray->image;
+  job.owner = frame;  // keeps the message (the pixels of a mono8 image) alive
+  job.frame = frame;
+  job.camera = frame->camera;
+  job.stamp = frame->image->header.stamp.toSec();
+  job.purpose = purpose;
+  job.generation = map_generation_;
+  if (!search_->submit(std::move(job)))
+  {
+    return false;
+  }
+  ++searches_;
+  return true;
+}
+
+void LocalisationRos::searchDone(FullFrameSearch::Result&& result)
+{
+  const auto frame = std::static_pointer_cast<const Frame>(result.job.frame);
+  try
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    ++full_frames_;
+    search_sum_ms_ += result.detect_ms;
+    search_max_ms_ = std::max(search_max_ms_, result.detect_ms);
+    ++search_count_;
+    if (!result.error.empty())
+    {
+      last_problem_ = "full-frame search failed: " + result.error + " (" + describe(*frame->image) + ")";
+      NODELET_ERROR_THROTTLE(5.0, "%s", last_problem_.c_str());
+      return;
+    }
+    if (result.job.generation != map_generation_)
+    {
+      ++stale_results_;  // searched under the previous map
+      return;
+    }
+    if (result.job.purpose == FullFrameSearch::Purpose::kSeed)
+    {
+      tracker_->addSeeds(result.detections, result.job.stamp);
+      return;
+    }
+    if (map_ && result.job.stamp <= last_pose_stamp_)
+    {
+      ++stale_results_;  // a newer image got a pose meanwhile: an older one now would go back in time
+      return;
+    }
+    late_poses_ += localise(*frame, result.detections);
+  }
+  catch (const std::exception& e)
+  {
+    NODELET_ERROR_THROTTLE(5.0, "full-frame search result dropped: %s (%s)", e.what(), describe(*frame->image).c_str());
+  }
+}
+
+bool LocalisationRos::mountOf(const Frame& frame, Eigen::Isometry3d* T_base_cam)
+{
+  const std_msgs::Header& h = frame.image->header;
+  try
+  {
+    *T_base_cam = tf2::transformToEigen(tf_buffer_.lookupTransform(params_.base_frame, h.frame_id, h.stamp));
+    return true;
+  }
+  catch (const tf2::TransformException& ex)
+  {
+    last_problem_ = std::string("tf ") + params_.base_frame + " <- " + h.frame_id + ": " + ex.what();
+    NODELET_WARN_THROTTLE(5.0, "no camera mount %s <- %s: %s; no pose", params_.base_frame.c_str(), h.frame_id.c_str(),
+                          ex.what());
+    return false;
+  }
+}
+
+bool LocalisationRos::localise(const Frame& frame, const std::vector<Detection>& detections)
+{
+  const auto t0 = std::chrono::steady_clock::now();
+  const CameraModel& camera = *frame.camera;
+  const double stamp = frame.image->header.stamp.toSec();
   std::vector<TagObservation> observations;
   std::vector<int> observation_of(detections.size(), -1);
   std::vector<std::optional<TagObservation>> poses(detections.size());
+  bool map_tag_seen = false;
   for (std::size_t i = 0; i < detections.size(); ++i)
   {
-    const bool in_map = map_ && map_->hasTag(detections[i].id);
-    map_tag_seen = map_tag_seen || in_map;
-    poses[i] =
-        estimateTagPose(detections[i], in_map ? map_->tags.at(detections[i].id).size : params_.tag_size, *camera);
+    const MapTag* tag = nullptr;
+    if (map_)
+    {
+      const auto it = map_->tags.find(detections[i].id);
+      tag = it != map_->tags.end() ? &it->second : nullptr;
+    }
+    map_tag_seen = map_tag_seen || tag;
+    poses[i] = estimateTagPose(detections[i], tag ? tag->size : params_.tag_size, camera);
     if (poses[i])
     {
       observation_of[i] = static_cast<int>(observations.size());
@@ -477,54 +685,52 @@ void LocalisationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
   last_tags_used_ = 0;
 
   PoseEstimate estimate;
-  if (!map_)
+  Eigen::Isometry3d T_base_cam;
+  if (map_ && map_tag_seen && mountOf(frame, &T_base_cam))
   {
-    last_problem_ = map_error_;
-    NODELET_ERROR_THROTTLE(10.0, "%s; call ~reload_map", map_error_.c_str());
-  }
-  else if (map_tag_seen)
-  {
-    Eigen::Isometry3d T_base_cam = Eigen::Isometry3d::Identity();
-    bool have_mount = false;
-    try
+    estimate = localiser_.estimate(observations, *map_, camera, T_base_cam, stamp);
+    if (estimate.valid)
     {
-      T_base_cam = tf2::transformToEigen(
-          tf_buffer_.lookupTransform(params_.base_frame, image->header.frame_id, image->header.stamp));
-      have_mount = true;
+      tracker_->update(estimate.T_world_cam, stamp);
     }
-    catch (const tf2::TransformException& ex)
+    else
     {
-      last_problem_ = std::string("tf ") + params_.base_frame + " <- " + image->header.frame_id + ": " + ex.what();
-      NODELET_WARN_THROTTLE(5.0, "no camera mount %s <- %s: %s; no pose", params_.base_frame.c_str(),
-                            image->header.frame_id.c_str(), ex.what());
-    }
-    if (have_mount)
-    {
-      estimate = localiser_.estimate(observations, *map_, *camera, T_base_cam, image->header.stamp.toSec());
-      if (estimate.valid)
-      {
-        tracker_->update(estimate.T_world_cam, image->header.stamp.toSec());
-      }
-      else
-      {
-        last_problem_ = estimate.message;
-        ambiguous_ += estimate.ambiguous;
-        NODELET_WARN_THROTTLE(5.0, "no pose: %s", estimate.message.c_str());
-      }
+      last_problem_ = estimate.message;
+      ambiguous_ += estimate.ambiguous;
+      NODELET_WARN_THROTTLE(5.0, "no pose: %s", estimate.message.c_str());
     }
   }
+  estimate_sum_ms_ += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  publishDetections(frame, detections, poses, observation_of, estimate);
+  if (estimate.valid)
+  {
+    publishPose(frame, estimate);
+    return true;
+  }
+  frames_with_map_tag_no_pose_ += map_tag_seen;
+  return false;
+}
 
-  estimate_sum_ms_ += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_detected).count();
-
+void LocalisationRos::publishDetections(const Frame& frame, const std::vector<Detection>& detections,
+                                        const std::vector<std::optional<TagObservation>>& poses,
+                                        const std::vector<int>& observation_of, const PoseEstimate& estimate)
+{
   // ~detections: every tag seen, in the map or not.
-  tagloc_msgs::TagDetectionArray array;
-  array.header = image->header;
+  const tagloc_msgs::TagDetectionArrayPtr array = boost::make_shared<tagloc_msgs::TagDetectionArray>();
+  array->header = frame.image->header;
+  array->detections.reserve(detections.size());
   for (std::size_t i = 0; i < detections.size(); ++i)
   {
     tagloc_msgs::TagDetection d;
     d.id = detections[i].id;
-    d.in_map = map_ && map_->hasTag(d.id);
-    d.size = d.in_map ? map_->tags.at(d.id).size : params_.tag_size;
+    const MapTag* tag = nullptr;
+    if (map_)
+    {
+      const auto it = map_->tags.find(d.id);
+      tag = it != map_->tags.end() ? &it->second : nullptr;
+    }
+    d.in_map = tag != nullptr;
+    d.size = tag ? tag->size : params_.tag_size;
     for (int k = 0; k < 4; ++k)
     {
       d.corners[k].x = detections[i].corners[k].x();
@@ -551,68 +757,84 @@ void LocalisationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
         NODELET_WARN_THROTTLE(5.0, "tag %d dropped: %s", r.id, r.reason.c_str());
       }
     }
-    array.detections.push_back(d);
+    array->detections.push_back(d);
   }
   detections_pub_.publish(array);
+}
 
-  if (estimate.valid)
+void LocalisationRos::publishPose(const Frame& frame, const PoseEstimate& estimate)
+{
+  last_tags_used_ = estimate.num_used;
+  const geometry_msgs::PoseWithCovarianceStampedPtr pose =
+      boost::make_shared<geometry_msgs::PoseWithCovarianceStamped>();
+  pose->header.stamp = frame.image->header.stamp;
+  pose->header.frame_id = params_.world_frame;
+  pose->pose.pose = toPoseMsg(estimate.T_world_base);
+  for (int r = 0; r < 6; ++r)
   {
-    last_tags_used_ = estimate.num_used;
-    geometry_msgs::PoseWithCovarianceStamped pose;
-    pose.header.stamp = image->header.stamp;
-    pose.header.frame_id = params_.world_frame;
-    pose.pose.pose = toPoseMsg(estimate.T_world_base);
-    for (int r = 0; r < 6; ++r)
+    for (int c = 0; c < 6; ++c)
     {
-      for (int c = 0; c < 6; ++c)
-      {
-        pose.pose.covariance[6 * r + c] = estimate.covariance(r, c);
-      }
+      pose->pose.covariance[6 * r + c] = estimate.covariance(r, c);
     }
-    pose_pub_.publish(pose);
-    output_rate_->tick();
-    pose_published = true;
-    ++frames_with_pose_;
-
-    if (params_.publish_tf)
-    {
-      if (params_.odom_frame.empty())
-      {
-        tf_broadcaster_.sendTransform(
-            toTransformMsg(estimate.T_world_base, params_.world_frame, params_.base_frame, image->header.stamp));
-      }
-      else
-      {
-        // REP-105: world -> odom = (world -> base) * (base -> odom).
-        try
-        {
-          const Eigen::Isometry3d T_base_odom = tf2::transformToEigen(
-              tf_buffer_.lookupTransform(params_.base_frame, params_.odom_frame, image->header.stamp));
-          tf_broadcaster_.sendTransform(toTransformMsg(estimate.T_world_base * T_base_odom, params_.world_frame,
-                                                       params_.odom_frame, image->header.stamp));
-        }
-        catch (const tf2::TransformException& ex)
-        {
-          NODELET_WARN_THROTTLE(5.0, "no %s <- %s at the image time: %s; %s -> %s not published",
-                                params_.base_frame.c_str(), params_.odom_frame.c_str(), ex.what(),
-                                params_.world_frame.c_str(), params_.odom_frame.c_str());
-        }
-      }
-    }
-
-    geometry_msgs::PoseStamped ps;
-    ps.header = pose.header;
-    ps.pose = pose.pose.pose;
-    path_.header.stamp = image->header.stamp;
-    path_.poses.push_back(ps);
-    if (params_.path_max_length > 0 && static_cast<int>(path_.poses.size()) > params_.path_max_length)
-    {
-      path_.poses.erase(path_.poses.begin(),
-                        path_.poses.begin() + (static_cast<long>(path_.poses.size()) - params_.path_max_length));
-    }
-    path_pub_.publish(path_);
   }
-  finish();
+  pose_pub_.publish(pose);
+  output_rate_->tick();
+  ++frames_with_pose_;
+  last_pose_stamp_ = frame.image->header.stamp.toSec();
+  if (params_.publish_tf)
+  {
+    publishTf(estimate.T_world_base, frame.image->header.stamp);
+  }
+  // ~path: appended here, published by publishPath() at most path_publish_rate times a second.
+  geometry_msgs::PoseStamped ps;
+  ps.header = pose->header;
+  ps.pose = pose->pose.pose;
+  path_.push_back(ps);
+  while (params_.path_max_length > 0 && static_cast<int>(path_.size()) > params_.path_max_length)
+  {
+    path_.pop_front();
+  }
+  path_changed_ = true;
+}
+
+void LocalisationRos::publishTf(const Eigen::Isometry3d& T_world_base, const ros::Time& stamp)
+{
+  if (params_.odom_frame.empty())
+  {
+    tf_broadcaster_.sendTransform(toTransformMsg(T_world_base, params_.world_frame, params_.base_frame, stamp));
+    return;
+  }
+  // REP-105: world -> odom = (world -> base) * (base -> odom).
+  try
+  {
+    const Eigen::Isometry3d T_base_odom =
+        tf2::transformToEigen(tf_buffer_.lookupTransform(params_.base_frame, params_.odom_frame, stamp));
+    tf_broadcaster_.sendTransform(
+        toTransformMsg(T_world_base * T_base_odom, params_.world_frame, params_.odom_frame, stamp));
+  }
+  catch (const tf2::TransformException& ex)
+  {
+    NODELET_WARN_THROTTLE(5.0, "no %s <- %s at the image time: %s; %s -> %s not published", params_.base_frame.c_str(),
+                          params_.odom_frame.c_str(), ex.what(), params_.world_frame.c_str(),
+                          params_.odom_frame.c_str());
+  }
+}
+
+void LocalisationRos::publishPath(const ros::SteadyTimerEvent&)
+{
+  const nav_msgs::PathPtr path = boost::make_shared<nav_msgs::Path>();
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!path_changed_)
+    {
+      return;
+    }
+    path_changed_ = false;
+    path->header.frame_id = params_.world_frame;
+    path->header.stamp = path_.back().header.stamp;
+    path->poses.assign(path_.begin(), path_.end());
+  }
+  path_pub_.publish(path);  // serialised outside the lock (latched: serialised even with no subscriber)
 }
 
 void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat)
@@ -639,7 +861,8 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   stat.add("map tags", map_ ? map_->tags.size() : 0u);
   stat.add("frames in", frames_in_);
   stat.add("frames with pose", frames_with_pose_);
-  stat.add("frames without pose", frames_without_pose_);
+  stat.add("frames without pose", frames_in_ - std::min(frames_in_, frames_with_pose_));
+  stat.add("frames dropped (exception)", frames_dropped_);
   stat.add("frames with a map tag but no pose", frames_with_map_tag_no_pose_);
   stat.add("ambiguous single-tag frames refused", ambiguous_);
   stat.add("tags dropped as outliers", outliers_);
@@ -652,6 +875,16 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
            time_count_ ? estimate_sum_ms_ / static_cast<double>(time_count_) : 0.0);
   stat.add("tracking", params_.tracker.enabled);
   stat.add("full-frame detections", full_frames_);
+  stat.add("full-frame searches started (search thread)", searches_);
+  stat.add("acquisitions (search for a frame with nothing tracked)", acquisitions_);
+  stat.add("poses from an acquisition (late)", late_poses_);
+  stat.add("search results dropped (older than a pose, or of a previous map)", stale_results_);
+  stat.add("full-frame search time mean (ms)",
+           search_count_ ? search_sum_ms_ / static_cast<double>(search_count_) : 0.0);
+  stat.add("full-frame search time max (ms)", search_max_ms_);
+  stat.add("windows searched", windows_);
+  stat.add("windows at full resolution (small tags)", full_res_windows_);
+  stat.add("windows from search seeds", seeded_windows_);
   stat.add("tracking losses (windows found no map tag)", lost_frames_);
   stat.add("last problem", last_problem_);
   time_sum_ms_ = 0.0;
@@ -659,6 +892,9 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   detect_sum_ms_ = 0.0;
   estimate_sum_ms_ = 0.0;
   time_count_ = 0;
+  search_sum_ms_ = 0.0;
+  search_max_ms_ = 0.0;
+  search_count_ = 0;
 }
 
 }  // namespace tagloc

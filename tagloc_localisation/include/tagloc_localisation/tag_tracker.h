@@ -1,8 +1,8 @@
 /**
  * @file tag_tracker.h
  * @brief Tracking detector (ROS-free): detects map tags in small windows around where they are predicted from the
- * last camera poses and the map, at full resolution, and falls back to a full-frame detection on loss and every N
- * frames.
+ * last camera poses and the map, and falls back to a full-frame detection on loss and every N frames; and
+ * FullFrameSearch, the worker thread that runs those full-frame detections off the caller's thread.
  *
  * Frames: world = the map's world frame, cam = the image's optical frame. T_world_cam = pose of the camera in the
  * world. Pixels in the OpenCV convention. Times in seconds.
@@ -14,9 +14,13 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <condition_variable>
+#include <functional>
 #include <memory>
+#include <mutex>
 #include <opencv2/core.hpp>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "tagloc_localisation/camera_model.h"
@@ -27,11 +31,18 @@ namespace tagloc
 {
 struct TagTrackerParams
 {
-  bool enabled = true;        ///< false: every frame is a full-frame detection (the plain path)
-  int full_frame_every = 60;  ///< a full-frame detection at least every this many frames (0 = only on loss)
-  /// quad_decimate inside the windows (1 = full resolution; 2, the default, measured more accurate on the lab bag and
-  /// faster: docs/PERFORMANCE.md)
+  bool enabled = true;  ///< false: every frame is a full-frame detection (the plain path)
+  /// a full-frame detection at least every this many frames (0 = only on loss); with a FullFrameSearch (the
+  /// nodelet) it runs in the background and its tags seed windows (searchDue())
+  int full_frame_every = 60;
+  /// with a FullFrameSearch: a background full-frame search at least every this many seconds (0 = frames only)
+  double search_period = 0.5;
+  /// quad_decimate inside the windows of tags predicted at least small_tag_px large (1 = full resolution; 2, the
+  /// default, measured as accurate and 3x faster: docs/PERFORMANCE.md)
   double window_quad_decimate = 2;
+  /// a window holding a tag predicted smaller than this (box side, pixels) is searched at full resolution
+  /// (quad_decimate 1): far tags that decimation would lose (0 = never)
+  double small_tag_px = 48.0;
   double margin_fraction = 0.5;     ///< window = predicted box grown by this fraction of its size on each side
   double min_margin_px = 16.0;      ///< ... and by at least this many pixels
   double min_tag_px = 8.0;          ///< a tag predicted smaller than this (box side, pixels) gets no window
@@ -45,9 +56,13 @@ struct TrackedFrame
   std::vector<Detection> detections;  ///< sorted by id, corners in full-image pixels
   bool full_frame = false;            ///< a full-frame detection ran (alone or after the windows found nothing)
   bool lost = false;                  ///< windows were searched but found no map tag (so the full frame ran)
+  /// track() only: no map tag was found (no recent pose, or the windows found none): a full-frame search is needed
+  bool needs_search = false;
   int predicted = 0;                  ///< map tags predicted in view
   int candidates = 0;                 ///< map tags that passed the cheap visibility test
+  int seeded = 0;                     ///< windows from the tags of a full-frame search (addSeeds())
   std::vector<cv::Rect> windows;      ///< searched windows (merged), empty for a full-frame-only frame
+  std::vector<bool> window_full_res;  ///< per window: searched at quad_decimate 1 (a small tag in it)
   double predict_ms = 0.0;            ///< time of the prediction
   double detect_ms = 0.0;             ///< time in the detector (windows + full frame)
 };
@@ -72,7 +87,7 @@ public:
   /// Uses this map for the predictions (copies what it needs) and forgets the motion history.
   void setMap(const TagMap& map);
 
-  /// Forgets the motion history (the next frame is a full-frame detection).
+  /// Forgets the motion history and the seeds (the next frame is a full-frame detection).
   void reset();
 
   /// Records the camera pose estimated for the image of `stamp` (call after each successful estimate).
@@ -86,6 +101,29 @@ public:
    * @param stamp image time, s
    */
   TrackedFrame detect(const cv::Mat& gray, const CameraModel& camera, double stamp);
+
+  /**
+   * @brief The windows only, never the full frame: windows around the predicted map tags and the seeds
+   * (addSeeds()). When no map tag is found (no recent pose, or the windows found none), detections is empty and
+   * needs_search is set: the caller runs a full-frame search (FullFrameSearch) and gives its tags to addSeeds(), or
+   * its pose to update(). Uses only the window detectors (never the full-frame one).
+   * @param gray 8-bit grey image (never modified)
+   */
+  TrackedFrame track(const cv::Mat& gray, const CameraModel& camera, double stamp);
+
+  /// With track(): true when a background full-frame search is due at `stamp` (full_frame_every frames or
+  /// search_period seconds since the last one started, searchStarted()).
+  bool searchDue(double stamp) const;
+
+  /// With track(): a full-frame search of the image of `stamp` was started.
+  void searchStarted(double stamp);
+
+  /**
+   * @brief The tags a full-frame search found in the image of `stamp`: each one that has no predicted window gets a
+   * window around its box (grown by the margins, and by twice as much for the frames since) in the next track(),
+   * once. Tags the prediction covers are ignored (their windows come from the pose).
+   */
+  void addSeeds(const std::vector<Detection>& detections, double stamp);
 
   /**
    * @brief Windows (merged, clipped to the image, origins on a multiple of 8 pixels) around the map tags predicted
@@ -110,6 +148,17 @@ public:
 
 private:
   TagTracker() = default;
+  /// A window and the smallest predicted tag side in it (pixels).
+  struct Window
+  {
+    cv::Rect rect;
+    double min_side = 0.0;
+  };
+  std::vector<Window> predict(const CameraModel& camera, const Eigen::Isometry3d& T_world_cam, int* predicted,
+                              int* candidates, std::vector<int>* ids) const;
+  Window windowAround(double umin, double vmin, double umax, double vmax, double margin_scale,
+                      const cv::Rect& image) const;
+  bool isMapTag(int id) const;
   struct TrackedTag
   {
     int id = -1;
@@ -120,14 +169,83 @@ private:
   };
 
   TagTrackerParams params_;
-  std::unique_ptr<Detector> full_, window_;
+  std::unique_ptr<Detector> full_, window_, window_full_res_;
   std::vector<TrackedTag> tags_;
+  std::vector<Detection> seeds_;  ///< tags of the last full-frame search, for the next track()
+  double seeds_stamp_ = 0.0;
+  double last_search_stamp_ = -1e300;
+  int frames_since_search_ = 0;
   std::string family_;
   int history_ = 0;  ///< poses recorded (0, 1 or 2+)
   double stamp_last_ = 0.0, stamp_prev_ = 0.0;
   Eigen::Isometry3d T_world_cam_last_ = Eigen::Isometry3d::Identity(),
                     T_world_cam_prev_ = Eigen::Isometry3d::Identity();
   int frames_since_full_ = 0;
+};
+
+/**
+ * @brief A worker thread that runs full-frame detections off the caller's thread: one image at a time, the next one
+ * only when the last is done (a busy worker refuses new images). Its detector is its own: nothing else uses it.
+ * The result is handed to the `done` callback, on the worker thread.
+ */
+class FullFrameSearch
+{
+public:
+  /// What a search is for (the caller's tag, returned with the result).
+  enum class Purpose
+  {
+    kAcquire,  ///< no tag is tracked: the image's own pose is computed from the result
+    kSeed,     ///< tracking: the result seeds windows for tags the tracking does not cover
+  };
+  struct Job
+  {
+    cv::Mat gray;                       ///< 8-bit grey image, read only (a view of `owner`'s pixels)
+    std::shared_ptr<const void> owner;  ///< keeps the pixels alive until the search is done
+    std::shared_ptr<const void> frame;  ///< the caller's frame (messages), returned with the result
+    std::shared_ptr<const CameraModel> camera;
+    double stamp = 0.0;
+    Purpose purpose = Purpose::kSeed;
+    unsigned long generation = 0;  ///< the caller's counter (e.g. the map's), returned with the result
+  };
+  struct Result
+  {
+    Job job;
+    std::vector<Detection> detections;
+    double detect_ms = 0.0;  ///< time of the detection (wall clock of the worker)
+    std::string error;       ///< set when the detection threw (what() of the exception); detections empty
+  };
+  using Done = std::function<void(Result&&)>;
+
+  /**
+   * @param params the full-frame detector's parameters
+   * @param done called on the worker thread with each result (must not call submit() or the destructor)
+   * @param error set when nothing is returned (bad detector parameter)
+   */
+  static std::unique_ptr<FullFrameSearch> create(const DetectorParams& params, Done done, std::string* error);
+  /// Stops the worker after the search in progress (its result is still delivered).
+  ~FullFrameSearch();
+  FullFrameSearch(const FullFrameSearch&) = delete;
+  FullFrameSearch& operator=(const FullFrameSearch&) = delete;
+
+  /// Starts a search of `job` unless one is in progress; false (job dropped) when busy.
+  bool submit(Job job);
+
+  /// True while a search runs (or is queued).
+  bool busy() const;
+
+private:
+  FullFrameSearch() = default;
+  void run();
+
+  std::unique_ptr<Detector> detector_;
+  Done done_;
+  mutable std::mutex mutex_;
+  std::condition_variable wake_;
+  bool stop_ = false;
+  bool has_job_ = false;
+  bool running_ = false;
+  Job job_;
+  std::thread thread_;
 };
 
 }  // namespace tagloc

@@ -25,28 +25,46 @@ int idOf(const T& tag)
   return tag.id;
 }
 
-// Merges overlapping rectangles until none overlap (a handful of windows: quadratic is fine).
-std::vector<cv::Rect> mergeOverlapping(std::vector<cv::Rect> rects)
+// Merges overlapping windows until none overlap (a handful of windows: quadratic is fine); a merged window keeps the
+// smallest tag side of its parts.
+template <typename W>
+std::vector<W> mergeOverlapping(std::vector<W> windows)
 {
   bool merged = true;
   while (merged)
   {
     merged = false;
-    for (std::size_t i = 0; i < rects.size() && !merged; ++i)
+    for (std::size_t i = 0; i < windows.size() && !merged; ++i)
     {
-      for (std::size_t j = i + 1; j < rects.size(); ++j)
+      for (std::size_t j = i + 1; j < windows.size(); ++j)
       {
-        if ((rects[i] & rects[j]).area() > 0)
+        if ((windows[i].rect & windows[j].rect).area() > 0)
         {
-          rects[i] |= rects[j];
-          rects.erase(rects.begin() + static_cast<long>(j));
+          windows[i].rect |= windows[j].rect;
+          windows[i].min_side = std::min(windows[i].min_side, windows[j].min_side);
+          windows.erase(windows.begin() + static_cast<long>(j));
           merged = true;
           break;
         }
       }
     }
   }
-  return rects;
+  return windows;
+}
+
+/// Box side of a detection (pixels): the larger extent of its corners.
+double boxSide(const Detection& d, double* umin, double* vmin, double* umax, double* vmax)
+{
+  *umin = *vmin = 1e18;
+  *umax = *vmax = -1e18;
+  for (const auto& c : d.corners)
+  {
+    *umin = std::min(*umin, c.x());
+    *umax = std::max(*umax, c.x());
+    *vmin = std::min(*vmin, c.y());
+    *vmax = std::max(*vmax, c.y());
+  }
+  return std::max(*umax - *umin, *vmax - *vmin);
 }
 }  // namespace
 
@@ -65,9 +83,14 @@ std::unique_ptr<TagTracker> TagTracker::create(const DetectorParams& full_frame,
   {
     return fail("full_frame_every must be >= 0, got " + std::to_string(params.full_frame_every));
   }
-  if (!(params.margin_fraction >= 0.0) || !(params.min_margin_px >= 0.0) || !(params.min_tag_px >= 0.0))
+  if (!(params.margin_fraction >= 0.0) || !(params.min_margin_px >= 0.0) || !(params.min_tag_px >= 0.0) ||
+      !(params.small_tag_px >= 0.0))
   {
-    return fail("window margins and min_tag_px must be >= 0");
+    return fail("window margins, min_tag_px and small_tag_px must be >= 0");
+  }
+  if (!(params.search_period >= 0.0))
+  {
+    return fail("search_period must be >= 0, got " + std::to_string(params.search_period));
   }
   if (!(params.max_prediction_age > 0.0))
   {
@@ -84,6 +107,12 @@ std::unique_ptr<TagTracker> TagTracker::create(const DetectorParams& full_frame,
   w.quad_decimate = params.window_quad_decimate;
   t->window_ = Detector::create(w, error);
   if (!t->window_)
+  {
+    return nullptr;
+  }
+  w.quad_decimate = 1.0;
+  t->window_full_res_ = Detector::create(w, error);
+  if (!t->window_full_res_)
   {
     return nullptr;
   }
@@ -116,6 +145,9 @@ void TagTracker::reset()
 {
   history_ = 0;
   frames_since_full_ = 0;
+  frames_since_search_ = 0;
+  last_search_stamp_ = -1e300;
+  seeds_.clear();
 }
 
 void TagTracker::update(const Eigen::Isometry3d& T_world_cam, double stamp)
@@ -123,6 +155,7 @@ void TagTracker::update(const Eigen::Isometry3d& T_world_cam, double stamp)
   if (history_ > 0 && stamp <= stamp_last_)
   {
     history_ = 0;  // time went backwards (bag restarted): start again
+    last_search_stamp_ = -1e300;
   }
   T_world_cam_prev_ = T_world_cam_last_;
   stamp_prev_ = stamp_last_;
@@ -154,6 +187,33 @@ std::vector<cv::Rect> TagTracker::predictWindows(const CameraModel& camera, cons
                                                  int* predicted, int* candidates) const
 {
   std::vector<cv::Rect> rects;
+  for (const Window& w : mergeOverlapping(predict(camera, T_world_cam, predicted, candidates, nullptr)))
+  {
+    rects.push_back(w.rect);
+  }
+  return rects;
+}
+
+TagTracker::Window TagTracker::windowAround(double umin, double vmin, double umax, double vmax, double margin_scale,
+                                            const cv::Rect& image) const
+{
+  const double side = std::max(umax - umin, vmax - vmin);
+  const double m = margin_scale * std::max(params_.min_margin_px, params_.margin_fraction * side);
+  // Origins on multiples of 8 pixels: the detector's threshold tiles then line up with the full frame's.
+  const int x0 = (static_cast<int>(std::floor(std::max(0.0, umin - m))) / 8) * 8;
+  const int y0 = (static_cast<int>(std::floor(std::max(0.0, vmin - m))) / 8) * 8;
+  const int x1 = static_cast<int>(std::ceil(std::min<double>(image.width, umax + m)));
+  const int y1 = static_cast<int>(std::ceil(std::min<double>(image.height, vmax + m)));
+  Window w;
+  w.rect = cv::Rect(x0, y0, std::max(0, x1 - x0), std::max(0, y1 - y0)) & image;
+  w.min_side = side;
+  return w;
+}
+
+std::vector<TagTracker::Window> TagTracker::predict(const CameraModel& camera, const Eigen::Isometry3d& T_world_cam,
+                                                    int* predicted, int* candidates, std::vector<int>* ids) const
+{
+  std::vector<Window> rects;
   int n_pred = 0, n_cand = 0;
   const Eigen::Isometry3d T_cam_world = invert(T_world_cam);
   const Eigen::Matrix3d R = T_cam_world.linear();
@@ -215,17 +275,15 @@ std::vector<cv::Rect> TagTracker::predictWindows(const CameraModel& camera, cons
     {
       continue;
     }
-    const double m = std::max(params_.min_margin_px, params_.margin_fraction * side);
-    // Origins on multiples of 8 pixels: the detector's threshold tiles then line up with the full frame's.
-    const int x0 = (static_cast<int>(std::floor(std::max(0.0, umin - m))) / 8) * 8;
-    const int y0 = (static_cast<int>(std::floor(std::max(0.0, vmin - m))) / 8) * 8;
-    const int x1 = static_cast<int>(std::ceil(std::min(W, umax + m)));
-    const int y1 = static_cast<int>(std::ceil(std::min(H, vmax + m)));
-    const cv::Rect r = cv::Rect(x0, y0, x1 - x0, y1 - y0) & image;
-    if (r.width >= 16 && r.height >= 16)
+    const Window w = windowAround(umin, vmin, umax, vmax, 1.0, image);
+    if (w.rect.width >= 16 && w.rect.height >= 16)
     {
-      rects.push_back(r);
+      rects.push_back(w);
       ++n_pred;
+      if (ids)
+      {
+        ids->push_back(tag.id);
+      }
     }
   }
   if (predicted)
@@ -236,46 +294,114 @@ std::vector<cv::Rect> TagTracker::predictWindows(const CameraModel& camera, cons
   {
     *candidates = n_cand;
   }
-  return mergeOverlapping(rects);
+  return rects;
+}
+
+bool TagTracker::isMapTag(int id) const
+{
+  // tags_ is sorted by id (from the map's std::map): a binary search, not a pass over the map.
+  return std::binary_search(tags_.begin(), tags_.end(), id,
+                            [](const auto& a, const auto& b) { return idOf(a) < idOf(b); });
+}
+
+TrackedFrame TagTracker::track(const cv::Mat& gray, const CameraModel& camera, double stamp)
+{
+  TrackedFrame out;
+  ++frames_since_search_;
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<Window> windows;
+  std::vector<int> predicted_ids;
+  Eigen::Isometry3d T_world_cam;
+  const bool have_pose = params_.enabled && predictPose(stamp, &T_world_cam);
+  if (have_pose)
+  {
+    windows = predict(camera, T_world_cam, &out.predicted, &out.candidates, &predicted_ids);
+  }
+  // Seeds: tags of the last full-frame search without a predicted window (margins doubled: frames have passed).
+  const cv::Rect image(0, 0, camera.width(), camera.height());
+  if (params_.enabled && stamp >= seeds_stamp_ && stamp - seeds_stamp_ <= params_.max_prediction_age)
+  {
+    for (const Detection& d : seeds_)
+    {
+      if (std::find(predicted_ids.begin(), predicted_ids.end(), d.id) != predicted_ids.end())
+      {
+        continue;
+      }
+      double umin, vmin, umax, vmax;
+      boxSide(d, &umin, &vmin, &umax, &vmax);
+      const Window w = windowAround(umin, vmin, umax, vmax, 2.0, image);
+      if (w.rect.width >= 16 && w.rect.height >= 16)
+      {
+        windows.push_back(w);
+        ++out.seeded;
+      }
+    }
+  }
+  seeds_.clear();
+  windows = mergeOverlapping(windows);
+  out.predict_ms = msSince(t0);
+  const auto t1 = std::chrono::steady_clock::now();
+  bool map_tag = false;
+  for (const Window& w : windows)
+  {
+    const bool full_res = w.min_side < params_.small_tag_px;
+    out.windows.push_back(w.rect);
+    out.window_full_res.push_back(full_res);
+    for (const Detection& d : (full_res ? window_full_res_ : window_)->detect(gray, w.rect, &camera))
+    {
+      const bool dup =
+          std::any_of(out.detections.begin(), out.detections.end(), [&d](const Detection& e) { return e.id == d.id; });
+      if (!dup)
+      {
+        map_tag = map_tag || isMapTag(d.id);
+        out.detections.push_back(d);
+      }
+    }
+  }
+  out.detect_ms = msSince(t1);
+  if (map_tag)
+  {
+    std::sort(out.detections.begin(), out.detections.end(),
+              [](const Detection& a, const Detection& b) { return a.id < b.id; });
+    return out;
+  }
+  out.lost = have_pose;
+  out.needs_search = true;
+  out.detections.clear();
+  return out;
+}
+
+bool TagTracker::searchDue(double stamp) const
+{
+  return (params_.full_frame_every > 0 && frames_since_search_ >= params_.full_frame_every) ||
+         (params_.search_period > 0.0 && stamp - last_search_stamp_ >= params_.search_period);
+}
+
+void TagTracker::searchStarted(double stamp)
+{
+  last_search_stamp_ = stamp;
+  frames_since_search_ = 0;
+}
+
+void TagTracker::addSeeds(const std::vector<Detection>& detections, double stamp)
+{
+  seeds_ = detections;
+  seeds_stamp_ = stamp;
 }
 
 TrackedFrame TagTracker::detect(const cv::Mat& gray, const CameraModel& camera, double stamp)
 {
   TrackedFrame out;
-  Eigen::Isometry3d T_world_cam;
   const bool due = (params_.full_frame_every > 0 && frames_since_full_ + 1 >= params_.full_frame_every);
-  if (params_.enabled && !due && predictPose(stamp, &T_world_cam))
+  if (params_.enabled && !due)
   {
-    const auto t0 = std::chrono::steady_clock::now();
-    out.windows = predictWindows(camera, T_world_cam, &out.predicted, &out.candidates);
-    out.predict_ms = msSince(t0);
-    const auto t1 = std::chrono::steady_clock::now();
-    bool map_tag = false;
-    for (const cv::Rect& r : out.windows)
-    {
-      for (const Detection& d : window_->detect(gray, r, &camera))
-      {
-        const bool dup = std::any_of(out.detections.begin(), out.detections.end(),
-                                     [&d](const Detection& e) { return e.id == d.id; });
-        if (!dup)
-        {
-          // tags_ is sorted by id (from the map's std::map): a binary search, not a pass over the map.
-          map_tag = map_tag || std::binary_search(tags_.begin(), tags_.end(), d.id,
-                                                  [](const auto& a, const auto& b) { return idOf(a) < idOf(b); });
-          out.detections.push_back(d);
-        }
-      }
-    }
-    out.detect_ms = msSince(t1);
-    if (map_tag)
+    out = track(gray, camera, stamp);
+    if (!out.needs_search)
     {
       ++frames_since_full_;
-      std::sort(out.detections.begin(), out.detections.end(),
-                [](const Detection& a, const Detection& b) { return a.id < b.id; });
       return out;
     }
-    out.lost = true;
-    out.detections.clear();
+    out.needs_search = false;
   }
   const auto t1 = std::chrono::steady_clock::now();
   out.detections = full_->detect(gray, cv::Rect(), &camera);
@@ -283,6 +409,97 @@ TrackedFrame TagTracker::detect(const cv::Mat& gray, const CameraModel& camera, 
   out.full_frame = true;
   frames_since_full_ = 0;
   return out;
+}
+
+std::unique_ptr<FullFrameSearch> FullFrameSearch::create(const DetectorParams& params, Done done, std::string* error)
+{
+  std::unique_ptr<FullFrameSearch> s(new FullFrameSearch());
+  s->detector_ = Detector::create(params, error);
+  if (!s->detector_)
+  {
+    return nullptr;
+  }
+  s->done_ = std::move(done);
+  s->thread_ = std::thread(&FullFrameSearch::run, s.get());
+  return s;
+}
+
+FullFrameSearch::~FullFrameSearch()
+{
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stop_ = true;
+  }
+  wake_.notify_all();
+  if (thread_.joinable())
+  {
+    thread_.join();
+  }
+}
+
+bool FullFrameSearch::submit(Job job)
+{
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (stop_ || has_job_ || running_)
+    {
+      return false;
+    }
+    job_ = std::move(job);
+    has_job_ = true;
+  }
+  wake_.notify_one();
+  return true;
+}
+
+bool FullFrameSearch::busy() const
+{
+  std::lock_guard<std::mutex> lock(mutex_);
+  return has_job_ || running_;
+}
+
+void FullFrameSearch::run()
+{
+  while (true)
+  {
+    Result result;
+    {
+      std::unique_lock<std::mutex> lock(mutex_);
+      wake_.wait(lock, [this] { return stop_ || has_job_; });
+      if (stop_)
+      {
+        return;
+      }
+      result.job = std::move(job_);
+      job_ = Job();
+      has_job_ = false;
+      running_ = true;
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    try
+    {
+      result.detections = detector_->detect(result.job.gray, cv::Rect(), result.job.camera.get());
+    }
+    catch (const std::exception& e)
+    {
+      result.error = e.what();
+    }
+    catch (...)
+    {
+      result.error = "unknown exception";
+    }
+    result.detect_ms = msSince(t0);
+    try
+    {
+      done_(std::move(result));
+    }
+    catch (...)
+    {
+      // the callback owns its errors; nothing may leave this thread
+    }
+    std::lock_guard<std::mutex> lock(mutex_);
+    running_ = false;
+  }
 }
 
 }  // namespace tagloc
