@@ -363,9 +363,14 @@ int main(int argc, char** argv)
     printRow(std::to_string(total) + "-tag map / full d2", run(images[6], camera, map, T_base_cam, dp, plain, repeat));
   }
 
-  // Small tags: recall against quad_decimate 1 on the far-tag scene (12 tags of 40 down to 20 px).
+  // Small tags: recall against quad_decimate 1 on the far-tag scene (12 tags of 40 down to 20 px), as rendered and
+  // with the optics of a real camera under water (blur, more noise).
+  for (const auto& [blur, noise] :
+       std::vector<std::pair<double, double>>{{lab.effects.blur_sigma, lab.effects.noise_sigma}, {1.2, 4.0}})
   {
-    const sim::Scene far = tagloc::bench::farScene(lab, 12, lab.camera().fx());
+    sim::Scene far = tagloc::bench::farScene(lab, 12, lab.camera().fx());
+    far.effects.blur_sigma = blur;
+    far.effects.noise_sigma = noise;
     sim::Renderer renderer(far);
     const TagMap map = far.truthMap();
     const Eigen::Isometry3d T_map_scene = invert(far.T_scene_map());
@@ -431,9 +436,10 @@ int main(int argc, char** argv)
     }
     std::printf(
         "\nSmall tags: recall against quad_decimate 1 on the far-tag scene (12 tags from 40 px (tag 0) down to 20 px "
-        "(tag 11), %d views of the sway; windows: TagTracker::track with the true pose)\n\n| detector | found / "
-        "found by d1 | recall | ms p50 | per tag (of %d views), 40 px ... 20 px |\n|---|---|---|---|---|\n",
-        n_far, n_far);
+        "(tag 11), %d views of the sway, optical blur sigma %.1f px, noise %.1f grey levels; windows: "
+        "TagTracker::track with the true pose)\n\n| detector | found / found by d1 | recall | ms p50 | per tag (of %d "
+        "views), 40 px ... 20 px |\n|---|---|---|---|---|\n",
+        n_far, blur, noise, n_far);
     for (const Row& r : rows)
     {
       std::string per_tag;

@@ -329,8 +329,8 @@ int main(int argc, char** argv)
   ros::Publisher image_pub = nh.advertise<sensor_msgs::Image>("/camera/image_raw", 5);
   ros::Publisher info_pub = nh.advertise<sensor_msgs::CameraInfo>("/camera/camera_info", 5);
   Probe probe;
-  ros::Subscriber pose_sub = nh.subscribe("/tagloc_localisation/pose", 1000, &Probe::onPose, &probe,
-                                          ros::TransportHints().tcpNoDelay());
+  ros::Subscriber pose_sub =
+      nh.subscribe("/tagloc_localisation/pose", 1000, &Probe::onPose, &probe, ros::TransportHints().tcpNoDelay());
   ros::Subscriber det_sub = nh.subscribe("/tagloc_localisation/detections", 1000, &Probe::onDetections, &probe,
                                          ros::TransportHints().tcpNoDelay());
   ros::AsyncSpinner spinner(2);
@@ -467,11 +467,10 @@ int main(int argc, char** argv)
         }
       }
       const double cpu_per_frame = 1000.0 * cpu / std::max<std::size_t>(1, stamps.size());
-      std::printf(
-          "| %d | %d Hz | %zu | %.2f | %.2f / %.2f / %.2f | %d | %d, %.1f | %.2f / %.2f | %.2f | %.3f |\n", n, rate,
-          stamps.size(), cpu_per_frame, percentile(latency, 0.5), percentile(latency, 0.95),
-          latency.empty() ? 0.0 : *std::max_element(latency.begin(), latency.end()), missing, first, first_latency,
-          track_p50, track_p95, full_p50, cpu_per_frame / full_p50);
+      std::printf("| %d | %d Hz | %zu | %.2f | %.2f / %.2f / %.2f | %d | %d, %.1f | %.2f / %.2f | %.2f | %.3f |\n", n,
+                  rate, stamps.size(), cpu_per_frame, percentile(latency, 0.5), percentile(latency, 0.95),
+                  latency.empty() ? 0.0 : *std::max_element(latency.begin(), latency.end()), missing, first,
+                  first_latency, track_p50, track_p95, full_p50, cpu_per_frame / full_p50);
       std::fflush(stdout);
     }
   }

@@ -186,7 +186,8 @@ private:
 /**
  * @brief A worker thread that runs full-frame detections off the caller's thread: one image at a time, the next one
  * only when the last is done (a busy worker refuses new images). Its detector is its own: nothing else uses it.
- * The result is handed to the `done` callback, on the worker thread.
+ * The result is handed to the `done` callback, on the worker thread. On Linux the thread runs at nice 10: when the
+ * cores are busy, the caller's thread (the image callback) goes first.
  */
 class FullFrameSearch
 {

@@ -6,10 +6,19 @@
 
 #include "tagloc_localisation/se3.h"
 
+#ifdef __linux__
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+#endif
+
 namespace tagloc
 {
 namespace
 {
+/// Nice value of the search thread (0 = the caller's; 19 = lowest priority).
+constexpr int kSearchNice = 10;
+
 double msSince(const std::chrono::steady_clock::time_point& t0)
 {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -460,6 +469,10 @@ bool FullFrameSearch::busy() const
 
 void FullFrameSearch::run()
 {
+#ifdef __linux__
+  // Below the image callback: on busy cores a tracked frame goes first, the background search waits.
+  setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), kSearchNice);
+#endif
   while (true)
   {
     Result result;
