@@ -49,7 +49,8 @@ max_hamming: 0                # int 0..3: corrected bits accepted
 # tracking_full_frame_every frames, whichever comes first (its tags not covered by the prediction get windows).
 tracking: true                # bool: false = every frame is a full-frame detection, in the callback
 tracking_full_frame_every: 60 # int >= 0, frames: a background full-frame search at least this often (0 = by time only)
-tracking_search_period: 0.5   # double >= 0, s: ... and at least this often (0 = by frames only)
+tracking_search_period: 0.8   # double >= 0, s: ... and at least this often (0 = by frames only); a tag entering
+                              # the view is found within this + one search (~20 ms) when not predicted from the map
 tracking_quad_decimate: 2.0   # double >= 1: quad_decimate inside the windows (1 = full resolution: 3x slower, and
                               # with refine_corners the same corners, docs/PERFORMANCE.md)
 tracking_small_tag: 48.0      # double >= 0, pixels: a window with a tag predicted smaller than this is searched at

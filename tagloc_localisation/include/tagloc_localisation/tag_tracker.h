@@ -36,7 +36,7 @@ struct TagTrackerParams
   /// nodelet) it runs in the background and its tags seed windows (searchDue())
   int full_frame_every = 60;
   /// with a FullFrameSearch: a background full-frame search at least every this many seconds (0 = frames only)
-  double search_period = 0.5;
+  double search_period = 0.8;
   /// quad_decimate inside the windows of tags predicted at least small_tag_px large (1 = full resolution; 2, the
   /// default, measured as accurate and 3x faster: docs/PERFORMANCE.md)
   double window_quad_decimate = 2;
