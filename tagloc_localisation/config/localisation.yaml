@@ -43,11 +43,11 @@ nthreads: 1                   # int >= 1 (2 threads measured no faster on this 2
 max_hamming: 0                # int 0..3: corrected bits accepted
 
 # Tracking detector (tag_tracker.h, docs/PERFORMANCE.md): map tags are searched in windows around where they are
-# predicted from the last poses (constant velocity) and the map. The full frame (quad_decimate above) runs on a
-# search thread of the nodelet, never in the image callback: when no recent pose is known or the windows find no map
-# tag (that frame's pose then comes late, from the search), and in the background every tracking_search_period s or
-# tracking_full_frame_every frames, whichever comes first (its tags not covered by the prediction get windows).
-tracking: true                # bool: false = every frame is a full-frame detection, in the callback
+# predicted from the last poses (constant velocity) and the map. The full frame (quad_decimate above) runs in the
+# image callback only when no recent pose is known or the windows find no map tag; otherwise on a search thread of the
+# nodelet, in the background, every tracking_search_period s or tracking_full_frame_every frames, whichever comes
+# first (its tags not covered by the prediction get windows in the next frame).
+tracking: true                # bool: false = every frame is a full-frame detection
 tracking_full_frame_every: 60 # int >= 0, frames: a background full-frame search at least this often (0 = by time only)
 tracking_search_period: 0.8   # double >= 0, s: ... and at least this often (0 = by frames only); a tag entering
                               # the view is found within this + one search (~20 ms) when not predicted from the map

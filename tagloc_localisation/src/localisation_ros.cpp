@@ -562,14 +562,7 @@ void LocalisationRos::processImage(const sensor_msgs::ImageConstPtr& image, cons
   seeded_windows_ += static_cast<unsigned long>(tracked.seeded);
   if (tracked.needs_search)
   {
-    // Nothing tracked: the full frame runs on the search thread and this frame's pose comes from there, late; the
-    // frames that arrive meanwhile get none (the search is busy), the ones after it are tracked again.
-    lost_frames_ += tracked.lost;
-    if (startSearch(frame, FullFrameSearch::Purpose::kAcquire))
-    {
-      ++acquisitions_;
-      tracker_->searchStarted(stamp);
-    }
+    acquire(*frame, tracked.lost);
     finish();
     return;
   }
@@ -580,6 +573,22 @@ void LocalisationRos::processImage(const sensor_msgs::ImageConstPtr& image, cons
   {
     tracker_->searchStarted(stamp);
   }
+}
+
+void LocalisationRos::acquire(const Frame& frame, bool lost)
+{
+  // Nothing tracked (start, loss, stale pose): this frame's full frame, here, so that it and every frame after it gets
+  // its pose whatever the load (the first pose after a loss comes late by one full frame, and the frames queued
+  // behind it by less). The background search below never runs here.
+  lost_frames_ += lost;
+  ++acquisitions_;
+  ++full_frames_;
+  const auto t0 = std::chrono::steady_clock::now();
+  const std::vector<Detection> detections =
+      tracker_->fullFrameDetector().detect(frame.gray->image, cv::Rect(), frame.camera.get());
+  detect_sum_ms_ += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  tracker_->searchStarted(frame.image->header.stamp.toSec());  // a full frame just ran: no background one due
+  localise(frame, detections);
 }
 
 bool LocalisationRos::startSearch(const std::shared_ptr<const Frame>& frame, FullFrameSearch::Purpose purpose)

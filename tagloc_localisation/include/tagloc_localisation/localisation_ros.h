@@ -97,6 +97,8 @@ private:
   void processImage(const sensor_msgs::ImageConstPtr& image, const sensor_msgs::CameraInfoConstPtr& info);
   /// Checks the camera, the size and the encoding and makes the grey view; false (reported) when the frame is unusable.
   bool prepareFrame(const sensor_msgs::ImageConstPtr& image, const sensor_msgs::CameraInfoConstPtr& info, Frame* frame);
+  /// Nothing tracked: the full frame of this frame, in the callback, then localise() (caller holds mutex_).
+  void acquire(const Frame& frame, bool lost);
   /// Hands the frame to the full-frame search thread; false when it is busy.
   bool startSearch(const std::shared_ptr<const Frame>& frame, FullFrameSearch::Purpose purpose);
   /// A full-frame search finished (search thread): seeds the tracker, or localises the frame it searched.
