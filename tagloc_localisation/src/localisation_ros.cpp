@@ -86,9 +86,10 @@ LocalisationRos::LocalisationRos(ros::NodeHandle nh, ros::NodeHandle pnh, const 
   // tf callbacks on the nodelet's own queue: no dedicated listener thread polling at 100 Hz.
   tf_listener_ = std::make_unique<tf2_ros::TransformListener>(tf_buffer_, nh_, false);
 
-  pose_pub_ = pnh_.advertise<geometry_msgs::PoseWithCovarianceStamped>("pose", 10);
+  // Queues of 100: the frames behind a slow one (an acquisition) come out in a burst; none may be dropped.
+  pose_pub_ = pnh_.advertise<geometry_msgs::PoseWithCovarianceStamped>("pose", 100);
   path_pub_ = pnh_.advertise<nav_msgs::Path>("path", 1, true);
-  detections_pub_ = pnh_.advertise<tagloc_msgs::TagDetectionArray>("detections", 10);
+  detections_pub_ = pnh_.advertise<tagloc_msgs::TagDetectionArray>("detections", 100);
   reload_srv_ = pnh_.advertiseService("reload_map", &LocalisationRos::reloadMap, this);
   path_timer_ =
       nh_.createSteadyTimer(ros::WallDuration(1.0 / params_.path_publish_rate), &LocalisationRos::publishPath, this);
