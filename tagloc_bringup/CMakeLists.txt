@@ -61,9 +61,14 @@ add_custom_command(
   DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/lab.yaml
   COMMENT "tagloc_fixtures: writing the lab bags into ${TAGLOC_FIXTURES_DIR}"
   VERBATIM)
+add_custom_target(tagloc_fixtures DEPENDS ${TAGLOC_FIXTURE_FILES})
+
 # The estimator's adversarial sequences of every bundled scene (20 seeded episodes each, tagloc_bringup/adversarial.h)
-# and the tank's and netpen_frame's own localisation paths.
+# and the tank's and netpen_frame's own localisation paths: target tagloc_adversarial_fixtures (about 5.5 GB, 7000
+# frames), played by the rostests localisation_adversarial_<scene> and localisation_bag_<scene> that
+# docs/accuracy/localisation.md runs by hand (not part of make test yet: see there).
 set(TAGLOC_ADVERSARIAL_SEEDS 20)
+set(TAGLOC_ADVERSARIAL_FILES)
 foreach(scene lab tank netpen_frame)
   set(files ${TAGLOC_FIXTURES_DIR}/${scene}_adversarial_localisation.bag ${TAGLOC_FIXTURES_DIR}/${scene}_adversarial_truth_map.yaml)
   add_custom_command(
@@ -71,9 +76,9 @@ foreach(scene lab tank netpen_frame)
     COMMAND $<TARGET_FILE:tagloc_make_bags> --scene ${CMAKE_CURRENT_SOURCE_DIR}/scenes/${scene}.yaml
             --out ${TAGLOC_FIXTURES_DIR} --adversarial ${TAGLOC_ADVERSARIAL_SEEDS}
     DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/${scene}.yaml
-    COMMENT "tagloc_fixtures: writing the ${scene} adversarial bag into ${TAGLOC_FIXTURES_DIR}"
+    COMMENT "tagloc_adversarial_fixtures: writing the ${scene} adversarial bag into ${TAGLOC_FIXTURES_DIR}"
     VERBATIM)
-  list(APPEND TAGLOC_FIXTURE_FILES ${files})
+  list(APPEND TAGLOC_ADVERSARIAL_FILES ${files})
 endforeach()
 foreach(scene tank netpen_frame)
   set(files ${TAGLOC_FIXTURES_DIR}/${scene}_localisation.bag ${TAGLOC_FIXTURES_DIR}/${scene}_truth_map.yaml)
@@ -82,11 +87,11 @@ foreach(scene tank netpen_frame)
     COMMAND $<TARGET_FILE:tagloc_make_bags> --scene ${CMAKE_CURRENT_SOURCE_DIR}/scenes/${scene}.yaml
             --out ${TAGLOC_FIXTURES_DIR} --only localisation
     DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/${scene}.yaml
-    COMMENT "tagloc_fixtures: writing the ${scene} localisation bag into ${TAGLOC_FIXTURES_DIR}"
+    COMMENT "tagloc_adversarial_fixtures: writing the ${scene} localisation bag into ${TAGLOC_FIXTURES_DIR}"
     VERBATIM)
-  list(APPEND TAGLOC_FIXTURE_FILES ${files})
+  list(APPEND TAGLOC_ADVERSARIAL_FILES ${files})
 endforeach()
-add_custom_target(tagloc_fixtures DEPENDS ${TAGLOC_FIXTURE_FILES})
+add_custom_target(tagloc_adversarial_fixtures DEPENDS ${TAGLOC_ADVERSARIAL_FILES})
 
 install(TARGETS tagloc_sim tagloc_sim_ros tagloc_make_bags tagloc_sim_camera
   ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
