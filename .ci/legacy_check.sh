@@ -107,6 +107,9 @@ if [ ! -e "$ROOTFS/.tagloc-debootstrap-done" ]; then
   stage "$SUITE: root ready"
 fi
 cp -L /etc/resolv.conf "$ROOTFS/etc/resolv.conf" 2> /dev/null || true
+# minbase writes no /etc/hosts: roslaunch (every rostest) must resolve localhost.
+grep -qs '^127\.0\.0\.1[[:space:]].*localhost' "$ROOTFS/etc/hosts" ||
+  printf '127.0.0.1\tlocalhost\n::1\tlocalhost ip6-localhost ip6-loopback\n' >> "$ROOTFS/etc/hosts"
 
 mount_in_root /proc -t proc proc
 mount_in_root /sys -t sysfs sysfs
