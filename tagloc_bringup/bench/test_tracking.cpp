@@ -162,7 +162,10 @@ TEST_F(TrackingTest, WindowsGiveTheFullFramePoses)
           max_tag_r = std::max(max_tag_r, rotationDistance(obs_track[i].T_cam_tag, obs_full[i].T_cam_tag));
         }
       }
-      Localiser a, b;
+      // one corner sigma for every corner: the noise of these frames (the covariance the comparison is scaled by)
+      LocaliserParams lp;
+      lp.corner_sigma_px = kCornerNoisePx;
+      Localiser a(lp), b(lp);
       const PoseEstimate ea = a.estimate(obs_track, map, camera, scene.T_base_cam, stamp);
       const PoseEstimate eb = b.estimate(obs_full, map, camera, scene.T_base_cam, stamp);
       ASSERT_TRUE(ea.valid && eb.valid);
@@ -183,7 +186,7 @@ TEST_F(TrackingTest, WindowsGiveTheFullFramePoses)
       max_r = cfg.refine ? std::max(max_r, dr) : max_r;
       // The difference against the full-frame pose's own uncertainty (its covariance at the measured corner noise of
       // these frames, 0.08 px): the two measurements differ by much less than either's error.
-      const Matrix6d cov = eb.covariance * std::pow(kCornerNoisePx / Localiser().params().corner_sigma_px, 2);
+      const Matrix6d& cov = eb.covariance;
       const double chi = std::sqrt(nees(poseError(eb.T_world_base, ea.T_world_base), cov));
       std::printf("  Mahalanobis distance of the difference: %.3f\n", chi);
       max_chi = std::max(max_chi, chi);
