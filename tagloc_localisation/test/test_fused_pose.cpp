@@ -3,7 +3,6 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
-#include <cstdlib>
 #include <random>
 
 #include "tagloc_localisation/fused_pose.h"
@@ -517,13 +516,6 @@ TEST(FusedPose, FlipRejectedByASecondTagInTheSameFrame)
     const PoseEstimate ef = lf.estimate(pair, map, camera, mount(), 0.0);
     ASSERT_TRUE(ef.valid);
     fused_flips += flipped(ef, map, 0, T_world_cam, camera);
-    if (std::getenv("TAGLOC_DEBUG") && flipped(ef, map, 0, T_world_cam, camera))
-    {
-      std::cout << "pair flip: candidates " << ef.candidates << " p_alt " << ef.alternative_probability << " used "
-                << ef.num_used << " rms " << ef.rms_px << " tag0 rms " << ef.tags[0].rms_px << " tag4 rms "
-                << ef.tags[1].rms_px << " status " << tagStatusName(ef.tags[1].status) << " single rms "
-                << single[0].reprojection_error << "/" << single[0].reprojection_error_alt << std::endl;
-    }
     // Ten single-tag frames first (the tracks follow both branches, maybe preferring the wrong one), then the pair.
     Localiser lh(params(Estimator::kFused, sigma));
     for (int k = 0; k < 10; ++k)
@@ -574,15 +566,6 @@ TEST(FusedPose, SingleTagStreakFollowsBothBranchesAndCoversTheAlternative)
       const bool f = flipped(ef, map, 0, poses[k], camera);
       fused_flips += f;
       flagged_flips += f && ef.ambiguous;
-      if (std::getenv("TAGLOC_DEBUG") && seed < 6)
-      {
-        const Eigen::Isometry3d tr = poses[k] * invert(mount());
-        std::cout << "seed " << seed << " k " << k << " best " << flipped(eb, map, 0, poses[k], camera) << " fused "
-                  << f << " cand " << ef.candidates << " p_alt " << ef.alternative_probability << " rms "
-                  << obs[0].reprojection_error << "/" << obs[0].reprojection_error_alt << " nees "
-                  << nees(poseError(tr, ef.T_world_base), ef.covariance) << " rot "
-                  << rotationDistance(ef.T_world_base, tr) * 180 / kPi << std::endl;
-      }
       run = f ? run + 1 : 0;
       longest = std::max(longest, run);
       nees_sum += std::min(100.0, nees(poseError(poses[k] * invert(mount()), ef.T_world_base), ef.covariance));
