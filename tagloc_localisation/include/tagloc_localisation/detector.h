@@ -138,7 +138,8 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners,
 namespace tagloc
 {
 /**
- * @brief The printed image of a tag (libapriltag's apriltag_to_image): total_width x total_width pixels, one per bit,
+ * @brief The printed image of a tag, drawn from the family's bit layout (what bookworm's apriltag_to_image gives;
+ * bullseye's draws the border ring inverted): total_width x total_width pixels, one per bit,
  * 0 = black, 255 = white, row 0 at the top of the upright tag. For tag36h11 it is 10x10: the 8x8 black-border square
  * (the tag size) inside a one-bit white margin. Empty for an unknown family or an id out of range.
  */

@@ -317,13 +317,42 @@ cv::Mat tagBitmap(const std::string& family, int id)
   {
     return cv::Mat();
   }
-  image_u8_t* im = apriltag_to_image(h.family, id);
-  cv::Mat out(im->height, im->width, CV_8UC1);
-  for (int r = 0; r < im->height; ++r)
+  // Drawn from the family's layout rather than with apriltag_to_image, whose output differs between libapriltag
+  // releases (bullseye's draws the black border white and the white ring black). Black everywhere, a one-bit white ring
+  // just outside the black border (normal families) or just inside the data ring (reversed-border families), then
+  // the code's 1-bits in white at (bit_x, bit_y) from the border's top-left corner. Bit coordinates of
+  // reversed-border families can be negative; libapriltag stores them in unsigned fields.
+  const apriltag_family_t* f = h.family;
+  const int total = f->total_width;
+  const int border = f->width_at_border;
+  cv::Mat out(total, total, CV_8UC1, cv::Scalar(0));
+  const int ring = border + (f->reversed_border ? 0 : 2);
+  const int ring_start = (total - ring) / 2;
+  const int ring_end = ring_start + ring - 1;
+  for (int r = ring_start; r <= ring_end; ++r)
   {
-    std::copy(im->buf + r * im->stride, im->buf + r * im->stride + im->width, out.ptr<uint8_t>(r));
+    for (int c = ring_start; c <= ring_end; ++c)
+    {
+      if (r == ring_start || r == ring_end || c == ring_start || c == ring_end)
+      {
+        out.at<uint8_t>(r, c) = 255;
+      }
+    }
   }
-  image_u8_destroy(im);
+  const int border_start = (total - border) / 2;
+  const uint64_t code = f->codes[id];
+  for (uint32_t i = 0; i < f->nbits; ++i)
+  {
+    if ((code >> (f->nbits - 1 - i)) & 1u)
+    {
+      const int x = static_cast<int32_t>(f->bit_x[i]) + border_start;
+      const int y = static_cast<int32_t>(f->bit_y[i]) + border_start;
+      if (x >= 0 && x < total && y >= 0 && y < total)
+      {
+        out.at<uint8_t>(y, x) = 255;
+      }
+    }
+  }
   return out;
 }
 

@@ -126,6 +126,39 @@ TEST(Detector, FamilyFacts)
   EXPECT_TRUE(tagloc::tagBitmap("nope", 0).empty());
 }
 
+// The printed image of every family decodes as its own id (seeded ids): the bitmap is drawn from the family's
+// layout, the same on every libapriltag release.
+TEST(Detector, EveryFamilysBitmapDecodesAsItsId)
+{
+  std::mt19937 rng(20261216);
+  for (const std::string& family : tagloc::knownFamilies())
+  {
+    tagloc::DetectorParams p;
+    p.family = family;
+    p.quad_decimate = 1.0;
+    p.refine_corners = false;
+    std::string error;
+    auto detector = tagloc::Detector::create(p, &error);
+    ASSERT_TRUE(detector) << family << ": " << error;
+    const int max_id = tagloc::familyMaxId(family);
+    std::uniform_int_distribution<int> pick(0, max_id);
+    for (int k = 0; k < 4; ++k)
+    {
+      const int id = k == 0 ? 0 : pick(rng);
+      const cv::Mat bitmap = tagloc::tagBitmap(family, id);
+      ASSERT_FALSE(bitmap.empty()) << family << " " << id;
+      cv::Mat big;
+      cv::resize(bitmap, big, cv::Size(), 24, 24, cv::INTER_NEAREST);
+      cv::Mat image(big.rows + 96, big.cols + 96, CV_8UC1, cv::Scalar(128));
+      big.copyTo(image(cv::Rect(48, 48, big.cols, big.rows)));
+      const auto found = detector->detect(image);
+      ASSERT_EQ(found.size(), 1u) << family << " id " << id;
+      EXPECT_EQ(found[0].id, id) << family;
+      EXPECT_EQ(found[0].hamming, 0) << family << " id " << id;
+    }
+  }
+}
+
 TEST(Detector, RenderedTagIsFoundWithCornersInTheTagFrameOrder)
 {
   const CameraModel cam = camera();
