@@ -26,6 +26,8 @@ namespace tagloc
 namespace
 {
 constexpr const char* kFormat = "tagloc_map/1";
+/// yaml-cpp's parser (0.6.3 and 0.7) throws DeepRecursion at depth 500: the deepest document it reads.
+constexpr int kYamlMaxDepth = 499;
 
 std::string fmt(double v)
 {
@@ -347,7 +349,9 @@ bool tagMapFromYaml(const std::string& text, const std::string& source, TagMap* 
   }
   catch (const YAML::DeepRecursion& e)
   {
-    what = "(top level): nested more than " + std::to_string(e.depth() - 1) +
+    // The depth itself is depth() on yaml-cpp 0.7 and AtDepth() (declared, never defined) on bullseye's 0.6.3: the
+    // parser's fixed limit is stated instead.
+    what = "(top level): nested more than " + std::to_string(kYamlMaxDepth) +
            " levels deep (a map needs 4): not a map file" + where(e.mark);
   }
   catch (const YAML::Exception& e)
