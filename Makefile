@@ -34,7 +34,7 @@ APT_PACKAGES := \
   rviz \
   libapriltag-dev libceres-dev libopencv-dev libyaml-cpp-dev libeigen3-dev \
   googletest libgtest-dev libbenchmark-dev \
-  python3-numpy python3-yaml python3-matplotlib python3-opencv \
+  python3-numpy python3-scipy python3-yaml python3-matplotlib python3-opencv \
   tf2-tools xvfb xauth imagemagick clang-format debootstrap \
   clang libclang-rt-dev
 

@@ -1,13 +1,15 @@
 #!/usr/bin/env python3
 """Fits the corner-noise model of tagloc_localisation/corner_noise.h to corners measured by tagloc_corner_noise.
 
-  tagloc_corner_noise --scene lab --views 600 --csv lab.csv   (and the other scenes)
+  tagloc_corner_noise --scene lab --views 600 --blur-px 12 --csv lab.csv   (and the other scenes)
   fit_corner_noise.py lab.csv tank.csv netpen_frame.csv
 
 Maximum likelihood of the 2-d Gaussian model C = fit_scale^2 F + b^2 I,
 b^2 = floor^2 + (small * 50 / size_px)^2 + (oblique * tan^2(min(angle, 75 deg)) * 50 / size_px)^2
-over every corner of every file, then the table of the fitted model per bin of size and angle: RMS error per axis,
-the RMS the model predicts, mean e'C^-1e (2 = consistent).
+      + (blur * max(0, edge_width - blur_width0)^3 * (50 / size_px)^2)^2
+over every corner of every file, then the table of the fitted model per bin of size and angle, and per bin of the
+motion blur the views were rendered with: RMS error per axis, the RMS the model predicts, mean e'C^-1e
+(2 = consistent).
 """
 import csv
 import math
@@ -24,15 +26,16 @@ def load(paths):
             for r in csv.DictReader(f):
                 if r['refined'] != '1':
                     continue
-                rows.append([float(r[k]) for k in ('ex', 'ey', 'fxx', 'fxy', 'fyy', 'size_px', 'angle_deg')] +
-                            [r['scene']])
+                rows.append([float(r[k]) for k in ('ex', 'ey', 'fxx', 'fxy', 'fyy', 'size_px', 'angle_deg',
+                                                   'blur_px', 'edge_width')] + [r['scene']])
     return rows
 
 
 def covs(x, d):
-    scale, floor, small, obl = x
+    scale, floor, small, obl, blur, w0 = x
     t2 = np.tan(np.radians(np.clip(d['angle'], 0, 75))) ** 2
-    b2 = floor ** 2 + (small * 50.0 / d["size"]) ** 2 + (obl * t2 * 50.0 / d["size"]) ** 2
+    blurred = blur * np.maximum(0.0, d['width'] - w0) ** 3 * (50.0 / d['size']) ** 2
+    b2 = floor ** 2 + (small * 50.0 / d["size"]) ** 2 + (obl * t2 * 50.0 / d["size"]) ** 2 + blurred ** 2
     s2 = scale ** 2
     return s2 * d['fxx'] + b2, s2 * d['fxy'], s2 * d['fyy'] + b2
 
@@ -49,21 +52,32 @@ def nll(x, d):
 
 def main():
     rows = load(sys.argv[1:])
-    a = np.array([r[:7] for r in rows])
+    a = np.array([r[:9] for r in rows])
     d = {'ex': a[:, 0], 'ey': a[:, 1], 'fxx': a[:, 2], 'fxy': a[:, 3], 'fyy': a[:, 4], 'size': a[:, 5],
-         'angle': a[:, 6]}
-    x0 = [1.0, 0.02, 0.02, 0.01]
+         'angle': a[:, 6], 'blur': a[:, 7], 'width': a[:, 8]}
+    x0 = [1.0, 0.02, 0.02, 0.01, 0.3, 0.8]
     res = minimize(lambda x: nll([abs(v) for v in x], d), x0, method='Nelder-Mead',
-                   options={'maxiter': 4000, 'xatol': 1e-5, 'fatol': 1e-3})
+                   options={'maxiter': 8000, 'xatol': 1e-5, 'fatol': 1e-3})
     x = [abs(v) for v in res.x]
-    print('corners %d; fit_scale %.3f floor_px %.4f small_tag_px %.4f oblique_px %.4f' % (len(rows), *x))
+    print('corners %d; fit_scale %.3f floor_px %.4f small_tag_px %.4f oblique_px %.4f blur_px %.4f '
+          'blur_width0_px %.3f' % (len(rows), *x))
     A, C, E = covs(x, d)
     det = A * E - C * C
     q = (E * d['ex'] ** 2 - 2 * C * d['ex'] * d['ey'] + A * d['ey'] ** 2) / det
     sizes = [(0, 30), (30, 45), (45, 70), (70, 110), (110, 1e9)]
     angles = [(0, 20), (20, 40), (40, 55), (55, 65), (65, 90)]
-    scenes = sorted(set(r[7] for r in rows))
-    sc = np.array([r[7] for r in rows])
+    scenes = sorted(set(r[9] for r in rows))
+    sc = np.array([r[9] for r in rows])
+    print('| motion blur px | corners | RMS error px | model RMS px | mean e\'C^-1e |')
+    print('|---|---|---|---|---|')
+    for lo, hi in [(0, 1e-9), (1e-9, 3), (3, 6), (6, 9), (9, 1e9)]:
+        m = (d['blur'] >= lo) & (d['blur'] < hi)
+        if m.sum() < 8:
+            continue
+        print('| %s | %d | %.3f | %.3f | %.2f |' % (
+            'still' if hi < 1e-6 else ('%g-%g' % (lo if lo > 1e-6 else 0, hi) if hi < 1e9 else '>= %g' % lo), m.sum(),
+            math.sqrt(np.mean(d['ex'][m] ** 2 + d['ey'][m] ** 2) / 2), math.sqrt(np.mean(A[m] + E[m]) / 2),
+            np.mean(q[m])))
     print('| scene | size px | angle deg | corners | RMS error px | model RMS px | mean e\'C^-1e |')
     print('|---|---|---|---|---|---|---|')
     for s in scenes + ['all']:

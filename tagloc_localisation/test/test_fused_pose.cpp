@@ -584,7 +584,7 @@ TEST(FusedPose, SingleTagStreakFollowsBothBranchesAndCoversTheAlternative)
 TEST(FusedPose, GrazingFarTagDoesNotSpoilANearOne)
 {
   // A near tag (1.5-2 m, 15-30 deg off its normal) beside a far grazing one (2.7-3.6 m, 55-70 deg): refined corners
-  // whose noise is what the corner-noise model says for each (the far tag's several times the near one's). With
+  // whose noise is what the corner-noise model says for each (the far tag's larger than the near one's). With
   // each corner weighted by its model covariance the fused pose is on average better than the near tag alone
   // (Eq. 6 picks it), never more than 3 sigma worse, and better than the same corners weighted equally.
   TagMap map;
@@ -619,11 +619,13 @@ TEST(FusedPose, GrazingFarTagDoesNotSpoilANearOne)
     {
       continue;
     }
-    // Corners with the model's noise: an edge-fit part of 0.02 px plus the model's size and angle terms.
+    // Corners with the model's noise: an edge-fit part of 0.02 px on an 80 px tag, its variance growing as
+    // 1 / size (fewer edge pixels), plus the model's isotropic terms.
     for (TagObservation& o : obs)
     {
       o.detection.refined = true;
-      o.detection.fit_covariance.fill(0.02 * 0.02 * Eigen::Matrix2d::Identity());
+      const double size_px = quadSizePx(o.detection.corners);
+      o.detection.fit_covariance.fill(0.02 * 0.02 * (80.0 / size_px) * Eigen::Matrix2d::Identity());
       const auto cov = model.cornerCovariances(o.detection, &o);
       for (int k = 0; k < 4; ++k)
       {

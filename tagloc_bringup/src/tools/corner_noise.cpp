@@ -3,13 +3,17 @@
  * views of a scene's tags (distance, angle off the normal, roll and place in the image drawn at random), next to
  * what the corner-noise model of the localiser predicts for them (corner_noise.h).
  *
- *   tagloc_corner_noise --scene NAME|FILE.yaml [--views N] [--seed S] [--decimate D] [--csv FILE]
+ *   tagloc_corner_noise --scene NAME|FILE.yaml [--views N] [--seed S] [--decimate D] [--blur-px B] [--csv FILE]
  *
  * Prints, per bin of tag size in the image and of viewing angle, the corners measured, their RMS error per axis, the
  * RMS the model predicts and the mean normalised squared error e^T C^-1 e (2 for a consistent 2-d model). --csv
  * writes one line per corner (scene, view, id, distance m, viewing angle deg, size px, refined, error x y px, edge-fit
- * covariance xx xy yy px^2, model covariance xx xy yy px^2). Still frames (no motion blur); no ROS master needed.
+ * covariance xx xy yy px^2, model covariance xx xy yy px^2, motion blur px, edge width of the corner). Still frames
+ * by default; with --blur-px B, half of the views are taken while the camera turns so that the image moves by up to
+ * B px during the exposure (uniform; about a random axis across the view, the exact corners those of mid-exposure),
+ * rendered as the bags render motion blur (one sub-frame per 1.5 px, at most 8). No ROS master needed.
  */
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -57,7 +61,7 @@ int main(int argc, char** argv)
   std::string scene_arg, csv;
   int views = 400;
   unsigned seed = 1;
-  double decimate = 2.0;
+  double decimate = 2.0, blur_px = 0.0;
   for (int i = 1; i < argc; ++i)
   {
     const std::string a = argv[i];
@@ -72,10 +76,13 @@ int main(int argc, char** argv)
       decimate = std::atof(argv[++i]);
     else if (a == "--csv" && has)
       csv = argv[++i];
+    else if (a == "--blur-px" && has)
+      blur_px = std::atof(argv[++i]);
     else
     {
-      std::cerr << "usage: tagloc_corner_noise --scene NAME|FILE.yaml [--views N] [--seed S] [--decimate D] [--csv "
-                   "FILE]\n";
+      std::cerr
+          << "usage: tagloc_corner_noise --scene NAME|FILE.yaml [--views N] [--seed S] [--decimate D] [--blur-px B] "
+             "[--csv FILE]\n";
       return 2;
     }
   }
@@ -106,7 +113,7 @@ int main(int argc, char** argv)
   if (!csv.empty())
   {
     out.open(csv);
-    out << "scene,view,id,distance,angle_deg,size_px,refined,ex,ey,fxx,fxy,fyy,mxx,mxy,myy\n";
+    out << "scene,view,id,distance,angle_deg,size_px,refined,ex,ey,fxx,fxy,fyy,mxx,mxy,myy,blur_px,edge_width\n";
   }
   std::mt19937 rng(seed);
   const auto U = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
@@ -146,7 +153,24 @@ int main(int argc, char** argv)
     {
       continue;
     }
-    const cv::Mat img = renderer.render(T, 5000000 + static_cast<std::uint64_t>(v));
+    // Motion blur: a turn about an axis across the view (through the camera centre), mid-exposure at T.
+    const double blur = blur_px > 0.0 && U(0.0, 1.0) < 0.5 ? U(0.0, blur_px) : 0.0;
+    std::vector<Eigen::Isometry3d> exposure{T};
+    if (blur > 0.0)
+    {
+      const double phi = U(0.0, 2.0 * kPi);
+      const Eigen::Vector3d axis(std::cos(phi), std::sin(phi), 0.0);
+      const double turn_rad = blur / camera.fx();
+      const int n = std::clamp(static_cast<int>(std::ceil(blur / 1.5)), 1, 8);
+      exposure.clear();
+      for (int s = 0; s < n; ++s)
+      {
+        Eigen::Isometry3d Ts = T;
+        Ts.linear() = T.linear() * Eigen::AngleAxisd(turn_rad * ((s + 0.5) / n - 0.5), axis).toRotationMatrix();
+        exposure.push_back(Ts);
+      }
+    }
+    const cv::Mat img = renderer.render(exposure, 5000000 + static_cast<std::uint64_t>(v));
     ++rendered;
     bool found = false;
     for (const Detection& det : detector->detect(img, cv::Rect(), &camera))
@@ -178,7 +202,7 @@ int main(int argc, char** argv)
           out << scene.name << "," << v << "," << det.id << "," << truth->distance << ","
               << truth->viewing_angle * 180.0 / kPi << "," << truth->size_px << "," << det.refined << "," << e.x()
               << "," << e.y() << "," << F(0, 0) << "," << F(0, 1) << "," << F(1, 1) << "," << M(0, 0) << "," << M(0, 1)
-              << "," << M(1, 1) << "\n";
+              << "," << M(1, 1) << "," << blur << "," << det.edge_width[k] << "\n";
         }
       }
     }

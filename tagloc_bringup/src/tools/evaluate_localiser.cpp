@@ -4,7 +4,7 @@
  * Localiser; no ROS master).
  *
  *   tagloc_evaluate_localiser --scene NAME|FILE.yaml [--adversarial N [--first-seed S]] [--fps F] [--decimate D]
- *                             [--frames-csv FILE]
+ *                             [--frames-csv FILE] [--explain-mm E]
  *
  * Without --adversarial the scene's own localisation path is played (the bags' frames); with it, the seeded
  * adversarial episodes of tagloc_bringup/adversarial.h. Frames are rendered as tagloc_make_bags renders them (motion
@@ -18,6 +18,9 @@
  * for fused the frames more than 3 sigma (its own position covariance) worse than best_tag. Lock-ins: runs of
  * frames with a rotation error above 2 deg longer than 3 frames while a second usable tag (<= 60 deg, >= 25 px) is
  * in view, or longer than 10 frames at all.
+ * --explain-mm E prints, for every frame whose fused position error exceeds E mm, each detection against the truth:
+ * distance, viewing angle, size, corner error (pixels, largest of the four), the refinement's corner sigma, and what
+ * the fused estimator did with it.
  */
 #include <cmath>
 #include <cstdio>
@@ -93,7 +96,7 @@ int main(int argc, char** argv)
   std::string scene_arg, frames_csv;
   AdversarialOptions adv;
   adv.count = 0;
-  double fps = 10.0, decimate = 2.0;
+  double fps = 10.0, decimate = 2.0, explain_mm = -1.0;
   for (int i = 1; i < argc; ++i)
   {
     const std::string a = argv[i];
@@ -110,10 +113,12 @@ int main(int argc, char** argv)
       decimate = std::atof(argv[++i]);
     else if (a == "--frames-csv" && has)
       frames_csv = argv[++i];
+    else if (a == "--explain-mm" && has)
+      explain_mm = std::atof(argv[++i]);
     else
     {
       std::cerr << "usage: tagloc_evaluate_localiser --scene NAME|FILE.yaml [--adversarial N [--first-seed S]] "
-                   "[--fps F] [--decimate D] [--frames-csv FILE]\n";
+                   "[--fps F] [--decimate D] [--frames-csv FILE] [--explain-mm E]\n";
       return 2;
     }
   }
@@ -180,7 +185,8 @@ int main(int argc, char** argv)
     // classes from the truth
     int visible = 0, grazing = 0, usable_second = 0;
     bool far_frontal = false;
-    for (const TagView& v : tagViews(scene, camera, T_scene_cam, 0.0))
+    const std::vector<TagView> views = tagViews(scene, camera, T_scene_cam, 0.0);
+    for (const TagView& v : views)
     {
       if (!v.fully_visible)
       {
@@ -210,7 +216,8 @@ int main(int argc, char** argv)
       ++frames_with_tag;
     }
     std::vector<TagObservation> obs;
-    for (const Detection& d : detector->detect(img, cv::Rect(), &camera))
+    const std::vector<Detection> detections = detector->detect(img, cv::Rect(), &camera);
+    for (const Detection& d : detections)
     {
       const auto it = map.tags.find(d.id);
       const auto o = estimateTagPose(d, it != map.tags.end() ? it->second.size : scene.tag_size, camera);
@@ -252,6 +259,37 @@ int main(int argc, char** argv)
         {
           ++stats[c][0].worse3;
         }
+      }
+    }
+    if (explain_mm >= 0.0 && e[0].valid && 1e3 * err[0] > explain_mm)
+    {
+      std::printf("frame %u t %.1f: fused %.1f mm %.2f deg (NEES %.1f, %d used, start tag %d%s), best_tag %.1f mm\n", k,
+                  t, 1e3 * err[0], rot[0], ne[0], e[0].num_used, e[0].initial_tag, e[0].initial_alt ? " alt" : "",
+                  1e3 * err[1]);
+      for (const Detection& d : detections)
+      {
+        const TagView* v = nullptr;
+        for (const TagView& w : views)
+        {
+          v = w.id == d.id ? &w : v;
+        }
+        double corner_err = -1.0, sigma = 0.0;
+        for (int c = 0; c < 4; ++c)
+        {
+          corner_err = v ? std::max(corner_err, (d.corners[c] - v->corners[c]).norm()) : -1.0;
+          sigma = std::max(sigma, std::sqrt(d.fit_covariance[c].trace() / 2.0));
+        }
+        std::string status = "not observed";
+        for (const TagReport& r : e[0].tags)
+        {
+          if (r.id == d.id)
+          {
+            status = std::string(tagStatusName(r.status)) + " rms " + std::to_string(r.rms_px) + " px " + r.reason;
+          }
+        }
+        std::printf("  tag %d: %.2f m %.0f deg %.0f px, corner error %.3f px, fit sigma %.3f px, margin %.0f: %s\n",
+                    d.id, v ? v->distance : -1.0, v ? v->viewing_angle / kDeg : -1.0, v ? v->size_px : -1.0, corner_err,
+                    sigma, d.decision_margin, status.c_str());
       }
     }
     if (csv)

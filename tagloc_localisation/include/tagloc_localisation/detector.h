@@ -53,6 +53,10 @@ struct Detection
   /// model starts from it (corner_noise.h).
   std::array<Eigen::Matrix2d, 4> fit_covariance{Eigen::Matrix2d::Zero(), Eigen::Matrix2d::Zero(),
                                                 Eigen::Matrix2d::Zero(), Eigen::Matrix2d::Zero()};
+  /// With refine_corners on (even when that corner fit gave up): how blurred the border's edges are at each corner,
+  /// pixels (the wider of its two edges; see refineCorners()): about 0.7 for a sharp rendered edge, more with defocus,
+  /// turbid water and above all motion blur (1.5-1.9 for a smear of 6-12 px). The corner-noise model grows with it.
+  std::array<double, 4> edge_width{0.0, 0.0, 0.0, 0.0};
 };
 
 /// Names of the families the detector knows.
@@ -127,11 +131,16 @@ std::array<Eigen::Vector3d, 4> tagCornersInTagFrame(double size);
  * s^2 / n_eff and of its angle s^2 / (n_eff var_along); a corner, the intersection of two lines, takes both lines'
  * perpendicular variances at the corner through the inverse of the 2x2 matrix of their normals (a wider spread along
  * the more oblique direction when the edges meet at a sharp angle)
+ * @param edge_width optional: per corner, the blur of the wider of its two edges, pixels: the RMS spread about its
+ * centroid of the grey gradient across the edge (of the border's polarity) in the profile averaged along the edge,
+ * read over up to a bit (at most 4 px) each side; 4 px when an edge cannot be read. Measured about the starting
+ * corners, and written whenever the border's polarity can be read, even when the refinement then fails
  * @return false (corners unchanged) when the quad is too small (edges under 8 px), an edge runs out of the image,
  * has no contrast of one sign, or the corners do not converge or move by more than 2 px
  */
 bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners, int bits_across = 8,
-                   const CameraModel* camera = nullptr, std::array<Eigen::Matrix2d, 4>* fit_covariance = nullptr);
+                   const CameraModel* camera = nullptr, std::array<Eigen::Matrix2d, 4>* fit_covariance = nullptr,
+                   std::array<double, 4>* edge_width = nullptr);
 
 }  // namespace tagloc
 

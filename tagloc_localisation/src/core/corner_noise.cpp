@@ -19,14 +19,22 @@ double quadSizePx(const std::array<Eigen::Vector2d, 4>& corners)
   return std::sqrt(std::abs(0.5 * area));
 }
 
-double CornerNoiseModel::biasSigma(double size_px, double viewing_angle) const
+double CornerNoiseModel::biasSigma(double size_px, double viewing_angle, double edge_width) const
 {
   const CornerNoiseParams& p = params_;
   constexpr double kMaxAngle = 75.0 * 3.14159265358979323846 / 180.0;
   const double t = std::tan(std::clamp(viewing_angle, 0.0, kMaxAngle));
   const double small = p.small_tag_px * 50.0 / std::max(size_px, 1.0);
   const double oblique = p.oblique_px * t * t * 50.0 / std::max(size_px, 1.0);
-  return std::sqrt(p.floor_px * p.floor_px + small * small + oblique * oblique);
+  const double blurred = blurSigma(size_px, edge_width);
+  return std::sqrt(p.floor_px * p.floor_px + small * small + oblique * oblique + blurred * blurred);
+}
+
+double CornerNoiseModel::blurSigma(double size_px, double edge_width) const
+{
+  const CornerNoiseParams& p = params_;
+  const double excess = std::isfinite(edge_width) ? std::max(0.0, edge_width - p.blur_width0_px) : 0.0;
+  return p.blur_px * excess * excess * excess * std::pow(50.0 / std::max(size_px, 1.0), 2);
 }
 
 CornerCovariances CornerNoiseModel::cornerCovariances(const Detection& detection,
@@ -39,14 +47,21 @@ CornerCovariances CornerNoiseModel::cornerCovariances(const Detection& detection
     out.fill(p.fixed_sigma_px * p.fixed_sigma_px * Eigen::Matrix2d::Identity());
     return out;
   }
+  const double size_px = quadSizePx(detection.corners);
   if (!detection.refined)
   {
-    out.fill(p.unrefined_sigma_px * p.unrefined_sigma_px * Eigen::Matrix2d::Identity());
+    // libapriltag's corners; the blur the refinement measured before it gave up (wider than its reach) adds on
+    for (int k = 0; k < 4; ++k)
+    {
+      const double b = blurSigma(size_px, detection.edge_width[k]);
+      out[k] = (p.unrefined_sigma_px * p.unrefined_sigma_px + b * b) * Eigen::Matrix2d::Identity();
+    }
     return out;
   }
-  const double b = biasSigma(quadSizePx(detection.corners), observation ? observation->viewing_angle : 0.0);
+  const double angle = observation ? observation->viewing_angle : 0.0;
   for (int k = 0; k < 4; ++k)
   {
+    const double b = biasSigma(size_px, angle, detection.edge_width[k]);
     Eigen::Matrix2d F = detection.fit_covariance[k];
     if (!F.allFinite())
     {

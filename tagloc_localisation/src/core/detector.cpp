@@ -112,13 +112,18 @@ bool intersect(const Line2& a, const Line2& b, Eigen::Vector2d* p)
 }
 
 // Corner refinement constants (refineCorners()).
-constexpr int kEdgeSamples = 32;           // points per edge (libapriltag uses max(16, length / 8))
-constexpr double kEdgeEndFraction = 0.15;  // no samples this close to a corner (fraction of the edge)
-constexpr double kProfileStepPx = 0.5;     // step of the grey profile across the edge
-constexpr double kMaxSearchPx = 2.0;       // half-range of the profile (also at most half a bit)
-constexpr int kMaxProfile = 2 * 4 + 3;     // profile samples for the largest half-range (4 steps)
-constexpr double kConvergedPx = 1e-6;      // stop when no corner moves more than this
+constexpr int kEdgeSamples = 32;                     // points per edge (libapriltag uses max(16, length / 8))
+constexpr double kEdgeEndFraction = 0.15;            // no samples this close to a corner (fraction of the edge)
+constexpr double kProfileStepPx = 0.5;               // step of the grey profile across the edge
+constexpr double kMaxSearchPx = 2.0;                 // half-range of the profile (also at most half a bit)
+constexpr int kMaxFitSteps = 4;                      // the edge fit's largest half-range, steps
+constexpr int kMaxWidthSteps = 8;                    // the edge-width measurement's largest half-range, steps (4 px)
+constexpr int kMaxProfile = 2 * kMaxWidthSteps + 3;  // profile samples for the largest half-range
+constexpr double kConvergedPx = 1e-6;                // stop when no corner moves more than this
 constexpr int kMaxIterations = 60;
+// A blurred edge whose grey ramp is wider than the profile pulls the fit to its middle slowly (each step a fraction
+// of the rest): after kMaxIterations, steps under this still mean a fit within a few hundredths of a pixel.
+constexpr double kSlowConvergedPx = 1e-3;
 constexpr double kMaxCornerMotionPx = 2.0;  // farther from libapriltag's corner: refinement rejected
 
 /**
@@ -165,6 +170,37 @@ Eigen::Vector2d outwardNormal(const Eigen::Vector2d& a, const Eigen::Vector2d& b
 }
 
 /**
+ * The grey profile across the edge a -> b of the fit plane (outward normal n) at sample j of kEdgeSamples: 2 steps + 3
+ * bilinear reads at t_i = (i - steps - 1) kProfileStepPx along the edge's outward normal in pixels. Out: the sample's
+ * fit-plane point *m, its Jacobian d pixel / d m *J and that pixel normal *np_px. False when a read leaves the image.
+ */
+bool readProfile(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
+                 const Eigen::Vector2d& n, int j, int steps, double* profile, Eigen::Vector2d* m, Eigen::Matrix2d* J,
+                 Eigen::Vector2d* np_px)
+{
+  const double f = kEdgeEndFraction + (1.0 - 2.0 * kEdgeEndFraction) * (j + 0.5) / kEdgeSamples;
+  *m = a + f * (b - a);
+  const Eigen::Vector2d p = plane.toPixel(*m);
+  *J = plane.jacobian(*m);
+  // the edge's normal in pixels: perpendicular to its pixel tangent, on the outer side
+  const Eigen::Vector2d tangent = (*J * (b - a).normalized()).normalized();
+  *np_px = Eigen::Vector2d(tangent.y(), -tangent.x());
+  if (np_px->dot(*J * n) < 0.0)
+  {
+    *np_px = -*np_px;
+  }
+  for (int i = 0; i < 2 * steps + 3; ++i)
+  {
+    const double t = (i - steps - 1) * kProfileStepPx;
+    if (!bilinear(gray, p.x() + t * np_px->x(), p.y() + t * np_px->y(), &profile[i]))
+    {
+      return false;
+    }
+  }
+  return true;
+}
+
+/**
  * Fits the edge a -> b of the fit plane (outward normal n there): at kEdgeSamples points the grey profile across
  * the edge, in pixels (t in [-steps h, steps h] along the edge's pixel normal), gives the centroid of the gradient
  * of sign `polarity` (+1: brighter outside); the points, mapped back to the fit plane, get a line weighted by each
@@ -181,30 +217,15 @@ bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& 
   Eigen::Vector2d sp = Eigen::Vector2d::Zero();
   Eigen::Matrix2d spp = Eigen::Matrix2d::Zero();
   int used = 0;
-  const Eigen::Vector2d along = (b - a).normalized();
   for (int j = 0; j < kEdgeSamples; ++j)
   {
-    const double f = kEdgeEndFraction + (1.0 - 2.0 * kEdgeEndFraction) * (j + 0.5) / kEdgeSamples;
-    const Eigen::Vector2d m = a + f * (b - a);
-    const Eigen::Vector2d p = plane.toPixel(m);
-    const Eigen::Matrix2d J = plane.jacobian(m);
-    // the edge's normal in pixels: perpendicular to its pixel tangent, on the outer side
-    const Eigen::Vector2d tangent = (J * along).normalized();
-    Eigen::Vector2d np_px(tangent.y(), -tangent.x());
-    if (np_px.dot(J * n) < 0.0)
-    {
-      np_px = -np_px;
-    }
-    bool inside = true;
-    for (int i = 0; i < np && inside; ++i)
-    {
-      const double t = (i - steps - 1) * h;
-      inside = bilinear(gray, p.x() + t * np_px.x(), p.y() + t * np_px.y(), &profile[i]);
-    }
-    if (!inside)
+    Eigen::Vector2d m, np_px;
+    Eigen::Matrix2d J;
+    if (!readProfile(gray, plane, a, b, n, j, steps, profile, &m, &J, &np_px))
     {
       continue;
     }
+    const Eigen::Vector2d p = plane.toPixel(m);
     contrast += profile[np - 1] - profile[0];
     if (polarity == 0)
     {
@@ -479,8 +500,8 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
     }
     d.center = Eigen::Vector2d(det->c[0] - kApriltagPixelOffset + roi.x, det->c[1] - kApriltagPixelOffset + roi.y);
     // On the whole image, not the window: the refinement must read the same pixels whatever the crop.
-    if (params_.refine_corners &&
-        refineCorners(gray, &d.corners, impl_->family.family->width_at_border, camera, &d.fit_covariance))
+    if (params_.refine_corners && refineCorners(gray, &d.corners, impl_->family.family->width_at_border, camera,
+                                                &d.fit_covariance, &d.edge_width))
     {
       d.refined = true;
       // the centre follows the corners: intersection of the diagonals
@@ -499,8 +520,60 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
   return out;
 }
 
+namespace
+{
+/**
+ * Blur of the edge a -> b of the fit plane (outward normal n): the grey profiles across it at kEdgeSamples points,
+ * t in [-steps h, steps h] about the edge, averaged along the edge (which cancels the image noise), give the gradient
+ * of sign `polarity`; its RMS spread about its centroid, pixels^2. Negative when no profile lies in the image.
+ */
+double edgeSpread2(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
+                   const Eigen::Vector2d& n, int steps, int polarity)
+{
+  const double h = kProfileStepPx;
+  const int np = 2 * steps + 3;
+  double sum[kMaxProfile] = {};
+  double profile[kMaxProfile];
+  int used = 0;
+  for (int j = 0; j < kEdgeSamples; ++j)
+  {
+    Eigen::Vector2d m, np_px;
+    Eigen::Matrix2d J;
+    if (!readProfile(gray, plane, a, b, n, j, steps, profile, &m, &J, &np_px))
+    {
+      continue;
+    }
+    for (int i = 0; i < np; ++i)
+    {
+      sum[i] += profile[i];
+    }
+    ++used;
+  }
+  if (used == 0)
+  {
+    return -1.0;
+  }
+  double w_sum = 0.0, wt_sum = 0.0, wtt_sum = 0.0;
+  for (int i = 1; i < np - 1; ++i)
+  {
+    const double w = std::max(0.0, polarity * (sum[i + 1] - sum[i - 1]));
+    const double t = (i - steps - 1) * h;
+    w_sum += w;
+    wt_sum += w * t;
+    wtt_sum += w * t * t;
+  }
+  if (w_sum <= 0.0)
+  {
+    return -1.0;
+  }
+  const double centroid = wt_sum / w_sum;
+  return std::max(0.0, wtt_sum / w_sum - centroid * centroid);
+}
+}  // namespace
+
 bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_io, int bits_across,
-                   const CameraModel* camera, std::array<Eigen::Matrix2d, 4>* fit_covariance)
+                   const CameraModel* camera, std::array<Eigen::Matrix2d, 4>* fit_covariance,
+                   std::array<double, 4>* edge_width)
 {
   if (gray.empty() || gray.type() != CV_8UC1 || bits_across < 1)
   {
@@ -531,8 +604,8 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
   // Half-range of the profile: kMaxSearchPx, or half a bit on small tags (the bit edges next to the border stay out
   // of reach), on the profile's grid.
   const double bit = perimeter / (4.0 * bits_across);
-  const int steps = std::max(
-      2, std::min(static_cast<int>(std::min(kMaxSearchPx, 0.5 * bit) / kProfileStepPx), (kMaxProfile - 3) / 2));
+  const int steps =
+      std::max(2, std::min(static_cast<int>(std::min(kMaxSearchPx, 0.5 * bit) / kProfileStepPx), kMaxFitSteps));
   // Polarity of the border from the start (the same for all four edges, else this is not a tag's border).
   Eigen::Vector2d centre = 0.25 * (c[0] + c[1] + c[2] + c[3]);
   int polarity = 0;
@@ -548,6 +621,30 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
       return false;
     }
     polarity = p;
+  }
+  if (edge_width)
+  {
+    // The blur, through a wider profile (up to a bit each side: the neighbouring edges there, the margin's
+    // outer edge and the data bits' edges, have the opposite polarity and do not count) about the start's edges
+    // (the spread is about the gradient's own centroid: a start a little off the edge reads the same). Measured
+    // before the fit, so that a corner the fit gives up on (a smear wider than its reach) still has it.
+    const int wide = std::max(steps, std::min(static_cast<int>(bit / kProfileStepPx), kMaxWidthSteps));
+    std::array<double, 4> spread2{};
+    for (int k = 0; k < 4; ++k)
+    {
+      const Eigen::Vector2d& a = c[k];
+      const Eigen::Vector2d& b = c[(k + 1) % 4];
+      spread2[k] = edgeSpread2(gray, plane, a, b, outwardNormal(a, b, centre), wide, polarity);
+      if (spread2[k] < 0.0)
+      {
+        spread2[k] = kMaxWidthSteps * kMaxWidthSteps * kProfileStepPx * kProfileStepPx;
+      }
+    }
+    for (int k = 0; k < 4; ++k)
+    {
+      // corner k: the wider of its edges (k + 3) % 4 and k
+      (*edge_width)[k] = std::sqrt(std::max(spread2[(k + 3) % 4], spread2[k]));
+    }
   }
   std::array<Eigen::Vector2d, 4> pixels = start;
   for (int iteration = 0; iteration < kMaxIterations; ++iteration)
@@ -579,7 +676,7 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
       moved = std::max(moved, (px - pixels[k]).norm());
       pixels[k] = px;
     }
-    if (moved < kConvergedPx)
+    if (moved < kConvergedPx || (iteration == kMaxIterations - 1 && moved < kSlowConvergedPx))
     {
       *corners_io = pixels;
       if (fit_covariance)

@@ -11,6 +11,7 @@ extern "C"  // apriltag_pose.h and the family headers of Debian bullseye's April
 #include <opencv2/imgproc.hpp>
 #include <random>
 
+#include "tagloc_localisation/corner_noise.h"
 #include "tagloc_localisation/detector.h"
 #include "tagloc_localisation/se3.h"
 #include "tagloc_localisation/tag_pose.h"
@@ -157,6 +158,87 @@ TEST(Detector, EveryFamilysBitmapDecodesAsItsId)
       EXPECT_EQ(found[0].hamming, 0) << family << " id " << id;
     }
   }
+}
+
+// The refinement measures each corner's edge blur: sharp rendered tags read under a pixel, the same tags smeared by
+// a camera motion during the exposure (a box blur along a seeded direction, 4.5-6.5 px) read wider at every corner,
+// also where the corner fit gives up on the smear (libapriltag's corners are kept then), and the corner-noise
+// model's blur term grows for them.
+TEST(Detector, EdgeWidthGrowsWithMotionBlur)
+{
+  const CameraModel cam = camera();
+  auto det = makeDetector(1.0);
+  std::mt19937 rng(4242);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  for (int view = 0; view < 6; ++view)
+  {
+    const Eigen::Isometry3d truth =
+        facing(0.2 * (U(rng) - 0.5), 0.2 * (U(rng) - 0.5), 1.2 + U(rng), 0.4 * U(rng), 0.4 * (U(rng) - 0.5));
+    const cv::Mat sharp = render(truth, cam);
+    const double smear = 4.5 + 2.0 * U(rng), phi = 3.14159265358979 * U(rng);
+    const int n = static_cast<int>(std::ceil(smear)) | 1;
+    cv::Mat kernel = cv::Mat::zeros(n, n, CV_32F);
+    cv::line(kernel, cv::Point2d(0.5 * (n - 1) * (1 - std::cos(phi)), 0.5 * (n - 1) * (1 - std::sin(phi))),
+             cv::Point2d(0.5 * (n - 1) * (1 + std::cos(phi)), 0.5 * (n - 1) * (1 + std::sin(phi))), cv::Scalar(1.0));
+    kernel /= cv::sum(kernel)[0];
+    cv::Mat blurred;
+    cv::filter2D(sharp, blurred, -1, kernel);
+    const auto a = det->detect(sharp);
+    const auto b = det->detect(blurred);
+    ASSERT_EQ(a.size(), 1u) << "view " << view;
+    ASSERT_TRUE(a[0].refined) << "view " << view;
+    double sharp_max = 0.0;
+    for (int k = 0; k < 4; ++k)
+    {
+      EXPECT_GT(a[0].edge_width[k], 0.2) << "view " << view << " corner " << k;
+      EXPECT_LT(a[0].edge_width[k], 1.0) << "view " << view << " corner " << k;
+      sharp_max = std::max(sharp_max, a[0].edge_width[k]);
+    }
+    ASSERT_EQ(b.size(), 1u) << "view " << view;
+    const tagloc::CornerNoiseModel model;
+    const double size_px = tagloc::quadSizePx(a[0].corners);
+    for (int k = 0; k < 4; ++k)
+    {
+      EXPECT_GT(b[0].edge_width[k], sharp_max + 0.3)
+          << "view " << view << " corner " << k << " smear " << smear << " px at " << phi << " rad";
+      EXPECT_GT(model.blurSigma(size_px, b[0].edge_width[k]), model.blurSigma(size_px, a[0].edge_width[k]));
+    }
+  }
+}
+
+// The corner-noise model: blur below blur_width0_px adds nothing, above it the sigma grows with the width and
+// faster on smaller tags; a sharp and a blurred detection differ only by it.
+TEST(CornerNoise, BlurTermGrowsWithEdgeWidthAndOnSmallTags)
+{
+  const tagloc::CornerNoiseModel model;
+  const tagloc::CornerNoiseParams& p = model.params();
+  const double w0 = p.blur_width0_px;
+  EXPECT_DOUBLE_EQ(model.biasSigma(50.0, 0.3, 0.0), model.biasSigma(50.0, 0.3, w0));
+  double last = model.biasSigma(50.0, 0.3, w0);
+  for (double w = w0 + 0.1; w < w0 + 2.0; w += 0.1)
+  {
+    const double s = model.biasSigma(50.0, 0.3, w);
+    EXPECT_GT(s, last) << "width " << w;
+    last = s;
+  }
+  const double extra50 =
+      std::sqrt(std::pow(model.biasSigma(50.0, 0.0, w0 + 1.0), 2) - std::pow(model.biasSigma(50.0, 0.0, 0.0), 2));
+  const double extra25 =
+      std::sqrt(std::pow(model.biasSigma(25.0, 0.0, w0 + 1.0), 2) - std::pow(model.biasSigma(25.0, 0.0, 0.0), 2));
+  EXPECT_NEAR(extra50, p.blur_px, 1e-9);
+  EXPECT_NEAR(extra25, 4.0 * p.blur_px, 1e-9);
+  EXPECT_DOUBLE_EQ(model.biasSigma(50.0, 0.0, std::nan("")), model.biasSigma(50.0, 0.0, 0.0));
+
+  tagloc::Detection d;
+  d.refined = true;
+  d.corners = {Eigen::Vector2d(0, 0), Eigen::Vector2d(40, 0), Eigen::Vector2d(40, 40), Eigen::Vector2d(0, 40)};
+  const auto sharp = model.cornerCovariances(d, nullptr);
+  d.edge_width = {w0 + 1.5, 0.0, w0 + 0.5, 0.0};
+  const auto blurred = model.cornerCovariances(d, nullptr);
+  EXPECT_GT(blurred[0](0, 0), blurred[2](0, 0));
+  EXPECT_GT(blurred[2](0, 0), sharp[2](0, 0));
+  EXPECT_DOUBLE_EQ(blurred[1](0, 0), sharp[1](0, 0));
+  EXPECT_DOUBLE_EQ(blurred[3](1, 1), sharp[3](1, 1));
 }
 
 TEST(Detector, RenderedTagIsFoundWithCornersInTheTagFrameOrder)
