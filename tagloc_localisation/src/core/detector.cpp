@@ -121,9 +121,6 @@ constexpr int kMaxWidthSteps = 8;                    // the edge-width measureme
 constexpr int kMaxProfile = 2 * kMaxWidthSteps + 3;  // profile samples for the largest half-range
 constexpr double kConvergedPx = 1e-6;                // stop when no corner moves more than this
 constexpr int kMaxIterations = 60;
-// A blurred edge whose grey ramp is wider than the profile pulls the fit to its middle slowly (each step a fraction
-// of the rest): after kMaxIterations, steps under this still mean a fit within a few hundredths of a pixel.
-constexpr double kSlowConvergedPx = 1e-3;
 constexpr double kMaxCornerMotionPx = 2.0;  // farther from libapriltag's corner: refinement rejected
 
 /**
@@ -676,7 +673,7 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
       moved = std::max(moved, (px - pixels[k]).norm());
       pixels[k] = px;
     }
-    if (moved < kConvergedPx || (iteration == kMaxIterations - 1 && moved < kSlowConvergedPx))
+    if (moved < kConvergedPx)
     {
       *corners_io = pixels;
       if (fit_covariance)
