@@ -42,12 +42,12 @@ struct CornerNoiseParams
 {
   double fixed_sigma_px = 0.0;  ///< > 0: every corner gets this sigma (pixels, per axis) and the model is off
   // Calibrated by tagloc_corner_noise + fit_corner_noise.py over the bundled scenes (docs/accuracy/localisation.md).
-  double fit_scale = 1.279;         ///< multiplies the edge fit's standard deviation
-  double floor_px = 0.0394;         ///< isotropic floor, pixels
+  double fit_scale = 1.263;         ///< multiplies the edge fit's standard deviation
+  double floor_px = 0.0395;         ///< isotropic floor, pixels
   double small_tag_px = 0.0;        ///< bias sigma of a 50 px tag, growing as 1 / size, pixels
-  double oblique_px = 0.0073;       ///< bias sigma of a 50 px tag per tan^2 of its viewing angle, pixels
-  double blur_px = 0.081;           ///< bias sigma of a 50 px tag per cubed pixel of edge width above blur_width0_px
-  double blur_width0_px = 0.384;    ///< edge width below which blur adds no bias, pixels
+  double oblique_px = 0.0071;       ///< bias sigma of a 50 px tag per tan^2 of its viewing angle, pixels
+  double blur_px = 0.0803;          ///< bias sigma of a 50 px tag per cubed pixel of edge width above blur_width0_px
+  double blur_width0_px = 0.377;    ///< edge width below which blur adds no bias, pixels
   double unrefined_sigma_px = 0.3;  ///< libapriltag's corners without the edge fit, pixels
 };
 
