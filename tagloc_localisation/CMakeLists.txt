@@ -76,7 +76,7 @@ target_compile_options(tagloc_ros_common PRIVATE ${TAGLOC_WARNINGS})
 # ROS wrapper (one library), nodelet plugin, standalone node.
 add_library(tagloc_localisation_ros src/localisation_ros.cpp)
 target_include_directories(tagloc_localisation_ros PUBLIC include ${catkin_INCLUDE_DIRS})
-target_link_libraries(tagloc_localisation_ros tagloc_core ${catkin_LIBRARIES})
+target_link_libraries(tagloc_localisation_ros tagloc_ros_common tagloc_core ${catkin_LIBRARIES})
 add_dependencies(tagloc_localisation_ros ${catkin_EXPORTED_TARGETS})
 target_compile_options(tagloc_localisation_ros PRIVATE ${TAGLOC_WARNINGS})
 

@@ -3,60 +3,17 @@
 #include <cv_bridge/cv_bridge.h>
 #include <geometry_msgs/PoseWithCovarianceStamped.h>
 #include <nodelet/nodelet.h>  // NODELET_* logging macros (named after getName())
-#include <sensor_msgs/image_encodings.h>
 #include <tagloc_msgs/TagDetectionArray.h>
 #include <tf2_eigen/tf2_eigen.h>
 
 #include <algorithm>
 #include <boost/make_shared.hpp>
 #include <chrono>
-#include <cstdlib>
-#include <iomanip>
-#include <sstream>
+
+#include "tagloc_localisation/ros_common.h"
 
 namespace tagloc
 {
-namespace
-{
-geometry_msgs::Pose toPoseMsg(const Eigen::Isometry3d& T)
-{
-  geometry_msgs::Pose p;
-  p.position.x = T.translation().x();
-  p.position.y = T.translation().y();
-  p.position.z = T.translation().z();
-  const Eigen::Quaterniond q = quaternionOf(T);
-  p.orientation.x = q.x();
-  p.orientation.y = q.y();
-  p.orientation.z = q.z();
-  p.orientation.w = q.w();
-  return p;
-}
-
-geometry_msgs::TransformStamped toTransformMsg(const Eigen::Isometry3d& T, const std::string& parent,
-                                               const std::string& child, const ros::Time& stamp)
-{
-  geometry_msgs::TransformStamped t;
-  t.header.stamp = stamp;
-  t.header.frame_id = parent;
-  t.child_frame_id = child;
-  t.transform.translation.x = T.translation().x();
-  t.transform.translation.y = T.translation().y();
-  t.transform.translation.z = T.translation().z();
-  const Eigen::Quaterniond q = quaternionOf(T);
-  t.transform.rotation.x = q.x();
-  t.transform.rotation.y = q.y();
-  t.transform.rotation.z = q.z();
-  t.transform.rotation.w = q.w();
-  return t;
-}
-
-std::string defaultMapPath()
-{
-  const char* home = std::getenv("HOME");
-  return std::string(home ? home : ".") + "/.ros/tagloc_map.yaml";
-}
-}  // namespace
-
 LocalisationRos::LocalisationRos(ros::NodeHandle nh, ros::NodeHandle pnh, const std::string& name)
     : nh_(nh), pnh_(pnh), name_(name), updater_(nh, pnh)
 {
@@ -359,13 +316,7 @@ bool LocalisationRos::loadMap(const std::string& path, std::string* message)
 
 void LocalisationRos::broadcastMap()
 {
-  std::vector<geometry_msgs::TransformStamped> transforms;
-  const ros::Time now = ros::Time::now();
-  for (const auto& [id, tag] : map_->tags)
-  {
-    transforms.push_back(toTransformMsg(tag.T_world_tag, params_.world_frame, "tag_" + std::to_string(id), now));
-  }
-  static_broadcaster_.sendTransform(transforms);  // one message with every tag
+  static_broadcaster_.sendTransform(tagTransforms(*map_, params_.world_frame, ros::Time::now()));  // one message
 }
 
 bool LocalisationRos::reloadMap(std_srvs::Trigger::Request&, std_srvs::Trigger::Response& res)
@@ -390,39 +341,16 @@ bool LocalisationRos::reloadMap(std_srvs::Trigger::Request&, std_srvs::Trigger::
   return true;
 }
 
-std::shared_ptr<const CameraModel> LocalisationRos::cameraFor(const sensor_msgs::CameraInfo& info, std::string* error)
+std::shared_ptr<const CameraModel> LocalisationRos::cameraFor(const sensor_msgs::CameraInfo& info, std::string* error,
+                                                              bool* changed)
 {
-  if (camera_ && info.width == camera_info_.width && info.height == camera_info_.height && info.K == camera_info_.K &&
-      info.D == camera_info_.D && info.distortion_model == camera_info_.distortion_model)
+  const CameraModel* camera = camera_cache_.get(info, error, changed);
+  if (*changed)
   {
-    return camera_;
+    // A new object (not assigned in place): a search in progress keeps the camera of its image.
+    camera_ = camera ? std::make_shared<const CameraModel>(*camera) : nullptr;
   }
-  if (info.K[0] == 0.0)
-  {
-    *error = "camera_info has K[0] = 0: the camera is not calibrated; no pose";
-    return nullptr;
-  }
-  std::vector<double> K(info.K.begin(), info.K.end());
-  std::optional<CameraModel> camera = CameraModel::create(static_cast<int>(info.width), static_cast<int>(info.height),
-                                                          K, info.distortion_model, info.D, error);
-  if (!camera)
-  {
-    *error = "camera_info rejected: " + *error;
-    return nullptr;
-  }
-  // A new object (not assigned in place): a search in progress keeps the camera of its image.
-  camera_ = std::make_shared<const CameraModel>(std::move(*camera));
-  camera_info_ = info;
   return camera_;
-}
-
-std::string LocalisationRos::describe(const sensor_msgs::Image& image)
-{
-  std::ostringstream os;
-  os << "image stamp " << std::fixed << std::setprecision(3) << image.header.stamp.toSec() << ", " << image.width << "x"
-     << image.height << " " << image.encoding << ", step " << image.step << ", " << image.data.size()
-     << " bytes, frame '" << image.header.frame_id << "'";
-  return os.str();
 }
 
 void LocalisationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
@@ -448,7 +376,7 @@ void LocalisationRos::imageCallback(const sensor_msgs::ImageConstPtr& image,
   {
     what = "unknown exception";
   }
-  const std::string input = describe(*image) + "; camera_info " + std::to_string(info->width) + "x" +
+  const std::string input = "image " + describeImage(*image) + "; camera_info " + std::to_string(info->width) + "x" +
                             std::to_string(info->height) + " " + info->distortion_model;
   NODELET_ERROR_THROTTLE(5.0, "frame dropped: %s (%s)", what.c_str(), input.c_str());
   std::lock_guard<std::mutex> lock(mutex_);
@@ -468,11 +396,15 @@ bool LocalisationRos::prepareFrame(const sensor_msgs::ImageConstPtr& image, cons
     warned_frame_ = true;
   }
   std::string error;
-  frame->camera = cameraFor(*info, &error);
+  bool camera_changed = false;
+  frame->camera = cameraFor(*info, &error, &camera_changed);
   if (!frame->camera)
   {
     last_problem_ = error;
-    NODELET_ERROR_THROTTLE(5.0, "%s", error.c_str());
+    if (camera_changed)
+    {
+      NODELET_ERROR_THROTTLE(5.0, "%s; no pose", error.c_str());  // once per camera_info (diagnostics keep saying it)
+    }
     return false;
   }
   const CameraModel& camera = *frame->camera;
@@ -483,30 +415,11 @@ bool LocalisationRos::prepareFrame(const sensor_msgs::ImageConstPtr& image, cons
                            camera.width(), camera.height());
     return false;
   }
-  try
+  frame->gray = toMono8(image, &error);  // checks the image first (encoding, size, step, data)
+  if (!frame->gray)
   {
-    namespace enc = sensor_msgs::image_encodings;
-    const std::string& e = image->encoding;
-    if (e == enc::MONO8)
-    {
-      frame->gray = cv_bridge::toCvShare(image);  // zero copy
-    }
-    else if (e == enc::MONO16 || e == enc::BGR8 || e == enc::RGB8 || e == enc::BGRA8 || e == enc::RGBA8)
-    {
-      frame->gray = cv_bridge::toCvShare(image, enc::MONO8);  // converts (one copy)
-    }
-    else
-    {
-      last_problem_ = "unsupported encoding " + e;
-      NODELET_ERROR_THROTTLE(5.0, "image encoding '%s' not supported (mono8, mono16, bgr8, rgb8, bgra8, rgba8)",
-                             e.c_str());
-      return false;
-    }
-  }
-  catch (const cv_bridge::Exception& ex)
-  {
-    last_problem_ = std::string("cv_bridge: ") + ex.what();
-    NODELET_ERROR_THROTTLE(5.0, "cv_bridge: %s (%s)", ex.what(), describe(*image).c_str());
+    last_problem_ = error;
+    NODELET_ERROR_THROTTLE(5.0, "%s; no pose (image %s)", error.c_str(), describeImage(*image).c_str());
     return false;
   }
   frame->image = image;
@@ -624,7 +537,7 @@ void LocalisationRos::searchDone(FullFrameSearch::Result&& result)
     ++search_count_;
     if (!result.error.empty())
     {
-      last_problem_ = "full-frame search failed: " + result.error + " (" + describe(*frame->image) + ")";
+      last_problem_ = "full-frame search failed: " + result.error + " (image " + describeImage(*frame->image) + ")";
       NODELET_ERROR_THROTTLE(5.0, "%s", last_problem_.c_str());
       return;
     }
@@ -647,7 +560,8 @@ void LocalisationRos::searchDone(FullFrameSearch::Result&& result)
   }
   catch (const std::exception& e)
   {
-    NODELET_ERROR_THROTTLE(5.0, "full-frame search result dropped: %s (%s)", e.what(), describe(*frame->image).c_str());
+    NODELET_ERROR_THROTTLE(5.0, "full-frame search result dropped: %s (image %s)", e.what(),
+                           describeImage(*frame->image).c_str());
   }
 }
 
@@ -733,31 +647,15 @@ void LocalisationRos::publishDetections(const Frame& frame, const std::vector<De
   array->detections.reserve(detections.size());
   for (std::size_t i = 0; i < detections.size(); ++i)
   {
-    tagloc_msgs::TagDetection d;
-    d.id = detections[i].id;
     const MapTag* tag = nullptr;
     if (map_)
     {
-      const auto it = map_->tags.find(d.id);
+      const auto it = map_->tags.find(detections[i].id);
       tag = it != map_->tags.end() ? &it->second : nullptr;
     }
+    tagloc_msgs::TagDetection d =
+        toDetectionMsg(detections[i], poses[i] ? &*poses[i] : nullptr, tag ? tag->size : params_.tag_size);
     d.in_map = tag != nullptr;
-    d.size = tag ? tag->size : params_.tag_size;
-    for (int k = 0; k < 4; ++k)
-    {
-      d.corners[k].x = detections[i].corners[k].x();
-      d.corners[k].y = detections[i].corners[k].y();
-    }
-    d.decision_margin = detections[i].decision_margin;
-    d.hamming = detections[i].hamming;
-    if (poses[i])
-    {
-      d.pose = toPoseMsg(poses[i]->T_cam_tag);
-      d.reprojection_error = poses[i]->reprojection_error;
-      d.ambiguity_ratio = poses[i]->ambiguity_ratio;
-      d.distance = poses[i]->distance;
-      d.viewing_angle = poses[i]->viewing_angle;
-    }
     const int o = observation_of[i];
     if (estimate.valid && o >= 0 && o < static_cast<int>(estimate.tags.size()))
     {

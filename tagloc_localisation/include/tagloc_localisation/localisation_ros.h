@@ -29,6 +29,7 @@
 #include "tagloc_localisation/camera_model.h"
 #include "tagloc_localisation/detector.h"
 #include "tagloc_localisation/fused_pose.h"
+#include "tagloc_localisation/ros_common.h"
 #include "tagloc_localisation/tag_map.h"
 #include "tagloc_localisation/tag_tracker.h"
 
@@ -114,9 +115,8 @@ private:
   void publishPath(const ros::SteadyTimerEvent&);
   bool reloadMap(std_srvs::Trigger::Request& req, std_srvs::Trigger::Response& res);
   void diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat);
-  std::shared_ptr<const CameraModel> cameraFor(const sensor_msgs::CameraInfo& info, std::string* error);
-  /// "image stamp 12.345, 1280x720 mono8, frame 'cam'" for error messages.
-  static std::string describe(const sensor_msgs::Image& image);
+  /// The camera of info (camera_cache_), or nullptr with *error set; *changed: info differs from the previous one.
+  std::shared_ptr<const CameraModel> cameraFor(const sensor_msgs::CameraInfo& info, std::string* error, bool* changed);
 
   ros::NodeHandle nh_, pnh_;
   std::string name_;
@@ -132,8 +132,8 @@ private:
   unsigned long map_generation_ = 0;  ///< counts map loads: a search result of an older map is dropped
   std::string map_error_;
   std::string map_file_;
-  std::shared_ptr<const CameraModel> camera_;
-  sensor_msgs::CameraInfo camera_info_;  ///< the info camera_ was built from
+  CameraInfoCache camera_cache_;               ///< the camera of the last camera_info
+  std::shared_ptr<const CameraModel> camera_;  ///< a copy of camera_cache_'s, shared with the frames using it
   bool warned_frame_ = false;
   bool warned_world_ = false;
   double last_pose_stamp_ = -1.0;  ///< image stamp of the last published pose (a later search result is older: dropped)
