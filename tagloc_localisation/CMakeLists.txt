@@ -113,4 +113,9 @@ if(CATKIN_ENABLE_TESTING)
     add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet tagloc_fixtures
       ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
   endforeach()
+
+  # The localisation wrapper's parameters, in-process with a master (no fixtures): a wrong type is FATAL.
+  add_rostest_gtest(tagloc_localisation_params-test test/localisation_params.test test/ros/test_localisation_params.cpp)
+  target_link_libraries(tagloc_localisation_params-test tagloc_localisation_ros)
+  target_compile_options(tagloc_localisation_params-test PRIVATE ${TAGLOC_WARNINGS})
 endif()

@@ -94,63 +94,61 @@ LocalisationRos::~LocalisationRos()
 
 bool LocalisationRos::readParameters()
 {
-  bool ok = true;
-  const auto bad = [&](const std::string& name, const std::string& value, const std::string& why)
-  {
-    NODELET_FATAL("parameter ~%s = %s: %s", name.c_str(), value.c_str(), why.c_str());
-    ok = false;
-  };
+  // A parameter not set keeps its default; one of the wrong type (e.g. a string for a double) is FATAL, naming it
+  // and its value, like one out of range.
+  ParameterReader reader(pnh_, name_, "");
   LocalisationRosParams& p = params_;
-  pnh_.param<std::string>("map_path", p.map_path, defaultMapPath());
-  pnh_.param<std::string>("world_frame", p.world_frame, p.world_frame);
-  pnh_.param<std::string>("base_frame", p.base_frame, p.base_frame);
-  pnh_.param<std::string>("camera_frame", p.camera_frame, p.camera_frame);
-  pnh_.param<std::string>("odom_frame", p.odom_frame, p.odom_frame);
-  pnh_.param("publish_tf", p.publish_tf, p.publish_tf);
-  pnh_.param("tag_size", p.tag_size, p.tag_size);
-  pnh_.param("queue_size", p.queue_size, p.queue_size);
-  pnh_.param("path_max_length", p.path_max_length, p.path_max_length);
-  pnh_.param("path_publish_rate", p.path_publish_rate, p.path_publish_rate);
+  p.map_path = defaultMapPath();
+  reader.get("map_path", &p.map_path);
+  reader.get("world_frame", &p.world_frame);
+  reader.get("base_frame", &p.base_frame);
+  reader.get("camera_frame", &p.camera_frame);
+  reader.get("odom_frame", &p.odom_frame);
+  reader.get("publish_tf", &p.publish_tf);
+  reader.get("tag_size", &p.tag_size);
+  reader.get("queue_size", &p.queue_size);
+  reader.get("path_max_length", &p.path_max_length);
+  reader.get("path_publish_rate", &p.path_publish_rate);
   for (const auto& [name, value] : {std::pair<const char*, const std::string*>{"world_frame", &p.world_frame},
                                     {"base_frame", &p.base_frame},
                                     {"camera_frame", &p.camera_frame}})
   {
     if (value->empty())
     {
-      bad(name, "''", "must name a frame");
+      reader.fail(name, "''", "must name a frame");
     }
   }
   if (!p.odom_frame.empty() && (p.odom_frame == p.world_frame || p.odom_frame == p.base_frame))
   {
-    bad("odom_frame", p.odom_frame, "must differ from world_frame and base_frame (empty = no odom frame)");
+    reader.fail("odom_frame", p.odom_frame, "must differ from world_frame and base_frame (empty = no odom frame)");
   }
   if (!(p.tag_size > 0.0))
   {
-    bad("tag_size", std::to_string(p.tag_size), "must be > 0 (metres)");
+    reader.fail("tag_size", std::to_string(p.tag_size), "must be > 0 (metres)");
   }
   if (p.queue_size < 1)
   {
-    bad("queue_size", std::to_string(p.queue_size), "must be >= 1");
+    reader.fail("queue_size", std::to_string(p.queue_size), "must be >= 1");
   }
   if (p.path_max_length < 0)
   {
-    bad("path_max_length", std::to_string(p.path_max_length), "must be >= 0 (0 = unbounded)");
+    reader.fail("path_max_length", std::to_string(p.path_max_length), "must be >= 0 (0 = unbounded)");
   }
   if (!(p.path_publish_rate > 0.0))
   {
-    bad("path_publish_rate", std::to_string(p.path_publish_rate), "must be > 0 (Hz)");
+    reader.fail("path_publish_rate", std::to_string(p.path_publish_rate), "must be > 0 (Hz)");
   }
 
   // Detector.
   DetectorParams& d = p.detector;
-  pnh_.param<std::string>("tag_family", d.family, d.family);
-  pnh_.param("quad_decimate", d.quad_decimate, d.quad_decimate);
-  pnh_.param("quad_sigma", d.quad_sigma, d.quad_sigma);
-  pnh_.param("refine_edges", d.refine_edges, d.refine_edges);
-  pnh_.param("refine_corners", d.refine_corners, d.refine_corners);
-  pnh_.param("decode_sharpening", d.decode_sharpening, d.decode_sharpening);
-  pnh_.param("nthreads", d.nthreads, d.nthreads);
-  pnh_.param("max_hamming", d.max_hamming, d.max_hamming);
+  reader.get("tag_family", &d.family);
+  reader.get("quad_decimate", &d.quad_decimate);
+  reader.get("quad_sigma", &d.quad_sigma);
+  reader.get("refine_edges", &d.refine_edges);
+  reader.get("refine_corners", &d.refine_corners);
+  reader.get("decode_sharpening", &d.decode_sharpening);
+  reader.get("nthreads", &d.nthreads);
+  reader.get("max_hamming", &d.max_hamming);
   if (familyMaxId(d.family) < 0)
   {
     std::string known;
@@ -158,86 +156,87 @@ bool LocalisationRos::readParameters()
     {
       known += (known.empty() ? "" : ", ") + f;
     }
-    bad("tag_family", d.family, "unknown family (known: " + known + ")");
+    reader.fail("tag_family", d.family, "unknown family (known: " + known + ")");
   }
   if (!(d.quad_decimate >= 1.0))
   {
-    bad("quad_decimate", std::to_string(d.quad_decimate), "must be >= 1");
+    reader.fail("quad_decimate", std::to_string(d.quad_decimate), "must be >= 1");
   }
   if (!(d.quad_sigma >= 0.0))
   {
-    bad("quad_sigma", std::to_string(d.quad_sigma), "must be >= 0 (pixels)");
+    reader.fail("quad_sigma", std::to_string(d.quad_sigma), "must be >= 0 (pixels)");
   }
   if (d.nthreads < 1)
   {
-    bad("nthreads", std::to_string(d.nthreads), "must be >= 1");
+    reader.fail("nthreads", std::to_string(d.nthreads), "must be >= 1");
   }
   if (d.max_hamming < 0 || d.max_hamming > 3)
   {
-    bad("max_hamming", std::to_string(d.max_hamming), "must be 0..3");
+    reader.fail("max_hamming", std::to_string(d.max_hamming), "must be 0..3");
   }
 
   // Tracking detector (tag_tracker.h).
   TagTrackerParams& tr = p.tracker;
-  pnh_.param("tracking", tr.enabled, tr.enabled);
-  pnh_.param("tracking_full_frame_every", tr.full_frame_every, tr.full_frame_every);
-  pnh_.param("tracking_search_period", tr.search_period, tr.search_period);
-  pnh_.param("tracking_quad_decimate", tr.window_quad_decimate, tr.window_quad_decimate);
-  pnh_.param("tracking_small_tag", tr.small_tag_px, tr.small_tag_px);
-  pnh_.param("tracking_margin", tr.margin_fraction, tr.margin_fraction);
-  pnh_.param("tracking_min_margin", tr.min_margin_px, tr.min_margin_px);
-  pnh_.param("tracking_max_age", tr.max_prediction_age, tr.max_prediction_age);
+  reader.get("tracking", &tr.enabled);
+  reader.get("tracking_full_frame_every", &tr.full_frame_every);
+  reader.get("tracking_search_period", &tr.search_period);
+  reader.get("tracking_quad_decimate", &tr.window_quad_decimate);
+  reader.get("tracking_small_tag", &tr.small_tag_px);
+  reader.get("tracking_margin", &tr.margin_fraction);
+  reader.get("tracking_min_margin", &tr.min_margin_px);
+  reader.get("tracking_max_age", &tr.max_prediction_age);
   if (tr.full_frame_every < 0)
   {
-    bad("tracking_full_frame_every", std::to_string(tr.full_frame_every), "must be >= 0 (0 = by time only)");
+    reader.fail("tracking_full_frame_every", std::to_string(tr.full_frame_every), "must be >= 0 (0 = by time only)");
   }
   if (!(tr.search_period >= 0.0))
   {
-    bad("tracking_search_period", std::to_string(tr.search_period), "must be >= 0 (s, 0 = frames only)");
+    reader.fail("tracking_search_period", std::to_string(tr.search_period), "must be >= 0 (s, 0 = frames only)");
   }
   if (!(tr.small_tag_px >= 0.0))
   {
-    bad("tracking_small_tag", std::to_string(tr.small_tag_px), "must be >= 0 (pixels, 0 = never full resolution)");
+    reader.fail("tracking_small_tag", std::to_string(tr.small_tag_px),
+                "must be >= 0 (pixels, 0 = never full resolution)");
   }
   if (!(tr.window_quad_decimate >= 1.0))
   {
-    bad("tracking_quad_decimate", std::to_string(tr.window_quad_decimate), "must be >= 1");
+    reader.fail("tracking_quad_decimate", std::to_string(tr.window_quad_decimate), "must be >= 1");
   }
   if (!(tr.margin_fraction >= 0.0))
   {
-    bad("tracking_margin", std::to_string(tr.margin_fraction), "must be >= 0");
+    reader.fail("tracking_margin", std::to_string(tr.margin_fraction), "must be >= 0");
   }
   if (!(tr.min_margin_px >= 0.0))
   {
-    bad("tracking_min_margin", std::to_string(tr.min_margin_px), "must be >= 0 (pixels)");
+    reader.fail("tracking_min_margin", std::to_string(tr.min_margin_px), "must be >= 0 (pixels)");
   }
   if (!(tr.max_prediction_age > 0.0))
   {
-    bad("tracking_max_age", std::to_string(tr.max_prediction_age), "must be > 0 (s)");
+    reader.fail("tracking_max_age", std::to_string(tr.max_prediction_age), "must be > 0 (s)");
   }
 
   // Estimator, corner noise, gates.
   LocaliserParams& l = p.localiser;
   std::string estimator = estimatorName(l.estimator);
-  pnh_.param<std::string>("estimator", estimator, estimator);
+  reader.get("estimator", &estimator);
   if (!parseEstimator(estimator, &l.estimator))
   {
-    bad("estimator", estimator, "must be 'fused' or 'best_tag'");
+    reader.fail("estimator", estimator, "must be 'fused' or 'best_tag'");
   }
   const auto positive = [&](const char* name, double* value)
   {
-    pnh_.param(name, *value, *value);
+    reader.get(name, value);
     if (!(*value > 0.0))
     {
-      bad(name, std::to_string(*value), "must be > 0");
+      reader.fail(name, std::to_string(*value), "must be > 0");
     }
   };
   const auto nonNegative = [&](const char* name, double* value)
   {
-    pnh_.param(name, *value, *value);
+    reader.get(name, value);
     if (!(*value >= 0.0))
     {
-      bad(name, std::to_string(*value), "must be >= 0 (0 disables)");
+      reader.fail(name, std::to_string(*value), "must be >= 0 (0 disables)");
     }
   };
   nonNegative("corner_sigma", &l.corner_sigma_px);
@@ -256,22 +255,23 @@ bool LocalisationRos::readParameters()
   positive("evidence_time", &l.evidence_time);
   positive("eq6_distance_scale", &l.weights.distance_scale);
   positive("eq6_angle_scale", &l.weights.angle_scale);
-  pnh_.param("max_iterations", l.max_iterations, l.max_iterations);
+  reader.get("max_iterations", &l.max_iterations);
   if (l.max_iterations < 1)
   {
-    bad("max_iterations", std::to_string(l.max_iterations), "must be >= 1");
+    reader.fail("max_iterations", std::to_string(l.max_iterations), "must be >= 1");
   }
-  pnh_.param("max_hypotheses", l.max_hypotheses, l.max_hypotheses);
+  reader.get("max_hypotheses", &l.max_hypotheses);
   if (l.max_hypotheses < 1)
   {
-    bad("max_hypotheses", std::to_string(l.max_hypotheses), "must be >= 1");
+    reader.fail("max_hypotheses", std::to_string(l.max_hypotheses), "must be >= 1");
   }
-  pnh_.param("diagnostics_min_rate", min_rate_, 1.0);
+  min_rate_ = 1.0;
+  reader.get("diagnostics_min_rate", &min_rate_);
   if (!(min_rate_ >= 0.0))
   {
-    bad("diagnostics_min_rate", std::to_string(min_rate_), "must be >= 0 (Hz)");
+    reader.fail("diagnostics_min_rate", std::to_string(min_rate_), "must be >= 0 (Hz)");
   }
-  return ok;
+  return reader.ok();
 }
 
 bool LocalisationRos::loadMap(const std::string& path, std::string* message)
