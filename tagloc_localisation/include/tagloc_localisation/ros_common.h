@@ -96,8 +96,8 @@ tagloc_msgs::TagDetection toDetectionMsg(const Detection& detection, const TagOb
 
 /**
  * @brief Reads parameters from a private node handle: a parameter not set keeps its default; one of the wrong type
- * (e.g. a string for a double or an int; roscpp rounds a double given for an int) or rejected by the caller is reported with ROS_FATAL on the
- * nodelet's logger, naming it and its value, and makes ok() false.
+ * (e.g. a string for a double or an int; roscpp rounds a double given for an int) or rejected by the caller is
+ * reported with ROS_FATAL on the nodelet's logger, naming it and its value, and makes ok() false.
  */
 class ParameterReader
 {
