@@ -81,7 +81,7 @@ mount_in_root() { # mount_in_root <target under the root> <mount args...>
 }
 in_root() {
   chroot "$ROOTFS" /usr/bin/env -i HOME=/root PATH=/usr/bin:/bin:/usr/sbin:/sbin LANG=C.UTF-8 LC_ALL=C.UTF-8 \
-    TERM=dumb DEBIAN_FRONTEND=noninteractive ROS_PYTHON_VERSION=3 /bin/bash -c "$1"
+    TERM=dumb DEBIAN_FRONTEND=noninteractive ROS_PYTHON_VERSION=3 ROS_HOSTNAME=localhost /bin/bash -c "$1"
 }
 
 # ---- 1. the bullseye root (debootstrap once) ------------------------------------------------------------------
@@ -107,9 +107,12 @@ if [ ! -e "$ROOTFS/.tagloc-debootstrap-done" ]; then
   stage "$SUITE: root ready"
 fi
 cp -L /etc/resolv.conf "$ROOTFS/etc/resolv.conf" 2> /dev/null || true
-# minbase writes no /etc/hosts: roslaunch (every rostest) must resolve localhost.
+# minbase writes no /etc/hosts: roslaunch (every rostest) must resolve localhost, and the host's name (the root
+# shares the host's UTS namespace: ROS nodes advertise http://<hostname>:port and must reach themselves there).
 grep -qs '^127\.0\.0\.1[[:space:]].*localhost' "$ROOTFS/etc/hosts" ||
   printf '127.0.0.1\tlocalhost\n::1\tlocalhost ip6-localhost ip6-loopback\n' >> "$ROOTFS/etc/hosts"
+host_name=$(hostname)
+grep -qsw -- "$host_name" "$ROOTFS/etc/hosts" || printf '127.0.1.1\t%s\n' "$host_name" >> "$ROOTFS/etc/hosts"
 
 mount_in_root /proc -t proc proc
 mount_in_root /sys -t sysfs sysfs
