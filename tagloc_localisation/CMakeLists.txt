@@ -104,6 +104,15 @@ if(CATKIN_ENABLE_TESTING)
   target_link_libraries(tagloc_ros_common-test tagloc_ros_common)
   target_compile_options(tagloc_ros_common-test PRIVATE ${TAGLOC_WARNINGS})
 
+  # The nodelet's defaults (no master): its parameter structs against config/localisation.yaml, the README table and
+  # the names readParameters() reads (one source of truth: the structs).
+  catkin_add_gtest(tagloc_localisation_defaults-test test/test_localisation_defaults.cpp)
+  target_link_libraries(tagloc_localisation_defaults-test tagloc_ros_common ${YAML_CPP_LIBRARIES})
+  target_include_directories(tagloc_localisation_defaults-test PRIVATE ${YAML_CPP_INCLUDE_DIR})
+  target_compile_definitions(tagloc_localisation_defaults-test PRIVATE
+    TAGLOC_LOCALISATION_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+  target_compile_options(tagloc_localisation_defaults-test PRIVATE ${TAGLOC_WARNINGS})
+
   # rostests on the synthetic lab bags, written into the build folder by the target tagloc_fixtures (tagloc_bringup,
   # configured after this package: target dependencies are resolved when the build system is generated, so naming it
   # here works; cmake_language(DEFER) would need CMake 3.19, newer than Noetic's 3.16).
