@@ -265,8 +265,8 @@ bool LocalisationRos::readParameters()
   {
     reader.fail("max_hypotheses", std::to_string(l.max_hypotheses), "must be >= 1");
   }
-  min_rate_ = 1.0;
-  reader.get("diagnostics_min_rate", &min_rate_);
+  reader.get("diagnostics_min_rate", &p.diagnostics_min_rate);
+  min_rate_ = p.diagnostics_min_rate;
   if (!(min_rate_ >= 0.0))
   {
     reader.fail("diagnostics_min_rate", std::to_string(min_rate_), "must be >= 0 (Hz)");

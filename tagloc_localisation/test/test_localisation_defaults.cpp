@@ -115,8 +115,7 @@ std::vector<Parameter> parameters()
       {"eq6_angle_scale", l.weights.angle_scale},
       {"max_iterations", l.max_iterations},
       {"max_hypotheses", l.max_hypotheses},
-      // Not in a struct: readParameters() sets the member min_rate_ = 1.0 before reading it.
-      {"diagnostics_min_rate", 1.0},
+      {"diagnostics_min_rate", p.diagnostics_min_rate},
   };
 }
 
