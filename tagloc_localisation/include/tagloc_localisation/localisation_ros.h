@@ -46,10 +46,10 @@ struct LocalisationRosParams
   bool publish_tf = true;
   double tag_size = 0.224;  ///< metres, for detected tags that are not in the map (reported only)
   int queue_size = 5;
-  int path_max_length = 10000;     ///< poses kept in ~path (0 = unbounded)
-  double path_publish_rate = 2.0;  ///< Hz: ~path is republished at most this often (when it changed)
+  int path_max_length = 10000;        ///< poses kept in ~path (0 = unbounded)
+  double path_publish_rate = 2.0;     ///< Hz: ~path is republished at most this often (when it changed)
   double diagnostics_min_rate = 1.0;  ///< Hz: input/output rate below this is a diagnostics warning
-  DetectorParams detector;         ///< the full-frame detector
+  DetectorParams detector;            ///< the full-frame detector
   TagTrackerParams tracker;
   LocaliserParams localiser;
 };
