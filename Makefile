@@ -54,7 +54,7 @@ APT_PACKAGES_BULLSEYE := \
   python3-visualization-msgs python3-tf2-ros python3-tf2-msgs python3-rosgraph-msgs python3-diagnostic-msgs \
   libapriltag-dev libceres-dev libopencv-dev libyaml-cpp-dev libeigen3-dev \
   googletest libgtest-dev \
-  python3-numpy python3-yaml python3-opencv
+  python3-numpy python3-yaml python3-opencv tf2-tools
 
 CATKIN := catkin_make --source $(ROOT) --build $(ROOT)/build -DCMAKE_BUILD_TYPE=$(BUILD_TYPE) -j$(JOBS)
 
