@@ -153,4 +153,14 @@ namespace tagloc
  * (the tag size) inside a one-bit white margin. Empty for an unknown family or an id out of range.
  */
 cv::Mat tagBitmap(const std::string& family, int id);
+
+/**
+ * @brief The cyclic shift s for which corners[(k + s) % 4] is corner k of the tag (order of tagCornersInTagFrame()),
+ * read from the image: the grey level at every bit of the tag's printed image (tagBitmap()), mapped through the
+ * corners' homography, against the bitmap, for the four shifts; the one with the largest contrast wins, and 0 is
+ * kept unless another has more than twice its contrast. Detector::detect() applies it to libapriltag's corners
+ * (bullseye's libapriltag returns the corners of some views turned by 180 deg). 0 for an unknown family or id.
+ */
+int cornerOrderShift(const cv::Mat& gray, const std::array<Eigen::Vector2d, 4>& corners, const std::string& family,
+                     int id);
 }  // namespace tagloc

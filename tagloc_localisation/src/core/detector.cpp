@@ -16,6 +16,7 @@ extern "C"  // the family headers of AprilTag 3 as Debian bullseye ships it have
 }
 
 #include <Eigen/LU>
+#include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -323,24 +324,16 @@ double familyTotalWidthRatio(const std::string& family)
   return static_cast<double>(h.family->total_width) / h.family->width_at_border;
 }
 
-cv::Mat tagBitmap(const std::string& family, int id)
+namespace
 {
-  const FamilyEntry* e = findFamily(family);
-  if (!e)
-  {
-    return cv::Mat();
-  }
-  FamilyHandle h(e);
-  if (id < 0 || id >= static_cast<int>(h.family->ncodes))
-  {
-    return cv::Mat();
-  }
+/// The printed image of code `id` of family f (tagBitmap()).
+cv::Mat drawBitmap(const apriltag_family_t* f, int id)
+{
   // Drawn from the family's layout rather than with apriltag_to_image, whose output differs between libapriltag
   // releases (bullseye's draws the black border white and the white ring black). Black everywhere, a one-bit white ring
   // just outside the black border (normal families) or just inside the data ring (reversed-border families), then
   // the code's 1-bits in white at (bit_x, bit_y) from the border's top-left corner. Bit coordinates of
   // reversed-border families can be negative; libapriltag stores them in unsigned fields.
-  const apriltag_family_t* f = h.family;
   const int total = f->total_width;
   const int border = f->width_at_border;
   cv::Mat out(total, total, CV_8UC1, cv::Scalar(0));
@@ -372,6 +365,103 @@ cv::Mat tagBitmap(const std::string& family, int id)
     }
   }
   return out;
+}
+
+/**
+ * The cyclic shift s for which corners[(k + s) % 4] is the detection's corner k as the tag's printed image says: the
+ * grey level at the centre of every bit of `bitmap` that a turn changes, mapped into the image through the homography
+ * of the border's corners, is compared with the bitmap for the four shifts, and the shift with the largest contrast
+ * (mean grey of the white bits less that of the black ones) wins. libapriltag's own order is kept unless another shift
+ * has more than twice its contrast (bullseye's libapriltag returns some views' corners turned by 180 deg).
+ */
+int shiftFromBitmap(const cv::Mat& gray, const std::array<Eigen::Vector2d, 4>& corners, const cv::Mat& bitmap,
+                    int width_at_border)
+{
+  const int total = bitmap.cols;
+  const double lo = 0.5 * (total - width_at_border) - 0.5, hi = 0.5 * (total + width_at_border) - 0.5;
+  // bitmap corners (cell-centre coordinates, y down) of the tag-frame corners (-h,-h), (h,-h), (h,h), (-h,h)
+  const std::vector<cv::Point2f> src = {{static_cast<float>(lo), static_cast<float>(hi)},
+                                        {static_cast<float>(hi), static_cast<float>(hi)},
+                                        {static_cast<float>(hi), static_cast<float>(lo)},
+                                        {static_cast<float>(lo), static_cast<float>(lo)}};
+  // Only the bits that a turn changes tell the turns apart (the border and the margin read the same in all four).
+  cv::Mat r90, r180, r270;
+  cv::rotate(bitmap, r90, cv::ROTATE_90_CLOCKWISE);
+  cv::rotate(bitmap, r180, cv::ROTATE_180);
+  cv::rotate(bitmap, r270, cv::ROTATE_90_COUNTERCLOCKWISE);
+  const cv::Mat informative = (bitmap != r90) | (bitmap != r180) | (bitmap != r270);
+  double contrast[4] = {0.0, 0.0, 0.0, 0.0};
+  for (int shift = 0; shift < 4; ++shift)
+  {
+    std::vector<cv::Point2f> dst(4);
+    for (int k = 0; k < 4; ++k)
+    {
+      dst[k] = cv::Point2f(static_cast<float>(corners[(k + shift) % 4].x()),
+                           static_cast<float>(corners[(k + shift) % 4].y()));
+    }
+    const cv::Mat H = cv::getPerspectiveTransform(src, dst);
+    double sum[2] = {0.0, 0.0};
+    int n[2] = {0, 0};
+    for (int by = 0; by < total; ++by)
+    {
+      for (int bx = 0; bx < total; ++bx)
+      {
+        if (!informative.at<uint8_t>(by, bx))
+        {
+          continue;
+        }
+        const double w = H.at<double>(2, 0) * bx + H.at<double>(2, 1) * by + H.at<double>(2, 2);
+        const double x = (H.at<double>(0, 0) * bx + H.at<double>(0, 1) * by + H.at<double>(0, 2)) / w;
+        const double y = (H.at<double>(1, 0) * bx + H.at<double>(1, 1) * by + H.at<double>(1, 2)) / w;
+        double v = 0.0;
+        if (w > 0.0 && bilinear(gray, x, y, &v))
+        {
+          const int white = bitmap.at<uint8_t>(by, bx) > 127 ? 1 : 0;
+          sum[white] += v;
+          ++n[white];
+        }
+      }
+    }
+    contrast[shift] = n[0] > 0 && n[1] > 0 ? sum[1] / n[1] - sum[0] / n[0] : 0.0;
+  }
+  int best = 0;
+  for (int shift = 1; shift < 4; ++shift)
+  {
+    best = contrast[shift] > contrast[best] ? shift : best;
+  }
+  return best != 0 && contrast[best] > 2.0 * std::max(0.0, contrast[0]) ? best : 0;
+}
+}  // namespace
+
+int cornerOrderShift(const cv::Mat& gray, const std::array<Eigen::Vector2d, 4>& corners, const std::string& family,
+                     int id)
+{
+  const FamilyEntry* e = findFamily(family);
+  if (!e || gray.empty() || gray.type() != CV_8UC1)
+  {
+    return 0;
+  }
+  FamilyHandle h(e);
+  if (id < 0 || id >= static_cast<int>(h.family->ncodes))
+  {
+    return 0;
+  }
+  return shiftFromBitmap(gray, corners, drawBitmap(h.family, id), h.family->width_at_border);
+}
+
+cv::Mat tagBitmap(const std::string& family, int id)
+{
+  const FamilyEntry* e = findFamily(family);
+  if (!e)
+  {
+    return cv::Mat();
+  }
+  FamilyHandle h(e);
+  if (id < 0 || id >= static_cast<int>(h.family->ncodes))
+  {
+    return cv::Mat();
+  }
+  return drawBitmap(h.family, id);
 }
 
 struct Detector::Impl
@@ -496,6 +586,17 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
           Eigen::Vector2d(det->p[k][0] - kApriltagPixelOffset + roi.x, det->p[k][1] - kApriltagPixelOffset + roi.y);
     }
     d.center = Eigen::Vector2d(det->c[0] - kApriltagPixelOffset + roi.x, det->c[1] - kApriltagPixelOffset + roi.y);
+    // The corner order from the tag's printed image (libapriltag's rotation is not trusted on every release).
+    const int shift =
+        shiftFromBitmap(gray, d.corners, drawBitmap(impl_->family.family, d.id), impl_->family.family->width_at_border);
+    if (shift != 0)
+    {
+      const std::array<Eigen::Vector2d, 4> c = d.corners;
+      for (int k = 0; k < 4; ++k)
+      {
+        d.corners[k] = c[(k + shift) % 4];
+      }
+    }
     // On the whole image, not the window: the refinement must read the same pixels whatever the crop.
     if (params_.refine_corners && refineCorners(gray, &d.corners, impl_->family.family->width_at_border, camera,
                                                 &d.fit_covariance, &d.edge_width))

@@ -241,6 +241,42 @@ TEST(CornerNoise, BlurTermGrowsWithEdgeWidthAndOnSmallTags)
   EXPECT_DOUBLE_EQ(blurred[3](1, 1), sharp[3](1, 1));
 }
 
+// The corner order is read back from the tag's printed image: the detected corners give shift 0, the same corners
+// turned by 1, 2 or 3 places give the shift that undoes it (seeded views and ids).
+TEST(Detector, CornerOrderIsReadFromTheTagImage)
+{
+  const CameraModel cam = camera();
+  auto det = makeDetector(2.0);
+  std::mt19937 rng(808);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  int checked = 0;
+  for (int view = 0; view < 8; ++view)
+  {
+    const int id = static_cast<int>(U(rng) * 586);
+    const Eigen::Isometry3d truth =
+        facing(0.3 * (U(rng) - 0.5), 0.2 * (U(rng) - 0.5), 1.0 + 2.0 * U(rng), 0.9 * U(rng), 3.0 * (U(rng) - 0.5));
+    const cv::Mat img = render(truth, cam, id);
+    const auto dets = det->detect(img);
+    if (dets.size() != 1)
+    {
+      continue;
+    }
+    ++checked;
+    EXPECT_EQ(tagloc::cornerOrderShift(img, dets[0].corners, "tag36h11", id), 0) << "view " << view;
+    for (int turn = 1; turn < 4; ++turn)
+    {
+      std::array<Eigen::Vector2d, 4> turned;
+      for (int k = 0; k < 4; ++k)
+      {
+        turned[k] = dets[0].corners[(k + turn) % 4];
+      }
+      EXPECT_EQ(tagloc::cornerOrderShift(img, turned, "tag36h11", id), (4 - turn) % 4)
+          << "view " << view << " turned by " << turn;
+    }
+  }
+  EXPECT_GE(checked, 6);
+}
+
 TEST(Detector, RenderedTagIsFoundWithCornersInTheTagFrameOrder)
 {
   const CameraModel cam = camera();
