@@ -22,6 +22,7 @@ extern "C"  // the family headers of AprilTag 3 as Debian bullseye ships it have
 #include <cmath>
 #include <mutex>
 #include <sstream>
+#include <unordered_map>
 
 namespace tagloc
 {
@@ -167,33 +168,45 @@ Eigen::Vector2d outwardNormal(const Eigen::Vector2d& a, const Eigen::Vector2d& b
   return n;
 }
 
+/// Where one profile across an edge was read: the fit-plane point m, its pixel p, d pixel / d m there, and the
+/// edge's outward normal in pixels.
+struct ProfileSample
+{
+  Eigen::Vector2d m, p, normal;
+  Eigen::Matrix2d J;
+};
+
 /**
  * The grey profile across the edge a -> b of the fit plane (outward normal n) at sample j of kEdgeSamples: 2 steps + 3
- * bilinear reads at t_i = (i - steps - 1) kProfileStepPx along the edge's outward normal in pixels. Out: the sample's
- * fit-plane point *m, its Jacobian d pixel / d m *J and that pixel normal *np_px. False when a read leaves the image.
+ * bilinear reads at t_i = (i - steps - 1) kProfileStepPx along the edge's outward normal in pixels; *where (optional)
+ * says where it was read. False when a read leaves the image.
  */
 bool readProfile(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
-                 const Eigen::Vector2d& n, int j, int steps, double* profile, Eigen::Vector2d* m, Eigen::Matrix2d* J,
-                 Eigen::Vector2d* np_px)
+                 const Eigen::Vector2d& n, int j, int steps, double* profile, ProfileSample* where = nullptr)
 {
+  ProfileSample s;
   const double f = kEdgeEndFraction + (1.0 - 2.0 * kEdgeEndFraction) * (j + 0.5) / kEdgeSamples;
-  *m = a + f * (b - a);
-  const Eigen::Vector2d p = plane.toPixel(*m);
-  *J = plane.jacobian(*m);
+  s.m = a + f * (b - a);
+  s.p = plane.toPixel(s.m);
+  s.J = plane.jacobian(s.m);
   // the edge's normal in pixels: perpendicular to its pixel tangent, on the outer side
-  const Eigen::Vector2d tangent = (*J * (b - a).normalized()).normalized();
-  *np_px = Eigen::Vector2d(tangent.y(), -tangent.x());
-  if (np_px->dot(*J * n) < 0.0)
+  const Eigen::Vector2d tangent = (s.J * (b - a).normalized()).normalized();
+  s.normal = Eigen::Vector2d(tangent.y(), -tangent.x());
+  if (s.normal.dot(s.J * n) < 0.0)
   {
-    *np_px = -*np_px;
+    s.normal = -s.normal;
   }
   for (int i = 0; i < 2 * steps + 3; ++i)
   {
     const double t = (i - steps - 1) * kProfileStepPx;
-    if (!bilinear(gray, p.x() + t * np_px->x(), p.y() + t * np_px->y(), &profile[i]))
+    if (!bilinear(gray, s.p.x() + t * s.normal.x(), s.p.y() + t * s.normal.y(), &profile[i]))
     {
       return false;
     }
+  }
+  if (where)
+  {
+    *where = s;
   }
   return true;
 }
@@ -217,13 +230,11 @@ bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& 
   int used = 0;
   for (int j = 0; j < kEdgeSamples; ++j)
   {
-    Eigen::Vector2d m, np_px;
-    Eigen::Matrix2d J;
-    if (!readProfile(gray, plane, a, b, n, j, steps, profile, &m, &J, &np_px))
+    ProfileSample at;
+    if (!readProfile(gray, plane, a, b, n, j, steps, profile, &at))
     {
       continue;
     }
-    const Eigen::Vector2d p = plane.toPixel(m);
     contrast += profile[np - 1] - profile[0];
     if (polarity == 0)
     {
@@ -240,9 +251,9 @@ bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& 
     {
       continue;
     }
-    const Eigen::Vector2d offset_px = (wt_sum / w_sum) * np_px;
+    const Eigen::Vector2d offset_px = (wt_sum / w_sum) * at.normal;
     const Eigen::Vector2d q =
-        plane.camera ? Eigen::Vector2d(m + J.inverse() * offset_px) : Eigen::Vector2d(p + offset_px);
+        plane.camera ? Eigen::Vector2d(at.m + at.J.inverse() * offset_px) : Eigen::Vector2d(at.p + offset_px);
     sw += w_sum;
     sp += w_sum * q;
     spp += w_sum * q * q.transpose();
@@ -374,9 +385,29 @@ cv::Mat drawBitmap(const apriltag_family_t* f, int id)
  * (mean grey of the white bits less that of the black ones) wins. libapriltag's own order is kept unless another shift
  * has more than twice its contrast (bullseye's libapriltag returns some views' corners turned by 180 deg).
  */
-int shiftFromBitmap(const cv::Mat& gray, const std::array<Eigen::Vector2d, 4>& corners, const cv::Mat& bitmap,
+/// A tag's printed image and the bits of it that a quarter, half or three-quarter turn changes (only those tell the
+/// turns apart: the border and the margin read the same in all four).
+struct TagImage
+{
+  cv::Mat bitmap, informative;
+};
+
+TagImage makeTagImage(const apriltag_family_t* f, int id)
+{
+  TagImage t;
+  t.bitmap = drawBitmap(f, id);
+  cv::Mat r90, r180, r270;
+  cv::rotate(t.bitmap, r90, cv::ROTATE_90_CLOCKWISE);
+  cv::rotate(t.bitmap, r180, cv::ROTATE_180);
+  cv::rotate(t.bitmap, r270, cv::ROTATE_90_COUNTERCLOCKWISE);
+  t.informative = (t.bitmap != r90) | (t.bitmap != r180) | (t.bitmap != r270);
+  return t;
+}
+
+int shiftFromBitmap(const cv::Mat& gray, const std::array<Eigen::Vector2d, 4>& corners, const TagImage& image,
                     int width_at_border)
 {
+  const cv::Mat& bitmap = image.bitmap;
   const int total = bitmap.cols;
   const double lo = 0.5 * (total - width_at_border) - 0.5, hi = 0.5 * (total + width_at_border) - 0.5;
   // bitmap corners (cell-centre coordinates, y down) of the tag-frame corners (-h,-h), (h,-h), (h,h), (-h,h)
@@ -384,12 +415,6 @@ int shiftFromBitmap(const cv::Mat& gray, const std::array<Eigen::Vector2d, 4>& c
                                         {static_cast<float>(hi), static_cast<float>(hi)},
                                         {static_cast<float>(hi), static_cast<float>(lo)},
                                         {static_cast<float>(lo), static_cast<float>(lo)}};
-  // Only the bits that a turn changes tell the turns apart (the border and the margin read the same in all four).
-  cv::Mat r90, r180, r270;
-  cv::rotate(bitmap, r90, cv::ROTATE_90_CLOCKWISE);
-  cv::rotate(bitmap, r180, cv::ROTATE_180);
-  cv::rotate(bitmap, r270, cv::ROTATE_90_COUNTERCLOCKWISE);
-  const cv::Mat informative = (bitmap != r90) | (bitmap != r180) | (bitmap != r270);
   double contrast[4] = {0.0, 0.0, 0.0, 0.0};
   for (int shift = 0; shift < 4; ++shift)
   {
@@ -406,7 +431,7 @@ int shiftFromBitmap(const cv::Mat& gray, const std::array<Eigen::Vector2d, 4>& c
     {
       for (int bx = 0; bx < total; ++bx)
       {
-        if (!informative.at<uint8_t>(by, bx))
+        if (!image.informative.at<uint8_t>(by, bx))
         {
           continue;
         }
@@ -446,7 +471,7 @@ int cornerOrderShift(const cv::Mat& gray, const std::array<Eigen::Vector2d, 4>& 
   {
     return 0;
   }
-  return shiftFromBitmap(gray, corners, drawBitmap(h.family, id), h.family->width_at_border);
+  return shiftFromBitmap(gray, corners, makeTagImage(h.family, id), h.family->width_at_border);
 }
 
 cv::Mat tagBitmap(const std::string& family, int id)
@@ -476,8 +501,19 @@ struct Detector::Impl
   }
   FamilyHandle family;
   apriltag_detector_t* detector = nullptr;
-  std::mutex mutex;  // libapriltag's detector is not re-entrant
+  std::mutex mutex;  // libapriltag's detector is not re-entrant; also guards images
   mutable cv::Mat scratch;
+  std::unordered_map<int, TagImage> images;  ///< each detected id's printed image, made the first time it is seen
+
+  const TagImage& imageOf(int id)
+  {
+    auto it = images.find(id);
+    if (it == images.end())
+    {
+      it = images.emplace(id, makeTagImage(family.family, id)).first;
+    }
+    return it->second;
+  }
 };
 
 Detector::Detector(const DetectorParams& params) : params_(params) {}
@@ -587,8 +623,7 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
     }
     d.center = Eigen::Vector2d(det->c[0] - kApriltagPixelOffset + roi.x, det->c[1] - kApriltagPixelOffset + roi.y);
     // The corner order from the tag's printed image (libapriltag's rotation is not trusted on every release).
-    const int shift =
-        shiftFromBitmap(gray, d.corners, drawBitmap(impl_->family.family, d.id), impl_->family.family->width_at_border);
+    const int shift = shiftFromBitmap(gray, d.corners, impl_->imageOf(d.id), impl_->family.family->width_at_border);
     if (shift != 0)
     {
       const std::array<Eigen::Vector2d, 4> c = d.corners;
@@ -635,9 +670,7 @@ double edgeSpread2(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vect
   int used = 0;
   for (int j = 0; j < kEdgeSamples; ++j)
   {
-    Eigen::Vector2d m, np_px;
-    Eigen::Matrix2d J;
-    if (!readProfile(gray, plane, a, b, n, j, steps, profile, &m, &J, &np_px))
+    if (!readProfile(gray, plane, a, b, n, j, steps, profile))
     {
       continue;
     }
