@@ -40,8 +40,12 @@ LocalisationRos::LocalisationRos(ros::NodeHandle nh, ros::NodeHandle pnh, const 
       return;
     }
   }
-  // tf callbacks on the nodelet's own queue: no dedicated listener thread polling at 100 Hz.
-  tf_listener_ = std::make_unique<tf2_ros::TransformListener>(tf_buffer_, nh_, false);
+  // tf on its own queue and thread (see tf_queue_); tf2's own listener thread would poll at 100 Hz.
+  ros::NodeHandle tf_nh(nh_);
+  tf_nh.setCallbackQueue(&tf_queue_);
+  tf_listener_ = std::make_unique<tf2_ros::TransformListener>(tf_buffer_, tf_nh, false);
+  tf_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &tf_queue_);
+  tf_spinner_->start();
 
   // Queues of 100: the frames behind a slow one (an acquisition) come out in a burst; none may be dropped.
   pose_pub_ = pnh_.advertise<geometry_msgs::PoseWithCovarianceStamped>("pose", 100);

@@ -9,6 +9,7 @@
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <diagnostic_updater/update_functions.h>
 #include <image_transport/image_transport.h>
+#include <ros/callback_queue.h>
 #include <ros/ros.h>
 #include <sensor_msgs/CameraInfo.h>
 #include <sensor_msgs/Image.h>
@@ -143,7 +144,13 @@ private:
   ros::SteadyTimer path_timer_;
 
   tf2_ros::Buffer tf_buffer_;
+  // tf messages on a queue of their own, spun by one thread that waits for them (waking at most 10 times a second when idle): on the nodelet's
+  // queue, the Noetic generation's roscpp (1.15) delivers the /tf_static of another node only partly to a
+  // manager that also publishes /tf_static (the camera mount never arrived). Declared in the order that stops the
+  // thread first.
+  ros::CallbackQueue tf_queue_;
   std::unique_ptr<tf2_ros::TransformListener> tf_listener_;
+  std::unique_ptr<ros::AsyncSpinner> tf_spinner_;
   tf2_ros::TransformBroadcaster tf_broadcaster_;
   tf2_ros::StaticTransformBroadcaster static_broadcaster_;
 

@@ -17,17 +17,25 @@ namespace tagloc
 {
 namespace
 {
-/// Every message logged while it exists, with its level.
+/// Every message logged since the last clear(), with its level. One for the process, registered once and never
+/// deregistered: rosconsole's deregister_appender crashes on the Noetic generation (bullseye's rosconsole 1.14).
 class LogCapture : public ros::console::LogAppender
 {
 public:
-  LogCapture()
+  static LogCapture& instance()
   {
-    ros::console::register_appender(this);
+    static LogCapture* capture = [] {
+      auto* c = new LogCapture;  // lives as long as the process: rosconsole keeps a pointer to it
+      ros::console::register_appender(c);
+      return c;
+    }();
+    capture->clear();
+    return *capture;
   }
-  ~LogCapture() override
+  void clear()
   {
-    ros::console::deregister_appender(this);
+    std::lock_guard<std::mutex> lock(mutex_);
+    messages_.clear();
   }
   void log(ros::console::Level level, const char* str, const char*, const char*, int) override
   {
@@ -58,6 +66,7 @@ public:
   }
 
 private:
+  LogCapture() = default;
   std::mutex mutex_;
   std::vector<std::pair<ros::console::Level, std::string>> messages_;
 };
@@ -83,7 +92,7 @@ TEST(LocalisationParams, StringForADoubleIsFatalNamingItAndNothingIsAdvertised)
 {
   ros::NodeHandle nh, pnh = handle("string_tag_size");
   pnh.setParam("tag_size", "big");
-  LogCapture log;
+  LogCapture& log = LogCapture::instance();  // only this case's messages
   LocalisationRos localisation(nh, pnh, "string_tag_size");
   EXPECT_FALSE(localisation.ok());
   const auto fatal = log.find(kFatal, {"parameter ~tag_size = ", "big", "wrong type (expected a number)"});
@@ -100,7 +109,7 @@ TEST(LocalisationParams, WrongTypesForAnIntABoolAndAStringAreEachFatal)
   pnh.setParam("queue_size", "five");  // (a double for an int roscpp rounds, as before: not tested here)
   pnh.setParam("publish_tf", "yes");
   pnh.setParam("estimator", 3);
-  LogCapture log;
+  LogCapture& log = LogCapture::instance();  // only this case's messages
   LocalisationRos localisation(nh, pnh, "wrong_types");
   EXPECT_FALSE(localisation.ok());
   EXPECT_EQ(log.find(kFatal, {"parameter ~queue_size = ", "five", "wrong type (expected an integer)"}).size(), 1u);
@@ -113,7 +122,7 @@ TEST(LocalisationParams, OutOfRangeIsStillFatalWithTheSameMessage)
 {
   ros::NodeHandle nh, pnh = handle("negative_tag_size");
   pnh.setParam("tag_size", -1.0);
-  LogCapture log;
+  LogCapture& log = LogCapture::instance();  // only this case's messages
   LocalisationRos localisation(nh, pnh, "negative_tag_size");
   EXPECT_FALSE(localisation.ok());
   EXPECT_EQ(log.find(kFatal, {"parameter ~tag_size = -1.000000: must be > 0 (metres)"}).size(), 1u);
@@ -125,7 +134,7 @@ TEST(LocalisationParams, AnIntegerForADoubleIsAcceptedAndTheNodeletStarts)
   ros::NodeHandle nh, pnh = handle("integer_tag_size");
   pnh.setParam("tag_size", 1);
   pnh.setParam("tracking", false);
-  LogCapture log;
+  LogCapture& log = LogCapture::instance();  // only this case's messages
   LocalisationRos localisation(nh, pnh, "integer_tag_size");
   EXPECT_TRUE(localisation.ok());
   EXPECT_EQ(log.count(kFatal), 0u);
