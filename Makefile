@@ -39,8 +39,9 @@ APT_PACKAGES := \
   clang libclang-rt-dev
 
 # The Debian bullseye package list (the Noetic generation: roscpp 1.15, gcc 10, CMake 3.18, OpenCV 4.5, Ceres 1.14),
-# installed by make legacy-check in its bullseye root only. The same names as above; not needed there: rviz (no
-# test starts it), python3-matplotlib (plots of make demo), google benchmark (unused), the screenshot and format tools.
+# installed by make legacy-check in its bullseye root only. The same names as above (rviz too: no test starts it, but
+# the launch files' check needs every node's package); not needed there: python3-matplotlib (plots of make demo),
+# google benchmark (unused), the screenshot and format tools.
 APT_PACKAGES_BULLSEYE := \
   build-essential cmake pkg-config \
   catkin ros-core ros-core-dev rosout \
@@ -52,6 +53,7 @@ APT_PACKAGES_BULLSEYE := \
   libdiagnostic-updater-dev libstd-srvs-dev \
   python3-std-srvs python3-std-msgs python3-sensor-msgs python3-geometry-msgs python3-nav-msgs \
   python3-visualization-msgs python3-tf2-ros python3-tf2-msgs python3-rosgraph-msgs python3-diagnostic-msgs \
+  rviz \
   libapriltag-dev libceres-dev libopencv-dev libyaml-cpp-dev libeigen3-dev \
   googletest libgtest-dev \
   python3-numpy python3-yaml python3-opencv tf2-tools

@@ -11,7 +11,8 @@
 # host's build/ and devel/ are not written, apart from build/legacy and build/CATKIN_IGNORE.
 #
 # Environment: LEGACY_PACKAGES (from the Makefile), JOBS (default nproc), LEGACY_MIRROR (default: the Debian mirror
-# of the host's apt sources), LEGACY_REFRESH=1 (start again from a new root).
+# of the host's apt sources), LEGACY_REFRESH=1 (start again from a new root), LEGACY_ROOT_ONLY=1 (stop once the root
+# and its packages are ready: .ci/run does that part while the host's build runs, most of it is downloading).
 set -euo pipefail
 export PATH=/usr/bin:/bin:/usr/sbin:/sbin
 export LC_ALL=C
@@ -31,7 +32,7 @@ die() {
 
 if [ "$(id -u)" != 0 ]; then
   # debootstrap, chroot and mount need root.
-  exec sudo --preserve-env=LEGACY_PACKAGES,JOBS,LEGACY_MIRROR,LEGACY_REFRESH "$0" "$@"
+  exec sudo --preserve-env=LEGACY_PACKAGES,JOBS,LEGACY_MIRROR,LEGACY_REFRESH,LEGACY_ROOT_ONLY "$0" "$@"
 fi
 if [ "${TAGLOC_LEGACY_NS:-}" != 1 ]; then
   # Re-run inside a private mount namespace: no mount made below can leak to the host.
@@ -134,6 +135,11 @@ fi
 say "$SUITE: $(in_root 'dpkg-query -W -f "\${Package} \${Version}\n" libroscpp-dev libnodeletlib-dev libtf2-dev \
   libcv-bridge-dev g++ cmake libopencv-dev libceres-dev libeigen3-dev libyaml-cpp-dev libapriltag-dev python3 \
   2> /dev/null' | awk '{ sub(/^[0-9]+:/, "", $2); split($2, v, /[-+~]/); printf "%s%s %s", (NR > 1 ? ", " : ""), $1, v[1] }')"
+
+if [ "${LEGACY_ROOT_ONLY:-0}" = 1 ]; then
+  say "$SUITE: root and packages ready (total $(($(date +%s) - T0)) s)"
+  exit 0
+fi
 
 # ---- 3. the checkout, copied into the root (mtimes kept: a second run rebuilds only what changed) ---------------
 rm -rf "$ROOTFS/tagloc/src"

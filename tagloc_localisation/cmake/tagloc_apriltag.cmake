@@ -12,7 +12,8 @@
 # which library holds them, is in docs/CORE.md ("libapriltag: what tagloc uses").
 #
 # Sets: TAGLOC_APRILTAG_LIBRARIES, TAGLOC_APRILTAG_INCLUDE_DIRS (empty for CMake configs: the targets carry them),
-#       TAGLOC_APRILTAG_SOURCE (one line saying what was used).
+#       TAGLOC_APRILTAG_SOURCE (one line saying what was used), TAGLOC_APRILTAG_SMALL_CLUSTER_POOL (ON for
+#       Debian bullseye's 0.10.0, whose quad finder overruns a table on small images).
 
 set(TAGLOC_APRILTAG_LIBRARIES "")
 set(TAGLOC_APRILTAG_INCLUDE_DIRS "")
@@ -54,6 +55,12 @@ else()
   endif()
   set(TAGLOC_APRILTAG_INCLUDE_DIRS ${TAGLOC_APRILTAG_PC_INCLUDE_DIRS})
   set(TAGLOC_APRILTAG_SOURCE "pkg-config apriltag ${TAGLOC_APRILTAG_PC_VERSION} (${TAGLOC_APRILTAG_LIBRARIES})")
+  # Debian bullseye numbers its AprilTag 3 snapshot 0.10.0; its gradient-cluster pool table is one entry short
+  # (the detector pads small images for it: Detector::detect()).
+  if(TAGLOC_APRILTAG_PC_VERSION VERSION_LESS 3)
+    set(TAGLOC_APRILTAG_SMALL_CLUSTER_POOL ON)
+    string(APPEND TAGLOC_APRILTAG_SOURCE ", small images padded (its cluster pool table is one entry short)")
+  endif()
 endif()
 
 # Every libapriltag function tagloc calls, from C++ and with the headers included as tagloc includes them
