@@ -144,10 +144,10 @@ private:
   ros::SteadyTimer path_timer_;
 
   tf2_ros::Buffer tf_buffer_;
-  // tf messages on a queue of their own, spun by one thread that waits for them (waking at most 10 times a second when idle): on the nodelet's
-  // queue, the Noetic generation's roscpp (1.15) delivers the /tf_static of another node only partly to a
-  // manager that also publishes /tf_static (the camera mount never arrived). Declared in the order that stops the
-  // thread first.
+  // tf messages on a queue of their own, spun by one thread that waits for them (waking at most 10 times a second when
+  // idle): on the nodelet's queue, the Noetic generation's roscpp (1.15) delivers the /tf_static of another node only
+  // partly to a manager that also publishes /tf_static (the camera mount never arrived). Declared in the order that
+  // stops the thread first.
   ros::CallbackQueue tf_queue_;
   std::unique_ptr<tf2_ros::TransformListener> tf_listener_;
   std::unique_ptr<ros::AsyncSpinner> tf_spinner_;

@@ -595,13 +595,15 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
   cv::Mat view = gray(roi);
   // At quad_decimate 1 with quad_sigma > 0, libapriltag blurs its input in place: give it a private copy.
   const bool blurs_in_place = params_.quad_decimate == 1.0 && params_.quad_sigma != 0.0;
+  bool private_copy = false;
 #ifdef TAGLOC_APRILTAG_SMALL_CLUSTER_POOL
   // This libapriltag (Debian bullseye's 0.10.0) keeps its gradient clusters in pools of 2048 whose table, on the
   // stack, has 0.04 x (quad image area) / 2048 entries, rounded down, where every later release adds one: on a small
   // image (a tracking window) a busy view overruns the table and corrupts the stack ("free(): invalid size" in
   // apriltag_quad_thresh). It gets an image of at least kMinQuadArea quad-image pixels (a table of 8 pools),
-  // padded below and to the right with flat grey, where no cluster forms: the detections and their coordinates are
-  // those of the image itself, at the cost of the padding's pixels.
+  // padded below and to the right with flat grey, where no cluster forms: the detections keep the image's
+  // coordinates (only the local threshold of the tiles along the right and bottom edge sees the grey), at the cost
+  // of the padding's pixels.
   constexpr double kMinQuadArea = 409600.0;
   const double quad_area = kMinQuadArea * params_.quad_decimate * params_.quad_decimate;
   if (view.cols * static_cast<double>(view.rows) < quad_area)
@@ -612,10 +614,10 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
     impl_->scratch.setTo(cv::Scalar(128));
     view.copyTo(impl_->scratch(cv::Rect(0, 0, view.cols, view.rows)));
     view = impl_->scratch;
+    private_copy = true;
   }
-  else
 #endif
-  if (blurs_in_place)
+  if (blurs_in_place && !private_copy)
   {
     view.copyTo(impl_->scratch);
     view = impl_->scratch;

@@ -24,7 +24,8 @@ class LogCapture : public ros::console::LogAppender
 public:
   static LogCapture& instance()
   {
-    static LogCapture* capture = [] {
+    static LogCapture* capture = []
+    {
       auto* c = new LogCapture;  // lives as long as the process: rosconsole keeps a pointer to it
       ros::console::register_appender(c);
       return c;
