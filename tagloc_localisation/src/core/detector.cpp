@@ -20,6 +20,7 @@ extern "C"  // the family headers of AprilTag 3 as Debian bullseye ships it have
 
 #include <algorithm>
 #include <cmath>
+#include <memory>
 #include <mutex>
 #include <sstream>
 #include <unordered_map>
@@ -337,6 +338,22 @@ double familyTotalWidthRatio(const std::string& family)
 
 namespace
 {
+/// Family `name` opened, when it has a code `id`; nullptr otherwise.
+std::unique_ptr<FamilyHandle> familyWithCode(const std::string& name, int id)
+{
+  const FamilyEntry* e = findFamily(name);
+  if (!e)
+  {
+    return nullptr;
+  }
+  auto h = std::make_unique<FamilyHandle>(e);
+  if (!h->family || id < 0 || id >= static_cast<int>(h->family->ncodes))
+  {
+    return nullptr;
+  }
+  return h;
+}
+
 /// The printed image of code `id` of family f (tagBitmap()).
 cv::Mat drawBitmap(const apriltag_family_t* f, int id)
 {
@@ -378,13 +395,6 @@ cv::Mat drawBitmap(const apriltag_family_t* f, int id)
   return out;
 }
 
-/**
- * The cyclic shift s for which corners[(k + s) % 4] is the detection's corner k as the tag's printed image says: the
- * grey level at the centre of every bit of `bitmap` that a turn changes, mapped into the image through the homography
- * of the border's corners, is compared with the bitmap for the four shifts, and the shift with the largest contrast
- * (mean grey of the white bits less that of the black ones) wins. libapriltag's own order is kept unless another shift
- * has more than twice its contrast (bullseye's libapriltag returns some views' corners turned by 180 deg).
- */
 /// A tag's printed image and the bits of it that a quarter, half or three-quarter turn changes (only those tell the
 /// turns apart: the border and the margin read the same in all four).
 struct TagImage
@@ -404,6 +414,14 @@ TagImage makeTagImage(const apriltag_family_t* f, int id)
   return t;
 }
 
+/**
+ * The cyclic shift s for which corners[(k + s) % 4] is the detection's corner k as the tag's printed image says: the
+ * grey level at the centre of every bit of the image's bitmap that a turn changes, mapped into the image through the
+ * homography of the border's corners, is compared with the bitmap for the four shifts, and the shift with the largest
+ * contrast (mean grey of the white bits less that of the black ones) wins. libapriltag's own order is kept unless
+ * another shift has more than twice its contrast (bullseye's libapriltag returns some views' corners turned by 180
+ * deg).
+ */
 int shiftFromBitmap(const cv::Mat& gray, const std::array<Eigen::Vector2d, 4>& corners, const TagImage& image,
                     int width_at_border)
 {
@@ -411,14 +429,14 @@ int shiftFromBitmap(const cv::Mat& gray, const std::array<Eigen::Vector2d, 4>& c
   const int total = bitmap.cols;
   const double lo = 0.5 * (total - width_at_border) - 0.5, hi = 0.5 * (total + width_at_border) - 0.5;
   // bitmap corners (cell-centre coordinates, y down) of the tag-frame corners (-h,-h), (h,-h), (h,h), (-h,h)
-  const std::vector<cv::Point2f> src = {{static_cast<float>(lo), static_cast<float>(hi)},
-                                        {static_cast<float>(hi), static_cast<float>(hi)},
-                                        {static_cast<float>(hi), static_cast<float>(lo)},
-                                        {static_cast<float>(lo), static_cast<float>(lo)}};
+  const cv::Point2f src[4] = {{static_cast<float>(lo), static_cast<float>(hi)},
+                              {static_cast<float>(hi), static_cast<float>(hi)},
+                              {static_cast<float>(hi), static_cast<float>(lo)},
+                              {static_cast<float>(lo), static_cast<float>(lo)}};
   double contrast[4] = {0.0, 0.0, 0.0, 0.0};
   for (int shift = 0; shift < 4; ++shift)
   {
-    std::vector<cv::Point2f> dst(4);
+    cv::Point2f dst[4];
     for (int k = 0; k < 4; ++k)
     {
       dst[k] = cv::Point2f(static_cast<float>(corners[(k + shift) % 4].x()),
@@ -461,32 +479,18 @@ int shiftFromBitmap(const cv::Mat& gray, const std::array<Eigen::Vector2d, 4>& c
 int cornerOrderShift(const cv::Mat& gray, const std::array<Eigen::Vector2d, 4>& corners, const std::string& family,
                      int id)
 {
-  const FamilyEntry* e = findFamily(family);
-  if (!e || gray.empty() || gray.type() != CV_8UC1)
+  const auto h = familyWithCode(family, id);
+  if (!h || gray.empty() || gray.type() != CV_8UC1)
   {
     return 0;
   }
-  FamilyHandle h(e);
-  if (id < 0 || id >= static_cast<int>(h.family->ncodes))
-  {
-    return 0;
-  }
-  return shiftFromBitmap(gray, corners, makeTagImage(h.family, id), h.family->width_at_border);
+  return shiftFromBitmap(gray, corners, makeTagImage(h->family, id), h->family->width_at_border);
 }
 
 cv::Mat tagBitmap(const std::string& family, int id)
 {
-  const FamilyEntry* e = findFamily(family);
-  if (!e)
-  {
-    return cv::Mat();
-  }
-  FamilyHandle h(e);
-  if (id < 0 || id >= static_cast<int>(h.family->ncodes))
-  {
-    return cv::Mat();
-  }
-  return drawBitmap(h.family, id);
+  const auto h = familyWithCode(family, id);
+  return h ? drawBitmap(h->family, id) : cv::Mat();
 }
 
 struct Detector::Impl
@@ -595,7 +599,7 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
   cv::Mat view = gray(roi);
   // At quad_decimate 1 with quad_sigma > 0, libapriltag blurs its input in place: give it a private copy.
   const bool blurs_in_place = params_.quad_decimate == 1.0 && params_.quad_sigma != 0.0;
-  bool private_copy = false;
+  cv::Size quad_input = view.size();  // what libapriltag gets: the view, or the view padded (below)
 #ifdef TAGLOC_APRILTAG_SMALL_CLUSTER_POOL
   // This libapriltag (Debian bullseye's 0.10.0) keeps its gradient clusters in pools of 2048 whose table, on the
   // stack, has 0.04 x (quad image area) / 2048 entries, rounded down, where every later release adds one: on a small
@@ -608,18 +612,18 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
   const double quad_area = kMinQuadArea * params_.quad_decimate * params_.quad_decimate;
   if (view.cols * static_cast<double>(view.rows) < quad_area)
   {
-    const int cols = std::max(view.cols, static_cast<int>(std::ceil(std::sqrt(quad_area))));
-    const int rows = std::max(view.rows, static_cast<int>(std::ceil(quad_area / cols)));
-    impl_->scratch.create(rows, cols, CV_8UC1);
-    impl_->scratch.setTo(cv::Scalar(128));
-    view.copyTo(impl_->scratch(cv::Rect(0, 0, view.cols, view.rows)));
-    view = impl_->scratch;
-    private_copy = true;
+    quad_input.width = std::max(view.cols, static_cast<int>(std::ceil(std::sqrt(quad_area))));
+    quad_input.height = std::max(view.rows, static_cast<int>(std::ceil(quad_area / quad_input.width)));
   }
 #endif
-  if (blurs_in_place && !private_copy)
+  if (blurs_in_place || quad_input != view.size())
   {
-    view.copyTo(impl_->scratch);
+    impl_->scratch.create(quad_input, CV_8UC1);
+    if (quad_input != view.size())
+    {
+      impl_->scratch.setTo(cv::Scalar(128));
+    }
+    view.copyTo(impl_->scratch(cv::Rect(cv::Point(0, 0), view.size())));
     view = impl_->scratch;
   }
   image_u8_t im{view.cols, view.rows, static_cast<int32_t>(view.step[0]), const_cast<uint8_t*>(view.ptr<uint8_t>(0))};

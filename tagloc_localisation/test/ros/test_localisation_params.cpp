@@ -17,12 +17,13 @@ namespace tagloc
 {
 namespace
 {
-/// Every message logged since the last clear(), with its level. One for the process, registered once and never
+/// Every message logged since the last restarted(), with its level. One for the process, registered once and never
 /// deregistered: rosconsole's deregister_appender crashes on the Noetic generation (bullseye's rosconsole 1.14).
 class LogCapture : public ros::console::LogAppender
 {
 public:
-  static LogCapture& instance()
+  /// The process's capture, emptied: what it holds from here on is the caller's.
+  static LogCapture& restarted()
   {
     static LogCapture* capture = []
     {
@@ -32,11 +33,6 @@ public:
     }();
     capture->clear();
     return *capture;
-  }
-  void clear()
-  {
-    std::lock_guard<std::mutex> lock(mutex_);
-    messages_.clear();
   }
   void log(ros::console::Level level, const char* str, const char*, const char*, int) override
   {
@@ -68,6 +64,11 @@ public:
 
 private:
   LogCapture() = default;
+  void clear()
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    messages_.clear();
+  }
   std::mutex mutex_;
   std::vector<std::pair<ros::console::Level, std::string>> messages_;
 };
@@ -93,7 +94,7 @@ TEST(LocalisationParams, StringForADoubleIsFatalNamingItAndNothingIsAdvertised)
 {
   ros::NodeHandle nh, pnh = handle("string_tag_size");
   pnh.setParam("tag_size", "big");
-  LogCapture& log = LogCapture::instance();  // only this case's messages
+  LogCapture& log = LogCapture::restarted();
   LocalisationRos localisation(nh, pnh, "string_tag_size");
   EXPECT_FALSE(localisation.ok());
   const auto fatal = log.find(kFatal, {"parameter ~tag_size = ", "big", "wrong type (expected a number)"});
@@ -110,7 +111,7 @@ TEST(LocalisationParams, WrongTypesForAnIntABoolAndAStringAreEachFatal)
   pnh.setParam("queue_size", "five");  // (a double for an int roscpp rounds, as before: not tested here)
   pnh.setParam("publish_tf", "yes");
   pnh.setParam("estimator", 3);
-  LogCapture& log = LogCapture::instance();  // only this case's messages
+  LogCapture& log = LogCapture::restarted();
   LocalisationRos localisation(nh, pnh, "wrong_types");
   EXPECT_FALSE(localisation.ok());
   EXPECT_EQ(log.find(kFatal, {"parameter ~queue_size = ", "five", "wrong type (expected an integer)"}).size(), 1u);
@@ -123,7 +124,7 @@ TEST(LocalisationParams, OutOfRangeIsStillFatalWithTheSameMessage)
 {
   ros::NodeHandle nh, pnh = handle("negative_tag_size");
   pnh.setParam("tag_size", -1.0);
-  LogCapture& log = LogCapture::instance();  // only this case's messages
+  LogCapture& log = LogCapture::restarted();
   LocalisationRos localisation(nh, pnh, "negative_tag_size");
   EXPECT_FALSE(localisation.ok());
   EXPECT_EQ(log.find(kFatal, {"parameter ~tag_size = -1.000000: must be > 0 (metres)"}).size(), 1u);
@@ -135,7 +136,7 @@ TEST(LocalisationParams, AnIntegerForADoubleIsAcceptedAndTheNodeletStarts)
   ros::NodeHandle nh, pnh = handle("integer_tag_size");
   pnh.setParam("tag_size", 1);
   pnh.setParam("tracking", false);
-  LogCapture& log = LogCapture::instance();  // only this case's messages
+  LogCapture& log = LogCapture::restarted();
   LocalisationRos localisation(nh, pnh, "integer_tag_size");
   EXPECT_TRUE(localisation.ok());
   EXPECT_EQ(log.count(kFatal), 0u);
