@@ -125,6 +125,9 @@ if(CATKIN_ENABLE_TESTING)
     add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet tagloc_fixtures
       ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
   endforeach()
+  # Hostile images, camera_info, stamps and map files into localisation.launch (ros/hostile_checker.py).
+  add_rostest(test/localisation_hostile.test DEPENDENCIES tagloc_localisation_nodelet tagloc_fixtures
+    ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
 
   # The localisation wrapper's parameters, in-process with a master (no fixtures): a wrong type is FATAL.
   add_rostest_gtest(tagloc_localisation_params-test test/localisation_params.test test/ros/test_localisation_params.cpp)
