@@ -87,6 +87,18 @@ if(CATKIN_ENABLE_TESTING)
       map_path:=${CMAKE_BINARY_DIR}/tagloc_registration_services_test_map.yaml)
     add_rostest(test/registration_lab.test DEPENDENCIES tagloc_fixtures tagloc_registration_nodelet
       ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures map_path:=${CMAKE_BINARY_DIR}/tagloc_registration_lab_test_map.yaml)
+    # Nodelets loaded and unloaded 30 times into one manager while images flow: services, output, manager RSS. Only
+    # the registration nodelet here: with kinds:="localisation registration" the localisation nodelet is cycled too,
+    # and one of its instances sometimes answers no ~reload_map call although the service is advertised (a known
+    # defect, docs/ROBUSTNESS.md).
+    catkin_add_executable_with_gtest(tagloc_nodelet_cycles-test test/test_nodelet_cycles.cpp EXCLUDE_FROM_ALL)
+    target_link_libraries(tagloc_nodelet_cycles-test ${catkin_LIBRARIES})
+    add_dependencies(tagloc_nodelet_cycles-test ${catkin_EXPORTED_TARGETS})
+    target_compile_options(tagloc_nodelet_cycles-test PRIVATE ${TAGLOC_WARNINGS})
+    add_rostest(test/nodelet_cycles.test DEPENDENCIES tagloc_nodelet_cycles-test tagloc_fixtures
+      tagloc_registration_nodelet tagloc_localisation_nodelet
+      ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures kinds:=registration
+      map_path:=${CMAKE_BINARY_DIR}/tagloc_nodelet_cycles_test_map.yaml)
   else()
     message(STATUS "tagloc_registration: no tagloc_fixtures: the services and lab rostests are skipped")
   endif()
