@@ -11,9 +11,9 @@
 #include <ros/ros.h>
 #include <rosgraph_msgs/Log.h>
 #include <std_srvs/Trigger.h>
-#include <boost/function.hpp>
 #include <tagloc_msgs/TagDetectionArray.h>
 #include <xmlrpcpp/XmlRpc.h>
+#include <boost/function.hpp>
 
 #include <atomic>
 #include <chrono>
@@ -212,16 +212,25 @@ TEST_F(NodeletCycles, LocalisationThenRegistration)
   ASSERT_GT(pid, 0) << "the manager's pid";
   ASSERT_GT(rssKb(pid), 0);
 
-  const Kind localisation{"tagloc_localisation/LocalisationNodelet", "/tagloc_cycled_localisation",
-                          {"reload_map"}, "reload_map", "pose", {"/image", "/camera_info"},
+  const Kind localisation{"tagloc_localisation/LocalisationNodelet",
+                          "/tagloc_cycled_localisation",
+                          {"reload_map"},
+                          "reload_map",
+                          "pose",
+                          {"/image", "/camera_info"},
                           {"/camera/image_raw", "/camera/camera_info"}};
   if (kinds_.find("localisation") != std::string::npos)
   {
     checkRss("localisation", cycle(localisation, pid));
   }
 
-  const Kind registration{"tagloc_registration/RegistrationNodelet", "/tagloc_cycled_registration",
-                          {"register_pair", "save_map", "reset"}, "reset", "detections", {}, {}};
+  const Kind registration{"tagloc_registration/RegistrationNodelet",
+                          "/tagloc_cycled_registration",
+                          {"register_pair", "save_map", "reset"},
+                          "reset",
+                          "detections",
+                          {},
+                          {}};
   if (kinds_.find("registration") != std::string::npos)
   {
     checkRss("registration", cycle(registration, pid));
