@@ -152,7 +152,19 @@ protected:
             << kind.name + "/" + s << " not advertised";
       }
       std_srvs::Trigger trigger;
-      EXPECT_TRUE(ros::service::call(kind.name + "/" + kind.trigger, trigger)) << kind.trigger << " did not answer";
+      const std::string trigger_name = kind.name + "/" + kind.trigger;
+      if (!ros::service::call(trigger_name, trigger))
+      {
+        // Says whether the instance has no service or the call failed on the way: the master's view and a second
+        // call a second later.
+        const bool listed = ros::service::exists(trigger_name, false);
+        ros::WallDuration(1.0).sleep();
+        std_srvs::Trigger again;
+        const bool answered = ros::service::call(trigger_name, again);
+        ADD_FAILURE() << trigger_name << " did not answer (then: listed by the master " << listed
+                      << ", a second call 1 s later " << (answered ? "answered" : "did not answer either") << ")";
+        trigger = again;
+      }
       EXPECT_TRUE(trigger.response.success) << trigger.response.message;
       const int before = outputs;
       EXPECT_TRUE(waitFor([&] { return outputs > before; }, timeout_)) << "no " << kind.output << " from the images";
