@@ -155,4 +155,9 @@ if(CATKIN_ENABLE_TESTING)
   catkin_add_gtest(tagloc_tracking-test bench/test_tracking.cpp)
   target_link_libraries(tagloc_tracking-test tagloc_sim)
   target_compile_options(tagloc_tracking-test PRIVATE ${TAGLOC_WARNINGS})
+
+  # The localisation nodelet's per-image core on rendered frames (no ROS).
+  catkin_add_gtest(tagloc_localisation_pipeline-test bench/test_localisation_pipeline.cpp)
+  target_link_libraries(tagloc_localisation_pipeline-test tagloc_sim)
+  target_compile_options(tagloc_localisation_pipeline-test PRIVATE ${TAGLOC_WARNINGS})
 endif()

@@ -67,7 +67,8 @@ if(CATKIN_ENABLE_TESTING)
 endif()
 
 # ---- localisation: per-image estimators (ROS-free, part of tagloc_core), ROS wrapper, nodelet, node -------------
-target_sources(tagloc_core PRIVATE src/core/fused_pose.cpp src/core/tag_tracker.cpp)
+target_sources(tagloc_core PRIVATE src/core/fused_pose.cpp src/core/tag_tracker.cpp src/core/localisation_params.cpp
+  src/core/localisation_pipeline.cpp)
 
 # ROS helpers shared by both nodelets (image checks and mono8, camera_info, messages, parameters): ros_common.h.
 add_library(tagloc_ros_common src/ros_common.cpp)

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <yaml-cpp/yaml.h>
 
+#include <cmath>
 #include <cstdlib>
 #include <fstream>
 #include <iterator>
@@ -16,7 +17,7 @@
 #include <variant>
 #include <vector>
 
-#include "tagloc_localisation/localisation_ros.h"
+#include "tagloc_localisation/localisation_params.h"
 #include "tagloc_localisation/ros_common.h"
 
 namespace tagloc
@@ -62,61 +63,21 @@ struct Parameter
   bool launch_arg = false;
 };
 
-/// The one table: every ~parameter of readParameters(), in its order, with the default it keeps when unset.
+/// The parameters localisation.launch sets from its args.
+const std::set<std::string> kLaunchArgs = {"map_path",     "world_frame", "base_frame",
+                                           "camera_frame", "tag_size",    "tag_family"};
+
+/// The one list (visitParameters), with the default each keeps when unset; map_path's as readParameters() fills it.
 std::vector<Parameter> parameters()
 {
-  const LocalisationRosParams p;
-  const DetectorParams& d = p.detector;
-  const TagTrackerParams& tr = p.tracker;
-  const LocaliserParams& l = p.localiser;
-  return {
-      {"map_path", defaultMapPath(), true},  // readParameters(): p.map_path = defaultMapPath()
-      {"world_frame", p.world_frame, true},
-      {"base_frame", p.base_frame, true},
-      {"camera_frame", p.camera_frame, true},
-      {"odom_frame", p.odom_frame},
-      {"publish_tf", p.publish_tf},
-      {"tag_size", p.tag_size, true},
-      {"queue_size", p.queue_size},
-      {"path_max_length", p.path_max_length},
-      {"path_publish_rate", p.path_publish_rate},
-      {"tag_family", d.family, true},
-      {"quad_decimate", d.quad_decimate},
-      {"quad_sigma", d.quad_sigma},
-      {"refine_edges", d.refine_edges},
-      {"refine_corners", d.refine_corners},
-      {"decode_sharpening", d.decode_sharpening},
-      {"nthreads", d.nthreads},
-      {"max_hamming", d.max_hamming},
-      {"tracking", tr.enabled},
-      {"tracking_full_frame_every", tr.full_frame_every},
-      {"tracking_search_period", tr.search_period},
-      {"tracking_quad_decimate", tr.window_quad_decimate},
-      {"tracking_small_tag", tr.small_tag_px},
-      {"tracking_margin", tr.margin_fraction},
-      {"tracking_min_margin", tr.min_margin_px},
-      {"tracking_max_age", tr.max_prediction_age},
-      {"estimator", std::string(estimatorName(l.estimator))},
-      {"corner_sigma", l.corner_sigma_px},
-      {"min_decision_margin", l.min_decision_margin},
-      {"max_tag_reprojection_error", l.max_tag_reprojection_px},
-      {"max_distance", l.max_distance},
-      {"max_viewing_angle", l.max_viewing_angle},
-      {"min_border_distance", l.min_border_distance_px},
-      {"outlier_threshold", l.outlier_threshold_px},
-      {"hypothesis_gate", l.hypothesis_gate_px},
-      {"hypothesis_chi2", l.hypothesis_chi2},
-      {"prior_max_age", l.prior_max_age},
-      {"prior_translation_sigma", l.prior_translation_sigma},
-      {"prior_rotation_sigma", l.prior_rotation_sigma},
-      {"decisive_chi2", l.decisive_chi2},
-      {"evidence_time", l.evidence_time},
-      {"eq6_distance_scale", l.weights.distance_scale},
-      {"eq6_angle_scale", l.weights.angle_scale},
-      {"max_iterations", l.max_iterations},
-      {"max_hypotheses", l.max_hypotheses},
-      {"diagnostics_min_rate", p.diagnostics_min_rate},
-  };
+  LocalisationParams p;
+  p.map_path = defaultMapPath();
+  std::vector<Parameter> list;
+  visitParameters(p,
+                  [&](const char* name, const auto& value) {
+                    list.push_back({name, Value(value), kLaunchArgs.count(name) > 0});
+                  });
+  return list;
 }
 
 /// Empty when node is a scalar that roscpp reads as value's type and that equals it; otherwise what is wrong.
@@ -197,32 +158,27 @@ std::map<std::string, ReadmeRow> readmeTable()
   return table;
 }
 
-TEST(LocalisationDefaults, TheTableHoldsEveryParameterReadParametersReads)
+TEST(LocalisationDefaults, TheListHoldsEveryParameterOnce)
 {
-  // The names readParameters() passes to the ParameterReader, directly or through its positive/nonNegative helpers.
+  std::set<std::string> names;
+  for (const auto& parameter : parameters())
+  {
+    EXPECT_TRUE(names.insert(parameter.name).second) << parameter.name << " is twice in visitParameters()";
+  }
+  for (const auto& name : kLaunchArgs)
+  {
+    EXPECT_TRUE(names.count(name)) << "launch arg " << name << " is not a parameter";
+  }
+  EXPECT_EQ(names.size(), 46u);
+  // The wrapper reads exactly that list: readParameters() has no parameter name of its own.
   const std::string source = readFile(kDir + "/src/localisation_ros.cpp");
   const auto begin = source.find("bool LocalisationRos::readParameters()");
   const auto end = source.find("\n}\n", begin);
   ASSERT_NE(begin, std::string::npos);
   ASSERT_NE(end, std::string::npos);
   const std::string body = source.substr(begin, end - begin);
-  const std::regex read(R"((?:reader\.get|positive|nonNegative)\("([a-z0-9_]+)\")");
-  std::set<std::string> in_code;
-  for (std::sregex_iterator i(body.begin(), body.end(), read), e; i != e; ++i)
-  {
-    in_code.insert((*i)[1]);
-  }
-  std::set<std::string> in_table;
-  for (const auto& parameter : parameters())
-  {
-    EXPECT_TRUE(in_table.insert(parameter.name).second) << parameter.name << " is twice in the table";
-    EXPECT_TRUE(in_code.count(parameter.name)) << "readParameters() does not read " << parameter.name;
-  }
-  for (const auto& name : in_code)
-  {
-    EXPECT_TRUE(in_table.count(name)) << "readParameters() reads " << name << ", which the table lacks";
-  }
-  EXPECT_EQ(in_table.size(), 46u);
+  EXPECT_NE(body.find("visitParameters(params_"), std::string::npos);
+  EXPECT_EQ(body.find("reader.get(\""), std::string::npos) << "readParameters() reads a parameter by name";
 }
 
 TEST(LocalisationDefaults, DefaultsAreThoseOfTheYamlFile)
@@ -280,6 +236,63 @@ TEST(LocalisationDefaults, DefaultsAreThoseOfTheReadme)
   const auto map_path = readme.find("map_path");
   ASSERT_NE(map_path, readme.end());
   EXPECT_EQ(map_path->second.value, "$HOME/.ros/tagloc_map.yaml");
+}
+
+TEST(LocalisationParams, TheDefaultsPassAndEachBadValueIsNamed)
+{
+  EXPECT_TRUE(checkParameters(LocalisationParams()).empty());
+  const auto only = [](const LocalisationParams& p) -> std::string
+  {
+    const std::vector<ParameterError> errors = checkParameters(p);
+    return errors.size() == 1 ? errors[0].name + ": " + errors[0].why : std::to_string(errors.size()) + " errors";
+  };
+  LocalisationParams p;
+  p.world_frame = "";
+  EXPECT_EQ(only(p), "world_frame: must name a frame");
+  p = LocalisationParams();
+  p.odom_frame = "base_link";
+  EXPECT_EQ(only(p), "odom_frame: must differ from world_frame and base_frame (empty = no odom frame)");
+  p = LocalisationParams();
+  p.tag_size = std::nan("");
+  EXPECT_EQ(only(p), "tag_size: must be > 0 (metres)");
+  p = LocalisationParams();
+  p.detector.family = "tag99h99";
+  EXPECT_EQ(only(p).rfind("tag_family: unknown family (known: ", 0), 0u) << only(p);
+  p = LocalisationParams();
+  p.detector.max_hamming = 4;
+  EXPECT_EQ(only(p), "max_hamming: must be 0..3");
+  p = LocalisationParams();
+  p.tracker.max_prediction_age = 0.0;
+  EXPECT_EQ(only(p), "tracking_max_age: must be > 0 (s)");
+  p = LocalisationParams();
+  p.estimator = "mean";
+  EXPECT_EQ(only(p), "estimator: must be 'fused' or 'best_tag'");
+  p = LocalisationParams();
+  p.localiser.corner_sigma_px = -1.0;
+  EXPECT_EQ(only(p), "corner_sigma: must be >= 0 (0 disables)");
+  p = LocalisationParams();
+  p.localiser.decisive_chi2 = 0.0;
+  EXPECT_EQ(only(p), "decisive_chi2: must be > 0");
+  p = LocalisationParams();
+  p.localiser.max_hypotheses = 0;
+  EXPECT_EQ(only(p), "max_hypotheses: must be >= 1");
+  p = LocalisationParams();
+  p.diagnostics_min_rate = -1.0;
+  EXPECT_EQ(only(p), "diagnostics_min_rate: must be >= 0 (Hz)");
+  // Several at once: all of them, in the list's order.
+  p = LocalisationParams();
+  p.queue_size = 0;
+  p.localiser.max_iterations = 0;
+  const std::vector<ParameterError> errors = checkParameters(p);
+  ASSERT_EQ(errors.size(), 2u);
+  EXPECT_EQ(errors[0].name, "queue_size");
+  EXPECT_EQ(errors[0].value, "0");
+  EXPECT_EQ(errors[1].name, "max_iterations");
+  // finalise() sets the estimator from its name.
+  p = LocalisationParams();
+  p.estimator = "best_tag";
+  finalise(&p);
+  EXPECT_EQ(p.localiser.estimator, Estimator::kBestTag);
 }
 
 }  // namespace

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "tagloc_localisation/detector.h"
+#include "tagloc_localisation/parameter_error.h"
 #include "tagloc_registration/pair_collector.h"
 #include "tagloc_registration/pair_estimator.h"
 #include "tagloc_registration/registrar.h"
@@ -76,14 +77,6 @@ void visitParameters(RegistrationParams& p, Visitor&& visit)
   visit("decode_sharpening", p.detector.decode_sharpening);
   visit("nthreads", p.detector.nthreads);
 }
-
-/// A parameter that is out of range: its name, its value as text and what it must be.
-struct ParameterError
-{
-  std::string name;
-  std::string value;
-  std::string why;
-};
 
 /// Every out-of-range parameter (empty: all valid). The detector's own checks (Detector::create) come on top.
 std::vector<ParameterError> checkParameters(const RegistrationParams& p);

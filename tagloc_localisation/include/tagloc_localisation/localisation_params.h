@@ -1,0 +1,106 @@
+/**
+ * @file localisation_params.h
+ * @brief Every parameter of the localisation nodelet (ROS-free): one struct whose member initialisers are the
+ * defaults (config/localisation.yaml and the package README list the same values, which a test checks), the one list
+ * of parameter names (visitParameters), their validation and the values derived from them.
+ *
+ * Units: metres, seconds, radians, pixels, Hz.
+ */
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "tagloc_localisation/detector.h"
+#include "tagloc_localisation/fused_pose.h"
+#include "tagloc_localisation/parameter_error.h"
+#include "tagloc_localisation/tag_tracker.h"
+
+namespace tagloc
+{
+/// All parameters of the localisation nodelet (private namespace).
+struct LocalisationParams
+{
+  std::string map_path;  ///< empty: the wrapper fills in the default ($HOME/.ros/tagloc_map.yaml)
+  std::string world_frame = "map";
+  std::string base_frame = "base_link";
+  std::string camera_frame = "camera_optical_frame";
+  std::string odom_frame;  ///< empty: publish world -> base
+  bool publish_tf = true;
+  double tag_size = 0.224;  ///< metres, for detected tags that are not in the map (reported only)
+  int queue_size = 5;
+  int path_max_length = 10000;        ///< poses kept in ~path (0 = unbounded)
+  double path_publish_rate = 2.0;     ///< Hz: ~path is republished at most this often (when it changed)
+  double diagnostics_min_rate = 1.0;  ///< Hz: input/output rate below this is a diagnostics warning
+  std::string estimator = "fused";    ///< "fused" or "best_tag"; finalise() sets localiser.estimator from it
+  DetectorParams detector;            ///< the full-frame detector
+  TagTrackerParams tracker;
+  LocaliserParams localiser;
+};
+
+/**
+ * @brief Calls visit(name, member) for every parameter read from the private namespace, in the order of
+ * config/localisation.yaml's sections. The one list of parameter names: the wrapper reads them with it, the tests
+ * compare the defaults with the YAML file and the README with it. Members are std::string, double, int or bool.
+ */
+template <class Visitor>
+void visitParameters(LocalisationParams& p, Visitor&& visit)
+{
+  visit("map_path", p.map_path);
+  visit("world_frame", p.world_frame);
+  visit("base_frame", p.base_frame);
+  visit("camera_frame", p.camera_frame);
+  visit("odom_frame", p.odom_frame);
+  visit("publish_tf", p.publish_tf);
+  visit("tag_size", p.tag_size);
+  visit("queue_size", p.queue_size);
+  visit("path_max_length", p.path_max_length);
+  visit("path_publish_rate", p.path_publish_rate);
+  DetectorParams& d = p.detector;
+  visit("tag_family", d.family);
+  visit("quad_decimate", d.quad_decimate);
+  visit("quad_sigma", d.quad_sigma);
+  visit("refine_edges", d.refine_edges);
+  visit("refine_corners", d.refine_corners);
+  visit("decode_sharpening", d.decode_sharpening);
+  visit("nthreads", d.nthreads);
+  visit("max_hamming", d.max_hamming);
+  TagTrackerParams& tr = p.tracker;
+  visit("tracking", tr.enabled);
+  visit("tracking_full_frame_every", tr.full_frame_every);
+  visit("tracking_search_period", tr.search_period);
+  visit("tracking_quad_decimate", tr.window_quad_decimate);
+  visit("tracking_small_tag", tr.small_tag_px);
+  visit("tracking_margin", tr.margin_fraction);
+  visit("tracking_min_margin", tr.min_margin_px);
+  visit("tracking_max_age", tr.max_prediction_age);
+  LocaliserParams& l = p.localiser;
+  visit("estimator", p.estimator);
+  visit("corner_sigma", l.corner_sigma_px);
+  visit("min_decision_margin", l.min_decision_margin);
+  visit("max_tag_reprojection_error", l.max_tag_reprojection_px);
+  visit("max_distance", l.max_distance);
+  visit("max_viewing_angle", l.max_viewing_angle);
+  visit("min_border_distance", l.min_border_distance_px);
+  visit("outlier_threshold", l.outlier_threshold_px);
+  visit("hypothesis_gate", l.hypothesis_gate_px);
+  visit("hypothesis_chi2", l.hypothesis_chi2);
+  visit("prior_max_age", l.prior_max_age);
+  visit("prior_translation_sigma", l.prior_translation_sigma);
+  visit("prior_rotation_sigma", l.prior_rotation_sigma);
+  visit("decisive_chi2", l.decisive_chi2);
+  visit("evidence_time", l.evidence_time);
+  visit("eq6_distance_scale", l.weights.distance_scale);
+  visit("eq6_angle_scale", l.weights.angle_scale);
+  visit("max_iterations", l.max_iterations);
+  visit("max_hypotheses", l.max_hypotheses);
+  visit("diagnostics_min_rate", p.diagnostics_min_rate);
+}
+
+/// Every out-of-range parameter, in visitParameters() order (empty: all valid). Detector::create's checks come on top.
+std::vector<ParameterError> checkParameters(const LocalisationParams& p);
+
+/// Sets the values derived from others: localiser.estimator from estimator (call after checkParameters() passed).
+void finalise(LocalisationParams* p);
+
+}  // namespace tagloc
