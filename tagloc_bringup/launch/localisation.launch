@@ -13,7 +13,7 @@
   <arg name="base_frame" default="base_link"/>
   <arg name="camera_frame" default="camera_optical_frame"/>
   <arg name="camera_mount" default="0 0 0 -1.5708 0 -1.5708"/>
-  <arg name="reference_tag" default="0"/>
+  <arg name="reference_tag" default="0" doc="accepted for symmetry with registration.launch; unused here (the map fixes the world frame)"/>
   <arg name="rviz" default="true"/>
   <!-- beyond the common args -->
   <arg name="estimator" default="fused" doc="fused (all visible map tags) or best_tag (paper Eq. 6)"/>
@@ -39,7 +39,6 @@
     <param name="world_frame" value="$(arg world_frame)"/>
     <param name="base_frame" value="$(arg base_frame)"/>
     <param name="camera_frame" value="$(arg camera_frame)"/>
-    <param name="reference_tag" value="$(arg reference_tag)"/>
     <param name="estimator" value="$(arg estimator)"/>
     <param name="odom_frame" value="$(arg odom_frame)"/>
     <param name="publish_tf" value="$(arg publish_tf)"/>
