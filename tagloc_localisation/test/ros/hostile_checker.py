@@ -288,8 +288,10 @@ class HostileChecker(unittest.TestCase):
 
         # Stamps going backwards and repeated (good images): handled, and the nodelet goes on localising.
         last = self.stamp
-        back, e, a = self.good('a stamp 100 s back', last - 100.0)
-        self.report.append('%-58s pose, %.1f mm, %.2f mrad' % ('good frame, stamp 100 s back', e * 1e3, a * 1e3))
+        back, e, a = self.good('a stamp 100 s back', last - 100.5)  # .5: a stamp no frame had
+        time.sleep(0.5)  # any later pose for it (from a search) comes meanwhile
+        self.report.append('%-58s %d pose(s), %.1f mm, %.2f mrad' % ('good frame, stamp 100 s back',
+                                                                    len(self.poses[back]), e * 1e3, a * 1e3))
         # The same image and stamp again: a second pose with that stamp today (test_repeated_stamp), which must at
         # least be the same pose (measured: to about 1e-6 m, tracked windows instead of the full frame).
         first = self.poses[back][0].pose.pose
