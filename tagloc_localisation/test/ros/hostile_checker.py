@@ -11,6 +11,9 @@ the good frame says that the hostile one was handled, and that the nodelet still
 Map files go to ~reload_map: first the ground truth shifted by ~offset (m, accepted), then each hostile file (refused,
 naming it), after each of which the poses must still follow the shifted map (a hostile map taken even partly would
 move them back by the offset); at the end the ground-truth map is reloaded and the pose must be the ground truth.
+Stamps: a good image 100.5 s back in time gets its pose (a restart, as when a bag loops); the same image with the
+same stamp again may today get a second pose, which must be the same pose; test_repeated_stamp (run only with
+~check_repeated_stamp true) requires one pose per stamp and fails today.
 Every hostile input and what became of it is logged (one line each). Every wait is bounded by ~timeout (s, wall).
 """
 import math
