@@ -133,8 +133,11 @@ SANITIZE_DIR := $(ROOT)/build-sanitize
 SANITIZE_FLAGS := -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer
 SANITIZE_GTESTS := tagloc_core-test tagloc_fused_pose-test tagloc_registration_core-test tagloc_sim-test \
   tagloc_tracking-test
+# gcc 12 with ASan at -O2 warns "may be used uninitialized" inside <regex>'s std::function (a false positive), which the
+# packages' -Werror makes an error: that warning is off in this build only.
+SANITIZE_CXX_FLAGS := $(SANITIZE_FLAGS) -Wno-maybe-uninitialized
 SANITIZE_CATKIN := catkin_make --source $(ROOT) --build $(SANITIZE_DIR)/build -DCATKIN_DEVEL_PREFIX=$(SANITIZE_DIR)/devel \
-  -DCMAKE_BUILD_TYPE=RelWithDebInfo "-DCMAKE_CXX_FLAGS=$(SANITIZE_FLAGS)" "-DCMAKE_C_FLAGS=$(SANITIZE_FLAGS)" \
+  -DCMAKE_BUILD_TYPE=RelWithDebInfo "-DCMAKE_CXX_FLAGS=$(SANITIZE_CXX_FLAGS)" "-DCMAKE_C_FLAGS=$(SANITIZE_FLAGS)" \
   "-DCMAKE_EXE_LINKER_FLAGS=$(SANITIZE_FLAGS)" "-DCMAKE_SHARED_LINKER_FLAGS=$(SANITIZE_FLAGS)" -j$(JOBS)
 SANITIZE_ENV := ASAN_OPTIONS=detect_leaks=1:strict_string_checks=1:detect_stack_use_after_return=1:check_initialization_order=1 \
   UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
