@@ -452,6 +452,48 @@ int main(int argc, char** argv)
     }
   }
 
+  // Acquisition (the full frame in the callback when nothing is tracked): coarse first, quad_decimate 2 only when the
+  // coarse pass finds no map tag (TagTracker::acquire) against quad_decimate 2 alone, on the same frames.
+  {
+    std::printf(
+        "\nAcquisition (TagTracker::acquire, 1 thread; found = map tags, of those the d2 full frame finds):\n\n"
+        "| scene | acquisition | ms p50 / p95 / max | found / of d2 | fell back to d2 |\n|---|---|---|---|---|\n");
+    for (int n : {1, 3, 6})
+    {
+      const TagMap map = scenes[n].truthMap();
+      for (double coarse : {0.0, 3.0, 4.0})
+      {
+        TagTrackerParams tp;
+        tp.acquisition_quad_decimate = coarse;
+        DetectorParams dp;
+        auto tracker = TagTracker::create(dp, tp, &error);
+        if (!tracker)
+        {
+          std::cerr << error << "\n";
+          return 2;
+        }
+        tracker->setMap(map);
+        std::vector<double> t;
+        int found = 0, of = 0, fell = 0;
+        for (const cv::Mat& image : images[n])
+        {
+          bool fell_back = false;
+          const auto t0 = Clock::now();
+          const std::vector<Detection> d = tracker->acquire(image, camera, &fell_back);
+          t.push_back(ms(t0, Clock::now()));
+          fell += fell_back;
+          found += static_cast<int>(d.size());
+          of += static_cast<int>(tracker->fullFrameDetector().detect(image, cv::Rect(), &camera).size());
+        }
+        const std::string label =
+            coarse == 0.0 ? "d2 only" : "d" + std::to_string(static_cast<int>(coarse)) + ", then d2";
+        std::printf("| %d tags | %s | %.2f / %.2f / %.2f | %d / %d | %d of %zu |\n", n, label.c_str(),
+                    percentile(t, 0.5), percentile(t, 0.95), *std::max_element(t.begin(), t.end()), found, of, fell,
+                    images[n].size());
+      }
+    }
+  }
+
   // Map load time.
   {
     const TagMap map = paddedMap(scenes[6], 587);

@@ -3,6 +3,7 @@
 // the per-tag size choice, a missing camera mount, the background search without a map, and the ~path policy.
 #include <gtest/gtest.h>
 
+#include <unistd.h>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -10,7 +11,6 @@
 #include <mutex>
 #include <string>
 #include <thread>
-#include <unistd.h>
 #include <vector>
 
 #include "bench_scenes.h"
@@ -135,15 +135,14 @@ TEST_F(PipelineTest, MapLoadsAndBadFilesKeepTheOldOne)
   ASSERT_TRUE(saveTagMap(other, map, &error)) << error;
   EXPECT_FALSE(p->loadMap(other, &message, &warning));
   EXPECT_NE(message.find(": tags: "), std::string::npos) << message;  // the loader refuses a map without tags
-  EXPECT_EQ(p->mapTagCount(), 3u);  // the old map stays
+  EXPECT_EQ(p->mapTagCount(), 3u);                                    // the old map stays
   EXPECT_EQ(p->mapFile(), map_path_);
 
   map = scene_.truthMap();
   map.world_frame = "odom_world";
   ASSERT_TRUE(saveTagMap(other, map, &error)) << error;
   ASSERT_TRUE(p->loadMap(other, &message, &warning)) << message;
-  EXPECT_NE(warning.find("names its world frame 'odom_world' but ~world_frame is 'map'"), std::string::npos)
-      << warning;
+  EXPECT_NE(warning.find("names its world frame 'odom_world' but ~world_frame is 'map'"), std::string::npos) << warning;
   warning.clear();
   ASSERT_TRUE(p->loadMap(other, &message, &warning));
   EXPECT_TRUE(warning.empty()) << "said once: " << warning;

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <chrono>
 #include <condition_variable>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <utility>
@@ -429,6 +430,66 @@ TEST_F(TrackingTest, PredictionIgnoresTagsOutOfView)
   EXPECT_EQ(predicted, 6);
   EXPECT_EQ(candidates, 6);
   EXPECT_GE(windows.size(), 1u);
+}
+
+// With tracking_acquisition_decimate 3 the acquisition looks at quad_decimate 3 first: on the lab frames it finds every
+// tag the d2 full frame finds, with the same corners (refine_corners converges to the same fixed point from either
+// start); with a map none of whose tags is in view it falls back to the d2 full frame on the same image.
+TEST_F(TrackingTest, AcquisitionCoarseFirstGivesTheFullFrameCorners)
+{
+  const sim::Scene scene = bench::benchScene(lab_, 3);
+  sim::Renderer renderer(scene);
+  const CameraModel camera = scene.camera();
+  std::string error;
+  TagTrackerParams params;
+  EXPECT_EQ(params.acquisition_quad_decimate, 0.0);  // the default: the full frame's quad_decimate only
+  params.acquisition_quad_decimate = 3.0;
+  auto tracker = TagTracker::create(DetectorParams(), params, &error);
+  ASSERT_TRUE(tracker) << error;
+  tracker->setMap(scene.truthMap());
+  for (int k = 0; k < 6; ++k)
+  {
+    const cv::Mat image = renderer.render(bench::cameraPose(7 * k, 40), 300u + static_cast<unsigned>(k));
+    bool fell_back = true;
+    const std::vector<Detection> coarse = tracker->acquire(image, camera, &fell_back);
+    EXPECT_FALSE(fell_back) << "view " << k;
+    const std::vector<Detection> full = tracker->fullFrameDetector().detect(image, cv::Rect(), &camera);
+    ASSERT_EQ(coarse.size(), full.size()) << "view " << k;
+    ASSERT_EQ(full.size(), 3u) << "view " << k;
+    for (std::size_t i = 0; i < full.size(); ++i)
+    {
+      ASSERT_EQ(coarse[i].id, full[i].id);
+      for (int c = 0; c < 4; ++c)
+      {
+        EXPECT_LT((coarse[i].corners[c] - full[i].corners[c]).norm(), cornerTolerancePx(2.0, true))
+            << "view " << k << " tag " << full[i].id << " corner " << c;
+      }
+    }
+  }
+  // A map without the tags in view: the coarse pass finds only tags that are not in it, so d2 runs too.
+  TagMap other = scene.truthMap();
+  std::map<int, MapTag> moved;
+  for (auto& [id, tag] : other.tags)
+  {
+    tag.id = id + 100;
+    moved[id + 100] = tag;
+  }
+  other.tags = moved;
+  tracker->setMap(other);
+  bool fell_back = false;
+  const std::vector<Detection> d =
+      tracker->acquire(renderer.render(bench::cameraPose(0, 40), 400u), camera, &fell_back);
+  EXPECT_TRUE(fell_back);
+  EXPECT_EQ(d.size(), 3u);
+  // 0: the full frame's quad_decimate only.
+  params.acquisition_quad_decimate = 0.0;
+  tracker = TagTracker::create(DetectorParams(), params, &error);
+  ASSERT_TRUE(tracker) << error;
+  tracker->setMap(scene.truthMap());
+  tracker->acquire(renderer.render(bench::cameraPose(0, 40), 400u), camera, &fell_back);
+  EXPECT_FALSE(fell_back);
+  params.acquisition_quad_decimate = 0.5;
+  EXPECT_FALSE(TagTracker::create(DetectorParams(), params, &error));
 }
 
 int main(int argc, char** argv)

@@ -64,3 +64,4 @@ tracking_small_tag: 48.0      # double >= 0, pixels: a window with a tag predict
 tracking_margin: 0.5          # double >= 0: window = predicted box grown by this fraction of its size on each side
 tracking_min_margin: 16.0     # double >= 0, pixels: ... and by at least this
 tracking_max_age: 0.5         # double > 0, s: an older last pose is not used for prediction
+tracking_acquisition_decimate: 0.0  # double, 0 or >= 1: quad_decimate of the acquisition (nothing tracked), then quad_decimate when it finds no map tag; 0 = quad_decimate only

@@ -411,6 +411,7 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   stat.add("full-frame detections", c.full_frames);
   stat.add("full-frame searches started (search thread)", c.searches);
   stat.add("acquisitions (search for a frame with nothing tracked)", c.acquisitions);
+  stat.add("acquisitions at quad_decimate after the coarse one found no map tag", c.acquisition_fallbacks);
   stat.add("poses from an acquisition (late)", c.late_poses);
   stat.add("search results dropped (older than a pose, or of a previous map)", c.stale_results);
   stat.add("full-frame search time mean (ms)", mean(c.search_sum_ms, c.search_count));

@@ -74,6 +74,7 @@ void visitParameters(LocalisationParams& p, Visitor&& visit)
   visit("tracking_margin", tr.margin_fraction);
   visit("tracking_min_margin", tr.min_margin_px);
   visit("tracking_max_age", tr.max_prediction_age);
+  visit("tracking_acquisition_decimate", tr.acquisition_quad_decimate);
   LocaliserParams& l = p.localiser;
   visit("estimator", p.estimator);
   visit("corner_sigma", l.corner_sigma_px);

@@ -83,6 +83,7 @@ struct PipelineCounters
   unsigned long outliers = 0, ambiguous = 0, full_frames = 0, lost_frames = 0;
   unsigned long searches = 0, acquisitions = 0, late_poses = 0, stale_results = 0, seeded_windows = 0;
   unsigned long full_res_windows = 0, windows = 0;
+  unsigned long acquisition_fallbacks = 0;  ///< acquisitions whose coarse full frame found no map tag
   int last_tags_seen = 0, last_tags_used = 0;
   double time_sum_ms = 0.0, time_max_ms = 0.0, detect_sum_ms = 0.0, estimate_sum_ms = 0.0;
   double search_sum_ms = 0.0, search_max_ms = 0.0;
@@ -97,9 +98,7 @@ template <class T>
 class PoseHistory
 {
 public:
-  explicit PoseHistory(int max_length = 0) : max_length_(max_length)
-  {
-  }
+  explicit PoseHistory(int max_length = 0) : max_length_(max_length) {}
   void add(T pose)
   {
     poses_.push_back(std::move(pose));
@@ -142,7 +141,8 @@ class LocalisationPipeline
 public:
   using Sink = std::function<void(const PipelineResult&)>;
   /// The camera mount T_base_cam of the frame's camera (frame_id) at its stamp; false with *error set when unknown.
-  using MountLookup = std::function<bool(const PipelineFrame& frame, Eigen::Isometry3d* T_base_cam, std::string* error)>;
+  using MountLookup =
+      std::function<bool(const PipelineFrame& frame, Eigen::Isometry3d* T_base_cam, std::string* error)>;
 
   /**
    * @param params checked (checkParameters) and finalised parameters
@@ -196,8 +196,7 @@ private:
   void searchDone(FullFrameSearch::Result&& result);
   void searchResult(const FullFrameSearch::Result& result);
   /// Tag poses, the fused pose and the result to the sink; true when it had a pose. Caller holds mutex_.
-  bool localise(const std::shared_ptr<const PipelineFrame>& frame, const std::vector<Detection>& detections,
-                bool late);
+  bool localise(const std::shared_ptr<const PipelineFrame>& frame, const std::vector<Detection>& detections, bool late);
 
   LocalisationParams params_;
   MountLookup mount_;

@@ -47,7 +47,12 @@ struct TagTrackerParams
   double min_margin_px = 16.0;      ///< ... and by at least this many pixels
   double min_tag_px = 8.0;          ///< a tag predicted smaller than this (box side, pixels) gets no window
   double max_prediction_age = 0.5;  ///< s: an older last pose is not used (full frame instead)
-  bool constant_velocity = true;    ///< extrapolate the motion of the last two poses (else: the last pose)
+  /// quad_decimate of the acquisition (acquire(): the full frame when nothing is tracked); when it finds no map tag
+  /// the full-frame detector's quad_decimate runs on the same image (0, the default = that one only). Coarser is
+  /// faster (3: about half of 2's time) and finds the near tags, the far ones come from the background search's
+  /// seeds; but its first pose is of fewer tags (docs/PERFORMANCE.md: worse in turbid water).
+  double acquisition_quad_decimate = 0.0;
+  bool constant_velocity = true;  ///< extrapolate the motion of the last two poses (else: the last pose)
 };
 
 /// What one detect() call did.
@@ -141,6 +146,13 @@ public:
   {
     return *full_;
   }
+
+  /**
+   * @brief The acquisition: the full frame at acquisition_quad_decimate, then, when that finds no map tag, at the
+   * full-frame detector's (see TagTrackerParams::acquisition_quad_decimate).
+   * @param fell_back set to whether the second detection ran
+   */
+  std::vector<Detection> acquire(const cv::Mat& gray, const CameraModel& camera, bool* fell_back) const;
   const Detector& windowDetector() const
   {
     return *window_;
@@ -170,6 +182,7 @@ private:
 
   TagTrackerParams params_;
   std::unique_ptr<Detector> full_, window_, window_full_res_;
+  std::unique_ptr<Detector> acquire_;  ///< at acquisition_quad_decimate; null when it is 0 or the full frame's
   std::vector<TrackedTag> tags_;
   std::vector<Detection> seeds_;  ///< tags of the last full-frame search, for the next track()
   double seeds_stamp_ = 0.0;

@@ -8,9 +8,7 @@ namespace
 class Checker
 {
 public:
-  explicit Checker(std::vector<ParameterError>* errors) : errors_(errors)
-  {
-  }
+  explicit Checker(std::vector<ParameterError>* errors) : errors_(errors) {}
   void fail(const std::string& name, const std::string& value, const std::string& why)
   {
     errors_->push_back({name, value, why});
@@ -85,6 +83,8 @@ void checkTracker(const TagTrackerParams& tr, Checker* c)
   c->require(tr.margin_fraction >= 0.0, "tracking_margin", tr.margin_fraction, "must be >= 0");
   c->require(tr.min_margin_px >= 0.0, "tracking_min_margin", tr.min_margin_px, "must be >= 0 (pixels)");
   c->require(tr.max_prediction_age > 0.0, "tracking_max_age", tr.max_prediction_age, "must be > 0 (s)");
+  c->require(tr.acquisition_quad_decimate == 0.0 || tr.acquisition_quad_decimate >= 1.0,
+             "tracking_acquisition_decimate", tr.acquisition_quad_decimate, "must be 0 (= quad_decimate) or >= 1");
 }
 
 void checkLocaliser(const LocalisationParams& p, Checker* c)

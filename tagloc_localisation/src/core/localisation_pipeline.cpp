@@ -18,8 +18,8 @@ LocalisationPipeline::LocalisationPipeline(const LocalisationParams& params, Mou
 {
 }
 
-std::unique_ptr<LocalisationPipeline> LocalisationPipeline::create(const LocalisationParams& params,
-                                                                   MountLookup mount, Sink sink, std::string* error)
+std::unique_ptr<LocalisationPipeline> LocalisationPipeline::create(const LocalisationParams& params, MountLookup mount,
+                                                                   Sink sink, std::string* error)
 {
   std::unique_ptr<LocalisationPipeline> p(new LocalisationPipeline(params, std::move(mount), std::move(sink)));
   p->tracker_ = TagTracker::create(params.detector, params.tracker, error);
@@ -68,8 +68,8 @@ bool LocalisationPipeline::loadMap(const std::string& path, std::string* message
     std::lock_guard<std::mutex> lock(mutex_);
     if (map.world_frame != params_.world_frame && !warned_world_)
     {
-      *warning = path + " names its world frame '" + map.world_frame + "' but ~world_frame is '" +
-                 params_.world_frame + "': publishing in '" + params_.world_frame + "'";
+      *warning = path + " names its world frame '" + map.world_frame + "' but ~world_frame is '" + params_.world_frame +
+                 "': publishing in '" + params_.world_frame + "'";
       warned_world_ = true;
     }
     map_ = std::move(map);
@@ -199,8 +199,9 @@ void LocalisationPipeline::acquire(const std::shared_ptr<const PipelineFrame>& f
   ++counters_.acquisitions;
   ++counters_.full_frames;
   const auto t0 = std::chrono::steady_clock::now();
-  const std::vector<Detection> detections =
-      tracker_->fullFrameDetector().detect(frame->gray, cv::Rect(), frame->camera.get());
+  bool fell_back = false;
+  const std::vector<Detection> detections = tracker_->acquire(frame->gray, *frame->camera, &fell_back);
+  counters_.acquisition_fallbacks += fell_back;
   counters_.detect_sum_ms += msSince(t0);
   tracker_->searchStarted(frame->stamp);  // a full frame just ran: no background one due
   localise(frame, detections, false);

@@ -105,6 +105,10 @@ std::unique_ptr<TagTracker> TagTracker::create(const DetectorParams& full_frame,
   {
     return fail("max_prediction_age must be > 0, got " + std::to_string(params.max_prediction_age));
   }
+  if (!(params.acquisition_quad_decimate == 0.0 || params.acquisition_quad_decimate >= 1.0))
+  {
+    return fail("acquisition_quad_decimate must be 0 or >= 1, got " + std::to_string(params.acquisition_quad_decimate));
+  }
   std::unique_ptr<TagTracker> t(new TagTracker());
   t->params_ = params;
   t->full_ = Detector::create(full_frame, error);
@@ -125,8 +129,32 @@ std::unique_ptr<TagTracker> TagTracker::create(const DetectorParams& full_frame,
   {
     return nullptr;
   }
+  if (params.acquisition_quad_decimate >= 1.0 && params.acquisition_quad_decimate != full_frame.quad_decimate)
+  {
+    w.quad_decimate = params.acquisition_quad_decimate;
+    t->acquire_ = Detector::create(w, error);
+    if (!t->acquire_)
+    {
+      return nullptr;
+    }
+  }
   t->family_ = full_frame.family;
   return t;
+}
+
+std::vector<Detection> TagTracker::acquire(const cv::Mat& gray, const CameraModel& camera, bool* fell_back) const
+{
+  *fell_back = false;
+  if (acquire_)
+  {
+    std::vector<Detection> coarse = acquire_->detect(gray, cv::Rect(), &camera);
+    if (std::any_of(coarse.begin(), coarse.end(), [this](const Detection& d) { return isMapTag(d.id); }))
+    {
+      return coarse;
+    }
+    *fell_back = true;
+  }
+  return full_->detect(gray, cv::Rect(), &camera);
 }
 
 void TagTracker::setMap(const TagMap& map)
