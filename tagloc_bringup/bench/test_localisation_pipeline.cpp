@@ -312,6 +312,31 @@ TEST_F(PipelineTest, WithoutAMapTheSearchReportsTheTags)
   }
 }
 
+// One pose per instant: an image with the stamp of the last pose is refused (no second pose, no second tf of that
+// stamp); a stamp going back is a restart and gets its pose.
+TEST_F(PipelineTest, ARepeatedStampIsRefusedAndAStampGoingBackIsARestart)
+{
+  auto p = make(LocalisationParams());
+  ASSERT_TRUE(p);
+  std::string message, warning;
+  ASSERT_TRUE(p->loadMap(map_path_, &message, &warning)) << message;
+  p->process(frame(0, 120, 5.0));
+  p->process(frame(0, 120, 5.0));
+  p->process(frame(1, 120, 1.0));
+  const std::vector<PipelineResult> results = take();
+  ASSERT_EQ(results.size(), 3u);
+  EXPECT_TRUE(results[0].estimate.valid);
+  EXPECT_FALSE(results[1].estimate.valid);
+  EXPECT_TRUE(results[1].tags.empty());
+  EXPECT_NE(results[1].refused.find("is that of the last pose"), std::string::npos) << results[1].refused;
+  EXPECT_TRUE(results[2].estimate.valid) << results[2].problem;
+  EXPECT_TRUE(results[2].refused.empty());
+  const PipelineCounters c = p->takeCounters();
+  EXPECT_EQ(c.repeated_stamps, 1u);
+  EXPECT_EQ(c.frames_in, 3u);
+  EXPECT_EQ(c.frames_with_pose, 2u);
+}
+
 TEST(PoseHistory, KeepsTheNewestAndSaysWhenItChanged)
 {
   PoseHistory<int> history(3);

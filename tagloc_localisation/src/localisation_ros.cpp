@@ -268,6 +268,11 @@ void LocalisationRos::publish(const PipelineResult& result)
                              describeImage(*messages.image).c_str());
       return;
     }
+    if (!result.refused.empty())
+    {
+      NODELET_ERROR_THROTTLE(5.0, "%s (image %s)", result.refused.c_str(), describeImage(*messages.image).c_str());
+      return;
+    }
     publishDetections(messages.image->header, result);
     if (result.estimate.valid)
     {
@@ -412,6 +417,7 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   stat.add("full-frame searches started (search thread)", c.searches);
   stat.add("acquisitions (search for a frame with nothing tracked)", c.acquisitions);
   stat.add("acquisitions at quad_decimate after the coarse one found no map tag", c.acquisition_fallbacks);
+  stat.add("images refused: the stamp of the last pose again", c.repeated_stamps);
   stat.add("poses from an acquisition (late)", c.late_poses);
   stat.add("search results dropped (older than a pose, or of a previous map)", c.stale_results);
   stat.add("full-frame search time mean (ms)", mean(c.search_sum_ms, c.search_count));

@@ -6,11 +6,13 @@
  *
  * Frames: world = the map's world frame, base = the vehicle, cam = the image's optical frame. Times in seconds.
  *
- * Per image (process()): nothing usable without a map (the tags are still reported from a background search now and
- * then); with tracking, the windows of the tracked tags, or, when nothing is tracked (start, loss, old pose), this
- * image's full frame in the caller's thread (an acquisition), then tag poses and the fused pose; a periodic full-frame
- * search runs on the worker thread and seeds windows for the tags the tracking does not cover. Without tracking,
- * every image is a full-frame detection in the caller's thread.
+ * Per image (process()): an image with the stamp of the last pose is refused (a repeated image: one pose per
+ * instant); a stamp going back is a restart (e.g. a bag played again), handled by the localiser; nothing usable without
+ * a map (the tags are still reported from a background search now and then); with tracking, the windows of the tracked
+ * tags, or, when nothing is tracked (start, loss, old pose), this image's full frame in the caller's thread (an
+ * acquisition), then tag poses and the fused pose; a periodic full-frame search runs on the worker thread and seeds
+ * windows for the tags the tracking does not cover. Without tracking, every image is a full-frame detection in the
+ * caller's thread.
  *
  * Thread safety: every public member may be called from any thread. Results are handed to the sink with the
  * pipeline's lock held, in the order their poses are decided (a result never goes back in time): the sink must not
@@ -74,6 +76,9 @@ struct PipelineResult
   bool late = false;              ///< from a background search (the image is older than the newest image)
   std::string problem;            ///< why there is no pose, when a map tag was seen but estimate is not valid
   std::string error;              ///< a background search failed (what() of its exception): nothing else is set
+  /// the image was not processed: its stamp is that of the last pose (a repeated image; a second pose of one instant
+  /// would be a second tf of one stamp). Nothing else is set.
+  std::string refused;
 };
 
 /// Counters and timings for diagnostics (timings since the last takeCounters()).
@@ -84,6 +89,7 @@ struct PipelineCounters
   unsigned long searches = 0, acquisitions = 0, late_poses = 0, stale_results = 0, seeded_windows = 0;
   unsigned long full_res_windows = 0, windows = 0;
   unsigned long acquisition_fallbacks = 0;  ///< acquisitions whose coarse full frame found no map tag
+  unsigned long repeated_stamps = 0;        ///< images refused: the stamp of the last pose again
   int last_tags_seen = 0, last_tags_used = 0;
   double time_sum_ms = 0.0, time_max_ms = 0.0, detect_sum_ms = 0.0, estimate_sum_ms = 0.0;
   double search_sum_ms = 0.0, search_max_ms = 0.0;

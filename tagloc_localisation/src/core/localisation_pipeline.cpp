@@ -145,6 +145,17 @@ void LocalisationPipeline::process(std::shared_ptr<const PipelineFrame> frame)
   std::lock_guard<std::mutex> lock(mutex_);
   ++counters_.frames_in;
   const double stamp = frame->stamp;
+  if (map_ && stamp == last_pose_stamp_)
+  {
+    ++counters_.repeated_stamps;
+    PipelineResult r;
+    r.frame = frame;
+    r.refused =
+        "image stamp " + std::to_string(stamp) + " s is that of the last pose (a repeated image): not processed";
+    last_problem_ = r.refused;
+    sink_(r);
+    return;
+  }
   const auto t_detect = std::chrono::steady_clock::now();
   FullFrameSearch::Purpose search = FullFrameSearch::Purpose::kSeed;
   if (!search_)
