@@ -337,6 +337,38 @@ TEST_F(PipelineTest, ARepeatedStampIsRefusedAndAStampGoingBackIsARestart)
   EXPECT_EQ(c.frames_with_pose, 2u);
 }
 
+// While tracking, the periodic full-frame search runs on its own thread: its results seed windows and never make a
+// pose of their own (no late result), and the frames keep their poses.
+TEST_F(PipelineTest, TheBackgroundSearchOnlySeedsWindows)
+{
+  LocalisationParams params;
+  params.tracker.full_frame_every = 2;  // a search every other frame
+  params.tracker.search_period = 0.0;
+  auto p = make(params);
+  ASSERT_TRUE(p);
+  std::string message, warning;
+  ASSERT_TRUE(p->loadMap(map_path_, &message, &warning)) << message;
+  for (int k = 0; k < 10; ++k)
+  {
+    p->process(frame(k, 120, 40.0 + k / 60.0));
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));  // lets each search finish (a loaded machine too)
+  }
+  const PipelineCounters c = p->takeCounters();
+  p.reset();
+  const std::vector<PipelineResult> results = take();
+  ASSERT_EQ(results.size(), 10u);
+  for (const PipelineResult& r : results)
+  {
+    EXPECT_FALSE(r.late);
+    EXPECT_TRUE(r.estimate.valid) << r.problem;
+  }
+  EXPECT_EQ(c.acquisitions, 1u);
+  EXPECT_GE(c.searches, 3u);
+  EXPECT_EQ(c.full_frames, c.acquisitions + c.search_count);  // every search that finished is counted as a full frame
+  EXPECT_GE(c.search_count, 3u);
+  EXPECT_EQ(c.late_poses, 0u);
+}
+
 TEST(PoseHistory, KeepsTheNewestAndSaysWhenItChanged)
 {
   PoseHistory<int> history(3);
