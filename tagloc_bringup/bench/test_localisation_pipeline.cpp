@@ -3,6 +3,7 @@
 // the per-tag size choice, a missing camera mount, the background search without a map, and the ~path policy.
 #include <gtest/gtest.h>
 
+#include <unistd.h>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -10,7 +11,6 @@
 #include <mutex>
 #include <string>
 #include <thread>
-#include <unistd.h>
 #include <vector>
 
 #include "bench_scenes.h"
@@ -135,15 +135,14 @@ TEST_F(PipelineTest, MapLoadsAndBadFilesKeepTheOldOne)
   ASSERT_TRUE(saveTagMap(other, map, &error)) << error;
   EXPECT_FALSE(p->loadMap(other, &message, &warning));
   EXPECT_NE(message.find(": tags: "), std::string::npos) << message;  // the loader refuses a map without tags
-  EXPECT_EQ(p->mapTagCount(), 3u);  // the old map stays
+  EXPECT_EQ(p->mapTagCount(), 3u);                                    // the old map stays
   EXPECT_EQ(p->mapFile(), map_path_);
 
   map = scene_.truthMap();
   map.world_frame = "odom_world";
   ASSERT_TRUE(saveTagMap(other, map, &error)) << error;
   ASSERT_TRUE(p->loadMap(other, &message, &warning)) << message;
-  EXPECT_NE(warning.find("names its world frame 'odom_world' but ~world_frame is 'map'"), std::string::npos)
-      << warning;
+  EXPECT_NE(warning.find("names its world frame 'odom_world' but ~world_frame is 'map'"), std::string::npos) << warning;
   warning.clear();
   ASSERT_TRUE(p->loadMap(other, &message, &warning));
   EXPECT_TRUE(warning.empty()) << "said once: " << warning;
@@ -311,6 +310,63 @@ TEST_F(PipelineTest, WithoutAMapTheSearchReportsTheTags)
     EXPECT_FALSE(t.used);
     EXPECT_DOUBLE_EQ(t.size, params.tag_size);
   }
+}
+
+// One pose per instant: an image with the stamp of the last pose is refused (no second pose, no second tf of that
+// stamp); a stamp going back is a restart and gets its pose.
+TEST_F(PipelineTest, ARepeatedStampIsRefusedAndAStampGoingBackIsARestart)
+{
+  auto p = make(LocalisationParams());
+  ASSERT_TRUE(p);
+  std::string message, warning;
+  ASSERT_TRUE(p->loadMap(map_path_, &message, &warning)) << message;
+  p->process(frame(0, 120, 5.0));
+  p->process(frame(0, 120, 5.0));
+  p->process(frame(1, 120, 1.0));
+  const std::vector<PipelineResult> results = take();
+  ASSERT_EQ(results.size(), 3u);
+  EXPECT_TRUE(results[0].estimate.valid);
+  EXPECT_FALSE(results[1].estimate.valid);
+  EXPECT_TRUE(results[1].tags.empty());
+  EXPECT_NE(results[1].refused.find("is that of the last pose"), std::string::npos) << results[1].refused;
+  EXPECT_TRUE(results[2].estimate.valid) << results[2].problem;
+  EXPECT_TRUE(results[2].refused.empty());
+  const PipelineCounters c = p->takeCounters();
+  EXPECT_EQ(c.repeated_stamps, 1u);
+  EXPECT_EQ(c.frames_in, 3u);
+  EXPECT_EQ(c.frames_with_pose, 2u);
+}
+
+// While tracking, the periodic full-frame search runs on its own thread: its results seed windows and never make a
+// pose of their own (no late result), and the frames keep their poses.
+TEST_F(PipelineTest, TheBackgroundSearchOnlySeedsWindows)
+{
+  LocalisationParams params;
+  params.tracker.full_frame_every = 2;  // a search every other frame
+  params.tracker.search_period = 0.0;
+  auto p = make(params);
+  ASSERT_TRUE(p);
+  std::string message, warning;
+  ASSERT_TRUE(p->loadMap(map_path_, &message, &warning)) << message;
+  for (int k = 0; k < 10; ++k)
+  {
+    p->process(frame(k, 120, 40.0 + k / 60.0));
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));  // lets each search finish (a loaded machine too)
+  }
+  const PipelineCounters c = p->takeCounters();
+  p.reset();
+  const std::vector<PipelineResult> results = take();
+  ASSERT_EQ(results.size(), 10u);
+  for (const PipelineResult& r : results)
+  {
+    EXPECT_FALSE(r.late);
+    EXPECT_TRUE(r.estimate.valid) << r.problem;
+  }
+  EXPECT_EQ(c.acquisitions, 1u);
+  EXPECT_GE(c.searches, 3u);
+  EXPECT_EQ(c.full_frames, c.acquisitions + c.search_count);  // every search that finished is counted as a full frame
+  EXPECT_GE(c.search_count, 3u);
+  EXPECT_EQ(c.late_poses, 0u);
 }
 
 TEST(PoseHistory, KeepsTheNewestAndSaysWhenItChanged)
