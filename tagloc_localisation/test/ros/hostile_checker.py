@@ -12,8 +12,7 @@ Map files go to ~reload_map: first the ground truth shifted by ~offset (m, accep
 naming it), after each of which the poses must still follow the shifted map (a hostile map taken even partly would
 move them back by the offset); at the end the ground-truth map is reloaded and the pose must be the ground truth.
 Stamps: a good image 100.5 s back in time gets its pose (a restart, as when a bag loops); the same image with the
-same stamp again may today get a second pose, which must be the same pose; test_repeated_stamp (run only with
-~check_repeated_stamp true) requires one pose per stamp and fails today.
+same stamp again gets none (one pose per instant), also right after the first (test_repeated_stamp).
 Every hostile input and what became of it is logged (one line each). Every wait is bounded by ~timeout (s, wall).
 """
 import math
@@ -211,13 +210,7 @@ class HostileChecker(unittest.TestCase):
         self.good('the start')
 
     def test_repeated_stamp(self):
-        """A good image sent twice with one stamp: one pose for that stamp.
-
-        Fails today: the second image gets a second pose (and a second tf) with the same stamp. The nodelet must drop
-        an image whose stamp already has a pose; the check belongs in the localisation wrapper's image callback.
-        Skipped unless ~check_repeated_stamp is true (arg repeated_stamp of localisation_hostile.test)."""
-        if not rospy.get_param('~check_repeated_stamp', False):
-            self.skipTest('a repeated stamp gets a second pose (known defect); repeated_stamp:=true runs this check')
+        """A good image sent twice with one stamp, with no other image between: one pose for that stamp."""
         self.stamp = 90000.0
         self.warm_up()
         self.good_index -= 1
@@ -295,18 +288,13 @@ class HostileChecker(unittest.TestCase):
         time.sleep(0.5)  # any later pose for it (from a search) comes meanwhile
         self.report.append('%-58s %d pose(s), %.1f mm, %.2f mrad' % ('good frame, stamp 100 s back',
                                                                     len(self.poses[back]), e * 1e3, a * 1e3))
-        # The same image and stamp again: a second pose with that stamp today (test_repeated_stamp), which must at
-        # least be the same pose (measured: to about 1e-6 m, tracked windows instead of the full frame).
-        first = self.poses[back][0].pose.pose
+        # The same image and stamp again: refused (one pose per instant).
         self.good_index -= 1
         self.good('the same image and stamp again', back)  # returns at once: the stamp has a pose already
         self.good('stamps forward again')
         n = len(self.poses[back])
         self.report.append('%-58s %d pose(s) with that stamp in all' % ('good frame again, the same stamp', n))
-        for p in self.poses[back][1:]:
-            q = p.pose.pose
-            self.assertLess(abs(q.position.x - first.position.x) + abs(q.position.y - first.position.y) +
-                            abs(q.position.z - first.position.z), 1e-4, 'a different pose for a repeated stamp')
+        self.assertEqual(n, 1, 'poses with the stamp of a repeated image')
 
         # Map files: the shifted ground truth is accepted; no hostile file replaces it.
         with open(self.truth_map) as f:
