@@ -132,7 +132,7 @@ fuzz:
 SANITIZE_DIR := $(ROOT)/build-sanitize
 SANITIZE_FLAGS := -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer
 SANITIZE_GTESTS := tagloc_core-test tagloc_fused_pose-test tagloc_registration_core-test tagloc_sim-test \
-  tagloc_tracking-test
+  tagloc_tracking-test tagloc_localisation_pipeline-test tagloc_localisation_defaults-test
 # gcc 12 with ASan at -O2 warns "may be used uninitialized" inside <regex>'s std::function (a false positive), which the
 # packages' -Werror makes an error: that warning is off in this build only.
 SANITIZE_CXX_FLAGS := $(SANITIZE_FLAGS) -Wno-maybe-uninitialized
