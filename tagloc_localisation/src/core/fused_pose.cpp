@@ -6,9 +6,9 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
-#include <sstream>
 
 #include "tagloc_localisation/detector.h"
+#include "tagloc_localisation/text.h"
 
 namespace tagloc
 {
@@ -272,15 +272,6 @@ double borderDistance(const Detection& d, const CameraModel& camera)
   return m;
 }
 
-std::string fmt(double v, int precision = 2)
-{
-  std::ostringstream s;
-  s.setf(std::ios::fixed);
-  s.precision(precision);
-  s << v;
-  return s.str();
-}
-
 }  // namespace
 
 const char* estimatorName(Estimator estimator)
@@ -425,30 +416,33 @@ PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations
     r.status = TagStatus::kGated;
     if (std::abs(o.size - it->second.size) > 1e-9)
     {
-      r.reason = "pose estimated with size " + fmt(o.size, 4) + " m, the map says " + fmt(it->second.size, 4) + " m";
+      r.reason = "pose estimated with size " + text::fixed(o.size, 4) + " m, the map says " +
+                 text::fixed(it->second.size, 4) + " m";
     }
     else if (params_.min_decision_margin > 0.0 && o.detection.decision_margin < params_.min_decision_margin)
     {
-      r.reason = "decision margin " + fmt(o.detection.decision_margin) + " < " + fmt(params_.min_decision_margin);
+      r.reason = "decision margin " + text::fixed(o.detection.decision_margin, 2) + " < " +
+                 text::fixed(params_.min_decision_margin, 2);
     }
     else if (params_.max_tag_reprojection_px > 0.0 && !(o.reprojection_error <= params_.max_tag_reprojection_px))
     {
-      r.reason = "own reprojection error " + fmt(o.reprojection_error) + " px > " +
-                 fmt(params_.max_tag_reprojection_px) + " px";
+      r.reason = "own reprojection error " + text::fixed(o.reprojection_error, 2) + " px > " +
+                 text::fixed(params_.max_tag_reprojection_px, 2) + " px";
     }
     else if (params_.min_border_distance_px > 0.0 &&
              borderDistance(o.detection, camera) < params_.min_border_distance_px)
     {
-      r.reason = "a corner " + fmt(borderDistance(o.detection, camera)) + " px from the image border (< " +
-                 fmt(params_.min_border_distance_px) + " px): the tag may be cut by it";
+      r.reason = "a corner " + text::fixed(borderDistance(o.detection, camera), 2) + " px from the image border (< " +
+                 text::fixed(params_.min_border_distance_px, 2) + " px): the tag may be cut by it";
     }
     else if (params_.max_distance > 0.0 && o.distance > params_.max_distance)
     {
-      r.reason = "distance " + fmt(o.distance) + " m > " + fmt(params_.max_distance) + " m";
+      r.reason = "distance " + text::fixed(o.distance, 2) + " m > " + text::fixed(params_.max_distance, 2) + " m";
     }
     else if (params_.max_viewing_angle > 0.0 && o.viewing_angle > params_.max_viewing_angle)
     {
-      r.reason = "viewing angle " + fmt(o.viewing_angle) + " rad > " + fmt(params_.max_viewing_angle) + " rad";
+      r.reason = "viewing angle " + text::fixed(o.viewing_angle, 2) + " rad > " +
+                 text::fixed(params_.max_viewing_angle, 2) + " rad";
     }
     else
     {
@@ -801,7 +795,7 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
   }
   if (candidates.empty())
   {
-    result.message = "no tag agrees with its own pose within " + fmt(thr) + " px";
+    result.message = "no tag agrees with its own pose within " + text::fixed(thr, 2) + " px";
     return result;
   }
 
@@ -968,8 +962,9 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
     else
     {
       r.status = TagStatus::kOutlier;
-      r.reason = "corners " + fmt(r.rms_px) + " px RMS from the fused pose of " + std::to_string(inliers.size()) +
-                 " other tag(s) (threshold " + fmt(thr) + " px): moved or damaged?";
+      r.reason = "corners " + text::fixed(r.rms_px, 2) + " px RMS from the fused pose of " +
+                 std::to_string(inliers.size()) + " other tag(s) (threshold " + text::fixed(thr, 2) +
+                 " px): moved or damaged?";
     }
   }
   result.T_world_cam = T_world_cam;

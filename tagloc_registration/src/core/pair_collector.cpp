@@ -1,21 +1,13 @@
 #include "tagloc_registration/pair_collector.h"
 
-#include "../text.h"
-
 #include <algorithm>
 #include <cmath>
 #include <sstream>
 
+#include "tagloc_localisation/text.h"
+
 namespace tagloc
 {
-namespace
-{
-std::string fmt(double v, int precision = 1)
-{
-  return text::fixed(v, precision);
-}
-}  // namespace
-
 std::string checkRequest(int parent, int child, unsigned min_frames, double timeout, const CollectorParams& params,
                          PairRequest* request)
 {
@@ -41,11 +33,11 @@ std::string checkRequest(int parent, int child, unsigned min_frames, double time
   }
   if (!std::isfinite(timeout) || timeout < 0.0)
   {
-    return "timeout must be a finite number of seconds >= 0 (0 = ~timeout, " + fmt(params.timeout) + " s)";
+    return "timeout must be a finite number of seconds >= 0 (0 = ~timeout, " + text::fixed(params.timeout, 1) + " s)";
   }
   if (timeout > kMaxTimeout)
   {
-    return "timeout " + fmt(timeout) + " s is above the limit of " + fmt(kMaxTimeout, 0) +
+    return "timeout " + text::fixed(timeout, 1) + " s is above the limit of " + text::fixed(kMaxTimeout, 0) +
            " s; use a shorter timeout and repeat the call (a repeat adds frames to the pair)";
   }
   request->parent = parent;
@@ -90,7 +82,7 @@ CollectState PairCollector::tick(double ros_now, double wall_now)
     {
       if (wall_now - wall_start_ > params_.clock_stall_timeout)
       {
-        abort("ROS time is zero for " + fmt(params_.clock_stall_timeout) +
+        abort("ROS time is zero for " + text::fixed(params_.clock_stall_timeout, 1) +
               " s: /use_sim_time is set but nothing publishes /clock (play the bag with --clock)");
       }
       return state_;
@@ -120,7 +112,8 @@ CollectState PairCollector::tick(double ros_now, double wall_now)
   }
   else if (wall_now - last_change_ > params_.clock_stall_timeout)
   {
-    abort("ROS time stood still for " + fmt(params_.clock_stall_timeout) + " s (a paused bag or a stopped /clock)");
+    abort("ROS time stood still for " + text::fixed(params_.clock_stall_timeout, 1) +
+          " s (a paused bag or a stopped /clock)");
   }
   return state_;
 }
@@ -280,7 +273,7 @@ std::string PairCollector::explainFailure() const
 {
   std::ostringstream m;
   const PairRequest& r = request_;
-  const std::string in = " in " + fmt(r.timeout) + " s";
+  const std::string in = " in " + text::fixed(r.timeout, 1) + " s";
   const std::string have = std::to_string(frames_.size()) + " of " + std::to_string(r.min_frames) +
                            " frames had both tags passing the quality gates";
   if (images_ == 0)

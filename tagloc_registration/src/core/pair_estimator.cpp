@@ -1,24 +1,18 @@
 #include "tagloc_registration/pair_estimator.h"
 
-#include "../text.h"
-
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <sstream>
 
 #include "tagloc_localisation/tag_graph.h"
+#include "tagloc_localisation/text.h"
 
 namespace tagloc
 {
 namespace
 {
 using text::kRadToDeg;
-
-std::string fmt(double v, int precision = 2)
-{
-  return text::fixed(v, precision);
-}
 
 double median(std::vector<double> v)
 {
@@ -94,17 +88,18 @@ std::string describeGate(GateResult result, const QualityGates& gates)
     case GateResult::kHamming:
       return "hamming > " + std::to_string(gates.max_hamming);
     case GateResult::kDecisionMargin:
-      return "decision margin < " + fmt(gates.min_decision_margin, 1);
+      return "decision margin < " + text::fixed(gates.min_decision_margin, 1);
     case GateResult::kReprojectionError:
-      return "reprojection error > " + fmt(gates.max_reprojection_error) + " px";
+      return "reprojection error > " + text::fixed(gates.max_reprojection_error, 2) + " px";
     case GateResult::kAmbiguity:
-      return "ambiguity ratio > " + fmt(gates.max_ambiguity_ratio);
+      return "ambiguity ratio > " + text::fixed(gates.max_ambiguity_ratio, 2);
     case GateResult::kViewingAngle:
-      return "viewing angle > " + fmt(gates.max_viewing_angle * kRadToDeg, 1) + " deg";
+      return "viewing angle > " + text::fixed(gates.max_viewing_angle * kRadToDeg, 1) + " deg";
     case GateResult::kDistance:
-      return "distance outside [" + fmt(gates.min_distance) + ", " + fmt(gates.max_distance) + "] m";
+      return "distance outside [" + text::fixed(gates.min_distance, 2) + ", " + text::fixed(gates.max_distance, 2) +
+             "] m";
     case GateResult::kOutsideImage:
-      return "tag not fully inside the image (" + fmt(gates.image_border, 1) + " px border)";
+      return "tag not fully inside the image (" + text::fixed(gates.image_border, 1) + " px border)";
   }
   return "unknown";
 }
@@ -390,9 +385,10 @@ PairEstimate estimatePair(const std::vector<PairFrame>& frames, const PairEstima
   if (est.spread.translation_std > params.max_translation_std || est.spread.rotation_std > params.max_rotation_std)
   {
     est.error = "the " + std::to_string(inliers.size()) + " frames disagree: spread " +
-                fmt(est.spread.translation_std * 100.0) + " cm, " + fmt(est.spread.rotation_std * kRadToDeg) +
-                " deg (limits " + fmt(params.max_translation_std * 100.0) + " cm, " +
-                fmt(params.max_rotation_std * kRadToDeg) +
+                text::fixed(est.spread.translation_std * 100.0, 2) + " cm, " +
+                text::fixed(est.spread.rotation_std * kRadToDeg, 2) + " deg (limits " +
+                text::fixed(params.max_translation_std * 100.0, 2) + " cm, " +
+                text::fixed(params.max_rotation_std * kRadToDeg, 2) +
                 " deg); hold the camera steadier, closer to the tags, and call again";
     return est;
   }

@@ -1,23 +1,17 @@
 #include "tagloc_registration/registrar.h"
 
-#include "../text.h"
-
 #include <algorithm>
 #include <cmath>
 #include <sstream>
 
 #include "tagloc_localisation/tag_graph.h"
+#include "tagloc_localisation/text.h"
 
 namespace tagloc
 {
 namespace
 {
 using text::kRadToDeg;
-
-std::string fmt(double v, int precision = 2)
-{
-  return text::fixed(v, precision);
-}
 
 /// Covariance of an inverted pose (right perturbation): T^-1 exp(-Ad_T d) ... computed numerically.
 Matrix6d invertedCovariance(const Eigen::Isometry3d& T, const Matrix6d& cov)
@@ -203,9 +197,9 @@ AddPairResult Registrar::addPair(int parent, int child, const std::vector<PairFr
     {
       result.estimate = fresh;
       result.message = "the new frames of " + std::to_string(parent) + " -> " + std::to_string(child) +
-                       " disagree with its earlier registration by " + fmt(d.head<3>().norm() * 100.0) + " cm and " +
-                       fmt(d.tail<3>().norm() * kRadToDeg) + " deg (" + fmt(m, 1) + " standard deviations, limit " +
-                       fmt(params_.repeat_max_mahalanobis, 1) +
+                       " disagree with its earlier registration by " + text::fixed(d.head<3>().norm() * 100.0, 2) +
+                       " cm and " + text::fixed(d.tail<3>().norm() * kRadToDeg, 2) + " deg (" + text::fixed(m, 1) +
+                       " standard deviations, limit " + text::fixed(params_.repeat_max_mahalanobis, 1) +
                        "); if a tag moved, call reset and register again, otherwise hold the camera still and retry";
       return result;
     }
@@ -317,10 +311,11 @@ AddPairResult Registrar::addPair(int parent, int child, const std::vector<PairFr
 
   std::ostringstream m;
   m << "registered " << parent << " -> " << child << " from " << fresh.frames_used << " of " << fresh.frames_total
-    << " frames: distance " << fmt(result.edge.T_parent_child.translation().norm(), 4) << " m, spread "
-    << fmt(fresh.spread.translation_std * 100.0, 3) << " cm / " << fmt(fresh.spread.rotation_std * kRadToDeg, 3)
-    << " deg (bound of the average " << fmt(fresh.bound_translation * 100.0, 3) << " cm / "
-    << fmt(fresh.bound_rotation * kRadToDeg, 3) << " deg)";
+    << " frames: distance " << text::fixed(result.edge.T_parent_child.translation().norm(), 4) << " m, spread "
+    << text::fixed(fresh.spread.translation_std * 100.0, 3) << " cm / "
+    << text::fixed(fresh.spread.rotation_std * kRadToDeg, 3) << " deg (bound of the average "
+    << text::fixed(fresh.bound_translation * 100.0, 3) << " cm / " << text::fixed(fresh.bound_rotation * kRadToDeg, 3)
+    << " deg)";
   if (result.repeat)
   {
     m << "; repeat" << (result.inverted_repeat ? " (inverted)" : "") << ": the edge now averages "
@@ -329,9 +324,10 @@ AddPairResult Registrar::addPair(int parent, int child, const std::vector<PairFr
   if (result.closes_loop)
   {
     m << "; loop closed: the pair disagrees with the rest of the map by "
-      << fmt(result.loop_translation_error * 100.0, 3) << " cm and " << fmt(result.loop_rotation_error * kRadToDeg, 3)
-      << " deg (expected about " << fmt(result.loop_translation_bound * 100.0, 3) << " cm, "
-      << fmt(result.loop_rotation_bound * kRadToDeg, 3) << " deg)";
+      << text::fixed(result.loop_translation_error * 100.0, 3) << " cm and "
+      << text::fixed(result.loop_rotation_error * kRadToDeg, 3) << " deg (expected about "
+      << text::fixed(result.loop_translation_bound * 100.0, 3) << " cm, "
+      << text::fixed(result.loop_rotation_bound * kRadToDeg, 3) << " deg)";
     if (result.loop_translation_error > 3.0 * result.loop_translation_bound + 0.01 ||
         result.loop_rotation_error > 3.0 * result.loop_rotation_bound + 0.0175)
     {

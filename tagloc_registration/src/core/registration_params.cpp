@@ -1,9 +1,9 @@
 #include "tagloc_registration/registration_params.h"
 
-#include "../text.h"
-
 #include <algorithm>
 #include <cmath>
+
+#include "tagloc_localisation/text.h"
 
 namespace tagloc
 {
