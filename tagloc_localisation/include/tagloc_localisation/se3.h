@@ -49,11 +49,30 @@ double rotationAngle(const Eigen::Matrix3d& R);
 /// Rotation angle between the rotations of two poses, radians in [0, pi].
 double rotationDistance(const Eigen::Isometry3d& T_a, const Eigen::Isometry3d& T_b);
 
-/// [t, rotation vector] of T (rotation vector = angle * axis, angle in [0, pi]).
+/**
+ * @brief [t, rotation vector] of T (rotation vector = angle * axis, angle in [0, pi]).
+ *
+ * This is tagloc's one 6-vector layout of a pose: the parameter blocks of every Ceres problem (the fused
+ * localiser's T_cam_world, the pose graph's T_world_tag) hold toVector(T) and are read back with fromVector (an
+ * Eigen::Map<Vector6d> of the block, or a Vector6d whose data() is the block), and the perturbations of every 6x6
+ * covariance in tagloc are in it: delta = [dt, drotvec] with T * fromVector(delta) (right, in T's child frame) unless a
+ * function says otherwise.
+ */
 Vector6d toVector(const Eigen::Isometry3d& T);
 
 /// Inverse of toVector.
 Eigen::Isometry3d fromVector(const Vector6d& v);
+
+/// Skew-symmetric matrix of v: skew(v) * w = v x w.
+Eigen::Matrix3d skew(const Eigen::Vector3d& v);
+
+/**
+ * @brief Adjoint of T in the [t, rotvec] layout: [[R, skew(t) R], [0, R]], so that to first order in delta
+ * T * fromVector(delta) = fromVector(adjoint(T) * delta) * T. The Jacobians of pose algebra under right perturbations
+ * follow from it: inv(T * fromVector(d)) = inv(T) * fromVector(-adjoint(T) * d), and
+ * inv(A * fromVector(d)) * B = (inv(A) * B) * fromVector(-adjoint(inv(B) * A) * d).
+ */
+Matrix6d adjoint(const Eigen::Isometry3d& T);
 
 /**
  * @brief Weighted average of unit quaternions by the eigenvector method (Markley et al. 2007):

@@ -1,5 +1,7 @@
 #include "tagloc_localisation/se3.h"
 
+#include "tagloc_localisation/numeric.h"
+
 #include <Eigen/Eigenvalues>
 #include <cmath>
 #include <stdexcept>
@@ -124,6 +126,58 @@ Eigen::Isometry3d fromVector(const Vector6d& v)
   }
   T.translation() = v.head<3>();
   return T;
+}
+
+Eigen::Matrix3d skew(const Eigen::Vector3d& v)
+{
+  Eigen::Matrix3d S;
+  S << 0.0, -v.z(), v.y(), v.z(), 0.0, -v.x(), -v.y(), v.x(), 0.0;
+  return S;
+}
+
+Matrix6d adjoint(const Eigen::Isometry3d& T)
+{
+  Matrix6d A = Matrix6d::Zero();
+  A.topLeftCorner<3, 3>() = T.linear();
+  A.topRightCorner<3, 3>() = skew(T.translation()) * T.linear();
+  A.bottomRightCorner<3, 3>() = T.linear();
+  return A;
+}
+
+std::optional<Eigen::Matrix<double, 6, 6>> symmetricInverse(const Eigen::Matrix<double, 6, 6>& M,
+                                                            SmallEigenvalues small, double relative_floor,
+                                                            double absolute_floor, bool square_root)
+{
+  using Matrix6 = Eigen::Matrix<double, 6, 6>;
+  using Vector6 = Eigen::Matrix<double, 6, 1>;
+  const Eigen::SelfAdjointEigenSolver<Matrix6> solver(0.5 * (M + M.transpose()));
+  const Vector6& l = solver.eigenvalues();
+  const double floor = std::max(absolute_floor, relative_floor * l.cwiseAbs().maxCoeff());
+  if (small == SmallEigenvalues::kFail && !(l.maxCoeff() > 0.0))
+  {
+    return std::nullopt;
+  }
+  Vector6 f;
+  for (int i = 0; i < 6; ++i)
+  {
+    double v = l(i);
+    if (!(v > floor))
+    {
+      if (small == SmallEigenvalues::kFail)
+      {
+        return std::nullopt;
+      }
+      if (small == SmallEigenvalues::kDrop)
+      {
+        f(i) = 0.0;
+        continue;
+      }
+      v = std::max(v, floor);
+    }
+    f(i) = square_root ? 1.0 / std::sqrt(v) : 1.0 / v;
+  }
+  const Matrix6 inv = solver.eigenvectors() * f.asDiagonal() * solver.eigenvectors().transpose();
+  return Matrix6(0.5 * (inv + inv.transpose()));
 }
 
 namespace

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <random>
 
+#include "tagloc_localisation/numeric.h"
 #include "tagloc_localisation/se3.h"
 
 using tagloc::Vector6d;
@@ -194,6 +195,58 @@ TEST(Se3, AveragePosesOfNoisySamplesConverges)
   // RMS of a 3-D normal with sigma 0.01 per axis is 0.01 * sqrt(3).
   EXPECT_NEAR(s.translation_std, 0.01 * std::sqrt(3.0), 0.001);
   EXPECT_NEAR(s.rotation_std, 0.01 * std::sqrt(3.0), 0.001);
+}
+
+TEST(SE3, AdjointIsTheJacobianOfInverseAndRelativePose)
+{
+  // Against central differences of the right-perturbed pose algebra, the way se3.h states the identities.
+  std::mt19937 rng(41);
+  for (int trial = 0; trial < 20; ++trial)
+  {
+    const Eigen::Isometry3d A = randomPose(rng), B = randomPose(rng);
+    const auto inverse = [&](const Vector6d& d)
+    { return tagloc::toVector(A * tagloc::invert(A * tagloc::fromVector(d))); };
+    const tagloc::Matrix6d G_inv = tagloc::centralDifference<6, 6>(inverse, Vector6d::Zero(), 1e-6);
+    EXPECT_LT((G_inv + tagloc::adjoint(A)).cwiseAbs().maxCoeff(), 1e-7) << "trial " << trial;
+    const Eigen::Isometry3d X = tagloc::invert(A) * B;
+    const auto relative = [&](const Vector6d& d)
+    { return tagloc::toVector(tagloc::invert(X) * tagloc::invert(A * tagloc::fromVector(d)) * B); };
+    const tagloc::Matrix6d G_rel = tagloc::centralDifference<6, 6>(relative, Vector6d::Zero(), 1e-6);
+    EXPECT_LT((G_rel + tagloc::adjoint(tagloc::invert(B) * A)).cwiseAbs().maxCoeff(), 1e-7) << "trial " << trial;
+  }
+  // Hand-checkable: a pure translation t moves a rotation w about the origin by t x w.
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.translation() = Eigen::Vector3d(1.0, 0.0, 0.0);
+  Vector6d w;
+  w << 0, 0, 0, 0, 0, 1;  // about z
+  const Vector6d moved = tagloc::adjoint(T) * w;
+  EXPECT_DOUBLE_EQ(moved(1), -1.0);  // (1, 0, 0) x (0, 0, 1) = (0, -1, 0)
+  EXPECT_DOUBLE_EQ(moved(5), 1.0);
+}
+
+TEST(Numeric, SymmetricInverseTreatsSmallEigenvaluesAsAsked)
+{
+  const Vector6d l = (Vector6d() << 4.0, 2.0, 1.0, 0.5, 0.25, 1e-14).finished();
+  std::mt19937 rng(7);
+  const Eigen::Matrix3d R1 = randomPose(rng).linear(), R2 = randomPose(rng).linear();
+  tagloc::Matrix6d V = tagloc::Matrix6d::Zero();
+  V.topLeftCorner<3, 3>() = R1;
+  V.bottomRightCorner<3, 3>() = R2;
+  const tagloc::Matrix6d M = V * l.asDiagonal() * V.transpose();
+  const auto expect = [&](const Vector6d& f, const tagloc::Matrix6d& got)
+  { EXPECT_LT((V * f.asDiagonal() * V.transpose() - got).cwiseAbs().maxCoeff(), 1e-9); };
+  EXPECT_FALSE(tagloc::symmetricInverse(M, tagloc::SmallEigenvalues::kFail));
+  expect((Vector6d() << 0.25, 0.5, 1.0, 2.0, 4.0, 0.0).finished(),
+         *tagloc::symmetricInverse(M, tagloc::SmallEigenvalues::kDrop));
+  const auto clamped = tagloc::symmetricInverse(M, tagloc::SmallEigenvalues::kClamp, 1e-3, 0.0, true);
+  expect((Vector6d() << 0.5, 1.0 / std::sqrt(2.0), 1.0, std::sqrt(2.0), 2.0, 1.0 / std::sqrt(4e-3)).finished(),
+         *clamped);
+  EXPECT_EQ((*clamped - clamped->transpose()).cwiseAbs().maxCoeff(), 0.0);  // symmetric exactly
+  const auto full = tagloc::symmetricInverse(M + 1e-3 * tagloc::Matrix6d::Identity(), tagloc::SmallEigenvalues::kFail);
+  ASSERT_TRUE(full);
+  EXPECT_LT(((M + 1e-3 * tagloc::Matrix6d::Identity()) * *full - tagloc::Matrix6d::Identity()).cwiseAbs().maxCoeff(),
+            1e-9);
+  EXPECT_FALSE(tagloc::symmetricInverse(tagloc::Matrix6d::Zero(), tagloc::SmallEigenvalues::kFail));
 }
 
 int main(int argc, char** argv)
