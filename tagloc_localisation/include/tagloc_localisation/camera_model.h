@@ -76,6 +76,12 @@ public:
   /// Distorted pixel of normalised undistorted image coordinates (x/z, y/z).
   Eigen::Vector2d distortNormalised(const Eigen::Vector2d& xy) const;
 
+  /**
+   * @brief d(distorted pixel) / d(normalised undistorted coordinates) at xy (pixels per normalised unit), by central
+   * differences of distortNormalised with step h (normalised units; 1e-6 is about 5e-4 px at f = 500 px).
+   */
+  Eigen::Matrix2d distortionJacobian(const Eigen::Vector2d& xy, double h = 1e-6) const;
+
   /// Normalised undistorted coordinates (x/z, y/z) of a distorted pixel (iterated to 1e-12).
   Eigen::Vector2d undistortToNormalised(const Eigen::Vector2d& pixel) const;
 

@@ -5,6 +5,8 @@
 #include <opencv2/calib3d.hpp>
 #include <sstream>
 
+#include "tagloc_localisation/numeric.h"
+
 namespace tagloc
 {
 namespace
@@ -176,15 +178,14 @@ Eigen::Vector2d CameraModel::undistortToNormalised(const Eigen::Vector2d& pixel)
     {
       break;
     }
-    const double h = 1e-7;
-    Eigen::Matrix2d J;
-    J.col(0) =
-        (distortNormalised(xy + Eigen::Vector2d(h, 0)) - distortNormalised(xy - Eigen::Vector2d(h, 0))) / (2 * h);
-    J.col(1) =
-        (distortNormalised(xy + Eigen::Vector2d(0, h)) - distortNormalised(xy - Eigen::Vector2d(0, h))) / (2 * h);
-    xy -= J.inverse() * r;
+    xy -= distortionJacobian(xy, 1e-7).inverse() * r;
   }
   return xy;
+}
+
+Eigen::Matrix2d CameraModel::distortionJacobian(const Eigen::Vector2d& xy, double h) const
+{
+  return centralDifference<2, 2>([this](const Eigen::Vector2d& m) { return distortNormalised(m); }, xy, h);
 }
 
 Eigen::Vector2d CameraModel::undistortPixel(const Eigen::Vector2d& pixel) const

@@ -142,18 +142,10 @@ struct FitPlane
   {
     return camera ? camera->undistortToNormalised(px) : px;
   }
-  /// d pixel / d m at m (central differences; the identity without a camera)
+  /// d pixel / d m at m (the camera's distortion Jacobian; the identity without a camera)
   Eigen::Matrix2d jacobian(const Eigen::Vector2d& m) const
   {
-    if (!camera)
-    {
-      return Eigen::Matrix2d::Identity();
-    }
-    constexpr double eps = 1e-6;  // normalised units: ~5e-4 px
-    Eigen::Matrix2d J;
-    J.col(0) = (toPixel(m + Eigen::Vector2d(eps, 0.0)) - toPixel(m - Eigen::Vector2d(eps, 0.0))) / (2.0 * eps);
-    J.col(1) = (toPixel(m + Eigen::Vector2d(0.0, eps)) - toPixel(m - Eigen::Vector2d(0.0, eps))) / (2.0 * eps);
-    return J;
+    return camera ? camera->distortionJacobian(m) : Eigen::Matrix2d::Identity();
   }
 };
 
