@@ -21,6 +21,13 @@ namespace tagloc
 Eigen::Isometry3d vehiclePoseFromTag(const Eigen::Isometry3d& T_world_tag, const Eigen::Isometry3d& T_cam_tag,
                                      const Eigen::Isometry3d& T_base_cam);
 
+/// Eq. 5's camera half: T_world_cam = T_world_tag * inv(T_cam_tag), the camera pose one tag gives.
+Eigen::Isometry3d cameraPoseFromTag(const Eigen::Isometry3d& T_world_tag, const Eigen::Isometry3d& T_cam_tag);
+
+/// Eq. 5's mount half: T_world_base = T_world_cam * inv(T_base_cam), the vehicle pose of a camera pose (however that
+/// was estimated: one tag, or the fused corners of several).
+Eigen::Isometry3d vehiclePoseFromCamera(const Eigen::Isometry3d& T_world_cam, const Eigen::Isometry3d& T_base_cam);
+
 /**
  * @brief Eq. 6 made explicit. For each tag: lambda = distance camera-tag (metres), kappa = viewing angle (radians,
  * 0 = frontal, see viewingAngle()); score = lambda / distance_scale + kappa / angle_scale. The paper's argmin over

@@ -8,6 +8,7 @@
 #include <limits>
 
 #include "tagloc_localisation/detector.h"
+#include "tagloc_localisation/numeric.h"
 #include "tagloc_localisation/text.h"
 
 namespace tagloc
@@ -42,16 +43,8 @@ bool prepareCorners(const MapTag& tag, const Detection& detection, const CameraM
       return false;
     }
     out->ideal[k] = Eigen::Vector2d(fx * n.x() + camera.cx(), fy * n.y() + camera.cy());
-    // d(distorted pixel)/d(normalised) by central differences, then chain with d(normalised)/d(ideal pixel).
-    Eigen::Matrix2d Jn;
-    const double h = 1e-6;
-    for (int a = 0; a < 2; ++a)
-    {
-      Eigen::Vector2d dn = Eigen::Vector2d::Zero();
-      dn[a] = h;
-      Jn.col(a) = (camera.distortNormalised(n + dn) - camera.distortNormalised(n - dn)) / (2.0 * h);
-    }
-    const Eigen::Matrix2d D = Jn * Eigen::Vector2d(1.0 / fx, 1.0 / fy).asDiagonal();
+    // d(distorted pixel)/d(normalised), chained with d(normalised)/d(ideal pixel).
+    const Eigen::Matrix2d D = camera.distortionJacobian(n) * Eigen::Vector2d(1.0 / fx, 1.0 / fy).asDiagonal();
     const Eigen::LLT<Eigen::Matrix2d> llt(covariances[k]);
     if (!D.allFinite() || !covariances[k].allFinite() || llt.info() != Eigen::Success)
     {
@@ -98,7 +91,7 @@ bool whitenedCornerResidual(const T* p, const TagCorners& c, int k, double fx, d
   return true;
 }
 
-/// Whitened residuals of one tag's 4 corners for the pose parameters x = [angle-axis(3), t(3)] of T_cam_world
+/// Whitened residuals of one tag's 4 corners for the pose parameters x = toVector(T_cam_world) = [t(3), angle-axis(3)]
 /// (p_cam = R(aa) p_world + t). Plain 6-vector: no local parameterisation, same code on Ceres 1.14 and 2.x.
 struct TagResidual
 {
@@ -114,10 +107,10 @@ struct TagResidual
     {
       const T pw[3] = {T(c_.p_world[k].x()), T(c_.p_world[k].y()), T(c_.p_world[k].z())};
       T p[3];
-      ceres::AngleAxisRotatePoint(x, pw, p);
-      p[0] += x[3];
-      p[1] += x[4];
-      p[2] += x[5];
+      ceres::AngleAxisRotatePoint(x + 3, pw, p);
+      p[0] += x[0];
+      p[1] += x[1];
+      p[2] += x[2];
       if (!whitenedCornerResidual(p, c_, k, fx_, fy_, cx_, cy_, residual + 2 * k))
       {
         return false;
@@ -193,30 +186,6 @@ bool perturbedResidual(const TagCorners& c, const CameraModel& camera, const Eig
   return cost.Evaluate(params, r->data(), jacobians);
 }
 
-void toParams(const Eigen::Isometry3d& T_cam_world, double* x)
-{
-  const Eigen::AngleAxisd aa(T_cam_world.linear());
-  const Eigen::Vector3d rv = aa.angle() * aa.axis();
-  for (int a = 0; a < 3; ++a)
-  {
-    x[a] = rv[a];
-    x[3 + a] = T_cam_world.translation()[a];
-  }
-}
-
-Eigen::Isometry3d fromParams(const double* x)
-{
-  const Eigen::Vector3d rv(x[0], x[1], x[2]);
-  const double angle = rv.norm();
-  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-  if (angle > 0.0)
-  {
-    T.linear() = Eigen::AngleAxisd(angle, rv / angle).toRotationMatrix();
-  }
-  T.translation() = Eigen::Vector3d(x[3], x[4], x[5]);
-  return T;
-}
-
 /// Least squares on the whitened corner residuals of `tags`, starting from and writing to T_cam_world.
 /// robust: Cauchy loss on each tag's chi-square with the tag's outlier level as its scale; else plain least squares.
 bool solvePose(const std::vector<TagCorners>& tags, const CameraModel& camera, int max_iterations, bool robust,
@@ -226,13 +195,12 @@ bool solvePose(const std::vector<TagCorners>& tags, const CameraModel& camera, i
   {
     return false;
   }
-  double x[6];
-  toParams(*T_cam_world, x);
+  Vector6d x = toVector(*T_cam_world);  // the parameter block
   ceres::Problem problem;
   for (const TagCorners& c : tags)
   {
     problem.AddResidualBlock(new ceres::AutoDiffCostFunction<TagResidual, 8, 6>(new TagResidual(c, camera)),
-                             robust ? new ceres::CauchyLoss(std::sqrt(c.cap)) : nullptr, x);
+                             robust ? new ceres::CauchyLoss(std::sqrt(c.cap)) : nullptr, x.data());
   }
   ceres::Solver::Options options;
   options.linear_solver_type = ceres::DENSE_QR;
@@ -246,7 +214,7 @@ bool solvePose(const std::vector<TagCorners>& tags, const CameraModel& camera, i
   {
     return false;
   }
-  const Eigen::Isometry3d T = fromParams(x);
+  const Eigen::Isometry3d T = fromVector(x);
   if (!T.matrix().allFinite())
   {
     return false;
@@ -351,15 +319,7 @@ std::optional<Matrix6d> poseCovariance(const Eigen::Isometry3d& T_world_base, co
     }
     JtJ += J.transpose() * J;
   }
-  Eigen::SelfAdjointEigenSolver<Matrix6d> eig(JtJ);
-  const double lmax = eig.eigenvalues().maxCoeff();
-  if (!(eig.eigenvalues().minCoeff() > 1e-12 * lmax) || !(lmax > 0.0))
-  {
-    return std::nullopt;
-  }
-  Matrix6d cov = eig.eigenvectors() * eig.eigenvalues().cwiseInverse().asDiagonal() * eig.eigenvectors().transpose();
-  cov = 0.5 * (cov + cov.transpose());
-  return cov;
+  return symmetricInverse(JtJ, SmallEigenvalues::kFail);
 }
 
 Vector6d poseError(const Eigen::Isometry3d& T_world_base_true, const Eigen::Isometry3d& T_world_base_est)
@@ -613,7 +573,7 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
       Start h;
       h.obs = i;
       h.alt = alt;
-      h.T_world_cam = map.tags.at(o.detection.id).T_world_tag * invert(alt ? o.T_cam_tag_alt : o.T_cam_tag);
+      h.T_world_cam = cameraPoseFromTag(map.tags.at(o.detection.id).T_world_tag, alt ? o.T_cam_tag_alt : o.T_cam_tag);
       h.eq6 = reliabilityScore(o, params_.weights);
       h.cost = cappedCost(h.T_world_cam, gate, &h.consistent);
       // A tag farther than the pixel gate is still consistent when its corners are where this single-tag pose,
@@ -968,7 +928,7 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
     }
   }
   result.T_world_cam = T_world_cam;
-  result.T_world_base = T_world_cam * invert(T_base_cam);
+  result.T_world_base = vehiclePoseFromCamera(T_world_cam, T_base_cam);
   result.num_used = static_cast<int>(inliers.size());
   result.rms_px = std::sqrt(sum_sq / result.num_used);
   std::vector<MapTag> used_tags;
@@ -999,7 +959,7 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
         continue;
       }
       const double w = std::exp(-0.5 * (possible[c].score - pick.score)) / total;
-      const Eigen::Isometry3d T_world_base_c = possible[c].T_world_cam * invert(T_base_cam);
+      const Eigen::Isometry3d T_world_base_c = vehiclePoseFromCamera(possible[c].T_world_cam, T_base_cam);
       std::vector<MapTag> tags_c;
       std::vector<Detection> dets_c;
       std::vector<CornerCovariances> covs_c;

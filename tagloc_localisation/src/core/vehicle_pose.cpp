@@ -7,7 +7,17 @@ namespace tagloc
 Eigen::Isometry3d vehiclePoseFromTag(const Eigen::Isometry3d& T_world_tag, const Eigen::Isometry3d& T_cam_tag,
                                      const Eigen::Isometry3d& T_base_cam)
 {
-  return T_world_tag * invert(T_cam_tag) * invert(T_base_cam);
+  return vehiclePoseFromCamera(cameraPoseFromTag(T_world_tag, T_cam_tag), T_base_cam);
+}
+
+Eigen::Isometry3d cameraPoseFromTag(const Eigen::Isometry3d& T_world_tag, const Eigen::Isometry3d& T_cam_tag)
+{
+  return T_world_tag * invert(T_cam_tag);
+}
+
+Eigen::Isometry3d vehiclePoseFromCamera(const Eigen::Isometry3d& T_world_cam, const Eigen::Isometry3d& T_base_cam)
+{
+  return T_world_cam * invert(T_base_cam);
 }
 
 double reliabilityScore(const TagObservation& observation, const TagChoiceWeights& weights)
