@@ -5,6 +5,7 @@
 #include <limits>
 #include <sstream>
 
+#include "tagloc_localisation/numeric.h"
 #include "tagloc_localisation/tag_graph.h"
 #include "tagloc_localisation/text.h"
 
@@ -41,36 +42,28 @@ PoseDistance distanceOf(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b)
   return {(a.translation() - b.translation()).norm(), rotationDistance(a, b)};
 }
 
+/// d(corner pixels) / d(delta) of the tag's 4 corners (u, v interleaved) under T_cam_tag * fromVector(delta), through
+/// the camera's distortion: numerical, as the distortion has no closed-form Jacobian here.
 Eigen::Matrix<double, 8, 6> cornerJacobian(const Eigen::Isometry3d& T_cam_tag, double size, const CameraModel& camera)
 {
   const auto corners = tagCornersInTagFrame(size);
-  Eigen::Matrix<double, 8, 6> J;
-  const double h = 1e-6;
-  for (int k = 0; k < 6; ++k)
+  const auto pixels = [&](const Vector6d& delta)
   {
-    Vector6d d = Vector6d::Zero();
-    d(k) = h;
-    const Eigen::Isometry3d Tp = T_cam_tag * fromVector(d);
-    const Eigen::Isometry3d Tm = T_cam_tag * fromVector(-d);
+    const Eigen::Isometry3d T = T_cam_tag * fromVector(delta);
+    Eigen::Matrix<double, 8, 1> p;
     for (int c = 0; c < 4; ++c)
     {
-      J.block<2, 1>(2 * c, k) = (camera.project(Tp * corners[c]) - camera.project(Tm * corners[c])) / (2.0 * h);
+      p.segment<2>(2 * c) = camera.project(T * corners[c]);
     }
-  }
-  return J;
+    return p;
+  };
+  return centralDifference<8, 6>(pixels, Vector6d::Zero(), 1e-6);
 }
 
+/// Inverse with no information (or no covariance) along directions singular to 1e-12: a pseudo-inverse.
 Matrix6d safeInverse(const Matrix6d& M)
 {
-  const Eigen::SelfAdjointEigenSolver<Matrix6d> solver(0.5 * (M + M.transpose()));
-  Eigen::Matrix<double, 6, 1> inv = Eigen::Matrix<double, 6, 1>::Zero();
-  const double max_ev = solver.eigenvalues().cwiseAbs().maxCoeff();
-  for (int i = 0; i < 6; ++i)
-  {
-    const double ev = solver.eigenvalues()(i);
-    inv(i) = ev > 1e-12 * max_ev ? 1.0 / ev : 0.0;
-  }
-  return solver.eigenvectors() * inv.asDiagonal() * solver.eigenvectors().transpose();
+  return *symmetricInverse(M, SmallEigenvalues::kDrop);
 }
 
 const Eigen::Isometry3d& solutionOf(const TagObservation& obs, bool alt)
@@ -158,24 +151,10 @@ Matrix6d tagPoseInformation(const Eigen::Isometry3d& T_cam_tag, double size, con
 Matrix6d relativePoseCovariance(const Eigen::Isometry3d& T_cam_parent, const Matrix6d& cov_parent,
                                 const Eigen::Isometry3d& T_cam_child, const Matrix6d& cov_child)
 {
-  // T_parent_child(dp, dc) = inv(T_cam_parent * exp(dp)) * T_cam_child * exp(dc), differentiated numerically
-  // in the right perturbation of the result.
-  const Eigen::Isometry3d T0 = relativeTagPose(T_cam_parent, T_cam_child);
-  const Eigen::Isometry3d T0_inv = invert(T0);
-  Matrix6d Gp, Gc;
-  const double h = 1e-6;
-  for (int k = 0; k < 6; ++k)
-  {
-    Vector6d d = Vector6d::Zero();
-    d(k) = h;
-    Gp.col(k) = (toVector(T0_inv * relativeTagPose(T_cam_parent * fromVector(d), T_cam_child)) -
-                 toVector(T0_inv * relativeTagPose(T_cam_parent * fromVector(-d), T_cam_child))) /
-                (2.0 * h);
-    Gc.col(k) = (toVector(T0_inv * relativeTagPose(T_cam_parent, T_cam_child * fromVector(d))) -
-                 toVector(T0_inv * relativeTagPose(T_cam_parent, T_cam_child * fromVector(-d)))) /
-                (2.0 * h);
-  }
-  return Gp * cov_parent * Gp.transpose() + Gc * cov_child * Gc.transpose();
+  // T_parent_child(dp, dc) = inv(T_cam_parent * fromVector(dp)) * T_cam_child * fromVector(dc)
+  //                        = T_parent_child * fromVector(-adjoint(T_child_parent) * dp + dc) to first order (se3.h).
+  const Matrix6d Gp = -adjoint(invert(relativeTagPose(T_cam_parent, T_cam_child)));
+  return Gp * cov_parent * Gp.transpose() + cov_child;
 }
 
 PairEstimate estimatePair(const std::vector<PairFrame>& frames, const PairEstimatorParams& params)

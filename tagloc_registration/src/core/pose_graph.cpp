@@ -5,6 +5,7 @@
 
 #include <memory>
 
+#include "tagloc_localisation/numeric.h"
 #include "tagloc_localisation/tag_graph.h"
 
 namespace tagloc
@@ -13,15 +14,8 @@ namespace
 {
 Eigen::Matrix<double, 6, 6> sqrtInformation(const Matrix6d& covariance)
 {
-  // L with L^T L = covariance^-1 (symmetric square root of the inverse, tiny eigenvalues floored).
-  const Eigen::SelfAdjointEigenSolver<Matrix6d> solver(0.5 * (covariance + covariance.transpose()));
-  Eigen::Matrix<double, 6, 1> s;
-  const double max_ev = std::max(solver.eigenvalues().maxCoeff(), 1e-30);
-  for (int i = 0; i < 6; ++i)
-  {
-    s(i) = 1.0 / std::sqrt(std::max(solver.eigenvalues()(i), 1e-12 * max_ev));
-  }
-  return solver.eigenvectors() * s.asDiagonal() * solver.eigenvectors().transpose();
+  // L with L^T L = covariance^-1 (symmetric square root of the inverse, eigenvalues floored at 1e-12 of the largest).
+  return *symmetricInverse(covariance, SmallEigenvalues::kClamp, 1e-12, 1e-42, true);
 }
 
 /// Residual of one edge; parameter blocks [t, rotvec] of T_world_parent and T_world_child.
@@ -157,7 +151,6 @@ std::map<int, Matrix6d> tagPoseCovariances(int reference, const std::vector<Grap
   const int n = static_cast<int>(index.size());
   Eigen::MatrixXd H = Eigen::MatrixXd::Zero(6 * n, 6 * n);
   std::vector<bool> constrained(n, false);
-  const double h = 1e-6;
   for (const GraphEdge& ge : edges)
   {
     const MapEdge& e = ge.edge;
@@ -165,30 +158,20 @@ std::map<int, Matrix6d> tagPoseCovariances(int reference, const std::vector<Grap
     {
       continue;
     }
-    const Matrix6d W = [&]
-    {
-      const Eigen::SelfAdjointEigenSolver<Matrix6d> s(0.5 * (ge.covariance + ge.covariance.transpose()));
-      Eigen::Matrix<double, 6, 1> inv;
-      for (int i = 0; i < 6; ++i)
-      {
-        inv(i) = 1.0 / std::max(s.eigenvalues()(i), 1e-30);
-      }
-      return Matrix6d(s.eigenvectors() * inv.asDiagonal() * s.eigenvectors().transpose());
-    }();
-    // Jacobians of the edge error wrt right perturbations of both tags (numerical).
+    const Matrix6d W = *symmetricInverse(ge.covariance, SmallEigenvalues::kClamp, 0.0, 1e-30);
+    // Jacobians of the edge error wrt right perturbations of both tags (numerical: the error is the rotation vector
+    // of a residual that need not be the identity).
     const int ids[2] = {e.parent, e.child};
     Matrix6d J[2];
     for (int side = 0; side < 2; ++side)
     {
-      for (int k = 0; k < 6; ++k)
+      const auto error = [&](const Vector6d& d)
       {
-        Vector6d d = Vector6d::Zero();
-        d(k) = h;
-        std::map<int, Eigen::Isometry3d> plus = T_world_tag, minus = T_world_tag;
-        plus[ids[side]] = T_world_tag.at(ids[side]) * fromVector(d);
-        minus[ids[side]] = T_world_tag.at(ids[side]) * fromVector(-d);
-        J[side].col(k) = (edgeError(e, plus) - edgeError(e, minus)) / (2.0 * h);
-      }
+        std::map<int, Eigen::Isometry3d> poses = T_world_tag;
+        poses[ids[side]] = T_world_tag.at(ids[side]) * fromVector(d);
+        return edgeError(e, poses);
+      };
+      J[side] = centralDifference<6, 6>(error, Vector6d::Zero(), 1e-6);
     }
     for (int a = 0; a < 2; ++a)
     {

@@ -13,19 +13,10 @@ namespace
 {
 using text::kRadToDeg;
 
-/// Covariance of an inverted pose (right perturbation): T^-1 exp(-Ad_T d) ... computed numerically.
+/// Covariance of inv(T) from that of T (right perturbations): inv(T * fromVector(d)) = inv(T) * fromVector(-Ad_T d).
 Matrix6d invertedCovariance(const Eigen::Isometry3d& T, const Matrix6d& cov)
 {
-  const Eigen::Isometry3d Ti = invert(T);
-  const Eigen::Isometry3d T0 = invert(Ti);  // == T
-  Matrix6d G;
-  const double h = 1e-6;
-  for (int k = 0; k < 6; ++k)
-  {
-    Vector6d d = Vector6d::Zero();
-    d(k) = h;
-    G.col(k) = (toVector(T0 * invert(T * fromVector(d))) - toVector(T0 * invert(T * fromVector(-d)))) / (2.0 * h);
-  }
+  const Matrix6d G = -adjoint(T);
   return G * cov * G.transpose();
 }
 }  // namespace
