@@ -51,7 +51,8 @@ struct LocaliserParams
   /// 0 (default): each corner's covariance comes from the corner-noise model `noise` (corner_noise.h).
   double corner_sigma_px = 0.0;
   CornerNoiseParams noise;  ///< the corner-noise model (its fixed_sigma_px is set from corner_sigma_px)
-  /// Quality gates on each detection before it is used (0 disables a gate).
+  /// Quality gates on each detection before it is used (0 disables a gate): the core's one QualityGates and checkGates
+  /// (tag_pose.h), in its order, with these thresholds.
   double min_decision_margin = 0.0;      ///< AprilTag decision margin
   double max_tag_reprojection_px = 3.0;  ///< RMS corner error of the tag's own best single-tag solution, pixels
   double max_distance = 0.0;             ///< camera-to-tag distance, metres

@@ -31,9 +31,9 @@ enum class SmallEigenvalues
  * @return nothing only with SmallEigenvalues::kFail, when an eigenvalue is at or below the floor (or not a number)
  * or the largest is not positive.
  */
-std::optional<Eigen::Matrix<double, 6, 6>> symmetricInverse(const Eigen::Matrix<double, 6, 6>& M, SmallEigenvalues small,
-                                                            double relative_floor = 1e-12, double absolute_floor = 0.0,
-                                                            bool square_root = false);
+std::optional<Eigen::Matrix<double, 6, 6>> symmetricInverse(const Eigen::Matrix<double, 6, 6>& M,
+                                                            SmallEigenvalues small, double relative_floor = 1e-12,
+                                                            double absolute_floor = 0.0, bool square_root = false);
 
 /**
  * @brief Jacobian of f at x by central differences: column k = (f(x + h e_k) - f(x - h e_k)) / (2 h).

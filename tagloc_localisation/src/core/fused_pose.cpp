@@ -18,14 +18,15 @@ namespace
 /// One tag's corners, prepared for the residuals: world points, measured ideal (undistorted) pixels and the 2x2
 /// whitening matrix W_k = L_k^-1 D_k, D_k = d(distorted pixel) / d(ideal pixel) at the measured corner and
 /// L_k L_k^T the corner's covariance (distorted pixels^2), so that W_k * (ideal residual) is, to first order, the
-/// distorted-pixel residual whitened by its covariance. `cap` is the tag's outlier level in chi-square: the
-/// chi-square of its 8 residuals at an RMS of outlier_threshold_px.
+/// distorted-pixel residual whitened by its covariance; L_inv = L_k^-1 whitens a distorted-pixel Jacobian. `cap` is the
+/// tag's outlier level in chi-square: the chi-square of its 8 residuals at an RMS of outlier_threshold_px.
 struct TagCorners
 {
   int obs_index = -1;
   std::array<Eigen::Vector3d, 4> p_world;
   std::array<Eigen::Vector2d, 4> ideal;
   std::array<Eigen::Matrix2d, 4> W;
+  std::array<Eigen::Matrix2d, 4> L_inv;
   double cap = 0.0;
 };
 
@@ -51,24 +52,52 @@ bool prepareCorners(const MapTag& tag, const Detection& detection, const CameraM
       return false;
     }
     out->W[k] = llt.matrixL().solve(D);
+    out->L_inv[k] = llt.matrixL().solve(Eigen::Matrix2d::Identity());
   }
   return true;
 }
 
-/// Chi-square of the tag's corners for the camera pose T_cam_world (infinity when a corner is behind the camera).
-double tagChi2(const TagCorners& c, const CameraModel& camera, const Eigen::Isometry3d& T_cam_world)
+/// The 8 whitened residuals W_k (pinhole(p_k) - ideal_k) of the tag's corners for the camera pose T_cam_world; false
+/// when a corner is not in front of the camera.
+bool whitenedResiduals(const TagCorners& c, const CameraModel& camera, const Eigen::Isometry3d& T_cam_world,
+                       Eigen::Matrix<double, 8, 1>* r)
 {
-  double chi2 = 0.0;
   for (int k = 0; k < 4; ++k)
   {
     const Eigen::Vector3d p = T_cam_world * c.p_world[k];
     if (!(p.z() > 1e-9))
     {
-      return std::numeric_limits<double>::infinity();
+      return false;
     }
-    const Eigen::Vector2d r(camera.fx() * p.x() / p.z() + camera.cx() - c.ideal[k].x(),
+    const Eigen::Vector2d d(camera.fx() * p.x() / p.z() + camera.cx() - c.ideal[k].x(),
                             camera.fy() * p.y() / p.z() + camera.cy() - c.ideal[k].y());
-    chi2 += (c.W[k] * r).squaredNorm();
+    r->segment<2>(2 * k) = c.W[k] * d;
+  }
+  return true;
+}
+
+/// d(right perturbation of T_cam_tag) / de for the base perturbation e = [dp, dtheta] of T_world_base (fused_pose.h):
+/// e moves T_world_base by the left perturbation fromVector(M e), M = [[I, skew(p_world_base)], [0, I]], which the
+/// tag's corners see as T_cam_tag * fromVector(-adjoint(T_tag_world) M e) (se3.h).
+Matrix6d tagPerturbationOfBase(const Eigen::Isometry3d& T_world_base, const Eigen::Isometry3d& T_world_tag)
+{
+  Matrix6d M = Matrix6d::Identity();
+  M.topRightCorner<3, 3>() = skew(T_world_base.translation());
+  return -adjoint(invert(T_world_tag)) * M;
+}
+
+/// Chi-square of the tag's corners for the camera pose T_cam_world (infinity when a corner is behind the camera).
+double tagChi2(const TagCorners& c, const CameraModel& camera, const Eigen::Isometry3d& T_cam_world)
+{
+  Eigen::Matrix<double, 8, 1> r;
+  if (!whitenedResiduals(c, camera, T_cam_world, &r))
+  {
+    return std::numeric_limits<double>::infinity();
+  }
+  double chi2 = 0.0;
+  for (int k = 0; k < 4; ++k)
+  {
+    chi2 += r.segment<2>(2 * k).squaredNorm();
   }
   return chi2;
 }
@@ -123,69 +152,6 @@ struct TagResidual
   double fx_, fy_, cx_, cy_;
 };
 
-/// Same residuals as a function of the base perturbation e = [dp, dtheta] about T_world_base (file comment of
-/// fused_pose.h): R_world_base = Exp(dtheta) R0, p_world_base = p0 + dp, T_world_cam = T_world_base * T_base_cam.
-struct PerturbedTagResidual
-{
-  PerturbedTagResidual(const TagCorners& c, const CameraModel& camera, const Eigen::Isometry3d& T_world_base,
-                       const Eigen::Isometry3d& T_base_cam)
-      : c_(c), fx_(camera.fx()), fy_(camera.fy()), cx_(camera.cx()), cy_(camera.cy())
-  {
-    p0_ = T_world_base.translation();
-    R0_t_bc_ = T_world_base.linear() * T_base_cam.translation();
-    R_cw0_ = (T_world_base.linear() * T_base_cam.linear()).transpose();
-  }
-
-  template <typename T>
-  bool operator()(const T* const e, T* residual) const
-  {
-    const T minus_theta[3] = {-e[3], -e[4], -e[5]};
-    const T theta[3] = {e[3], e[4], e[5]};
-    const T r0tbc[3] = {T(R0_t_bc_.x()), T(R0_t_bc_.y()), T(R0_t_bc_.z())};
-    T p_wc[3];
-    ceres::AngleAxisRotatePoint(theta, r0tbc, p_wc);
-    for (int a = 0; a < 3; ++a)
-    {
-      p_wc[a] += T(p0_[a]) + e[a];
-    }
-    for (int k = 0; k < 4; ++k)
-    {
-      const T q[3] = {T(c_.p_world[k].x()) - p_wc[0], T(c_.p_world[k].y()) - p_wc[1], T(c_.p_world[k].z()) - p_wc[2]};
-      T q2[3];
-      ceres::AngleAxisRotatePoint(minus_theta, q, q2);  // Exp(-dtheta) q
-      T p[3];
-      for (int a = 0; a < 3; ++a)
-      {
-        p[a] = T(R_cw0_(a, 0)) * q2[0] + T(R_cw0_(a, 1)) * q2[1] + T(R_cw0_(a, 2)) * q2[2];
-      }
-      if (!whitenedCornerResidual(p, c_, k, fx_, fy_, cx_, cy_, residual + 2 * k))
-      {
-        return false;
-      }
-    }
-    return true;
-  }
-
-  TagCorners c_;
-  double fx_, fy_, cx_, cy_;
-  Eigen::Vector3d p0_, R0_t_bc_;
-  Eigen::Matrix3d R_cw0_;
-};
-
-/// Whitened residuals of one tag's corners at T_world_base and their Jacobian with respect to the perturbation
-/// e = [dp, dtheta] of T_world_base (fused_pose.h's convention). False when a corner is behind the camera.
-bool perturbedResidual(const TagCorners& c, const CameraModel& camera, const Eigen::Isometry3d& T_world_base,
-                       const Eigen::Isometry3d& T_base_cam, Eigen::Matrix<double, 8, 1>* r,
-                       Eigen::Matrix<double, 8, 6, Eigen::RowMajor>* J)
-{
-  ceres::AutoDiffCostFunction<PerturbedTagResidual, 8, 6> cost(
-      new PerturbedTagResidual(c, camera, T_world_base, T_base_cam));
-  double e[6] = {0, 0, 0, 0, 0, 0};
-  const double* params[1] = {e};
-  double* jacobians[1] = {J->data()};
-  return cost.Evaluate(params, r->data(), jacobians);
-}
-
 /// Least squares on the whitened corner residuals of `tags`, starting from and writing to T_cam_world.
 /// robust: Cauchy loss on each tag's chi-square with the tag's outlier level as its scale; else plain least squares.
 bool solvePose(const std::vector<TagCorners>& tags, const CameraModel& camera, int max_iterations, bool robust,
@@ -229,15 +195,45 @@ double tagRms(const Eigen::Isometry3d& T_world_cam, const MapTag& tag, const Det
   return reprojectionError(invert(T_world_cam) * tag.T_world_tag, tag.size, camera, detection.corners);
 }
 
-/// Smallest distance of a corner to the image border (pixel centres at 0 .. width-1), pixels.
-double borderDistance(const Detection& d, const CameraModel& camera)
+/// The localiser's quality gates (LocaliserParams: 0 disables a gate; no hamming, ambiguity or minimum-distance gate).
+QualityGates gatesOf(const LocaliserParams& p)
 {
-  double m = std::numeric_limits<double>::infinity();
-  for (const Eigen::Vector2d& c : d.corners)
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  QualityGates g;
+  g.max_hamming = std::numeric_limits<int>::max();
+  g.min_decision_margin = p.min_decision_margin > 0.0 ? p.min_decision_margin : -kInf;
+  g.max_reprojection_error = p.max_tag_reprojection_px > 0.0 ? p.max_tag_reprojection_px : kInf;
+  g.max_ambiguity_ratio = kInf;
+  g.max_viewing_angle = p.max_viewing_angle > 0.0 ? p.max_viewing_angle : kInf;
+  g.min_distance = -kInf;
+  g.max_distance = p.max_distance > 0.0 ? p.max_distance : kInf;
+  g.image_border = p.min_border_distance_px > 0.0 ? p.min_border_distance_px : -kInf;
+  return g;
+}
+
+/// Why the localiser did not use a tag that failed `gate`, with the measured value and the threshold.
+std::string gateReason(GateResult gate, const TagObservation& o, const CameraModel& camera, const LocaliserParams& p)
+{
+  switch (gate)
   {
-    m = std::min({m, c.x(), c.y(), camera.width() - 1.0 - c.x(), camera.height() - 1.0 - c.y()});
+    case GateResult::kDecisionMargin:
+      return "decision margin " + text::fixed(o.detection.decision_margin, 2) + " < " +
+             text::fixed(p.min_decision_margin, 2);
+    case GateResult::kReprojectionError:
+      return "own reprojection error " + text::fixed(o.reprojection_error, 2) + " px > " +
+             text::fixed(p.max_tag_reprojection_px, 2) + " px";
+    case GateResult::kOutsideImage:
+      return "a corner " + text::fixed(borderDistance(o.detection.corners, camera), 2) +
+             " px from the image border (< " + text::fixed(p.min_border_distance_px, 2) +
+             " px): the tag may be cut by it";
+    case GateResult::kDistance:
+      return "distance " + text::fixed(o.distance, 2) + " m > " + text::fixed(p.max_distance, 2) + " m";
+    case GateResult::kViewingAngle:
+      return "viewing angle " + text::fixed(o.viewing_angle, 2) + " rad > " + text::fixed(p.max_viewing_angle, 2) +
+             " rad";
+    default:
+      return describeGate(gate, gatesOf(p));
   }
-  return m;
 }
 
 }  // namespace
@@ -303,23 +299,22 @@ std::optional<Matrix6d> poseCovariance(const Eigen::Isometry3d& T_world_base, co
   {
     return std::nullopt;
   }
-  Matrix6d JtJ = Matrix6d::Zero();
+  // Each tag's corner information about its own pose, taken to e by the chain rule; the distortion linearised at the
+  // measured corners (the residual model of the solver).
+  const Eigen::Isometry3d T_cam_world = invert(T_world_base * T_base_cam);
+  Matrix6d information = Matrix6d::Zero();
   for (std::size_t i = 0; i < tags.size(); ++i)
   {
-    TagCorners c;
-    if (!prepareCorners(tags[i], detections[i], camera, corner_covariances[i], &c))
+    const auto I = tagPoseInformation(T_cam_world * tags[i].T_world_tag, tags[i].size, camera, corner_covariances[i],
+                                      &detections[i].corners);
+    if (!I)
     {
       return std::nullopt;
     }
-    Eigen::Matrix<double, 8, 1> r;
-    Eigen::Matrix<double, 8, 6, Eigen::RowMajor> J;
-    if (!perturbedResidual(c, camera, T_world_base, T_base_cam, &r, &J))
-    {
-      return std::nullopt;
-    }
-    JtJ += J.transpose() * J;
+    const Matrix6d G = tagPerturbationOfBase(T_world_base, tags[i].T_world_tag);
+    information += G.transpose() * *I * G;
   }
-  return symmetricInverse(JtJ, SmallEigenvalues::kFail);
+  return symmetricInverse(information, SmallEigenvalues::kFail);
 }
 
 Vector6d poseError(const Eigen::Isometry3d& T_world_base_true, const Eigen::Isometry3d& T_world_base_est)
@@ -362,6 +357,7 @@ PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations
   PoseEstimate result;
   result.tags.resize(observations.size());
   std::vector<int> usable;
+  const QualityGates gates = gatesOf(params_);
   for (std::size_t i = 0; i < observations.size(); ++i)
   {
     const TagObservation& o = observations[i];
@@ -379,30 +375,9 @@ PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations
       r.reason = "pose estimated with size " + text::fixed(o.size, 4) + " m, the map says " +
                  text::fixed(it->second.size, 4) + " m";
     }
-    else if (params_.min_decision_margin > 0.0 && o.detection.decision_margin < params_.min_decision_margin)
+    else if (const GateResult gate = checkGates(o, camera, gates); gate != GateResult::kPass)
     {
-      r.reason = "decision margin " + text::fixed(o.detection.decision_margin, 2) + " < " +
-                 text::fixed(params_.min_decision_margin, 2);
-    }
-    else if (params_.max_tag_reprojection_px > 0.0 && !(o.reprojection_error <= params_.max_tag_reprojection_px))
-    {
-      r.reason = "own reprojection error " + text::fixed(o.reprojection_error, 2) + " px > " +
-                 text::fixed(params_.max_tag_reprojection_px, 2) + " px";
-    }
-    else if (params_.min_border_distance_px > 0.0 &&
-             borderDistance(o.detection, camera) < params_.min_border_distance_px)
-    {
-      r.reason = "a corner " + text::fixed(borderDistance(o.detection, camera), 2) + " px from the image border (< " +
-                 text::fixed(params_.min_border_distance_px, 2) + " px): the tag may be cut by it";
-    }
-    else if (params_.max_distance > 0.0 && o.distance > params_.max_distance)
-    {
-      r.reason = "distance " + text::fixed(o.distance, 2) + " m > " + text::fixed(params_.max_distance, 2) + " m";
-    }
-    else if (params_.max_viewing_angle > 0.0 && o.viewing_angle > params_.max_viewing_angle)
-    {
-      r.reason = "viewing angle " + text::fixed(o.viewing_angle, 2) + " rad > " +
-                 text::fixed(params_.max_viewing_angle, 2) + " rad";
+      r.reason = gateReason(gate, o, camera, params_);
     }
     else
     {
@@ -586,10 +561,19 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
         {
           continue;
         }
+        // Tag j's whitened residuals under this pose and their Jacobian with respect to the pose's perturbation.
+        const MapTag& tag_j = map.tags.at(observations[j].detection.id);
+        const Eigen::Isometry3d T_cam_world = invert(h.T_world_cam);
         Eigen::Matrix<double, 8, 1> r;
-        Eigen::Matrix<double, 8, 6, Eigen::RowMajor> J;
-        if (perturbedResidual(corners[j], camera, h.T_world_cam, Eigen::Isometry3d::Identity(), &r, &J))
+        const auto Jc =
+            tagCornerJacobian(T_cam_world * tag_j.T_world_tag, tag_j.size, camera, &observations[j].detection.corners);
+        if (Jc && whitenedResiduals(corners[j], camera, T_cam_world, &r))
         {
+          Eigen::Matrix<double, 8, 6> J = *Jc * tagPerturbationOfBase(h.T_world_cam, tag_j.T_world_tag);
+          for (int k = 0; k < 4; ++k)
+          {
+            J.block<2, 6>(2 * k, 0) = corners[j].L_inv[k] * J.block<2, 6>(2 * k, 0);
+          }
           const Eigen::Matrix<double, 8, 8> S = Eigen::Matrix<double, 8, 8>::Identity() + J * *cov_i * J.transpose();
           if (r.dot(S.ldlt().solve(r)) <= params_.hypothesis_chi2)
           {

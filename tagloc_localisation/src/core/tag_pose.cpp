@@ -6,6 +6,10 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
 
+#include <Eigen/Cholesky>
+
+#include "tagloc_localisation/text.h"
+
 namespace tagloc
 {
 namespace
@@ -26,6 +30,137 @@ Eigen::Isometry3d fromRvecTvec(const cv::Mat& rvec, const cv::Mat& tvec)
   return T;
 }
 }  // namespace
+
+std::optional<Eigen::Matrix<double, 8, 6>> tagCornerJacobian(const Eigen::Isometry3d& T_cam_tag, double size,
+                                                             const CameraModel& camera,
+                                                             const std::array<Eigen::Vector2d, 4>* linearise_at)
+{
+  const auto corners = tagCornersInTagFrame(size);
+  const Eigen::Matrix3d& R = T_cam_tag.linear();
+  Eigen::Matrix<double, 8, 6> J;
+  for (int k = 0; k < 4; ++k)
+  {
+    const Eigen::Vector3d p = T_cam_tag * corners[k];
+    if (!(p.z() > 1e-9))
+    {
+      return std::nullopt;
+    }
+    const Eigen::Vector2d n =
+        linearise_at ? camera.undistortToNormalised((*linearise_at)[k]) : Eigen::Vector2d(p.x() / p.z(), p.y() / p.z());
+    if (!n.allFinite())
+    {
+      return std::nullopt;
+    }
+    Eigen::Matrix<double, 2, 3> dn_dp;  // d(x/z, y/z) / dp
+    dn_dp << 1.0 / p.z(), 0.0, -p.x() / (p.z() * p.z()), 0.0, 1.0 / p.z(), -p.y() / (p.z() * p.z());
+    Eigen::Matrix<double, 3, 6> dp_dd;  // p = R (Exp(w) c + v) + t: dp/dv = R, dp/dw = -R skew(c)
+    dp_dd << R, -R * skew(corners[k]);
+    J.block<2, 6>(2 * k, 0) = camera.distortionJacobian(n) * dn_dp * dp_dd;
+  }
+  if (!J.allFinite())
+  {
+    return std::nullopt;
+  }
+  return J;
+}
+
+std::optional<Matrix6d> tagPoseInformation(const Eigen::Isometry3d& T_cam_tag, double size, const CameraModel& camera,
+                                           const std::array<Eigen::Matrix2d, 4>& corner_covariances,
+                                           const std::array<Eigen::Vector2d, 4>* linearise_at)
+{
+  const auto J = tagCornerJacobian(T_cam_tag, size, camera, linearise_at);
+  if (!J)
+  {
+    return std::nullopt;
+  }
+  Matrix6d information = Matrix6d::Zero();
+  for (int k = 0; k < 4; ++k)
+  {
+    const Eigen::LLT<Eigen::Matrix2d> llt(corner_covariances[k]);
+    if (!corner_covariances[k].allFinite() || llt.info() != Eigen::Success)
+    {
+      return std::nullopt;
+    }
+    const Eigen::Matrix<double, 2, 6> Jw = llt.matrixL().solve(J->block<2, 6>(2 * k, 0));  // whitened
+    information += Jw.transpose() * Jw;
+  }
+  return information;
+}
+
+double borderDistance(const std::array<Eigen::Vector2d, 4>& corners, const CameraModel& camera)
+{
+  double m = std::numeric_limits<double>::infinity();
+  for (const Eigen::Vector2d& c : corners)
+  {
+    if (!c.allFinite())
+    {
+      return std::numeric_limits<double>::quiet_NaN();
+    }
+    m = std::min({m, c.x(), c.y(), camera.width() - 1.0 - c.x(), camera.height() - 1.0 - c.y()});
+  }
+  return m;
+}
+
+std::string describeGate(GateResult result, const QualityGates& gates)
+{
+  switch (result)
+  {
+    case GateResult::kPass:
+      return "passed";
+    case GateResult::kHamming:
+      return "hamming > " + std::to_string(gates.max_hamming);
+    case GateResult::kDecisionMargin:
+      return "decision margin < " + text::fixed(gates.min_decision_margin, 1);
+    case GateResult::kReprojectionError:
+      return "reprojection error > " + text::fixed(gates.max_reprojection_error, 2) + " px";
+    case GateResult::kAmbiguity:
+      return "ambiguity ratio > " + text::fixed(gates.max_ambiguity_ratio, 2);
+    case GateResult::kViewingAngle:
+      return "viewing angle > " + text::fixed(gates.max_viewing_angle * text::kRadToDeg, 1) + " deg";
+    case GateResult::kDistance:
+      return "distance outside [" + text::fixed(gates.min_distance, 2) + ", " + text::fixed(gates.max_distance, 2) +
+             "] m";
+    case GateResult::kOutsideImage:
+      return "tag not fully inside the image (" + text::fixed(gates.image_border, 1) + " px border)";
+  }
+  return "unknown";
+}
+
+GateResult checkGates(const TagObservation& obs, const CameraModel& camera, const QualityGates& gates)
+{
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  const auto above = [](double v, double max) { return max < kInf && !(v <= max); };
+  const auto below = [](double v, double min) { return min > -kInf && !(v >= min); };
+  if (obs.detection.hamming > gates.max_hamming)
+  {
+    return GateResult::kHamming;
+  }
+  if (obs.detection.decision_margin < gates.min_decision_margin)
+  {
+    return GateResult::kDecisionMargin;
+  }
+  if (below(borderDistance(obs.detection.corners, camera), gates.image_border))
+  {
+    return GateResult::kOutsideImage;
+  }
+  if (above(obs.viewing_angle, gates.max_viewing_angle))
+  {
+    return GateResult::kViewingAngle;
+  }
+  if (below(obs.distance, gates.min_distance) || above(obs.distance, gates.max_distance))
+  {
+    return GateResult::kDistance;
+  }
+  if (above(obs.reprojection_error, gates.max_reprojection_error))
+  {
+    return GateResult::kReprojectionError;
+  }
+  if (above(obs.ambiguity_ratio, gates.max_ambiguity_ratio))
+  {
+    return GateResult::kAmbiguity;
+  }
+  return GateResult::kPass;
+}
 
 double reprojectionError(const Eigen::Isometry3d& T_cam_tag, double size, const CameraModel& camera,
                          const std::array<Eigen::Vector2d, 4>& pixels)

@@ -2,6 +2,7 @@
 
 #include <random>
 
+#include "tagloc_localisation/numeric.h"
 #include "tagloc_localisation/se3.h"
 #include "tagloc_localisation/tag_pose.h"
 #include "test_poses.h"
@@ -141,6 +142,51 @@ TEST(TagPose, RejectsDegenerateInput)
     c = Eigen::Vector2d(100, 100);
   }
   EXPECT_FALSE(tagloc::estimateTagPose(d, 0.224, cam).has_value());
+}
+
+TEST(TagPose, CornerJacobianIsTheDerivativeOfTheProjectedCorners)
+{
+  // Against central differences of the corners projected through the distortion, at the projected corners; with
+  // the corners themselves as the linearisation point the same (they are where the projection puts them).
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-0.4, 0.4);
+  for (const CameraModel& cam : {zed(), distorted()})
+  {
+    for (int trial = 0; trial < 10; ++trial)
+    {
+      const double x = u(rng), y = u(rng), z = 1.0 + 2.0 * std::abs(u(rng)), tx = u(rng), ty = u(rng);
+      const Eigen::Isometry3d T = facing(x, y, z, tx, ty);
+      const auto corners = tagloc::tagCornersInTagFrame(0.2);
+      const auto pixels = [&](const tagloc::Vector6d& d)
+      {
+        Eigen::Matrix<double, 8, 1> p;
+        for (int k = 0; k < 4; ++k)
+        {
+          p.segment<2>(2 * k) = cam.project(T * tagloc::fromVector(d) * corners[k]);
+        }
+        return p;
+      };
+      const Eigen::Matrix<double, 8, 6> numeric =
+          tagloc::centralDifference<8, 6>(pixels, tagloc::Vector6d::Zero(), 1e-6);
+      const auto J = tagloc::tagCornerJacobian(T, 0.2, cam);
+      ASSERT_TRUE(J);
+      EXPECT_LT((*J - numeric).cwiseAbs().maxCoeff(), 1e-4 * numeric.cwiseAbs().maxCoeff()) << "trial " << trial;
+      const auto at = project(T, 0.2, cam).corners;
+      const auto J_at = tagloc::tagCornerJacobian(T, 0.2, cam, &at);
+      ASSERT_TRUE(J_at);
+      EXPECT_LT((*J_at - *J).cwiseAbs().maxCoeff(), 1e-4 * numeric.cwiseAbs().maxCoeff()) << "trial " << trial;
+      // Information with isotropic noise sigma is J^T J / sigma^2.
+      std::array<Eigen::Matrix2d, 4> C;
+      C.fill(0.09 * Eigen::Matrix2d::Identity());
+      const auto I = tagloc::tagPoseInformation(T, 0.2, cam, C);
+      ASSERT_TRUE(I);
+      EXPECT_LT((*I - J->transpose() * *J / 0.09).cwiseAbs().maxCoeff(), 1e-9 * I->cwiseAbs().maxCoeff());
+    }
+  }
+  // A tag behind the camera has none.
+  Eigen::Isometry3d behind = Eigen::Isometry3d::Identity();
+  behind.translation().z() = -1.0;
+  EXPECT_FALSE(tagloc::tagCornerJacobian(behind, 0.2, zed()));
 }
 
 TEST(TagPose, ReprojectionErrorMeasuresPixels)

@@ -20,40 +20,6 @@
 
 namespace tagloc
 {
-/// Per-tag, per-frame acceptance thresholds.
-struct QualityGates
-{
-  int max_hamming = 0;                  ///< corrected bits
-  double min_decision_margin = 30.0;    ///< AprilTag decoder margin
-  double max_reprojection_error = 1.5;  ///< RMS corner error of the chosen solution, pixels
-  /// best/alt reprojection error; near 1 = the two planar solutions tie. 1.0 keeps ambiguous views: the consensus
-  /// of all frames of the pair then chooses their planar solution (estimatePair).
-  double max_ambiguity_ratio = 1.0;
-  double max_viewing_angle = 1.2217;  ///< radians (70 deg) between tag normal and the ray to the camera
-  double min_distance = 0.2;          ///< metres
-  double max_distance = 6.0;          ///< metres
-  double image_border = 2.0;          ///< every corner at least this many pixels inside the image
-};
-
-enum class GateResult
-{
-  kPass,
-  kHamming,
-  kDecisionMargin,
-  kReprojectionError,
-  kAmbiguity,
-  kViewingAngle,
-  kDistance,
-  kOutsideImage,
-};
-constexpr int kNumGateResults = 8;
-
-/// Short human name of a gate ("reprojection error > 1.5 px", ...) with the threshold it compares against.
-std::string describeGate(GateResult result, const QualityGates& gates);
-
-/// First gate an observation fails, or kPass.
-GateResult checkGates(const TagObservation& obs, const CameraModel& camera, const QualityGates& gates);
-
 /// One frame in which both tags of the pair passed the gates (parent and child as the pair is oriented).
 struct PairFrame
 {
@@ -100,8 +66,9 @@ struct PairEstimate
 };
 
 /**
- * @brief Fisher information of one tag's pose from its four corners (right perturbation of T_cam_tag),
- * corner pixels with independent isotropic noise corner_sigma (pixels).
+ * @brief Fisher information of one tag's pose from its four corners (right perturbation of T_cam_tag): the core's
+ * tagPoseInformation (tag_pose.h, distortion linearised at the projected corners) with independent isotropic corner
+ * noise corner_sigma (pixels); zero when a corner is not in front of the camera.
  */
 Matrix6d tagPoseInformation(const Eigen::Isometry3d& T_cam_tag, double size, const CameraModel& camera,
                             double corner_sigma);

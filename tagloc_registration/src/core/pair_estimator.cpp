@@ -42,24 +42,6 @@ PoseDistance distanceOf(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b)
   return {(a.translation() - b.translation()).norm(), rotationDistance(a, b)};
 }
 
-/// d(corner pixels) / d(delta) of the tag's 4 corners (u, v interleaved) under T_cam_tag * fromVector(delta), through
-/// the camera's distortion: numerical, as the distortion has no closed-form Jacobian here.
-Eigen::Matrix<double, 8, 6> cornerJacobian(const Eigen::Isometry3d& T_cam_tag, double size, const CameraModel& camera)
-{
-  const auto corners = tagCornersInTagFrame(size);
-  const auto pixels = [&](const Vector6d& delta)
-  {
-    const Eigen::Isometry3d T = T_cam_tag * fromVector(delta);
-    Eigen::Matrix<double, 8, 1> p;
-    for (int c = 0; c < 4; ++c)
-    {
-      p.segment<2>(2 * c) = camera.project(T * corners[c]);
-    }
-    return p;
-  };
-  return centralDifference<8, 6>(pixels, Vector6d::Zero(), 1e-6);
-}
-
 /// Inverse with no information (or no covariance) along directions singular to 1e-12: a pseudo-inverse.
 Matrix6d safeInverse(const Matrix6d& M)
 {
@@ -72,68 +54,6 @@ const Eigen::Isometry3d& solutionOf(const TagObservation& obs, bool alt)
 }
 }  // namespace
 
-std::string describeGate(GateResult result, const QualityGates& gates)
-{
-  switch (result)
-  {
-    case GateResult::kPass:
-      return "passed";
-    case GateResult::kHamming:
-      return "hamming > " + std::to_string(gates.max_hamming);
-    case GateResult::kDecisionMargin:
-      return "decision margin < " + text::fixed(gates.min_decision_margin, 1);
-    case GateResult::kReprojectionError:
-      return "reprojection error > " + text::fixed(gates.max_reprojection_error, 2) + " px";
-    case GateResult::kAmbiguity:
-      return "ambiguity ratio > " + text::fixed(gates.max_ambiguity_ratio, 2);
-    case GateResult::kViewingAngle:
-      return "viewing angle > " + text::fixed(gates.max_viewing_angle * kRadToDeg, 1) + " deg";
-    case GateResult::kDistance:
-      return "distance outside [" + text::fixed(gates.min_distance, 2) + ", " + text::fixed(gates.max_distance, 2) +
-             "] m";
-    case GateResult::kOutsideImage:
-      return "tag not fully inside the image (" + text::fixed(gates.image_border, 1) + " px border)";
-  }
-  return "unknown";
-}
-
-GateResult checkGates(const TagObservation& obs, const CameraModel& camera, const QualityGates& gates)
-{
-  if (obs.detection.hamming > gates.max_hamming)
-  {
-    return GateResult::kHamming;
-  }
-  if (obs.detection.decision_margin < gates.min_decision_margin)
-  {
-    return GateResult::kDecisionMargin;
-  }
-  for (const auto& c : obs.detection.corners)
-  {
-    if (!(c.x() >= gates.image_border && c.y() >= gates.image_border &&
-          c.x() <= camera.width() - 1 - gates.image_border && c.y() <= camera.height() - 1 - gates.image_border))
-    {
-      return GateResult::kOutsideImage;
-    }
-  }
-  if (!(obs.viewing_angle <= gates.max_viewing_angle))
-  {
-    return GateResult::kViewingAngle;
-  }
-  if (!(obs.distance >= gates.min_distance && obs.distance <= gates.max_distance))
-  {
-    return GateResult::kDistance;
-  }
-  if (!(obs.reprojection_error <= gates.max_reprojection_error))
-  {
-    return GateResult::kReprojectionError;
-  }
-  if (!(obs.ambiguity_ratio <= gates.max_ambiguity_ratio))
-  {
-    return GateResult::kAmbiguity;
-  }
-  return GateResult::kPass;
-}
-
 PairFrame swapped(const PairFrame& frame)
 {
   PairFrame s = frame;
@@ -144,8 +64,9 @@ PairFrame swapped(const PairFrame& frame)
 Matrix6d tagPoseInformation(const Eigen::Isometry3d& T_cam_tag, double size, const CameraModel& camera,
                             double corner_sigma)
 {
-  const Eigen::Matrix<double, 8, 6> J = cornerJacobian(T_cam_tag, size, camera);
-  return J.transpose() * J / (corner_sigma * corner_sigma);
+  std::array<Eigen::Matrix2d, 4> covariances;
+  covariances.fill(corner_sigma * corner_sigma * Eigen::Matrix2d::Identity());
+  return tagPoseInformation(T_cam_tag, size, camera, covariances).value_or(Matrix6d::Zero());
 }
 
 Matrix6d relativePoseCovariance(const Eigen::Isometry3d& T_cam_parent, const Matrix6d& cov_parent,
