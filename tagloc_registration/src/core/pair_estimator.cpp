@@ -1,24 +1,19 @@
 #include "tagloc_registration/pair_estimator.h"
 
-#include "../text.h"
-
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <sstream>
 
+#include "tagloc_localisation/numeric.h"
 #include "tagloc_localisation/tag_graph.h"
+#include "tagloc_localisation/text.h"
 
 namespace tagloc
 {
 namespace
 {
 using text::kRadToDeg;
-
-std::string fmt(double v, int precision = 2)
-{
-  return text::fixed(v, precision);
-}
 
 double median(std::vector<double> v)
 {
@@ -47,36 +42,10 @@ PoseDistance distanceOf(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b)
   return {(a.translation() - b.translation()).norm(), rotationDistance(a, b)};
 }
 
-Eigen::Matrix<double, 8, 6> cornerJacobian(const Eigen::Isometry3d& T_cam_tag, double size, const CameraModel& camera)
-{
-  const auto corners = tagCornersInTagFrame(size);
-  Eigen::Matrix<double, 8, 6> J;
-  const double h = 1e-6;
-  for (int k = 0; k < 6; ++k)
-  {
-    Vector6d d = Vector6d::Zero();
-    d(k) = h;
-    const Eigen::Isometry3d Tp = T_cam_tag * fromVector(d);
-    const Eigen::Isometry3d Tm = T_cam_tag * fromVector(-d);
-    for (int c = 0; c < 4; ++c)
-    {
-      J.block<2, 1>(2 * c, k) = (camera.project(Tp * corners[c]) - camera.project(Tm * corners[c])) / (2.0 * h);
-    }
-  }
-  return J;
-}
-
+/// Inverse with no information (or no covariance) along directions singular to 1e-12: a pseudo-inverse.
 Matrix6d safeInverse(const Matrix6d& M)
 {
-  const Eigen::SelfAdjointEigenSolver<Matrix6d> solver(0.5 * (M + M.transpose()));
-  Eigen::Matrix<double, 6, 1> inv = Eigen::Matrix<double, 6, 1>::Zero();
-  const double max_ev = solver.eigenvalues().cwiseAbs().maxCoeff();
-  for (int i = 0; i < 6; ++i)
-  {
-    const double ev = solver.eigenvalues()(i);
-    inv(i) = ev > 1e-12 * max_ev ? 1.0 / ev : 0.0;
-  }
-  return solver.eigenvectors() * inv.asDiagonal() * solver.eigenvectors().transpose();
+  return *symmetricInverse(M, SmallEigenvalues::kDrop);
 }
 
 const Eigen::Isometry3d& solutionOf(const TagObservation& obs, bool alt)
@@ -84,67 +53,6 @@ const Eigen::Isometry3d& solutionOf(const TagObservation& obs, bool alt)
   return alt ? obs.T_cam_tag_alt : obs.T_cam_tag;
 }
 }  // namespace
-
-std::string describeGate(GateResult result, const QualityGates& gates)
-{
-  switch (result)
-  {
-    case GateResult::kPass:
-      return "passed";
-    case GateResult::kHamming:
-      return "hamming > " + std::to_string(gates.max_hamming);
-    case GateResult::kDecisionMargin:
-      return "decision margin < " + fmt(gates.min_decision_margin, 1);
-    case GateResult::kReprojectionError:
-      return "reprojection error > " + fmt(gates.max_reprojection_error) + " px";
-    case GateResult::kAmbiguity:
-      return "ambiguity ratio > " + fmt(gates.max_ambiguity_ratio);
-    case GateResult::kViewingAngle:
-      return "viewing angle > " + fmt(gates.max_viewing_angle * kRadToDeg, 1) + " deg";
-    case GateResult::kDistance:
-      return "distance outside [" + fmt(gates.min_distance) + ", " + fmt(gates.max_distance) + "] m";
-    case GateResult::kOutsideImage:
-      return "tag not fully inside the image (" + fmt(gates.image_border, 1) + " px border)";
-  }
-  return "unknown";
-}
-
-GateResult checkGates(const TagObservation& obs, const CameraModel& camera, const QualityGates& gates)
-{
-  if (obs.detection.hamming > gates.max_hamming)
-  {
-    return GateResult::kHamming;
-  }
-  if (obs.detection.decision_margin < gates.min_decision_margin)
-  {
-    return GateResult::kDecisionMargin;
-  }
-  for (const auto& c : obs.detection.corners)
-  {
-    if (!(c.x() >= gates.image_border && c.y() >= gates.image_border &&
-          c.x() <= camera.width() - 1 - gates.image_border && c.y() <= camera.height() - 1 - gates.image_border))
-    {
-      return GateResult::kOutsideImage;
-    }
-  }
-  if (!(obs.viewing_angle <= gates.max_viewing_angle))
-  {
-    return GateResult::kViewingAngle;
-  }
-  if (!(obs.distance >= gates.min_distance && obs.distance <= gates.max_distance))
-  {
-    return GateResult::kDistance;
-  }
-  if (!(obs.reprojection_error <= gates.max_reprojection_error))
-  {
-    return GateResult::kReprojectionError;
-  }
-  if (!(obs.ambiguity_ratio <= gates.max_ambiguity_ratio))
-  {
-    return GateResult::kAmbiguity;
-  }
-  return GateResult::kPass;
-}
 
 PairFrame swapped(const PairFrame& frame)
 {
@@ -156,31 +64,18 @@ PairFrame swapped(const PairFrame& frame)
 Matrix6d tagPoseInformation(const Eigen::Isometry3d& T_cam_tag, double size, const CameraModel& camera,
                             double corner_sigma)
 {
-  const Eigen::Matrix<double, 8, 6> J = cornerJacobian(T_cam_tag, size, camera);
-  return J.transpose() * J / (corner_sigma * corner_sigma);
+  std::array<Eigen::Matrix2d, 4> covariances;
+  covariances.fill(corner_sigma * corner_sigma * Eigen::Matrix2d::Identity());
+  return tagPoseInformation(T_cam_tag, size, camera, covariances).value_or(Matrix6d::Zero());
 }
 
 Matrix6d relativePoseCovariance(const Eigen::Isometry3d& T_cam_parent, const Matrix6d& cov_parent,
                                 const Eigen::Isometry3d& T_cam_child, const Matrix6d& cov_child)
 {
-  // T_parent_child(dp, dc) = inv(T_cam_parent * exp(dp)) * T_cam_child * exp(dc), differentiated numerically
-  // in the right perturbation of the result.
-  const Eigen::Isometry3d T0 = relativeTagPose(T_cam_parent, T_cam_child);
-  const Eigen::Isometry3d T0_inv = invert(T0);
-  Matrix6d Gp, Gc;
-  const double h = 1e-6;
-  for (int k = 0; k < 6; ++k)
-  {
-    Vector6d d = Vector6d::Zero();
-    d(k) = h;
-    Gp.col(k) = (toVector(T0_inv * relativeTagPose(T_cam_parent * fromVector(d), T_cam_child)) -
-                 toVector(T0_inv * relativeTagPose(T_cam_parent * fromVector(-d), T_cam_child))) /
-                (2.0 * h);
-    Gc.col(k) = (toVector(T0_inv * relativeTagPose(T_cam_parent, T_cam_child * fromVector(d))) -
-                 toVector(T0_inv * relativeTagPose(T_cam_parent, T_cam_child * fromVector(-d)))) /
-                (2.0 * h);
-  }
-  return Gp * cov_parent * Gp.transpose() + Gc * cov_child * Gc.transpose();
+  // T_parent_child(dp, dc) = inv(T_cam_parent * fromVector(dp)) * T_cam_child * fromVector(dc)
+  //                        = T_parent_child * fromVector(-adjoint(T_child_parent) * dp + dc) to first order (se3.h).
+  const Matrix6d Gp = -adjoint(invert(relativeTagPose(T_cam_parent, T_cam_child)));
+  return Gp * cov_parent * Gp.transpose() + cov_child;
 }
 
 PairEstimate estimatePair(const std::vector<PairFrame>& frames, const PairEstimatorParams& params)
@@ -390,9 +285,10 @@ PairEstimate estimatePair(const std::vector<PairFrame>& frames, const PairEstima
   if (est.spread.translation_std > params.max_translation_std || est.spread.rotation_std > params.max_rotation_std)
   {
     est.error = "the " + std::to_string(inliers.size()) + " frames disagree: spread " +
-                fmt(est.spread.translation_std * 100.0) + " cm, " + fmt(est.spread.rotation_std * kRadToDeg) +
-                " deg (limits " + fmt(params.max_translation_std * 100.0) + " cm, " +
-                fmt(params.max_rotation_std * kRadToDeg) +
+                text::fixed(est.spread.translation_std * 100.0, 2) + " cm, " +
+                text::fixed(est.spread.rotation_std * kRadToDeg, 2) + " deg (limits " +
+                text::fixed(params.max_translation_std * 100.0, 2) + " cm, " +
+                text::fixed(params.max_rotation_std * kRadToDeg, 2) +
                 " deg); hold the camera steadier, closer to the tags, and call again";
     return est;
   }
