@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <chrono>
 
+#include "tagloc_localisation/text.h"
+
 namespace tagloc
 {
 namespace
