@@ -34,6 +34,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
+from test_images import convert
 
 # Encodings of sensor_msgs/image_encodings.h the nodelet does not accept (supported: mono8 mono16 bgr8 rgb8 bgra8
 # rgba8), with their bytes per pixel.
@@ -42,24 +43,6 @@ UNSUPPORTED = [('rgb16', 6), ('rgba16', 8), ('bgr16', 6), ('bgra16', 8), ('8UC1'
                ('bayer_rggb8', 1), ('bayer_bggr8', 1), ('bayer_gbrg16', 2), ('yuv422', 2), ('nv21', 1),
                ('MONO8', 1), ('mono 8', 1), ('', 1), ('\u00e9\u00e8' * 100, 1)]
 SUPPORTED = ['mono8', 'mono16', 'bgr8', 'rgb8', 'bgra8', 'rgba8']
-
-
-def convert(img, encoding):
-    """A copy of the mono8 image `img` in a supported encoding (same grey values)."""
-    g = np.frombuffer(img.data, dtype=np.uint8).reshape(img.height, img.width)
-    out = Image(header=img.header, height=img.height, width=img.width, encoding=encoding, is_bigendian=0)
-    if encoding == 'mono8':
-        a = g
-    elif encoding == 'mono16':
-        a = g.astype(np.uint16) * 257
-    elif encoding in ('bgr8', 'rgb8'):
-        a = np.dstack([g, g, g])
-    else:
-        a = np.dstack([g, g, g, np.full_like(g, 255)])
-    a = np.ascontiguousarray(a)
-    out.step = a.strides[0]
-    out.data = a.tobytes()
-    return out
 
 
 def image(width, height, encoding='mono8', step=None, data=None):

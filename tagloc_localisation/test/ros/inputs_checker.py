@@ -23,24 +23,7 @@ import rosservice
 import tf2_ros
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from sensor_msgs.msg import CameraInfo, Image
-
-
-def convert(img, encoding):
-    """A copy of the mono8 image `img` in another encoding (same grey values)."""
-    g = np.frombuffer(img.data, dtype=np.uint8).reshape(img.height, img.width)
-    out = Image(header=img.header, height=img.height, width=img.width, encoding=encoding, is_bigendian=0)
-    if encoding == 'mono8':
-        a = g
-    elif encoding == 'mono16':
-        a = g.astype(np.uint16) * 257
-    elif encoding in ('bgr8', 'rgb8'):
-        a = np.dstack([g, g, g])
-    else:
-        a = np.dstack([g, g, g, np.full_like(g, 255)])
-    a = np.ascontiguousarray(a)
-    out.step = a.strides[0]
-    out.data = a.tobytes()
-    return out
+from test_images import convert
 
 
 class InputsChecker(unittest.TestCase):
