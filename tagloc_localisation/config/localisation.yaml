@@ -28,6 +28,8 @@ prior_max_age: 1.0            # double, s: a hypothesis track not continued for 
 prior_translation_sigma: 0.1  # double, m: motion between consecutive images for a candidate to continue a track
 prior_rotation_sigma: 0.1     # double, rad
 evidence_time: 3.0            # double, s: memory of a track's accumulated evidence
+max_alternative_probability: 0.01  # double 0..1: a pose whose other candidates keep more probability is refused
+                                  # (no pose) instead of published with the mixture covariance; 1 = never refused
 eq6_distance_scale: 1.0       # double, m: Eq. 6 score = distance / this + viewing angle / eq6_angle_scale
 eq6_angle_scale: 0.5          # double, rad
 

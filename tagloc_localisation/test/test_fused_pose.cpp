@@ -100,6 +100,7 @@ LocaliserParams params(Estimator e, double sigma = 0.5)
   LocaliserParams p;
   p.estimator = e;
   p.corner_sigma_px = sigma;
+  p.max_alternative_probability = 1.0;  // every pose published: these tests check the mixture's covariance too
   return p;
 }
 
@@ -579,6 +580,51 @@ TEST(FusedPose, SingleTagStreakFollowsBothBranchesAndCoversTheAlternative)
   EXPECT_LE(longest, 10);
   EXPECT_GT(nees_sum / frames, 2.0);
   EXPECT_LT(nees_sum / frames, 12.0);
+}
+
+TEST(FusedPose, RefusingAmbiguousPosesPublishesOnlyTheSeparatedOnes)
+{
+  // The same kind of streaks, one localiser publishing every pose and one refusing those whose alternatives keep
+  // more than 1 % (max_alternative_probability 0.01), fed the same corners: the second refuses exactly the frames the
+  // first flags ambiguous, its likeliest pose is the same there (the tracks go on alike), and of what it publishes
+  // only a few frames are on the mirrored branch.
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  const double sigma = 0.5;
+  std::mt19937 rng(22);
+  int frames = 0, ambiguous = 0, refused = 0, flips_published = 0, flips_all = 0;
+  for (int seed = 0; seed < 20; ++seed)
+  {
+    LocaliserParams refusing = params(Estimator::kFused, sigma);
+    refusing.max_alternative_probability = 0.01;
+    Localiser lp(params(Estimator::kFused, sigma)), lr(refusing);
+    const auto poses = farSingleTagStreak(&rng, 30);
+    for (std::size_t k = 0; k < poses.size(); ++k)
+    {
+      const auto obs = observe(map, {0}, poses[k], camera, sigma, &rng);
+      const PoseEstimate ep = lp.estimate(obs, map, camera, mount(), 0.1 * k);
+      const PoseEstimate er = lr.estimate(obs, map, camera, mount(), 0.1 * k);
+      ASSERT_TRUE(ep.valid);
+      ++frames;
+      ambiguous += ep.ambiguous;
+      refused += er.refused_ambiguous;
+      EXPECT_EQ(er.valid, !ep.ambiguous) << "streak " << seed << " frame " << k;
+      EXPECT_EQ(er.refused_ambiguous, ep.ambiguous);
+      EXPECT_LT((er.T_world_cam.translation() - ep.T_world_cam.translation()).norm(), 1e-9);
+      if (er.refused_ambiguous)
+      {
+        EXPECT_NE(er.message.find("ambiguous"), std::string::npos) << er.message;
+      }
+      const bool f = flipped(ep, map, 0, poses[k], camera);
+      flips_all += f;
+      flips_published += f && er.valid;
+    }
+  }
+  std::cout << "refusing ambiguous poses: " << frames << " frames, " << refused << " refused, mirrored branch in "
+            << flips_all << " published by the other, " << flips_published << " published here" << std::endl;
+  EXPECT_GT(ambiguous, frames / 20) << "the scenario must be ambiguous for the test to mean something";
+  EXPECT_EQ(refused, ambiguous);
+  EXPECT_LE(flips_published * 4, flips_all);
 }
 
 TEST(FusedPose, GrazingFarTagDoesNotSpoilANearOne)

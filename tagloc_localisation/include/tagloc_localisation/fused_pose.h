@@ -81,6 +81,11 @@ struct LocaliserParams
   /// Fused: memory of a track's evidence (s): each image's chi-square excess is added to the track's score, which
   /// decays by exp(-dt / evidence_time).
   double evidence_time = 3.0;
+  /// Fused: a pose whose alternatives (the other candidate poses the image leaves within decisive_chi2, weighed by
+  /// their tracks' history) keep a probability above this is refused (no pose: refused_ambiguous) instead of being
+  /// published with the mixture's covariance; 1 = never refused. The default refuses every ambiguous pose (the
+  /// ambiguous flag's 1 %): measured in docs/accuracy/localisation.md.
+  double max_alternative_probability = 0.01;
   int max_iterations = 20;  ///< Ceres iterations per solve
   /// Fused: how many of the best-scoring distinct single-tag planar solutions are refined per image (the live tracks'
   /// poses are refined too); 1 = only the best.
@@ -124,7 +129,10 @@ struct PoseEstimate
   bool ambiguous = false;
   double alternative_probability = 0.0;  ///< probability of the candidates other than this pose (0..1)
   int candidates = 0;                    ///< distinct candidate poses the image left within decisive_chi2
-  std::string message;                   ///< why there is no pose, when !valid
+  /// Not valid only because alternative_probability exceeds max_alternative_probability: T_world_cam, T_world_base,
+  /// covariance and the tags' reports are those of the likeliest pose (e.g. for tracking windows), not to publish.
+  bool refused_ambiguous = false;
+  std::string message;  ///< why there is no pose, when !valid
 };
 
 /**

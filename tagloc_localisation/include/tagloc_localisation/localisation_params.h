@@ -93,6 +93,7 @@ void visitParameters(LocalisationParams& p, Visitor&& visit)
   visit("evidence_time", l.evidence_time);
   visit("eq6_distance_scale", l.weights.distance_scale);
   visit("eq6_angle_scale", l.weights.angle_scale);
+  visit("max_alternative_probability", l.max_alternative_probability);
   visit("max_iterations", l.max_iterations);
   visit("max_hypotheses", l.max_hypotheses);
   visit("diagnostics_min_rate", p.diagnostics_min_rate);

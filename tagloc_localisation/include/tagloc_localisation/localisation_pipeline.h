@@ -90,6 +90,7 @@ struct PipelineCounters
   unsigned long full_res_windows = 0, windows = 0;
   unsigned long acquisition_fallbacks = 0;  ///< acquisitions whose coarse full frame found no map tag
   unsigned long repeated_stamps = 0;        ///< images refused: the stamp of the last pose again
+  unsigned long refused_ambiguous = 0;      ///< poses refused: alternatives above max_alternative_probability
   int last_tags_seen = 0, last_tags_used = 0;
   double time_sum_ms = 0.0, time_max_ms = 0.0, detect_sum_ms = 0.0, estimate_sum_ms = 0.0;
   double search_sum_ms = 0.0, search_max_ms = 0.0;

@@ -413,6 +413,17 @@ PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations
     prior_stamp_ = stamp;
     prior_T_world_cam_ = result.T_world_cam;
   }
+  if (result.valid && result.alternative_probability > params_.max_alternative_probability)
+  {
+    // The image and the tracks' history cannot tell the candidates apart well enough: no pose this time (the
+    // tracks keep following every branch, so a later image that separates them decides).
+    result.valid = false;
+    result.refused_ambiguous = true;
+    result.message = "ambiguous: " + std::to_string(result.candidates) +
+                     " candidate poses fit the corners, the others' probability " +
+                     text::fixed(result.alternative_probability, 3) + " > max_alternative_probability " +
+                     text::fixed(params_.max_alternative_probability, 3);
+  }
   return result;
 }
 

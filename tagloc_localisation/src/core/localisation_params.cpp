@@ -111,6 +111,8 @@ void checkLocaliser(const LocalisationParams& p, Checker* c)
   c->positive("evidence_time", l.evidence_time);
   c->positive("eq6_distance_scale", l.weights.distance_scale);
   c->positive("eq6_angle_scale", l.weights.angle_scale);
+  c->require(l.max_alternative_probability >= 0.0 && l.max_alternative_probability <= 1.0,
+             "max_alternative_probability", l.max_alternative_probability, "must be 0..1 (1 = never refused)");
   c->require(l.max_iterations >= 1, "max_iterations", l.max_iterations, "must be >= 1");
   c->require(l.max_hypotheses >= 1, "max_hypotheses", l.max_hypotheses, "must be >= 1");
   c->require(p.diagnostics_min_rate >= 0.0, "diagnostics_min_rate", p.diagnostics_min_rate, "must be >= 0 (Hz)");

@@ -334,13 +334,17 @@ bool LocalisationPipeline::localise(const std::shared_ptr<const PipelineFrame>& 
   else if (map_ && map_tag_seen)
   {
     result.estimate = localiser_.estimate(observations, *map_, camera, T_base_cam, frame->stamp);
+    if (result.estimate.valid || result.estimate.refused_ambiguous)
+    {
+      tracker_->update(result.estimate.T_world_cam, frame->stamp);  // a refused pose still places the windows
+    }
     if (result.estimate.valid)
     {
-      tracker_->update(result.estimate.T_world_cam, frame->stamp);
       counters_.ambiguous += result.estimate.ambiguous;
     }
     else
     {
+      counters_.refused_ambiguous += result.estimate.refused_ambiguous;
       result.problem = result.estimate.message;
     }
   }
