@@ -231,7 +231,6 @@ std::shared_ptr<const PipelineFrame> LocalisationRos::makeFrame(const sensor_msg
   messages->image = image;
   messages->info = info;
   frame->gray = messages->gray->image;
-  frame->owner = messages;
   frame->user = messages;
   frame->camera = camera_;
   frame->stamp = image->header.stamp.toSec();

@@ -45,12 +45,13 @@ namespace tagloc
 /// One image for the pipeline.
 struct PipelineFrame
 {
-  cv::Mat gray;                               ///< 8-bit grey image (read only; may view owner's pixels)
-  std::shared_ptr<const void> owner;          ///< keeps gray's pixels alive while a background search reads them
+  cv::Mat gray;                               ///< 8-bit grey image (read only; may view user's pixels)
   std::shared_ptr<const CameraModel> camera;  ///< the image's camera (its size is the image's)
   double stamp = 0.0;                         ///< s, the image's stamp
   std::string frame_id;                       ///< the image's frame, for the camera mount
-  std::shared_ptr<const void> user;           ///< the caller's (e.g. the messages), returned with the result
+  /// the caller's (e.g. the messages), returned with the result; keeps gray's pixels alive while a background
+  /// search reads them
+  std::shared_ptr<const void> user;
   /// when the image arrived: the per-frame time in the counters is from here to its result
   std::chrono::steady_clock::time_point received = std::chrono::steady_clock::now();
 };

@@ -225,7 +225,7 @@ bool LocalisationPipeline::startSearch(const std::shared_ptr<const PipelineFrame
 {
   FullFrameSearch::Job job;
   job.gray = frame->gray;
-  job.owner = frame;  // keeps the frame (and through it the pixels) alive
+  job.owner = frame;  // keeps the frame, and through its user the pixels, alive
   job.frame = frame;
   job.camera = frame->camera;
   job.stamp = frame->stamp;
@@ -282,11 +282,8 @@ void LocalisationPipeline::searchResult(const FullFrameSearch::Result& result)
     tracker_->addSeeds(result.detections, result.job.stamp);
     return;
   }
-  if (map_ && result.job.stamp <= last_pose_stamp_)
-  {
-    ++counters_.stale_results;  // a newer image got a pose meanwhile: an older one now would go back in time
-    return;
-  }
+  // kAcquire: searched while no map was loaded, and none has loaded since (the generation is the same): the tags
+  // are reported, there is no pose (late_poses stays 0 until an acquisition runs here with a map).
   counters_.late_poses += localise(frame, result.detections, true);
 }
 
