@@ -68,6 +68,19 @@ protected:
     return p;
   }
 
+  /// make() with map_path_ loaded (nullptr, with the failure reported, when it does not load).
+  std::unique_ptr<LocalisationPipeline> makeWithMap(const LocalisationParams& params)
+  {
+    auto p = make(params);
+    std::string message, warning;
+    if (p && !p->loadMap(map_path_, &message, &warning))
+    {
+      ADD_FAILURE() << message;
+      return nullptr;
+    }
+    return p;
+  }
+
   std::shared_ptr<const PipelineFrame> frame(int k, int frames, double stamp)
   {
     auto f = std::make_shared<PipelineFrame>();
@@ -160,10 +173,8 @@ TEST_F(PipelineTest, TrackingGivesThePosesOfTheFullFrame)
   std::vector<PipelineResult> runs[2];
   for (int run = 0; run < 2; ++run)
   {
-    auto p = make(run == 0 ? tracked_params : plain_params);
+    auto p = makeWithMap(run == 0 ? tracked_params : plain_params);
     ASSERT_TRUE(p);
-    std::string message, warning;
-    ASSERT_TRUE(p->loadMap(map_path_, &message, &warning)) << message;
     for (int k = 0; k < kFrames; ++k)
     {
       p->process(frame(k, 120, 10.0 + k / 60.0));
@@ -205,10 +216,8 @@ TEST_F(PipelineTest, TrackingGivesThePosesOfTheFullFrame)
 
 TEST_F(PipelineTest, CountersSayWhatRan)
 {
-  auto p = make(LocalisationParams());
+  auto p = makeWithMap(LocalisationParams());
   ASSERT_TRUE(p);
-  std::string message, warning;
-  ASSERT_TRUE(p->loadMap(map_path_, &message, &warning)) << message;
   for (int k = 0; k < 5; ++k)
   {
     p->process(frame(k, 120, 20.0 + k / 60.0));
@@ -244,10 +253,8 @@ TEST_F(PipelineTest, TagsNotInTheMapGetTagSizeAndAreNotUsed)
   ASSERT_TRUE(saveTagMap(map_path_, map, &error)) << error;
   LocalisationParams params;
   params.tag_size = 0.3;
-  auto p = make(params);
+  auto p = makeWithMap(params);
   ASSERT_TRUE(p);
-  std::string message, warning;
-  ASSERT_TRUE(p->loadMap(map_path_, &message, &warning)) << message;
   p->process(frame(0, 120, 1.0));
   const std::vector<PipelineResult> results = take();
   ASSERT_EQ(results.size(), 1u);
@@ -267,10 +274,8 @@ TEST_F(PipelineTest, TagsNotInTheMapGetTagSizeAndAreNotUsed)
 TEST_F(PipelineTest, NoCameraMountNoPose)
 {
   mount_ok_ = false;
-  auto p = make(LocalisationParams());
+  auto p = makeWithMap(LocalisationParams());
   ASSERT_TRUE(p);
-  std::string message, warning;
-  ASSERT_TRUE(p->loadMap(map_path_, &message, &warning)) << message;
   p->process(frame(0, 120, 1.0));
   const std::vector<PipelineResult> results = take();
   ASSERT_EQ(results.size(), 1u);
@@ -316,10 +321,8 @@ TEST_F(PipelineTest, WithoutAMapTheSearchReportsTheTags)
 // stamp); a stamp going back is a restart and gets its pose.
 TEST_F(PipelineTest, ARepeatedStampIsRefusedAndAStampGoingBackIsARestart)
 {
-  auto p = make(LocalisationParams());
+  auto p = makeWithMap(LocalisationParams());
   ASSERT_TRUE(p);
-  std::string message, warning;
-  ASSERT_TRUE(p->loadMap(map_path_, &message, &warning)) << message;
   p->process(frame(0, 120, 5.0));
   p->process(frame(0, 120, 5.0));
   p->process(frame(1, 120, 1.0));
@@ -344,16 +347,24 @@ TEST_F(PipelineTest, TheBackgroundSearchOnlySeedsWindows)
   LocalisationParams params;
   params.tracker.full_frame_every = 2;  // a search every other frame
   params.tracker.search_period = 0.0;
-  auto p = make(params);
+  auto p = makeWithMap(params);
   ASSERT_TRUE(p);
-  std::string message, warning;
-  ASSERT_TRUE(p->loadMap(map_path_, &message, &warning)) << message;
+  PipelineCounters c;
+  unsigned long finished = 0;  // searches finished: search_count summed over every takeCounters()
   for (int k = 0; k < 10; ++k)
   {
     p->process(frame(k, 120, 40.0 + k / 60.0));
-    std::this_thread::sleep_for(std::chrono::milliseconds(300));  // lets each search finish (a loaded machine too)
+    for (int i = 0; i < 200; ++i)  // up to 10 s: the search started finishes before the next frame, whatever the load
+    {
+      c = p->takeCounters();
+      finished += c.search_count;
+      if (c.full_frames == c.acquisitions + c.searches)
+      {
+        break;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
   }
-  const PipelineCounters c = p->takeCounters();
   p.reset();
   const std::vector<PipelineResult> results = take();
   ASSERT_EQ(results.size(), 10u);
@@ -364,8 +375,8 @@ TEST_F(PipelineTest, TheBackgroundSearchOnlySeedsWindows)
   }
   EXPECT_EQ(c.acquisitions, 1u);
   EXPECT_GE(c.searches, 3u);
-  EXPECT_EQ(c.full_frames, c.acquisitions + c.search_count);  // every search that finished is counted as a full frame
-  EXPECT_GE(c.search_count, 3u);
+  EXPECT_EQ(c.full_frames, c.acquisitions + finished);  // every search that finished is counted as a full frame
+  EXPECT_GE(finished, 3u);
   EXPECT_EQ(c.late_poses, 0u);
 }
 
