@@ -34,6 +34,7 @@ add_library(tagloc_core
   src/core/tag_graph.cpp
   src/core/vehicle_pose.cpp
   src/core/corner_noise.cpp
+  src/core/attitude.cpp
 )
 target_include_directories(tagloc_core PUBLIC include ${EIGEN3_INCLUDE_DIR} ${OpenCV_INCLUDE_DIRS}
   PRIVATE ${YAML_CPP_INCLUDE_DIR} ${CERES_INCLUDE_DIRS} ${TAGLOC_APRILTAG_INCLUDE_DIRS})
@@ -60,6 +61,7 @@ if(CATKIN_ENABLE_TESTING)
     test/core/test_tag_graph.cpp
     test/core/test_vehicle_pose.cpp
     test/core/test_detector.cpp
+    test/core/test_attitude.cpp
   )
   target_link_libraries(tagloc_core-test tagloc_core ${TAGLOC_APRILTAG_LIBRARIES})
   target_include_directories(tagloc_core-test PRIVATE ${TAGLOC_APRILTAG_INCLUDE_DIRS})

@@ -1,0 +1,81 @@
+#include "tagloc_localisation/attitude.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace tagloc
+{
+Eigen::Vector3d downInImu(const Eigen::Quaterniond& q_G_imu)
+{
+  return q_G_imu.normalized().conjugate() * -Eigen::Vector3d::UnitZ();
+}
+
+bool AttitudeBuffer::add(const AttitudeSample& sample)
+{
+  const double n = sample.q_G_imu.norm();
+  if (!std::isfinite(sample.stamp) || !sample.q_G_imu.coeffs().allFinite() || n < 0.9 || n > 1.1)
+  {
+    return false;
+  }
+  if (!samples_.empty() && !(sample.stamp > samples_.back().stamp))
+  {
+    return false;
+  }
+  AttitudeSample s = sample;
+  s.q_G_imu.normalize();
+  samples_.push_back(s);
+  while (samples_.size() > 1 && samples_.front().stamp < s.stamp - history_)
+  {
+    samples_.pop_front();
+  }
+  return true;
+}
+
+std::optional<Eigen::Quaterniond> AttitudeBuffer::attitudeAt(double stamp) const
+{
+  if (samples_.empty() || !std::isfinite(stamp))
+  {
+    return std::nullopt;
+  }
+  const double reach = 0.5 * max_gap_;
+  if (stamp >= samples_.back().stamp)
+  {
+    return stamp - samples_.back().stamp <= reach ? std::optional(samples_.back().q_G_imu) : std::nullopt;
+  }
+  if (stamp <= samples_.front().stamp)
+  {
+    return samples_.front().stamp - stamp <= reach ? std::optional(samples_.front().q_G_imu) : std::nullopt;
+  }
+  // first sample newer than stamp; its predecessor is at or before it
+  const auto after = std::upper_bound(samples_.begin(), samples_.end(), stamp,
+                                      [](double s, const AttitudeSample& a) { return s < a.stamp; });
+  const auto before = after - 1;
+  const double gap = after->stamp - before->stamp;
+  if (gap > max_gap_)
+  {
+    return std::nullopt;
+  }
+  const double f = (stamp - before->stamp) / gap;
+  return before->q_G_imu.slerp(f, after->q_G_imu).normalized();
+}
+
+std::optional<Eigen::Vector3d> AttitudeBuffer::downAt(double stamp) const
+{
+  const auto q = attitudeAt(stamp);
+  if (!q)
+  {
+    return std::nullopt;
+  }
+  return downInImu(*q);
+}
+
+std::optional<double> AttitudeBuffer::newestStamp() const
+{
+  if (samples_.empty())
+  {
+    return std::nullopt;
+  }
+  return samples_.back().stamp;
+}
+
+}  // namespace tagloc
