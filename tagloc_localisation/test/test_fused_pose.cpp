@@ -627,6 +627,174 @@ TEST(FusedPose, RefusingAmbiguousPosesPublishesOnlyTheSeparatedOnes)
   EXPECT_LE(flips_published * 4, flips_all);
 }
 
+/// The attitude sensor for an image taken from T_world_cam: the world's down (-kUp) and the camera's, measured with
+/// `tilt` (rad) of noise about each axis normal to it; with heading > 0 also the orientation with that noise about
+/// down.
+AttitudePrior noisyAttitude(const Eigen::Isometry3d& T_world_cam, double tilt, double heading, std::mt19937* rng)
+{
+  std::normal_distribution<double> n(0.0, 1.0);
+  AttitudePrior g;
+  g.down_world = -kUp;
+  g.tilt_sigma = tilt;
+  const Eigen::Vector3d d = T_world_cam.linear().transpose() * g.down_world;
+  const Eigen::Vector3d a = d.unitOrthogonal(), b = d.cross(a);
+  const Eigen::Matrix3d tilt_error(Eigen::AngleAxisd(tilt * n(*rng), a) * Eigen::AngleAxisd(tilt * n(*rng), b));
+  g.down_cam = tilt_error * d;
+  if (heading > 0.0)
+  {
+    g.has_heading = true;
+    g.heading_sigma = heading;
+    g.R_world_cam = Eigen::AngleAxisd(heading * n(*rng), g.down_world).toRotationMatrix() * T_world_cam.linear() *
+                    tilt_error.transpose();
+  }
+  return g;
+}
+
+/// Rotation error of an estimate about the two world axes normal to down (the tilt), radians, and its variance by the
+/// covariance (the sum over those two axes).
+std::pair<double, double> tiltError(const PoseEstimate& e, const Eigen::Isometry3d& truth)
+{
+  const Vector6d err = poseError(truth, e.T_world_base);
+  const Eigen::Vector3d g = -kUp;
+  const Eigen::Vector3d rot = err.tail<3>();
+  const Eigen::Matrix3d P = Eigen::Matrix3d::Identity() - g * g.transpose();
+  return {(P * rot).norm(), (P * e.covariance.bottomRightCorner<3, 3>() * P).trace()};
+}
+
+TEST(FusedPose, AttitudePriorSeparatesTheBranchesOfAFarSingleTag)
+{
+  // The far single-tag streaks again, with the refusing default (max_alternative_probability 0.01): without a prior
+  // many frames are ambiguous (refused) and some published on the mirrored branch. Gravity (0.2 deg) decides the
+  // frames whose mirror differs in tilt; gravity and a heading (1 deg) decide every frame.
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  const double sigma = 0.5, tilt = 0.2 * kPi / 180.0, heading = 1.0 * kPi / 180.0;
+  std::mt19937 rng(23);
+  struct Count
+  {
+    int published = 0, flips = 0, far_off = 0, far_off_with_prior = 0, used = 0, rejected = 0;
+    double err_sq = 0.0, nees = 0.0, tilt_sq = 0.0, tilt_var = 0.0;
+  } plain_c, gravity_c, full_c;
+  int frames = 0;
+  for (int seed = 0; seed < 40; ++seed)
+  {
+    LocaliserParams p = params(Estimator::kFused, sigma);
+    p.max_alternative_probability = 0.01;
+    Localiser plain(p), gravity(p), full(p);
+    const auto poses = farSingleTagStreak(&rng, 30);
+    for (std::size_t k = 0; k < poses.size(); ++k)
+    {
+      const auto obs = observe(map, {0}, poses[k], camera, sigma, &rng);
+      ASSERT_EQ(obs.size(), 1u);
+      const AttitudePrior ag = noisyAttitude(poses[k], tilt, 0.0, &rng);
+      const AttitudePrior af = noisyAttitude(poses[k], tilt, heading, &rng);
+      const Eigen::Isometry3d truth = poses[k] * invert(mount());
+      ++frames;
+      const std::pair<Localiser*, const AttitudePrior*> runs[3] = {{&plain, nullptr}, {&gravity, &ag}, {&full, &af}};
+      Count* counts[3] = {&plain_c, &gravity_c, &full_c};
+      for (int m = 0; m < 3; ++m)
+      {
+        const PoseEstimate e = runs[m].first->estimate(obs, map, camera, mount(), 0.1 * k, runs[m].second);
+        Count& c = *counts[m];
+        c.used += e.attitude_used;
+        c.rejected += e.attitude_rejected;
+        EXPECT_EQ(e.heading_used, m == 2 && e.attitude_used);
+        if (!e.valid)
+        {
+          continue;
+        }
+        ++c.published;
+        c.flips += flipped(e, map, 0, poses[k], camera);
+        const bool far_off = rotationDistance(e.T_world_base, truth) > 5.0 * kPi / 180.0;
+        c.far_off += far_off;
+        c.far_off_with_prior += far_off && e.attitude_used;
+        c.err_sq += std::pow(translationError(e.T_world_base, truth), 2);
+        c.nees += std::min(100.0, nees(poseError(truth, e.T_world_base), e.covariance));
+        if (m == 0 || e.attitude_used)
+        {
+          const auto [t, var] = tiltError(e, truth);
+          c.tilt_sq += t * t;
+          c.tilt_var += var;
+        }
+      }
+    }
+  }
+  for (const auto& [name, c] : {std::pair<const char*, const Count*>{"no prior", &plain_c},
+                                {"gravity", &gravity_c},
+                                {"gravity and heading", &full_c}})
+  {
+    std::cout << "far single-tag streaks, " << name << ": " << frames << " frames, published " << c->published
+              << ", mirrored " << c->flips << ", rotation error > 5 deg " << c->far_off << " (with the prior "
+              << c->far_off_with_prior << "), prior used " << c->used << " rejected " << c->rejected
+              << ", RMS position " << 1e3 * std::sqrt(c->err_sq / c->published) << " mm, tilt RMS "
+              << std::sqrt(c->tilt_sq / c->published) * 180.0 / kPi << " deg (covariance "
+              << std::sqrt(c->tilt_var / c->published) * 180.0 / kPi << "), mean NEES " << c->nees / c->published
+              << std::endl;
+  }
+  EXPECT_LT(plain_c.published, frames * 19 / 20) << "the scenario must be ambiguous for the test to mean something";
+  EXPECT_GT(plain_c.flips, 0);
+  EXPECT_EQ(plain_c.used + plain_c.rejected, 0);
+  // gravity alone: more published, fewer mirrored
+  EXPECT_GT(gravity_c.published, plain_c.published);
+  EXPECT_LE(gravity_c.flips, plain_c.flips);
+  // gravity and heading: every frame, none mirrored, the tilt as the covariance says (RMS within a factor 1.5)
+  EXPECT_GE(full_c.used, frames * 99 / 100);
+  EXPECT_GE(full_c.published, frames * 99 / 100);
+  // (near the tag's normal the mirror is within a degree of the truth: "mirrored" is then noise, the error small;
+  // a frame whose corners contradict the prior beyond attitude_gate_chi2 goes without it, as the image says)
+  EXPECT_EQ(full_c.far_off_with_prior, 0);
+  EXPECT_LE(full_c.far_off, full_c.rejected);
+  EXPECT_LE(full_c.flips, plain_c.flips / 2);
+  EXPECT_LT(full_c.err_sq / full_c.published, plain_c.err_sq / plain_c.published);
+  EXPECT_LT(full_c.tilt_sq, 2.25 * full_c.tilt_var);
+  EXPECT_GT(full_c.tilt_sq, full_c.tilt_var / 2.25);
+  EXPECT_GT(full_c.nees / full_c.published, 3.0);
+  EXPECT_LT(full_c.nees / full_c.published, 9.0);
+}
+
+TEST(FusedPose, AttitudePriorThatContradictsTheTagsIsGatedNotAbsorbed)
+{
+  // Three tags in view fix the rotation to about 0.3 deg: a prior 5 deg off disagrees with the candidate the image
+  // decides and is left out (the pose is the one without it); a right prior of 0.2 deg makes the rotation better.
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  std::mt19937 rng(41);
+  int trials = 0;
+  double rot_plain = 0.0, rot_aided = 0.0;
+  for (int trial = 0; trial < 30; ++trial)
+  {
+    const Eigen::Isometry3d T_world_cam = randomView(&rng, {0.8, 0.1, 0.0}, 1.2, 2.0);
+    const auto obs = observe(map, {0, 1, 2}, T_world_cam, camera, 0.3, &rng);
+    if (obs.size() != 3)
+    {
+      continue;
+    }
+    ++trials;
+    Localiser plain(params(Estimator::kFused, 0.3)), wrong(params(Estimator::kFused, 0.3)),
+        right(params(Estimator::kFused, 0.3));
+    const PoseEstimate ep = plain.estimate(obs, map, camera, mount(), 0.0);
+    AttitudePrior bad = noisyAttitude(T_world_cam, 0.0035, 0.0, &rng);
+    bad.down_cam = Eigen::AngleAxisd(5.0 * kPi / 180.0, bad.down_cam.unitOrthogonal()) * bad.down_cam;
+    const PoseEstimate ew = wrong.estimate(obs, map, camera, mount(), 0.0, &bad);
+    const AttitudePrior good = noisyAttitude(T_world_cam, 0.0035, 0.0, &rng);
+    const PoseEstimate er = right.estimate(obs, map, camera, mount(), 0.0, &good);
+    ASSERT_TRUE(ep.valid && ew.valid && er.valid);
+    EXPECT_TRUE(ew.attitude_rejected);
+    EXPECT_FALSE(ew.attitude_used);
+    EXPECT_EQ(ew.attitude_chi2, -1.0);
+    EXPECT_LT(translationError(ew.T_world_base, ep.T_world_base), 1e-9);
+    EXPECT_TRUE(er.attitude_used);
+    EXPECT_FALSE(er.attitude_rejected);
+    EXPECT_GE(er.attitude_chi2, 0.0);
+    const Eigen::Isometry3d truth = T_world_cam * invert(mount());
+    rot_plain += rotationDistance(ep.T_world_base, truth);
+    rot_aided += rotationDistance(er.T_world_base, truth);
+  }
+  EXPECT_GT(trials, 15);
+  // the tags leave the tilt to about 0.3 deg here: a right prior of 0.2 deg makes the rotation better
+  EXPECT_LT(rot_aided, 0.8 * rot_plain);
+}
+
 TEST(FusedPose, GrazingFarTagDoesNotSpoilANearOne)
 {
   // A near tag (1.5-2 m, 15-30 deg off its normal) beside a far grazing one (2.7-3.6 m, 55-70 deg): refined corners

@@ -19,7 +19,7 @@ namespace tagloc
 /// One attitude sample of the IMU.
 struct AttitudeSample
 {
-  double stamp = 0.0;                                          ///< s
+  double stamp = 0.0;                                           ///< s
   Eigen::Quaterniond q_G_imu = Eigen::Quaterniond::Identity();  ///< orientation of imu in G (unit)
 };
 
@@ -28,6 +28,24 @@ struct GravityMeasurement
 {
   Eigen::Vector3d down = -Eigen::Vector3d::UnitZ();  ///< unit vector along gravity, in the frame it is given in
   double sigma = 0.0;  ///< standard deviation of the direction about each axis normal to `down`, rad
+};
+
+/**
+ * @brief What the attitude sensor says of the camera's orientation in the world frame for one image (the fused
+ * localiser's prior, fused_pose.h). Gravity's direction pins the camera's tilt (rotation about the two axes normal to
+ * down; it separates the planar branches of a single far tag whose mirror axis is not vertical); the heading, when the
+ * IMU's yaw has been tied to the world's (AttitudeAiding), pins the rotation about down, with a sigma that grows as the
+ * IMU's yaw drifts. Never the position.
+ */
+struct AttitudePrior
+{
+  Eigen::Vector3d down_world = -Eigen::Vector3d::UnitZ();  ///< unit, world frame (the map's gravity)
+  Eigen::Vector3d down_cam = -Eigen::Vector3d::UnitZ();    ///< unit, camera optical frame (measured)
+  double tilt_sigma = 0.0035;  ///< rad, of map and sensor together, about each axis normal to down (> 0)
+  bool has_heading = false;
+  /// Measured orientation of the camera in the world (only its rotation about down is used), with has_heading.
+  Eigen::Matrix3d R_world_cam = Eigen::Matrix3d::Identity();
+  double heading_sigma = 0.0;  ///< rad, about down, with has_heading (> 0)
 };
 
 /// Unit down vector in the imu frame from the orientation of imu in G: R_G_imu^T * (0, 0, -1).

@@ -23,6 +23,7 @@
 #include <string>
 #include <vector>
 
+#include "tagloc_localisation/attitude.h"
 #include "tagloc_localisation/camera_model.h"
 #include "tagloc_localisation/corner_noise.h"
 #include "tagloc_localisation/se3.h"
@@ -86,6 +87,10 @@ struct LocaliserParams
   /// published with the mixture's covariance; 1 = never refused. The default refuses every ambiguous pose (the
   /// ambiguous flag's 1 %): measured in docs/accuracy/localisation.md.
   double max_alternative_probability = 0.01;
+  /// Fused, with an AttitudePrior: the prior is an outlier for this image, and not used, when the best joint cost
+  /// (corners and prior, each candidate solved again with it) exceeds the corners' best alone by more than this: no
+  /// candidate pose agrees with both (16 = 99.97 % for 2 degrees of freedom, 99.89 % for 3 with a heading).
+  double attitude_gate_chi2 = 16.0;
   int max_iterations = 20;  ///< Ceres iterations per solve
   /// Fused: how many of the best-scoring distinct single-tag planar solutions are refined per image (the live tracks'
   /// poses are refined too); 1 = only the best.
@@ -132,7 +137,14 @@ struct PoseEstimate
   /// Not valid only because alternative_probability exceeds max_alternative_probability: T_world_cam, T_world_base,
   /// covariance and the tags' reports are those of the likeliest pose (e.g. for tracking windows), not to publish.
   bool refused_ambiguous = false;
-  std::string message;  ///< why there is no pose, when !valid
+  /// Fused with an AttitudePrior: it entered the choice between candidates, the pose and its covariance...
+  bool attitude_used = false;
+  /// ... or no candidate pose agreed with both it and the corners (attitude_gate_chi2): left out of this image.
+  bool attitude_rejected = false;
+  bool heading_used = false;    ///< the prior had a heading, and it was used
+  double attitude_chi2 = -1.0;  ///< the prior's chi-square against the chosen candidate before the prior pulled it
+                                ///< (2 dof, 3 with a heading); -1 when not used
+  std::string message;          ///< why there is no pose, when !valid
 };
 
 /**
@@ -188,9 +200,12 @@ public:
    * @param camera the image's camera
    * @param T_base_cam camera mount: pose of the camera frame in the base frame
    * @param stamp image time, seconds (for the prior's age; a stamp older than the prior's clears it)
+   * @param attitude the vehicle's attitude sensor for this image (attitude.h: gravity's direction, maybe a heading),
+   * or nullptr (no sensor, or a map without gravity); fused only (best_tag is the paper's single-tag estimate and
+   * ignores it)
    */
   PoseEstimate estimate(const std::vector<TagObservation>& observations, const TagMap& map, const CameraModel& camera,
-                        const Eigen::Isometry3d& T_base_cam, double stamp);
+                        const Eigen::Isometry3d& T_base_cam, double stamp, const AttitudePrior* attitude = nullptr);
 
   /// Forget the previous pose (e.g. after a new map is loaded).
   void reset();
@@ -218,7 +233,7 @@ private:
   PoseEstimate estimateFused(const std::vector<TagObservation>& observations, const std::vector<int>& usable,
                              const std::vector<CornerCovariances>& covariances, const TagMap& map,
                              const CameraModel& camera, const Eigen::Isometry3d& T_base_cam, double stamp,
-                             PoseEstimate result);
+                             const AttitudePrior* attitude, PoseEstimate result);
 
   static CornerNoiseParams noiseParams(const LocaliserParams& params);
 

@@ -152,10 +152,103 @@ struct TagResidual
   double fx_, fy_, cx_, cy_;
 };
 
-/// Least squares on the whitened corner residuals of `tags`, starting from and writing to T_cam_world.
-/// robust: Cauchy loss on each tag's chi-square with the tag's outlier level as its scale; else plain least squares.
+/// An AttitudePrior prepared for the residuals: rows r_k = b_k . (R_cam_world v_k) / s_k (v_k world, b_k camera
+/// frame), each linear in the rotation. Gravity gives two (v = down_world, b normal to the measured down_cam, s = the
+/// tilt sigma: to first order the tilt errors in sigmas); the heading one (v horizontal, normal to where the measured
+/// orientation puts a camera axis a normal to down; b = a; s = the heading sigma times that axis' horizontal length:
+/// to first order the rotation error about down in sigmas).
+struct AttitudeTerms
+{
+  std::vector<Eigen::Vector3d> v_world, b_cam;
+  std::vector<double> s;
+  bool heading = false;
+};
+
+std::optional<AttitudeTerms> attitudeTerms(const AttitudePrior& prior)
+{
+  const double nw = prior.down_world.norm(), nc = prior.down_cam.norm();
+  if (!prior.down_world.allFinite() || !prior.down_cam.allFinite() || !(nw > 0.5) || !(nc > 0.5) ||
+      !(prior.tilt_sigma > 0.0) || !std::isfinite(prior.tilt_sigma))
+  {
+    return std::nullopt;
+  }
+  AttitudeTerms t;
+  const Eigen::Vector3d g = prior.down_world / nw;
+  const Eigen::Vector3d d = prior.down_cam / nc;
+  const Eigen::Vector3d b0 = d.unitOrthogonal(), b1 = d.cross(b0);
+  for (const Eigen::Vector3d& b : {b0, b1})
+  {
+    t.v_world.push_back(g);
+    t.b_cam.push_back(b);
+    t.s.push_back(prior.tilt_sigma);
+  }
+  if (prior.has_heading && prior.heading_sigma > 0.0 && std::isfinite(prior.heading_sigma) &&
+      prior.R_world_cam.allFinite())
+  {
+    const Eigen::Vector3d u = prior.R_world_cam * b0;
+    const Eigen::Vector3d u_h = u - g * g.dot(u);
+    if (u_h.norm() > 0.5)
+    {
+      t.v_world.push_back(g.cross(u_h.normalized()));
+      t.b_cam.push_back(b0);
+      t.s.push_back(prior.heading_sigma * u_h.norm());
+      t.heading = true;
+    }
+  }
+  return t;
+}
+
+/// The whitened attitude residuals for a camera pose.
+Eigen::VectorXd attitudeResidual(const AttitudeTerms& t, const Eigen::Isometry3d& T_world_cam)
+{
+  Eigen::VectorXd r(t.s.size());
+  for (std::size_t k = 0; k < t.s.size(); ++k)
+  {
+    r[k] = t.b_cam[k].dot(T_world_cam.linear().transpose() * t.v_world[k]) / t.s[k];
+  }
+  return r;
+}
+
+/// d attitudeResidual / de for the base perturbation e = [dp, dtheta] (fused_pose.h): the camera turns with the base,
+/// R_world_cam -> Exp(dtheta) R_world_cam, so R_cam_world v moves by R_cam_world skew(v) dtheta.
+Eigen::MatrixXd attitudeJacobian(const AttitudeTerms& t, const Eigen::Isometry3d& T_world_cam)
+{
+  Eigen::MatrixXd J = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(t.s.size()), 6);
+  for (std::size_t k = 0; k < t.s.size(); ++k)
+  {
+    J.block<1, 3>(static_cast<Eigen::Index>(k), 3) =
+        t.b_cam[k].transpose() * T_world_cam.linear().transpose() * skew(t.v_world[k]) / t.s[k];
+  }
+  return J;
+}
+
+/// One attitude row for the pose parameters x = toVector(T_cam_world) (TagResidual's block).
+struct AttitudeResidual
+{
+  AttitudeResidual(const Eigen::Vector3d& v_world, const Eigen::Vector3d& b_cam, double s)
+      : v_(v_world), b_(b_cam), s_(s)
+  {
+  }
+
+  template <typename T>
+  bool operator()(const T* const x, T* residual) const
+  {
+    const T v[3] = {T(v_.x()), T(v_.y()), T(v_.z())};
+    T c[3];
+    ceres::AngleAxisRotatePoint(x + 3, v, c);
+    residual[0] = (T(b_.x()) * c[0] + T(b_.y()) * c[1] + T(b_.z()) * c[2]) / T(s_);
+    return true;
+  }
+
+  Eigen::Vector3d v_, b_;
+  double s_;
+};
+
+/// Least squares on the whitened corner residuals of `tags` (and the attitude prior's, when given), starting from and
+/// writing to T_cam_world. robust: Cauchy loss on each tag's chi-square with the tag's outlier level as its scale;
+/// else plain least squares.
 bool solvePose(const std::vector<TagCorners>& tags, const CameraModel& camera, int max_iterations, bool robust,
-               Eigen::Isometry3d* T_cam_world)
+               Eigen::Isometry3d* T_cam_world, const AttitudeTerms* attitude = nullptr)
 {
   if (tags.empty())
   {
@@ -167,6 +260,12 @@ bool solvePose(const std::vector<TagCorners>& tags, const CameraModel& camera, i
   {
     problem.AddResidualBlock(new ceres::AutoDiffCostFunction<TagResidual, 8, 6>(new TagResidual(c, camera)),
                              robust ? new ceres::CauchyLoss(std::sqrt(c.cap)) : nullptr, x.data());
+  }
+  for (std::size_t k = 0; attitude && k < attitude->s.size(); ++k)
+  {
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<AttitudeResidual, 1, 6>(
+                                 new AttitudeResidual(attitude->v_world[k], attitude->b_cam[k], attitude->s[k])),
+                             nullptr, x.data());
   }
   ceres::Solver::Options options;
   options.linear_solver_type = ceres::DENSE_QR;
@@ -352,7 +451,8 @@ void Localiser::reset()
 }
 
 PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations, const TagMap& map,
-                                 const CameraModel& camera, const Eigen::Isometry3d& T_base_cam, double stamp)
+                                 const CameraModel& camera, const Eigen::Isometry3d& T_base_cam, double stamp,
+                                 const AttitudePrior* attitude)
 {
   PoseEstimate result;
   result.tags.resize(observations.size());
@@ -405,7 +505,8 @@ PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations
   }
   else
   {
-    result = estimateFused(observations, usable, covariances, map, camera, T_base_cam, stamp, std::move(result));
+    result =
+        estimateFused(observations, usable, covariances, map, camera, T_base_cam, stamp, attitude, std::move(result));
   }
   if (result.valid)
   {
@@ -465,7 +566,7 @@ PoseEstimate Localiser::estimateBestTag(const std::vector<TagObservation>& obser
 PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observations, const std::vector<int>& usable,
                                       const std::vector<CornerCovariances>& covariances, const TagMap& map,
                                       const CameraModel& camera, const Eigen::Isometry3d& T_base_cam, double stamp,
-                                      PoseEstimate result)
+                                      const AttitudePrior* attitude, PoseEstimate result)
 {
   const double thr = params_.outlier_threshold_px;
   const double gate = params_.hypothesis_gate_px;
@@ -648,7 +749,8 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
     Eigen::Isometry3d T_world_cam;
     std::vector<int> inliers;
     double cost = 0.0;
-    double score = 0.0;  ///< cost excess over the best candidate plus its track's history
+    double score = 0.0;           ///< cost excess over the best candidate plus its track's history
+    double attitude_chi2 = -1.0;  ///< the attitude prior's chi-square against this pose (-1: none)
   };
   const auto refine = [&](const Start& h, Candidate* r)
   {
@@ -752,6 +854,115 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
   {
     result.message = "no tag agrees with its own pose within " + text::fixed(thr, 2) + " px";
     return result;
+  }
+
+  // The covariance of a candidate's pose from its inliers' corners (and the attitude prior's, once it is in use).
+  std::optional<AttitudeTerms> g = attitude ? attitudeTerms(*attitude) : std::nullopt;
+  const auto covarianceOf = [&](const Eigen::Isometry3d& T_world_cam, const std::vector<int>& inliers,
+                                bool with_attitude) -> std::optional<Matrix6d>
+  {
+    std::vector<MapTag> tags;
+    std::vector<Detection> dets;
+    std::vector<CornerCovariances> covs;
+    for (int j : inliers)
+    {
+      tags.push_back(map.tags.at(observations[j].detection.id));
+      dets.push_back(observations[j].detection);
+      covs.push_back(covariances[j]);
+    }
+    const Eigen::Isometry3d T_world_base = vehiclePoseFromCamera(T_world_cam, T_base_cam);
+    const auto cov = poseCovariance(T_world_base, T_base_cam, camera, tags, dets, covs);
+    if (!cov || !with_attitude || !g)
+    {
+      return cov;
+    }
+    const auto information = symmetricInverse(*cov, SmallEigenvalues::kFail);
+    if (!information)
+    {
+      return std::nullopt;
+    }
+    const Eigen::MatrixXd J = attitudeJacobian(*g, T_world_cam);
+    return symmetricInverse(*information + Matrix6d(J.transpose() * J), SmallEigenvalues::kFail);
+  };
+
+  // 2b. Attitude: each candidate is solved again with the prior (its inliers' corners and the prior together), and
+  //     its cost becomes the joint one: the corners' capped chi-square plus the prior's at the joint minimum. What the
+  //     prior adds to a candidate's cost is its chi-square against that candidate (to first order, against the
+  //     sensor's and the candidate's own uncertainty together). The prior is an outlier, and this image goes without
+  //     it, when the best joint cost exceeds the image's best alone by more than attitude_gate_chi2 (no candidate
+  //     agrees with both). Candidates that the prior pulls to the same minimum are one.
+  if (g)
+  {
+    double image_best = std::numeric_limits<double>::infinity();
+    for (const Candidate& c : candidates)
+    {
+      image_best = std::min(image_best, c.cost);
+    }
+    // Each candidate also starts a solve from its pose turned to the prior's orientation (about its first inlier's
+    // centre, which stays where the camera sees it): a minimum that the corners' noise hid is found from there.
+    std::vector<std::pair<const Candidate*, Eigen::Isometry3d>> from;
+    for (const Candidate& c : candidates)
+    {
+      from.emplace_back(&c, c.T_world_cam);
+      Eigen::Matrix3d R = c.T_world_cam.linear();
+      if (attitude->has_heading && g->heading)
+      {
+        R = attitude->R_world_cam;
+      }
+      else
+      {
+        R = Eigen::Quaterniond::FromTwoVectors(R * attitude->down_cam.normalized(), attitude->down_world.normalized())
+                .toRotationMatrix() *
+            R;
+      }
+      const Eigen::Vector3d centre =
+          map.tags.at(observations[c.inliers.front()].detection.id).T_world_tag.translation();
+      const Eigen::Vector3d seen = invert(c.T_world_cam) * centre;
+      Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+      T.linear() = R;
+      T.translation() = centre - R * seen;
+      from.emplace_back(&c, T);
+    }
+    std::vector<Candidate> joint;
+    double lowest = std::numeric_limits<double>::infinity();
+    for (const auto& [cp, start] : from)
+    {
+      const Candidate& c = *cp;
+      Candidate j = c;
+      Eigen::Isometry3d T = invert(start);
+      if (solvePose(cornersOf(c.inliers), camera, params_.max_iterations, false, &T, &*g))
+      {
+        j.T_world_cam = invert(T);
+      }
+      j.cost = cappedCost(j.T_world_cam, thr, nullptr) + attitudeResidual(*g, j.T_world_cam).squaredNorm();
+      j.attitude_chi2 = std::max(0.0, j.cost - c.cost);
+      lowest = std::min(lowest, j.cost - image_best);
+      auto same = std::find_if(joint.begin(), joint.end(),
+                               [&](const Candidate& o)
+                               {
+                                 return (o.T_world_cam.translation() - j.T_world_cam.translation()).norm() < 2e-3 &&
+                                        rotationDistance(o.T_world_cam, j.T_world_cam) < 1.75e-3;
+                               });
+      if (same == joint.end())
+      {
+        joint.push_back(j);
+      }
+      else if (j.cost < same->cost)
+      {
+        *same = j;
+      }
+    }
+    if (!(lowest <= params_.attitude_gate_chi2))
+    {
+      result.attitude_rejected = true;
+      g.reset();
+    }
+    else
+    {
+      candidates = joint;
+      result.attitude_used = true;
+      result.heading_used = g->heading;
+    }
   }
 
   // 3. The image decides: only candidates within decisive_chi2 of the best are possible. Their ties are broken by
@@ -892,18 +1103,12 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
   result.candidates = static_cast<int>(possible.size());
 
   // 4. Outputs; the covariance of a pose whose alternatives keep some probability is the mixture's about it.
-  const auto usedOf = [&](const Candidate& c, std::vector<MapTag>* tags, std::vector<Detection>* dets,
-                          std::vector<CornerCovariances>* covs)
-  {
-    for (int j : c.inliers)
-    {
-      tags->push_back(map.tags.at(observations[j].detection.id));
-      dets->push_back(observations[j].detection);
-      covs->push_back(covariances[j]);
-    }
-  };
   const std::vector<int>& inliers = pick.inliers;
   const Eigen::Isometry3d T_world_cam = pick.T_world_cam;
+  if (g)
+  {
+    result.attitude_chi2 = pick.attitude_chi2;
+  }
   double sum_sq = 0.0;
   for (int j : ready)
   {
@@ -926,12 +1131,7 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
   result.T_world_base = vehiclePoseFromCamera(T_world_cam, T_base_cam);
   result.num_used = static_cast<int>(inliers.size());
   result.rms_px = std::sqrt(sum_sq / result.num_used);
-  std::vector<MapTag> used_tags;
-  std::vector<Detection> used_detections;
-  std::vector<CornerCovariances> used_covariances;
-  usedOf(pick, &used_tags, &used_detections, &used_covariances);
-  const auto cov =
-      poseCovariance(result.T_world_base, T_base_cam, camera, used_tags, used_detections, used_covariances);
+  const auto cov = covarianceOf(T_world_cam, inliers, true);
   if (!cov)
   {
     result.message = "singular covariance";
@@ -955,11 +1155,7 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
       }
       const double w = std::exp(-0.5 * (possible[c].score - pick.score)) / total;
       const Eigen::Isometry3d T_world_base_c = vehiclePoseFromCamera(possible[c].T_world_cam, T_base_cam);
-      std::vector<MapTag> tags_c;
-      std::vector<Detection> dets_c;
-      std::vector<CornerCovariances> covs_c;
-      usedOf(possible[c], &tags_c, &dets_c, &covs_c);
-      const auto cov_c = poseCovariance(T_world_base_c, T_base_cam, camera, tags_c, dets_c, covs_c);
+      const auto cov_c = covarianceOf(possible[c].T_world_cam, possible[c].inliers, true);
       const Vector6d d = poseError(T_world_base_c, result.T_world_base);
       mixture += w * ((cov_c ? *cov_c : result.covariance) + d * d.transpose());
     }
