@@ -25,6 +25,7 @@ add_library(tagloc_sim
   src/sim/renderer.cpp
   src/sim/trajectory.cpp
   src/sim/adversarial.cpp
+  src/sim/inertial.cpp
 )
 target_include_directories(tagloc_sim PUBLIC include ${catkin_INCLUDE_DIRS} PRIVATE ${YAML_CPP_INCLUDE_DIR})
 target_compile_definitions(tagloc_sim PRIVATE TAGLOC_SCENES_DIR="${CMAKE_CURRENT_SOURCE_DIR}/scenes")
@@ -120,7 +121,7 @@ install(TARGETS tagloc_evaluate_localiser RUNTIME DESTINATION ${CATKIN_PACKAGE_B
 
 # ---- tests ---------------------------------------------------------------------------------------------------------
 if(CATKIN_ENABLE_TESTING)
-  catkin_add_gtest(tagloc_sim-test test/test_sim_selfcheck.cpp)
+  catkin_add_gtest(tagloc_sim-test test/test_sim_selfcheck.cpp test/test_inertial.cpp)
   target_link_libraries(tagloc_sim-test tagloc_sim)
   target_compile_options(tagloc_sim-test PRIVATE ${TAGLOC_WARNINGS})
 

@@ -21,6 +21,13 @@
 #           min_tag_pixels, image_margin (fraction of the image height kept free)
 #   localisation: waypoints [{t, position, look_at}] (camera path, C1 spline), sway_roll, sway_pitch, sway_period
 #   fixtures: registration_fps, localisation_fps (frame rates of the small test bags; --fps overrides)
+#   imu (optional, simulated AHRS): rate (Hz), mount [x, y, z, yaw, pitch, roll] of imu_link in base_link,
+#           attitude_noise, attitude_error (rad), attitude_time_constant (s), yaw_noise (rad), yaw_drift (rad/s),
+#           yaw_random_walk (rad/sqrt(s)), gyro_noise_density (rad/s/sqrt(Hz)), gyro_bias (rad/s),
+#           gyro_bias_random_walk (rad/s/sqrt(s)), accel_noise_density (m/s^2/sqrt(Hz)), accel_bias (m/s^2),
+#           accel_bias_random_walk (m/s^2/sqrt(s))
+#   water (optional): surface_z (m, scene frame), density (kg/m^3), surface_pressure (Pa)
+#   pressure (optional, sensor at the base_link origin): rate (Hz), noise (Pa), offset (Pa)
 #
 # The paper's lab (Table 2, Section 5): a 5.79 x 8.67 x 2.30 m room, ten 0.224 m tag36h11 tags on the walls and the
 # floor, ZED 2i left lens at 1280x720. Consecutive tag distances follow the paper's Table 3 measured column
@@ -99,3 +106,15 @@ localisation:
 fixtures:
   registration_fps: 10
   localisation_fps: 10
+# Simulated IMU and pressure sensor (a virtual water surface 0.7 m above the ceiling: the lab is dry).
+imu:
+  rate: 100
+  mount: [0, 0, 0, 0, 0, 0]
+water:
+  surface_z: 3.0
+  density: 1025
+  surface_pressure: 101325
+pressure:
+  rate: 20
+  noise: 150
+  offset: 80

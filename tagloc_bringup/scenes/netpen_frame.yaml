@@ -20,6 +20,14 @@
 #           jitter_rotation (rad), reach {min, max} (box of camera positions for the viewpoint search),
 #           min_tag_pixels, image_margin (fraction of the image height kept free)
 #   localisation: waypoints [{t, position, look_at}] (camera path, C1 spline), sway_roll, sway_pitch, sway_period
+#   fixtures: registration_fps, localisation_fps (frame rates of the small test bags; --fps overrides)
+#   imu (optional, simulated AHRS): rate (Hz), mount [x, y, z, yaw, pitch, roll] of imu_link in base_link,
+#           attitude_noise, attitude_error (rad), attitude_time_constant (s), yaw_noise (rad), yaw_drift (rad/s),
+#           yaw_random_walk (rad/sqrt(s)), gyro_noise_density (rad/s/sqrt(Hz)), gyro_bias (rad/s),
+#           gyro_bias_random_walk (rad/s/sqrt(s)), accel_noise_density (m/s^2/sqrt(Hz)), accel_bias (m/s^2),
+#           accel_bias_random_walk (m/s^2/sqrt(s))
+#   water (optional): surface_z (m, scene frame), density (kg/m^3), surface_pressure (Pa)
+#   pressure (optional, sensor at the base_link origin): rate (Hz), noise (Pa), offset (Pa)
 #
 # A rigid frame inside a fish-farm net pen: a 2 m wide steel frame hanging from 1.2 m to 7.3 m depth, carrying eight
 # 0.15 m tags on four crossbars (2, 3.5, 5 and 6.5 m deep) and two on a side arm turned 40 degrees; dark, strongly
@@ -103,3 +111,15 @@ localisation:
 fixtures:
   registration_fps: 10
   localisation_fps: 10
+# Simulated IMU and pressure sensor; sea water, the surface at z = 0.
+imu:
+  rate: 100
+  mount: [0, 0, 0, 0, 0, 0]
+water:
+  surface_z: 0.0
+  density: 1025
+  surface_pressure: 101325
+pressure:
+  rate: 20
+  noise: 150
+  offset: 200

@@ -20,6 +20,14 @@
 #           jitter_rotation (rad), reach {min, max} (box of camera positions for the viewpoint search),
 #           min_tag_pixels, image_margin (fraction of the image height kept free)
 #   localisation: waypoints [{t, position, look_at}] (camera path, C1 spline), sway_roll, sway_pitch, sway_period
+#   fixtures: registration_fps, localisation_fps (frame rates of the small test bags; --fps overrides)
+#   imu (optional, simulated AHRS): rate (Hz), mount [x, y, z, yaw, pitch, roll] of imu_link in base_link,
+#           attitude_noise, attitude_error (rad), attitude_time_constant (s), yaw_noise (rad), yaw_drift (rad/s),
+#           yaw_random_walk (rad/sqrt(s)), gyro_noise_density (rad/s/sqrt(Hz)), gyro_bias (rad/s),
+#           gyro_bias_random_walk (rad/s/sqrt(s)), accel_noise_density (m/s^2/sqrt(Hz)), accel_bias (m/s^2),
+#           accel_bias_random_walk (m/s^2/sqrt(s))
+#   water (optional): surface_z (m, scene frame), density (kg/m^3), surface_pressure (Pa)
+#   pressure (optional, sensor at the base_link origin): rate (Hz), noise (Pa), offset (Pa)
 #
 # A closed containment tank: a round tank 6 m across with 2.5 m of turbid water, eight 0.20 m tags on the inside of
 # the wall and four on the floor, seen by a wide-angle camera in an underwater housing (plumb_bob distortion).
@@ -99,3 +107,16 @@ localisation:
 fixtures:
   registration_fps: 10
   localisation_fps: 10
+# Simulated IMU (mounted 90 degrees turned and off the vehicle origin, so that the tf chain matters) and pressure
+# sensor; fresh water up to the surface at z = 2.5.
+imu:
+  rate: 200
+  mount: [0.05, -0.03, 0.10, 1.5708, 0, 0]
+water:
+  surface_z: 2.5
+  density: 1000
+  surface_pressure: 101325
+pressure:
+  rate: 20
+  noise: 150
+  offset: -120

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <cmath>
 #include <map>
 #include <optional>
 #include <string>
@@ -124,6 +125,46 @@ struct LocalisationSpec
   double sway_period = 6.0;         ///< s
 };
 
+/**
+ * @brief The simulated IMU (tagloc_bringup/inertial.h): rate, mount and the errors of a consumer MEMS AHRS. Noise
+ * densities follow the usual IMU data-sheet convention: white noise of standard deviation density * sqrt(rate) per
+ * sample, bias random walk of standard deviation random_walk * sqrt(dt) per step dt.
+ */
+struct ImuSpec
+{
+  double rate = 100.0;                                        ///< samples per second, Hz
+  std::vector<double> mount{0.0, 0.0, 0.0, 0.0, 0.0, 0.0};    ///< x y z yaw pitch roll of imu_link in base_link
+  Eigen::Isometry3d T_base_imu = Eigen::Isometry3d::Identity();  ///< the mount as a pose
+  double attitude_noise = 0.1 * M_PI / 180.0;  ///< rad, white noise of the roll and pitch error (per axis)
+  double attitude_error = 0.1 * M_PI / 180.0;  ///< rad, stationary std of the slow (Gauss-Markov) roll/pitch error
+  double attitude_time_constant = 60.0;        ///< s, correlation time of that slow error
+  double yaw_noise = 0.2 * M_PI / 180.0;       ///< rad, white noise of the yaw
+  double yaw_drift = M_PI / 180.0 / 60.0;      ///< rad/s, linear yaw drift (1 deg/min)
+  double yaw_random_walk = 5e-4;               ///< rad/sqrt(s), random walk of the yaw
+  double gyro_noise_density = 1.7e-4;          ///< rad/s/sqrt(Hz) (0.01 deg/s/sqrt(Hz))
+  double gyro_bias = 0.2 * M_PI / 180.0;       ///< rad/s, std of the constant gyro bias drawn per axis
+  double gyro_bias_random_walk = 2e-5;         ///< rad/s/sqrt(s)
+  double accel_noise_density = 2e-3;           ///< m/s^2/sqrt(Hz)
+  double accel_bias = 0.05;                    ///< m/s^2, std of the constant accelerometer bias drawn per axis
+  double accel_bias_random_walk = 3e-4;        ///< m/s^2/sqrt(s)
+};
+
+/// The water for the pressure sensor.
+struct WaterSpec
+{
+  double surface_z = 0.0;  ///< m, height of the water surface in the scene frame (default: top of the first room/tank)
+  double density = 1025.0;             ///< kg/m^3
+  double surface_pressure = 101325.0;  ///< Pa, air pressure at the surface
+};
+
+/// The simulated pressure sensor (at the base_link origin).
+struct PressureSpec
+{
+  double rate = 20.0;    ///< samples per second, Hz
+  double noise = 150.0;  ///< Pa, white noise std (150 Pa = 1.5 cm of sea water)
+  double offset = 0.0;   ///< Pa, constant error added to every sample
+};
+
 struct Scene
 {
   std::string name;
@@ -152,6 +193,9 @@ struct Scene
   LocalisationSpec localisation;
   double registration_fps = 10.0;  ///< frame rate of the small test fixtures
   double localisation_fps = 10.0;
+  ImuSpec imu;            ///< optional `imu` block (defaults when absent)
+  WaterSpec water;        ///< optional `water` block
+  PressureSpec pressure;  ///< optional `pressure` block
 
   CameraModel camera() const;
   const SceneTag* tag(int id) const;

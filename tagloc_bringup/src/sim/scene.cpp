@@ -350,6 +350,72 @@ void parseLocalisation(const YAML::Node& l, Scene* s)
   loc.sway_period = getNumber(l, "sway_period", "localisation.sway_period", 6.0, 0.1, 1e4);
 }
 
+std::vector<double> mountOf(const YAML::Node& parent, const std::string& name, const std::string& key,
+                            const std::vector<double>& fallback)
+{
+  const auto mount = get<std::vector<double>>(parent, name, key, fallback);
+  if (mount.size() != 6 || !std::all_of(mount.begin(), mount.end(), [](double v) { return std::isfinite(v); }))
+  {
+    throw ParseError(key, "must be [x, y, z, yaw, pitch, roll] (6 finite numbers)");
+  }
+  return mount;
+}
+
+/// The simulated sensors: `imu`, `water` and `pressure` blocks, all optional (surfaces parsed before).
+void parseSensors(const YAML::Node& root, Scene* s)
+{
+  for (const char* block : {"imu", "water", "pressure"})
+  {
+    if (root[block] && !root[block].IsMap())
+    {
+      throw ParseError(block, "must be a map of keys (see the scene schema)");
+    }
+  }
+  const YAML::Node i = root["imu"];
+  ImuSpec& imu = s->imu;
+  imu.rate = getNumber(i, "rate", "imu.rate", imu.rate, 1.0, 2000.0);
+  imu.mount = mountOf(i, "mount", "imu.mount", imu.mount);
+  imu.T_base_imu = fromXyzYawPitchRoll(imu.mount[0], imu.mount[1], imu.mount[2], imu.mount[3], imu.mount[4], imu.mount[5]);
+  imu.attitude_noise = getNumber(i, "attitude_noise", "imu.attitude_noise", imu.attitude_noise, 0.0, 0.5);
+  imu.attitude_error = getNumber(i, "attitude_error", "imu.attitude_error", imu.attitude_error, 0.0, 0.5);
+  imu.attitude_time_constant =
+      getNumber(i, "attitude_time_constant", "imu.attitude_time_constant", imu.attitude_time_constant, 0.01, 1e6);
+  imu.yaw_noise = getNumber(i, "yaw_noise", "imu.yaw_noise", imu.yaw_noise, 0.0, 0.5);
+  imu.yaw_drift = getNumber(i, "yaw_drift", "imu.yaw_drift", imu.yaw_drift, -0.1, 0.1);
+  imu.yaw_random_walk = getNumber(i, "yaw_random_walk", "imu.yaw_random_walk", imu.yaw_random_walk, 0.0, 0.1);
+  imu.gyro_noise_density =
+      getNumber(i, "gyro_noise_density", "imu.gyro_noise_density", imu.gyro_noise_density, 0.0, 0.1);
+  imu.gyro_bias = getNumber(i, "gyro_bias", "imu.gyro_bias", imu.gyro_bias, 0.0, 0.5);
+  imu.gyro_bias_random_walk =
+      getNumber(i, "gyro_bias_random_walk", "imu.gyro_bias_random_walk", imu.gyro_bias_random_walk, 0.0, 0.1);
+  imu.accel_noise_density =
+      getNumber(i, "accel_noise_density", "imu.accel_noise_density", imu.accel_noise_density, 0.0, 1.0);
+  imu.accel_bias = getNumber(i, "accel_bias", "imu.accel_bias", imu.accel_bias, 0.0, 5.0);
+  imu.accel_bias_random_walk =
+      getNumber(i, "accel_bias_random_walk", "imu.accel_bias_random_walk", imu.accel_bias_random_walk, 0.0, 1.0);
+
+  // Default water surface: the top of the first room or tank (water to the brim), else the scene origin's height.
+  double surface_z = 0.0;
+  for (const auto& surf : s->surfaces)
+  {
+    if (surf.type == Surface::Type::kBoxInside || surf.type == Surface::Type::kCylinderInside)
+    {
+      surface_z = surf.max.z();
+      break;
+    }
+  }
+  const YAML::Node w = root["water"];
+  s->water.surface_z = getNumber(w, "surface_z", "water.surface_z", surface_z, -1e4, 1e4);
+  s->water.density = getNumber(w, "density", "water.density", s->water.density, 500.0, 2000.0);
+  s->water.surface_pressure =
+      getNumber(w, "surface_pressure", "water.surface_pressure", s->water.surface_pressure, 0.0, 1e7);
+
+  const YAML::Node p = root["pressure"];
+  s->pressure.rate = getNumber(p, "rate", "pressure.rate", s->pressure.rate, 0.1, 1000.0);
+  s->pressure.noise = getNumber(p, "noise", "pressure.noise", s->pressure.noise, 0.0, 1e5);
+  s->pressure.offset = getNumber(p, "offset", "pressure.offset", s->pressure.offset, -1e6, 1e6);
+}
+
 void parseScene(const YAML::Node& root, Scene* s)
 {
   const std::string format = need<std::string>(root, "format", "format");
@@ -420,6 +486,7 @@ void parseScene(const YAML::Node& root, Scene* s)
   parseEffects(root["effects"], &s->effects);
   parseRegistration(root["registration"], s);
   parseLocalisation(root["localisation"], s);
+  parseSensors(root, s);
   const YAML::Node fix = root["fixtures"];
   s->registration_fps = getNumber(fix, "registration_fps", "fixtures.registration_fps", 10.0, 0.1, 1000.0);
   s->localisation_fps = getNumber(fix, "localisation_fps", "fixtures.localisation_fps", 10.0, 0.1, 1000.0);
