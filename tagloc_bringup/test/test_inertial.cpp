@@ -78,8 +78,7 @@ public:
 
 Eigen::Vector3d downOfExact(const Scene& scene, const Trajectory& traj, double t)
 {
-  const Eigen::Matrix3d R_scene_imu =
-      (traj.cameraPose(t) * invert(scene.T_base_cam) * scene.imu.T_base_imu).linear();
+  const Eigen::Matrix3d R_scene_imu = (traj.cameraPose(t) * invert(scene.T_base_cam) * scene.imu.T_base_imu).linear();
   return R_scene_imu.transpose() * Eigen::Vector3d(0.0, 0.0, -1.0);
 }
 
@@ -206,9 +205,10 @@ TEST(SimInertial, GravityDirectionWithinAttitudeNoise)
     EXPECT_NEAR(seq.covariances.orientation.z(), scene.imu.yaw_noise * scene.imu.yaw_noise, 1e-15);
   }
   const double rms = std::sqrt(sum2 / n);
-  std::printf("tank registration, 12 seeds, %zu samples: gravity direction error RMS %.3f deg (expected %.3f), max "
-              "%.3f deg; exact %.2g rad; mount ignored would be %.1f deg\n",
-              n, rms / kDeg, expected_rms / kDeg, worst / kDeg, exact_worst, mount_ignored / kDeg);
+  std::printf(
+      "tank registration, 12 seeds, %zu samples: gravity direction error RMS %.3f deg (expected %.3f), max "
+      "%.3f deg; exact %.2g rad; mount ignored would be %.1f deg\n",
+      n, rms / kDeg, expected_rms / kDeg, worst / kDeg, exact_worst, mount_ignored / kDeg);
   EXPECT_GT(rms, 0.5 * expected_rms);
   EXPECT_LT(rms, 2.0 * expected_rms);
   EXPECT_LT(worst, 6.0 * sigma_axis);
@@ -233,8 +233,8 @@ TEST(SimInertial, YawDriftsAsConfigured)
   for (std::size_t k = 0; k < seq.imu.size(); ++k)
   {
     // R_G_meas = Exp(e) Rz(psi) R_scene_imu: the yaw of R_G_meas R_scene_imu^T minus psi is e_z (first order).
-    const Eigen::Matrix3d R_G_scene = seq.imu[k].q_G_imu.toRotationMatrix() *
-                                      seq.imu_truth[k].q_scene_imu.toRotationMatrix().transpose();
+    const Eigen::Matrix3d R_G_scene =
+        seq.imu[k].q_G_imu.toRotationMatrix() * seq.imu_truth[k].q_scene_imu.toRotationMatrix().transpose();
     const double yaw = rollPitchYawOf(R_G_scene).z();
     const double d = std::remainder(yaw - seq.imu_truth[k].psi, 2.0 * M_PI);
     sum2 += d * d;
@@ -272,8 +272,8 @@ TEST(SimInertial, AngularVelocityIntegratesToTheRotation)
         const ImuTruth& a = seq.imu_truth[k];
         const ImuTruth& b = seq.imu_truth[k + 1];
         const Eigen::Vector3d w_exact = 0.5 * (a.angular_velocity + b.angular_velocity);
-        const Eigen::Vector3d w_meas = 0.5 * (seq.imu[k].angular_velocity - a.gyro_bias +
-                                              seq.imu[k + 1].angular_velocity - b.gyro_bias);
+        const Eigen::Vector3d w_meas =
+            0.5 * (seq.imu[k].angular_velocity - a.gyro_bias + seq.imu[k + 1].angular_velocity - b.gyro_bias);
         const Eigen::Vector3d w_biased = 0.5 * (seq.imu[k].angular_velocity + seq.imu[k + 1].angular_velocity);
         R_exact = R_exact * fromVector((Vector6d() << 0, 0, 0, w_exact * dt).finished()).linear();
         R_meas = R_meas * fromVector((Vector6d() << 0, 0, 0, w_meas * dt).finished()).linear();
@@ -292,9 +292,10 @@ TEST(SimInertial, AngularVelocityIntegratesToTheRotation)
   }
   const double rms = std::sqrt(sum2 / windows);
   const double expected_rms = std::sqrt(3.0) * sigma_axis;
-  std::printf("tank, %d windows of 1 s: exact angular velocity integrates within %.2g rad; measured minus bias: RMS "
-              "%.3g rad (expected %.3g), max %.3g; with the bias at least %.3g rad\n",
-              windows, exact_worst, rms, expected_rms, worst, biased_min);
+  std::printf(
+      "tank, %d windows of 1 s: exact angular velocity integrates within %.2g rad; measured minus bias: RMS "
+      "%.3g rad (expected %.3g), max %.3g; with the bias at least %.3g rad\n",
+      windows, exact_worst, rms, expected_rms, worst, biased_min);
   // the trapezoid rule's own error (largest in the fast minimum-jerk moves) stays below the noise's sigma
   EXPECT_LT(exact_worst, sigma_axis);
   EXPECT_GT(rms, 0.5 * expected_rms);
@@ -351,10 +352,9 @@ TEST(SimInertial, PressureDepthMatchesExactDepth)
   for (unsigned seed = 1; seed <= 5; ++seed)
   {
     const InertialSequence seq = simulateInertialForImages(scene, *loc, 2000.0, loc->duration(), seed);
-    ASSERT_EQ(seq.pressure.size(),
-              static_cast<std::size_t>(std::lround((loc->duration() + kInertialLeadIn + kInertialLeadOut) *
-                                                   scene.pressure.rate)) +
-                  1);
+    ASSERT_EQ(seq.pressure.size(), static_cast<std::size_t>(std::lround(
+                                       (loc->duration() + kInertialLeadIn + kInertialLeadOut) * scene.pressure.rate)) +
+                                       1);
     EXPECT_NEAR(seq.covariances.fluid_pressure, scene.pressure.noise * scene.pressure.noise, 1e-9);
     for (const PressureSample& p : seq.pressure)
     {

@@ -49,10 +49,10 @@ constexpr double kInertialLeadOut = 0.1;
 /// One measured IMU sample (what goes into sensor_msgs/Imu).
 struct ImuSample
 {
-  double t = 0.0;                                               ///< s of sequence time
-  double stamp = 0.0;                                           ///< s on the simulation clock
-  Eigen::Quaterniond q_G_imu = Eigen::Quaterniond::Identity();  ///< orientation of imu_link in G (unit)
-  Eigen::Vector3d angular_velocity = Eigen::Vector3d::Zero();   ///< rad/s, imu frame
+  double t = 0.0;                                                 ///< s of sequence time
+  double stamp = 0.0;                                             ///< s on the simulation clock
+  Eigen::Quaterniond q_G_imu = Eigen::Quaterniond::Identity();    ///< orientation of imu_link in G (unit)
+  Eigen::Vector3d angular_velocity = Eigen::Vector3d::Zero();     ///< rad/s, imu frame
   Eigen::Vector3d linear_acceleration = Eigen::Vector3d::Zero();  ///< specific force, m/s^2, imu frame
 };
 
@@ -62,13 +62,13 @@ struct ImuTruth
   double t = 0.0;
   double stamp = 0.0;
   Eigen::Quaterniond q_scene_imu = Eigen::Quaterniond::Identity();  ///< exact orientation of imu_link in scene
-  Eigen::Quaterniond q_G_imu = Eigen::Quaterniond::Identity();  ///< exact orientation in G (the sample's yaw psi)
-  double psi = 0.0;                                             ///< rad, yaw of the scene frame in G
-  Eigen::Vector3d attitude_error = Eigen::Vector3d::Zero();     ///< e (rotation vector in G), rad
-  Eigen::Vector3d angular_velocity = Eigen::Vector3d::Zero();   ///< exact, rad/s, imu frame
-  Eigen::Vector3d linear_acceleration = Eigen::Vector3d::Zero();  ///< exact specific force, m/s^2, imu frame
-  Eigen::Vector3d gyro_bias = Eigen::Vector3d::Zero();            ///< rad/s, in the sample
-  Eigen::Vector3d accel_bias = Eigen::Vector3d::Zero();           ///< m/s^2, in the sample
+  Eigen::Quaterniond q_G_imu = Eigen::Quaterniond::Identity();      ///< exact orientation in G (the sample's yaw psi)
+  double psi = 0.0;                                                 ///< rad, yaw of the scene frame in G
+  Eigen::Vector3d attitude_error = Eigen::Vector3d::Zero();         ///< e (rotation vector in G), rad
+  Eigen::Vector3d angular_velocity = Eigen::Vector3d::Zero();       ///< exact, rad/s, imu frame
+  Eigen::Vector3d linear_acceleration = Eigen::Vector3d::Zero();    ///< exact specific force, m/s^2, imu frame
+  Eigen::Vector3d gyro_bias = Eigen::Vector3d::Zero();              ///< rad/s, in the sample
+  Eigen::Vector3d accel_bias = Eigen::Vector3d::Zero();             ///< m/s^2, in the sample
 };
 
 /// One pressure sample (what goes into sensor_msgs/FluidPressure).
@@ -84,8 +84,8 @@ struct PressureSample
 /// Variances of the messages' fields (sensor_msgs/Imu covariances are diagonal, row-major 3x3).
 struct InertialCovariances
 {
-  Eigen::Vector3d orientation = Eigen::Vector3d::Zero();  ///< rad^2 about G's x, y, z (yaw: its white noise only)
-  Eigen::Vector3d angular_velocity = Eigen::Vector3d::Zero();     ///< (rad/s)^2 per axis (white noise only)
+  Eigen::Vector3d orientation = Eigen::Vector3d::Zero();       ///< rad^2 about G's x, y, z (yaw: its white noise only)
+  Eigen::Vector3d angular_velocity = Eigen::Vector3d::Zero();  ///< (rad/s)^2 per axis (white noise only)
   Eigen::Vector3d linear_acceleration = Eigen::Vector3d::Zero();  ///< (m/s^2)^2 per axis (white noise only)
   double fluid_pressure = 0.0;                                    ///< Pa^2 (white noise only)
 };
@@ -120,8 +120,8 @@ RigidMotion rigidMotion(const Scene& scene, const Trajectory& trajectory, const 
  * @param stamp_offset stamp = stamp_offset + t (Scene::start_time + the sequence's start offset)
  * @param seed seeds every random process; the same scene, trajectory, times and seed give identical samples
  */
-InertialSequence simulateInertial(const Scene& scene, const Trajectory& trajectory, double stamp_offset,
-                                  double t_begin, double t_end, unsigned seed);
+InertialSequence simulateInertial(const Scene& scene, const Trajectory& trajectory, double stamp_offset, double t_begin,
+                                  double t_end, unsigned seed);
 
 /// simulateInertial over the span of a sequence's images (0 .. duration) plus the lead-in and lead-out.
 InertialSequence simulateInertialForImages(const Scene& scene, const Trajectory& trajectory, double stamp_offset,

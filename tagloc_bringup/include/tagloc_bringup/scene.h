@@ -132,8 +132,8 @@ struct LocalisationSpec
  */
 struct ImuSpec
 {
-  double rate = 100.0;                                        ///< samples per second, Hz
-  std::vector<double> mount{0.0, 0.0, 0.0, 0.0, 0.0, 0.0};    ///< x y z yaw pitch roll of imu_link in base_link
+  double rate = 100.0;                                           ///< samples per second, Hz
+  std::vector<double> mount{0.0, 0.0, 0.0, 0.0, 0.0, 0.0};       ///< x y z yaw pitch roll of imu_link in base_link
   Eigen::Isometry3d T_base_imu = Eigen::Isometry3d::Identity();  ///< the mount as a pose
   double attitude_noise = 0.1 * M_PI / 180.0;  ///< rad, white noise of the roll and pitch error (per axis)
   double attitude_error = 0.1 * M_PI / 180.0;  ///< rad, stationary std of the slow (Gauss-Markov) roll/pitch error
@@ -152,8 +152,8 @@ struct ImuSpec
 /// The water for the pressure sensor.
 struct WaterSpec
 {
-  double surface_z = 0.0;  ///< m, height of the water surface in the scene frame (default: top of the first room/tank)
-  double density = 1025.0;             ///< kg/m^3
+  double surface_z = 0.0;   ///< m, height of the water surface in the scene frame (default: top of the first room/tank)
+  double density = 1025.0;  ///< kg/m^3
   double surface_pressure = 101325.0;  ///< Pa, air pressure at the surface
 };
 

@@ -97,5 +97,68 @@ FrameMessages frameMessages(const Scene& scene, const sensor_msgs::CameraInfo& i
   return m;
 }
 
+namespace
+{
+std_msgs::Header inertialHeader(double stamp, unsigned seq, const char* frame)
+{
+  std_msgs::Header header;
+  header.seq = seq;
+  header.stamp = ros::Time(stamp);
+  header.frame_id = frame;
+  return header;
+}
+
+void setDiagonal(boost::array<double, 9>* covariance, const Eigen::Vector3d& diagonal)
+{
+  covariance->fill(0.0);
+  for (int i = 0; i < 3; ++i)
+  {
+    (*covariance)[4 * i] = diagonal[i];
+  }
+}
+
+sensor_msgs::Imu imuOf(double stamp, unsigned seq, const Eigen::Quaterniond& q, const Eigen::Vector3d& w,
+                       const Eigen::Vector3d& f)
+{
+  sensor_msgs::Imu m;
+  m.header = inertialHeader(stamp, seq, kImuFrame);
+  m.orientation = tf2::toMsg(q.normalized());
+  m.angular_velocity.x = w.x();
+  m.angular_velocity.y = w.y();
+  m.angular_velocity.z = w.z();
+  m.linear_acceleration.x = f.x();
+  m.linear_acceleration.y = f.y();
+  m.linear_acceleration.z = f.z();
+  return m;
+}
+}  // namespace
+
+sensor_msgs::Imu imuMessage(const ImuSample& sample, const InertialCovariances& cov, unsigned seq)
+{
+  sensor_msgs::Imu m = imuOf(sample.stamp, seq, sample.q_G_imu, sample.angular_velocity, sample.linear_acceleration);
+  setDiagonal(&m.orientation_covariance, cov.orientation);
+  setDiagonal(&m.angular_velocity_covariance, cov.angular_velocity);
+  setDiagonal(&m.linear_acceleration_covariance, cov.linear_acceleration);
+  return m;
+}
+
+sensor_msgs::Imu imuTruthMessage(const ImuTruth& truth, unsigned seq)
+{
+  sensor_msgs::Imu m = imuOf(truth.stamp, seq, truth.q_scene_imu, truth.angular_velocity, truth.linear_acceleration);
+  setDiagonal(&m.orientation_covariance, Eigen::Vector3d::Zero());
+  setDiagonal(&m.angular_velocity_covariance, Eigen::Vector3d::Zero());
+  setDiagonal(&m.linear_acceleration_covariance, Eigen::Vector3d::Zero());
+  return m;
+}
+
+sensor_msgs::FluidPressure pressureMessage(const PressureSample& sample, const InertialCovariances& cov, unsigned seq)
+{
+  sensor_msgs::FluidPressure m;
+  m.header = inertialHeader(sample.stamp, seq, kBaseFrame);
+  m.fluid_pressure = sample.fluid_pressure;
+  m.variance = cov.fluid_pressure;
+  return m;
+}
+
 }  // namespace sim
 }  // namespace tagloc

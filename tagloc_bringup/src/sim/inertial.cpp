@@ -63,18 +63,18 @@ RigidMotion rigidMotion(const Scene& scene, const Trajectory& trajectory, const 
   return m;
 }
 
-InertialSequence simulateInertial(const Scene& scene, const Trajectory& trajectory, double stamp_offset,
-                                  double t_begin, double t_end, unsigned seed)
+InertialSequence simulateInertial(const Scene& scene, const Trajectory& trajectory, double stamp_offset, double t_begin,
+                                  double t_end, unsigned seed)
 {
   InertialSequence out;
   const ImuSpec& spec = scene.imu;
   const double dt = 1.0 / spec.rate;
   const double gyro_sigma = spec.gyro_noise_density * std::sqrt(spec.rate);
   const double accel_sigma = spec.accel_noise_density * std::sqrt(spec.rate);
-  out.covariances.orientation = Eigen::Vector3d(
-      spec.attitude_noise * spec.attitude_noise + spec.attitude_error * spec.attitude_error,
-      spec.attitude_noise * spec.attitude_noise + spec.attitude_error * spec.attitude_error,
-      spec.yaw_noise * spec.yaw_noise);
+  out.covariances.orientation =
+      Eigen::Vector3d(spec.attitude_noise * spec.attitude_noise + spec.attitude_error * spec.attitude_error,
+                      spec.attitude_noise * spec.attitude_noise + spec.attitude_error * spec.attitude_error,
+                      spec.yaw_noise * spec.yaw_noise);
   out.covariances.angular_velocity = Eigen::Vector3d::Constant(gyro_sigma * gyro_sigma);
   out.covariances.linear_acceleration = Eigen::Vector3d::Constant(accel_sigma * accel_sigma);
   out.covariances.fluid_pressure = scene.pressure.noise * scene.pressure.noise;

@@ -375,7 +375,8 @@ void parseSensors(const YAML::Node& root, Scene* s)
   ImuSpec& imu = s->imu;
   imu.rate = getNumber(i, "rate", "imu.rate", imu.rate, 1.0, 2000.0);
   imu.mount = mountOf(i, "mount", "imu.mount", imu.mount);
-  imu.T_base_imu = fromXyzYawPitchRoll(imu.mount[0], imu.mount[1], imu.mount[2], imu.mount[3], imu.mount[4], imu.mount[5]);
+  imu.T_base_imu =
+      fromXyzYawPitchRoll(imu.mount[0], imu.mount[1], imu.mount[2], imu.mount[3], imu.mount[4], imu.mount[5]);
   imu.attitude_noise = getNumber(i, "attitude_noise", "imu.attitude_noise", imu.attitude_noise, 0.0, 0.5);
   imu.attitude_error = getNumber(i, "attitude_error", "imu.attitude_error", imu.attitude_error, 0.0, 0.5);
   imu.attitude_time_constant =

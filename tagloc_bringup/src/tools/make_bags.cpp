@@ -10,6 +10,8 @@
  * in the scene frame while the truth map stays the original one (a moved tag; files <scene>_moved<ID>_*).
  * --adversarial N replaces the localisation path with the seeded adversarial episodes of seeds S .. S + N - 1
  * (tagloc_bringup/adversarial.h; files <scene>_adversarial_*, localisation only).
+ * Every bag also carries the simulated IMU (/imu/data, /ground_truth/imu) and pressure sensor (/pressure) of the
+ * scene's `imu`, `water` and `pressure` blocks (tagloc_bringup/inertial.h) over the images' span, in time order.
  * No ROS master is needed.
  */
 #include <ros/time.h>
@@ -25,6 +27,7 @@
 
 #include "sim_messages.h"
 #include "tagloc_bringup/adversarial.h"
+#include "tagloc_bringup/inertial.h"
 #include "tagloc_bringup/renderer.h"
 #include "tagloc_bringup/scene.h"
 #include "tagloc_bringup/trajectory.h"
@@ -50,11 +53,12 @@ struct Stats
   unsigned by_count[3] = {0, 0, 0};  // frames with 0, 1, >= 2 tags fully visible
   unsigned settled = 0;
   double render_s = 0.0;
+  std::size_t imu = 0, pressure = 0;  // samples written
 };
 
 bool writeSequence(const Scene& scene, Renderer& renderer, const Trajectory& traj, const RegistrationSequence* reg,
                    double fps, double seconds, const std::string& path, rosbag::compression::CompressionType comp,
-                   std::uint64_t seed_offset, double start_offset, Stats* stats)
+                   std::uint64_t seed_offset, double start_offset, unsigned inertial_seed, Stats* stats)
 {
   rosbag::Bag bag;
   try
@@ -72,10 +76,44 @@ bool writeSequence(const Scene& scene, Renderer& renderer, const Trajectory& tra
   const sensor_msgs::CameraInfo info = cameraInfoOf(scene);
   const double duration = seconds > 0.0 ? std::min(seconds, traj.duration()) : traj.duration();
   const unsigned n = static_cast<unsigned>(std::floor(duration * fps + 1e-9)) + 1;
+  // The vehicle's IMU and pressure sensor over the images' span (from kInertialLeadIn before the first image),
+  // written in time order between the frames (a sample at a frame's stamp before that frame).
+  const InertialSequence inertial =
+      simulateInertialForImages(scene, traj, scene.start_time + start_offset, duration, inertial_seed);
+  std::size_t next_imu = 0, next_pressure = 0;
+  auto writeInertialUntil = [&](double t_limit)
+  {
+    while (true)
+    {
+      const bool imu_left = next_imu < inertial.imu.size() && inertial.imu[next_imu].t <= t_limit;
+      const bool pressure_left =
+          next_pressure < inertial.pressure.size() && inertial.pressure[next_pressure].t <= t_limit;
+      if (!imu_left && !pressure_left)
+      {
+        return;
+      }
+      if (imu_left && (!pressure_left || inertial.imu[next_imu].t <= inertial.pressure[next_pressure].t))
+      {
+        const unsigned seq = static_cast<unsigned>(next_imu);
+        const ros::Time time(inertial.imu[next_imu].stamp);
+        bag.write(kTopicImu, time, imuMessage(inertial.imu[next_imu], inertial.covariances, seq));
+        bag.write(kTopicImuTruth, time, imuTruthMessage(inertial.imu_truth[next_imu], seq));
+        ++next_imu;
+      }
+      else
+      {
+        const PressureSample& p = inertial.pressure[next_pressure];
+        bag.write(kTopicPressure, ros::Time(p.stamp),
+                  pressureMessage(p, inertial.covariances, static_cast<unsigned>(next_pressure)));
+        ++next_pressure;
+      }
+    }
+  };
   for (unsigned k = 0; k < n; ++k)
   {
     const double t = k / fps;
     const double stamp = scene.start_time + start_offset + t;
+    writeInertialUntil(t);
     const auto poses = exposurePoses(traj, t, scene.exposure, camera, scene.effects.motion_blur);
     const auto t0 = std::chrono::steady_clock::now();
     const cv::Mat image = renderer.render(poses, seed_offset + k);
@@ -99,8 +137,19 @@ bool writeSequence(const Scene& scene, Renderer& renderer, const Trajectory& tra
     stats->frames++;
     stats->by_count[std::min<std::size_t>(2, m.truth_detections.detections.size())]++;
   }
+  writeInertialUntil(1e300);
+  stats->imu = inertial.imu.size();
+  stats->pressure = inertial.pressure.size();
   bag.close();
   return true;
+}
+
+void printInertial(const Scene& scene, const Stats& st)
+{
+  std::printf(
+      "    with %zu IMU samples at %.0f Hz on %s (frame %s) and %s, %zu pressure samples at %.0f Hz on %s (frame %s)\n",
+      st.imu, scene.imu.rate, kTopicImu, kImuFrame, kTopicImuTruth, st.pressure, scene.pressure.rate, kTopicPressure,
+      kBaseFrame);
 }
 
 bool makeDir(const std::string& dir)
@@ -298,12 +347,13 @@ int main(int argc, char** argv)
     }
     Stats st;
     const std::string path = prefix + "_registration.bag";
-    if (!writeSequence(scene, renderer, *reg, &*reg, rate, seconds, path, comp, 0, 0.0, &st))
+    if (!writeSequence(scene, renderer, *reg, &*reg, rate, seconds, path, comp, 0, 0.0, 2u * scene.seed, &st))
     {
       return 1;
     }
     std::printf("  wrote %s: %u frames at %.1f Hz (%.2f s), %u settled; render %.1f ms/frame\n", path.c_str(),
                 st.frames, rate, (st.frames - 1) / rate, st.settled, 1e3 * st.render_s / st.frames);
+    printInertial(scene, st);
   }
   if (only.empty() || only == "localisation")
   {
@@ -317,7 +367,7 @@ int main(int argc, char** argv)
     Stats st;
     const std::string path = prefix + "_localisation.bag";
     if (!writeSequence(scene, renderer, *loc, nullptr, rate, seconds, path, comp, 1000000, kLocalisationStartOffset,
-                       &st))
+                       2u * scene.seed + 1u, &st))
     {
       return 1;
     }
@@ -326,6 +376,7 @@ int main(int argc, char** argv)
         "frames; render %.1f ms/frame\n",
         path.c_str(), st.frames, rate, (st.frames - 1) / rate, st.by_count[0], st.by_count[1], st.by_count[2],
         1e3 * st.render_s / st.frames);
+    printInertial(scene, st);
   }
   std::printf("tagloc_make_bags: done in %.1f s\n",
               std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count());
