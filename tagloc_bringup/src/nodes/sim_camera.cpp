@@ -2,7 +2,8 @@
  * tagloc_sim_camera: live synthetic camera. Renders a scene's registration or localisation sequence and publishes
  * the same topics as the bags (/camera/image_raw, /camera/camera_info, /ground_truth/base_pose,
  * /ground_truth/base_pose_scene, /ground_truth/detections, and /sim/pair_in_view for registration) in scaled real
- * time, for users without a bag.
+ * time, for users without a bag; with ~sensors also the simulated IMU and pressure sensor (/imu/data,
+ * /ground_truth/imu, /pressure at the scene's rates, from a thread of their own).
  *
  * Parameters (private):
  *   ~scene (string, "lab")               bundled scene name or path of a scene YAML
@@ -13,15 +14,21 @@
  *   ~publish_clock (bool, false)         publish /clock with the bags' stamps (start_time [+ 1000 s for localisation]
  *                                        + t) and stamp with them
  *                                        (set /use_sim_time true for the consumers); false: stamps are ros::Time::now()
+ *   ~sensors (bool, true)                publish the IMU and the pressure sensor (with ~publish_clock, /clock then
+ *                                        also ticks at every IMU sample)
  * Frames that cannot be rendered in time are skipped (the stamps stay on the frame grid).
  */
 #include <ros/ros.h>
 
+#include <atomic>
 #include <chrono>
 #include <memory>
+#include <mutex>
 #include <string>
+#include <thread>
 
 #include "sim_messages.h"
+#include "tagloc_bringup/inertial.h"
 #include "tagloc_bringup/renderer.h"
 #include "tagloc_bringup/scene.h"
 #include "tagloc_bringup/trajectory.h"
@@ -35,13 +42,14 @@ int main(int argc, char** argv)
   ros::NodeHandle nh, pnh("~");
   std::string scene_name, sequence;
   double rate = 0.0, time_scale = 1.0;
-  bool loop = true, publish_clock = false;
+  bool loop = true, publish_clock = false, sensors = true;
   pnh.param<std::string>("scene", scene_name, "lab");
   pnh.param<std::string>("sequence", sequence, "localisation");
   pnh.param("rate", rate, 0.0);
   pnh.param("time_scale", time_scale, 1.0);
   pnh.param("loop", loop, true);
   pnh.param("publish_clock", publish_clock, false);
+  pnh.param("sensors", sensors, true);
   if (sequence != "registration" && sequence != "localisation")
   {
     ROS_FATAL("tagloc_sim_camera: ~sequence must be registration or localisation, got '%s'", sequence.c_str());
@@ -108,9 +116,78 @@ int main(int argc, char** argv)
   Renderer renderer(scene);
   const sensor_msgs::CameraInfo info = cameraInfoOf(scene);
   const unsigned frames_per_pass = static_cast<unsigned>(std::floor(traj->duration() * rate + 1e-9)) + 1;
+  const double pass_length = traj->duration() + 1.0 / rate;  // s of sequence time between two passes' starts
+  const double sequence_start = scene.start_time + (reg ? 0.0 : kLocalisationStartOffset);
   unsigned seq = 0, skipped = 0, pass = 0;
   auto wall0 = std::chrono::steady_clock::now();
   unsigned k = 0;
+
+  // /clock from two threads: only forward.
+  std::mutex clock_mutex;
+  double last_clock = -1.0;
+  auto publishClock = [&](double sim_stamp)
+  {
+    std::lock_guard<std::mutex> lock(clock_mutex);
+    if (sim_stamp > last_clock)
+    {
+      rosgraph_msgs::Clock c;
+      c.clock = ros::Time(sim_stamp);
+      pub_clock.publish(c);
+      last_clock = sim_stamp;
+    }
+  };
+
+  // The vehicle's sensors: each pass's samples (sequence time 0 .. the next pass) published on their wall schedule,
+  // on the same time line as the frames (pass p starts p * pass_length / time_scale after the start).
+  std::atomic<bool> stop{false};
+  std::thread sensor_thread;
+  if (sensors)
+  {
+    ros::Publisher pub_imu = nh.advertise<sensor_msgs::Imu>(kTopicImu, 50);
+    ros::Publisher pub_imu_truth = nh.advertise<sensor_msgs::Imu>(kTopicImuTruth, 50);
+    ros::Publisher pub_pressure = nh.advertise<sensor_msgs::FluidPressure>(kTopicPressure, 10);
+    sensor_thread = std::thread(
+        [&, pub_imu, pub_imu_truth, pub_pressure]() mutable
+        {
+          const auto start = wall0;
+          unsigned imu_seq = 0, pressure_seq = 0;
+          for (unsigned p = 0; !stop && ros::ok() && (loop || p == 0); ++p)
+          {
+            const double offset = sequence_start + p * pass_length;
+            const InertialSequence in = simulateInertial(scene, *traj, offset, 0.0, pass_length - 1e-9,
+                                                         2u * scene.seed + (reg ? 0u : 1u) + 2u * p);
+            std::size_t i = 0, j = 0;
+            while (!stop && ros::ok() && (i < in.imu.size() || j < in.pressure.size()))
+            {
+              const bool imu_next = i < in.imu.size() && (j >= in.pressure.size() || in.imu[i].t <= in.pressure[j].t);
+              const double t = imu_next ? in.imu[i].t : in.pressure[j].t;
+              const auto due = start + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                           std::chrono::duration<double>((p * pass_length + t) / time_scale));
+              std::this_thread::sleep_until(due);
+              const double stamp = publish_clock ? offset + t : ros::Time::now().toSec();
+              if (publish_clock && imu_next)
+              {
+                publishClock(stamp);
+              }
+              if (imu_next)
+              {
+                ImuSample sample = in.imu[i];
+                ImuTruth truth = in.imu_truth[i];
+                sample.stamp = truth.stamp = stamp;
+                pub_imu.publish(imuMessage(sample, in.covariances, imu_seq));
+                pub_imu_truth.publish(imuTruthMessage(truth, imu_seq++));
+                ++i;
+              }
+              else
+              {
+                PressureSample sample = in.pressure[j++];
+                sample.stamp = stamp;
+                pub_pressure.publish(pressureMessage(sample, in.covariances, pressure_seq++));
+              }
+            }
+          }
+        });
+  }
   while (ros::ok())
   {
     if (k >= frames_per_pass)
@@ -122,10 +199,9 @@ int main(int argc, char** argv)
       }
       k = 0;
       ++pass;
-      wall0 = std::chrono::steady_clock::now();
     }
     // wait for the frame's wall time; skip frames that are already late
-    const double due = k / rate / time_scale;
+    const double due = (pass * pass_length + k / rate) / time_scale;
     const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
     if (now > due + 1.0 / rate / time_scale && k + 1 < frames_per_pass)
     {
@@ -138,14 +214,11 @@ int main(int argc, char** argv)
       ros::WallDuration(due - now).sleep();
     }
     const double t = k / rate;
-    const double sim_stamp =
-        scene.start_time + (reg ? 0.0 : kLocalisationStartOffset) + pass * (traj->duration() + 1.0 / rate) + t;
+    const double sim_stamp = sequence_start + pass * pass_length + t;
     const double stamp = publish_clock ? sim_stamp : ros::Time::now().toSec();
     if (publish_clock)
     {
-      rosgraph_msgs::Clock c;
-      c.clock = ros::Time(sim_stamp);
-      pub_clock.publish(c);
+      publishClock(sim_stamp);
     }
     const auto poses = exposurePoses(*traj, t, scene.exposure, renderer.camera(), scene.effects.motion_blur);
     const cv::Mat image = renderer.render(poses, 1000000ull * pass + k + (reg ? 0 : 500000));
@@ -163,6 +236,11 @@ int main(int argc, char** argv)
       pub_pair.publish(m.pair);
     }
     ++k;
+  }
+  stop = true;
+  if (sensor_thread.joinable())
+  {
+    sensor_thread.join();
   }
   return 0;
 }
