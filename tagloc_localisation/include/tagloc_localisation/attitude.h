@@ -48,6 +48,77 @@ struct AttitudePrior
   double heading_sigma = 0.0;  ///< rad, about down, with has_heading (> 0)
 };
 
+/// The IMU's attitude at an image's stamp and the rotation of the camera frame from the IMU frame (the mounts).
+struct ImuAttitude
+{
+  Eigen::Quaterniond q_G_imu = Eigen::Quaterniond::Identity();  ///< orientation of imu in G at the image's stamp
+  Eigen::Matrix3d R_cam_imu = Eigen::Matrix3d::Identity();      ///< rotation camera <- imu
+};
+
+struct AttitudeAidingParams
+{
+  double tilt_sigma = 0.0035;     ///< rad: the IMU's roll/pitch error, about each axis normal to down
+  double heading_noise = 0.0035;  ///< rad: the IMU's yaw error from one sample to the next (its short-term noise)
+  /// rad/sqrt(s): how fast the tie between the IMU's yaw and the world's loses trust (the IMU's yaw drift, taken as a
+  /// random walk; 1e-3 covers a drift of 1 deg/min over gaps of 10 s)
+  double heading_random_walk = 1e-3;
+  /// rad: a pose ties the heading (first time, or again after the tie was lost) only when its rotation about down is
+  /// known at least this well
+  double heading_tie_sigma = 0.0087;
+  double heading_max_sigma = 0.035;  ///< rad: a tie less certain than this is not used (until a pose renews it)
+  double heading_gate_chi2 = 16.0;   ///< a pose whose heading disagrees with the tie beyond this does not update it
+  int heading_max_rejections = 5;    ///< ... and after this many such poses in a row the tie is dropped
+};
+
+/**
+ * @brief Turns the IMU's attitude into the fused localiser's AttitudePrior for each image, and keeps the tie between
+ * the IMU's yaw (arbitrary, drifting) and the world's: a one-state Kalman filter on the angle about down between the
+ * IMU's gravity frame G and the world frame, renewed by every published pose (its rotation about down, with its
+ * covariance) and losing trust as a random walk in between. Gravity's direction in the world is the map's. Not
+ * thread-safe.
+ */
+class AttitudeAiding
+{
+public:
+  explicit AttitudeAiding(const AttitudeAidingParams& params = {}) : params_(params) {}
+
+  /// The prior for an image at `stamp`; down_world and map_sigma (rad) are the map's gravity. Nothing when an input is
+  /// not finite.
+  std::optional<AttitudePrior> prior(double stamp, const ImuAttitude& imu, const Eigen::Vector3d& down_world,
+                                     double map_sigma) const;
+
+  /**
+   * @brief A published pose renews the heading tie: R_world_cam and the covariance of its rotation (world axes, rad^2,
+   * the pose covariance's lower right block). heading_used: that pose already used this tie's heading (its heading is
+   * then the filter's update itself, not a new measurement).
+   */
+  void update(double stamp, const ImuAttitude& imu, const Eigen::Vector3d& down_world,
+              const Eigen::Matrix3d& R_world_cam, const Eigen::Matrix3d& rotation_covariance, bool heading_used);
+
+  void reset()
+  {
+    tied_ = false;
+    rejections_ = 0;
+  }
+  bool tied() const
+  {
+    return tied_;
+  }
+  /// The tie's standard deviation at `stamp`, rad (infinity when there is none).
+  double headingSigma(double stamp) const;
+
+private:
+  /// Rotation G -> world for the offset psi about up: Rot(up, psi) * A, with A taking G's z to the world's up.
+  static Eigen::Matrix3d worldFromG(const Eigen::Vector3d& down_world, double psi);
+  /// The offset psi that R_world_cam and the IMU's attitude imply.
+  static double offsetOf(const ImuAttitude& imu, const Eigen::Vector3d& down_world, const Eigen::Matrix3d& R_world_cam);
+
+  AttitudeAidingParams params_;
+  bool tied_ = false;
+  double psi_ = 0.0, var_ = 0.0, stamp_ = 0.0;
+  int rejections_ = 0;
+};
+
 /// Unit down vector in the imu frame from the orientation of imu in G: R_G_imu^T * (0, 0, -1).
 Eigen::Vector3d downInImu(const Eigen::Quaterniond& q_G_imu);
 

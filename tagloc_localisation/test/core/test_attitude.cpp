@@ -66,5 +66,111 @@ TEST(Attitude, InterpolatesBetweenSamplesAndNowhereElse)
   EXPECT_FALSE(buffer.downAt(12.5));
 }
 
+/// An IMU mounted R_cam_imu on a camera at R_world_cam, whose gravity frame G is the world's turned by `psi` about up
+/// (world z up here), with `tilt` (rad) of roll, pitch and yaw noise.
+ImuAttitude imuSeeing(const Eigen::Matrix3d& R_world_cam, const Eigen::Matrix3d& R_cam_imu, double psi, double tilt,
+                      std::mt19937* rng)
+{
+  std::normal_distribution<double> n(0.0, 1.0);
+  psi += tilt * n(*rng);  // the yaw's own short-term noise, as large as the tilt's here
+  const Eigen::Matrix3d R_world_G = Eigen::AngleAxisd(psi, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  const Eigen::Matrix3d noise(Eigen::AngleAxisd(tilt * n(*rng), Eigen::Vector3d::UnitX()) *
+                              Eigen::AngleAxisd(tilt * n(*rng), Eigen::Vector3d::UnitY()));
+  ImuAttitude a;
+  a.R_cam_imu = R_cam_imu;
+  a.q_G_imu = Eigen::Quaterniond(noise * R_world_G.transpose() * R_world_cam * R_cam_imu);
+  return a;
+}
+
+/// Angle about the world's z between two rotations' images of a horizontal-ish camera axis.
+double headingError(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b)
+{
+  const Eigen::AngleAxisd d(a * b.transpose());
+  return (d.angle() * d.axis()).z();
+}
+
+TEST(AttitudeAiding, TiesTheImuYawToTheWorldAndLosesTrustInGaps)
+{
+  const Eigen::Vector3d down(0, 0, -1);
+  const Eigen::Matrix3d R_cam_imu = rotationFromRollPitchYaw(0.1, -0.2, 1.5);
+  const double tilt = 0.002;
+  AttitudeAidingParams params;
+  params.tilt_sigma = tilt;
+  params.heading_noise = tilt;
+  AttitudeAiding aiding(params);
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-0.4, 0.4);
+  std::normal_distribution<double> n(0.0, 1.0);
+  const double psi0 = 2.1, drift = 2.9e-4;  // rad, rad/s: 1 deg/min
+  const auto camAt = [&](double t)
+  { return Eigen::Matrix3d(rotationFromRollPitchYaw(-1.5 + 0.2 * std::sin(t), 0.1 * std::cos(t), 0.3 * t)); };
+  // no tie yet: gravity only
+  auto p0 = aiding.prior(0.0, imuSeeing(camAt(0), R_cam_imu, psi0, tilt, &rng), down, 0.001);
+  ASSERT_TRUE(p0);
+  EXPECT_FALSE(p0->has_heading);
+  EXPECT_NEAR((p0->down_cam - camAt(0).transpose() * down).norm(), 0.0, 5 * tilt);
+  // a loose pose (rotation about down known to 2 deg) does not tie it
+  aiding.update(0.0, imuSeeing(camAt(0), R_cam_imu, psi0, tilt, &rng), down, camAt(0),
+                std::pow(0.035, 2) * Eigen::Matrix3d::Identity(), false);
+  EXPECT_FALSE(aiding.tied());
+  // 10 s of poses known to 0.3 deg at 10 Hz, the IMU's yaw drifting: the tie follows it, as sure as it says
+  double nees = 0.0;
+  int n_nees = 0;
+  const double pose_sigma = 0.005;
+  // the IMU's yaw: a linear drift and a random walk of the density the aiding assumes
+  double walk = 0.0;
+  for (int k = 0; k <= 100; ++k)
+  {
+    walk += params.heading_random_walk * std::sqrt(0.1) * n(rng);
+    const double t = 0.1 * k, psi = psi0 + drift * t + walk;
+    const Eigen::Matrix3d truth = camAt(t);
+    const ImuAttitude imu = imuSeeing(truth, R_cam_imu, psi, tilt, &rng);
+    if (k > 10)
+    {
+      const auto p = aiding.prior(t, imu, down, 0.0);
+      ASSERT_TRUE(p && p->has_heading);
+      const double e = headingError(p->R_world_cam, truth);
+      nees += e * e / (p->heading_sigma * p->heading_sigma);
+      ++n_nees;
+    }
+    const Eigen::Matrix3d est =
+        Eigen::AngleAxisd(pose_sigma * n(rng), Eigen::Vector3d::UnitZ()).toRotationMatrix() * truth;
+    aiding.update(t, imu, down, est, pose_sigma * pose_sigma * Eigen::Matrix3d::Identity(), false);
+  }
+  EXPECT_TRUE(aiding.tied());
+  EXPECT_GT(nees / n_nees, 0.3);
+  EXPECT_LT(nees / n_nees, 2.5);
+  // a wrong pose (10 deg off about down) is gated; five in a row drop the tie
+  for (int k = 0; k < 4; ++k)
+  {
+    const double t = 10.1 + 0.1 * k;
+    const Eigen::Matrix3d truth = camAt(t);
+    aiding.update(t, imuSeeing(truth, R_cam_imu, psi0 + drift * t + walk, tilt, &rng), down,
+                  Eigen::AngleAxisd(0.17, Eigen::Vector3d::UnitZ()).toRotationMatrix() * truth,
+                  pose_sigma * pose_sigma * Eigen::Matrix3d::Identity(), false);
+  }
+  EXPECT_TRUE(aiding.tied());
+  {
+    const double t = 10.6;
+    const auto p = aiding.prior(t, imuSeeing(camAt(t), R_cam_imu, psi0 + drift * t + walk, tilt, &rng), down, 0.0);
+    ASSERT_TRUE(p && p->has_heading);
+    EXPECT_LT(std::abs(headingError(p->R_world_cam, camAt(t))), 4 * p->heading_sigma);
+  }
+  // a gap: the tie's sigma grows as the random walk, and beyond heading_max_sigma the prior has no heading
+  const double s1 = aiding.headingSigma(11.0), s2 = aiding.headingSigma(111.0);
+  EXPECT_NEAR(s2 * s2 - s1 * s1, 100.0 * params.heading_random_walk * params.heading_random_walk, 1e-12);
+  const auto late = aiding.prior(2000.0, imuSeeing(camAt(0), R_cam_imu, psi0, tilt, &rng), down, 0.0);
+  ASSERT_TRUE(late);
+  EXPECT_FALSE(late->has_heading);
+  aiding.update(10.5, imuSeeing(camAt(10.5), R_cam_imu, psi0, tilt, &rng), down,
+                Eigen::AngleAxisd(0.17, Eigen::Vector3d::UnitZ()).toRotationMatrix() * camAt(10.5),
+                pose_sigma * pose_sigma * Eigen::Matrix3d::Identity(), false);
+  EXPECT_FALSE(aiding.tied()) << "the fifth disagreeing pose in a row drops the tie";
+  // non-finite input: no prior
+  ImuAttitude bad;
+  bad.q_G_imu = Eigen::Quaterniond(NAN, 0, 0, 0);
+  EXPECT_FALSE(aiding.prior(0.0, bad, down, 0.0));
+}
+
 }  // namespace
 }  // namespace tagloc
