@@ -13,13 +13,14 @@
 #include <Eigen/Geometry>
 #include <deque>
 #include <optional>
+#include <utility>
 
 namespace tagloc
 {
 /// One attitude sample of the IMU.
 struct AttitudeSample
 {
-  double stamp = 0.0;                                          ///< s
+  double stamp = 0.0;                                           ///< s
   Eigen::Quaterniond q_G_imu = Eigen::Quaterniond::Identity();  ///< orientation of imu in G (unit)
 };
 
@@ -69,6 +70,52 @@ private:
   double history_;
   double max_gap_;
   std::deque<AttitudeSample> samples_;
+};
+
+/// Standard gravity, m/s^2 (the pressure-to-depth conversion).
+constexpr double kStandardGravity = 9.80665;
+
+/**
+ * @brief Depth below the water surface of a pressure sensor: (pressure - surface_pressure) / (density * g), metres
+ * (positive down). pressure and surface_pressure in Pa, density in kg/m^3 (> 0).
+ */
+inline double depthFromPressure(double pressure, double surface_pressure, double density)
+{
+  return (pressure - surface_pressure) / (density * kStandardGravity);
+}
+
+/**
+ * @brief Scalar readings in time order (e.g. a pressure sensor's), with the semantics of AttitudeBuffer: kept for
+ * `history` seconds behind the newest, interpolated linearly between two readings at most `max_gap` apart, or taken
+ * as they are within `max_gap` / 2 of the newest or oldest. Not thread-safe.
+ */
+class ScalarBuffer
+{
+public:
+  explicit ScalarBuffer(double history = 2.0, double max_gap = 0.2) : history_(history), max_gap_(max_gap) {}
+
+  /// Adds a reading; refused (false) when the value or stamp is not finite or the stamp not newer than the newest.
+  bool add(double stamp, double value);
+
+  /// The value at `stamp`, or nothing when no reading is close enough.
+  std::optional<double> valueAt(double stamp) const;
+
+  /// Stamp of the newest reading; nothing when empty.
+  std::optional<double> newestStamp() const;
+
+  void clear()
+  {
+    samples_.clear();
+  }
+  std::size_t size() const
+  {
+    return samples_.size();
+  }
+
+private:
+  double history_;
+  double max_gap_;
+  std::deque<std::pair<double, double>> samples_;  ///< (stamp, value)
 };
 
 }  // namespace tagloc

@@ -9,6 +9,7 @@
 #include <cstddef>
 #include <functional>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -32,6 +33,26 @@ struct MapEdge
   double rotation_std = 0.0;                                         ///< per-frame spread, radians
 };
 
+/// Default of `gravity_sigma` for a map whose gravity has none (written by hand): 1 degree, radians.
+constexpr double kDefaultGravitySigma = 0.0175;
+/// Default of `reference_depth_sigma` for a map whose reference depth has none: metres.
+constexpr double kDefaultReferenceDepthSigma = 0.1;
+
+/// Direction of gravity in the world frame, measured with the vehicle's IMU during registration.
+struct MapGravity
+{
+  Eigen::Vector3d down = -Eigen::Vector3d::UnitZ();  ///< unit vector along gravity, in world_frame
+  double sigma = kDefaultGravitySigma;  ///< standard deviation of the direction about each axis normal to down, rad
+  unsigned frames = 0;                  ///< images it was computed from (0 = not known)
+};
+
+/// Depth of the reference tag's origin (the world origin) below the water surface, from the pressure sensor.
+struct MapDepth
+{
+  double depth = 0.0;                          ///< metres, positive below the surface
+  double sigma = kDefaultReferenceDepthSigma;  ///< standard deviation, metres
+};
+
 struct TagMap
 {
   std::string family = "tag36h11";
@@ -39,6 +60,8 @@ struct TagMap
   int reference_tag = 0;
   std::map<int, MapTag> tags;  ///< by id
   std::vector<MapEdge> edges;
+  std::optional<MapGravity> gravity;        ///< keys gravity, gravity_sigma, gravity_frames; absent = not measured
+  std::optional<MapDepth> reference_depth;  ///< keys reference_depth, reference_depth_sigma; only with gravity
 
   bool hasTag(int id) const
   {
@@ -59,8 +82,9 @@ std::string tagMapToYaml(const TagMap& map);
 /**
  * @brief Parses a map. Every key is checked; unknown keys are ignored. Never throws: a text longer than
  * kMaxMapFileBytes, empty, not YAML, nested deeper than yaml-cpp's parser allows, or whose contents break a rule of
- * docs/MAP_FORMAT.md (ids unique and within the family, sizes > 0, finite numbers, unit quaternions, ...) is an
- * error, as is running out of memory. `*map` is only written on success.
+ * docs/MAP_FORMAT.md (ids unique and within the family, sizes > 0, finite numbers, unit quaternions, a gravity that
+ * is a unit vector within 1e-2 (normalised on load), a reference_depth only with gravity, ...) is an error, as is
+ * running out of memory. `*map` is only written on success.
  * @param source name used in error messages (the file path)
  * @param error set to "<source>: <key>: <problem>" on failure
  */

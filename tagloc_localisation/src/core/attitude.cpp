@@ -78,4 +78,58 @@ std::optional<double> AttitudeBuffer::newestStamp() const
   return samples_.back().stamp;
 }
 
+bool ScalarBuffer::add(double stamp, double value)
+{
+  if (!std::isfinite(stamp) || !std::isfinite(value))
+  {
+    return false;
+  }
+  if (!samples_.empty() && !(stamp > samples_.back().first))
+  {
+    return false;
+  }
+  samples_.emplace_back(stamp, value);
+  while (samples_.size() > 1 && samples_.front().first < stamp - history_)
+  {
+    samples_.pop_front();
+  }
+  return true;
+}
+
+std::optional<double> ScalarBuffer::valueAt(double stamp) const
+{
+  if (samples_.empty() || !std::isfinite(stamp))
+  {
+    return std::nullopt;
+  }
+  const double reach = 0.5 * max_gap_;
+  if (stamp >= samples_.back().first)
+  {
+    return stamp - samples_.back().first <= reach ? std::optional(samples_.back().second) : std::nullopt;
+  }
+  if (stamp <= samples_.front().first)
+  {
+    return samples_.front().first - stamp <= reach ? std::optional(samples_.front().second) : std::nullopt;
+  }
+  const auto after = std::upper_bound(samples_.begin(), samples_.end(), stamp,
+                                      [](double s, const std::pair<double, double>& a) { return s < a.first; });
+  const auto before = after - 1;
+  const double gap = after->first - before->first;
+  if (gap > max_gap_)
+  {
+    return std::nullopt;
+  }
+  const double f = (stamp - before->first) / gap;
+  return before->second + f * (after->second - before->second);
+}
+
+std::optional<double> ScalarBuffer::newestStamp() const
+{
+  if (samples_.empty())
+  {
+    return std::nullopt;
+  }
+  return samples_.back().first;
+}
+
 }  // namespace tagloc

@@ -28,6 +28,8 @@ namespace
 constexpr const char* kFormat = "tagloc_map/1";
 /// yaml-cpp's parser (0.6.3 and 0.7) throws DeepRecursion at depth 500: the deepest document it reads.
 constexpr int kYamlMaxDepth = 499;
+/// A gravity whose norm is further than this from 1 is refused; a closer one is normalised.
+constexpr double kGravityNormTolerance = 1e-2;
 
 std::string fmt(double v)
 {
@@ -113,7 +115,7 @@ double getFinite(const YAML::Node& parent, const std::string& key, const std::st
   const double v = get<double>(parent, key, path, "a number");
   if (!std::isfinite(v))
   {
-    throw ParseError{path + "." + key, "must be finite" + where(parent[key])};
+    throw ParseError{path.empty() ? key : path + "." + key, "must be finite" + where(parent[key])};
   }
   return v;
 }
@@ -173,6 +175,89 @@ void releaseFreedMemory(std::size_t bytes)
 #else
   (void)bytes;
 #endif
+}
+
+bool present(const YAML::Node& parent, const char* key)
+{
+  const YAML::Node n = parent[key];
+  return n.IsDefined() && !n.IsNull();
+}
+
+/// Optional gravity (gravity, gravity_sigma, gravity_frames) and reference depth (reference_depth,
+/// reference_depth_sigma); the depth only with gravity.
+void parseGravity(const YAML::Node& root, TagMap* map)
+{
+  if (present(root, "gravity"))
+  {
+    const YAML::Node g = root["gravity"];
+    if (!g.IsMap())
+    {
+      throw ParseError{"gravity", "expected a map {x, y, z} (unit down vector in world_frame)" + where(g)};
+    }
+    const Eigen::Vector3d v(getFinite(g, "x", "gravity"), getFinite(g, "y", "gravity"), getFinite(g, "z", "gravity"));
+    const double norm = v.norm();
+    if (std::abs(norm - 1.0) > kGravityNormTolerance)
+    {
+      std::ostringstream os;
+      os << "not a unit vector (norm " << norm
+         << "; the unit \"down\" direction in world_frame, e.g. {x: 0, y: 0, z: -1})" << where(g);
+      throw ParseError{"gravity", os.str()};
+    }
+    MapGravity gravity;
+    // Normalised unless already unit to the writer's precision (a saved map then reads back to the same text).
+    gravity.down = std::abs(norm - 1.0) > 1e-9 ? Eigen::Vector3d(v / norm) : v;
+    if (present(root, "gravity_sigma"))
+    {
+      gravity.sigma = getFinite(root, "gravity_sigma", "");
+      if (!(gravity.sigma > 0.0 && gravity.sigma < 1.0))
+      {
+        throw ParseError{"gravity_sigma", "must be > 0 and < 1 (radians)" + where(root["gravity_sigma"])};
+      }
+    }
+    if (present(root, "gravity_frames"))
+    {
+      const int frames = get<int>(root, "gravity_frames", "", "an integer");
+      if (frames < 0)
+      {
+        throw ParseError{"gravity_frames", "must be >= 0" + where(root["gravity_frames"])};
+      }
+      gravity.frames = static_cast<unsigned>(frames);
+    }
+    map->gravity = gravity;
+  }
+  else
+  {
+    for (const char* key : {"gravity_sigma", "gravity_frames"})
+    {
+      if (present(root, key))
+      {
+        throw ParseError{key, "given without gravity" + where(root[key])};
+      }
+    }
+  }
+  if (present(root, "reference_depth"))
+  {
+    if (!map->gravity)
+    {
+      throw ParseError{"reference_depth",
+                       "needs gravity (depth is measured along it)" + where(root["reference_depth"])};
+    }
+    MapDepth depth;
+    depth.depth = getFinite(root, "reference_depth", "");
+    if (present(root, "reference_depth_sigma"))
+    {
+      depth.sigma = getFinite(root, "reference_depth_sigma", "");
+      if (!(depth.sigma > 0.0))
+      {
+        throw ParseError{"reference_depth_sigma", "must be > 0 (metres)" + where(root["reference_depth_sigma"])};
+      }
+    }
+    map->reference_depth = depth;
+  }
+  else if (present(root, "reference_depth_sigma"))
+  {
+    throw ParseError{"reference_depth_sigma", "given without reference_depth" + where(root["reference_depth_sigma"])};
+  }
 }
 
 void parse(const YAML::Node& root, TagMap* out)
@@ -276,6 +361,7 @@ void parse(const YAML::Node& root, TagMap* out)
       map.edges.push_back(edge);
     }
   }
+  parseGravity(root, &map);
   *out = std::move(map);
 }
 }  // namespace
@@ -288,7 +374,10 @@ std::string tagMapToYaml(const TagMap& map)
         "# with reference_tag's frame); tags: id, size (black border edge, m), position (m) and orientation (unit\n"
         "# quaternion) of H_tag^world; edges: the registered pairs the poses were computed from, each the pose of\n"
         "# child in parent (H_child^parent), the frames averaged and their spread (translation_std m,\n"
-        "# rotation_std rad). Readers ignore keys they do not know.\n";
+        "# rotation_std rad); optional gravity: unit down vector in world_frame, gravity_sigma (rad, 1 sigma about\n"
+        "# each axis normal to it) and gravity_frames (images it came from); optional reference_depth: depth of the\n"
+        "# world origin below the water surface (m) and reference_depth_sigma (m). Readers ignore keys they do not\n"
+        "# know.\n";
   os << "format: " << kFormat << "\n";
   os << "family: " << yamlString(map.family) << "\n";
   os << "world_frame: " << yamlString(map.world_frame) << "\n";
@@ -300,6 +389,18 @@ std::string tagMapToYaml(const TagMap& map)
     os << "  - {id: " << t.id << ", size: " << fmt(t.size) << ", ";
     writePose(os, t.T_world_tag);
     os << "}\n";
+  }
+  if (map.gravity)
+  {
+    const MapGravity& g = *map.gravity;
+    os << "gravity: {x: " << fmt(g.down.x()) << ", y: " << fmt(g.down.y()) << ", z: " << fmt(g.down.z()) << "}\n";
+    os << "gravity_sigma: " << fmt(g.sigma) << "\n";
+    os << "gravity_frames: " << g.frames << "\n";
+    if (map.reference_depth)
+    {
+      os << "reference_depth: " << fmt(map.reference_depth->depth) << "\n";
+      os << "reference_depth_sigma: " << fmt(map.reference_depth->sigma) << "\n";
+    }
   }
   os << "edges:";
   if (map.edges.empty())

@@ -66,5 +66,37 @@ TEST(Attitude, InterpolatesBetweenSamplesAndNowhereElse)
   EXPECT_FALSE(buffer.downAt(12.5));
 }
 
+TEST(ScalarBuffer, InterpolatesWithinGapsAndRefusesBadReadings)
+{
+  ScalarBuffer buffer(2.0, 0.2);
+  EXPECT_FALSE(buffer.valueAt(1.0));
+  for (int k = 0; k <= 20; ++k)
+  {
+    // 10 Hz, rising 0.5 per second
+    ASSERT_TRUE(buffer.add(10.0 + 0.1 * k, 100.0 + 0.05 * k));
+  }
+  EXPECT_NEAR(*buffer.valueAt(10.25), 100.125, 1e-12);
+  EXPECT_NEAR(*buffer.valueAt(12.09), 101.0, 1e-12);  // within half a gap of the newest
+  EXPECT_FALSE(buffer.valueAt(12.11));
+  EXPECT_FALSE(buffer.add(11.0, 5.0));  // out of order
+  EXPECT_FALSE(buffer.add(12.0, 5.0));  // repeated
+  EXPECT_FALSE(buffer.add(12.5, NAN));  // not finite
+  EXPECT_FALSE(buffer.add(INFINITY, 1.0));
+  EXPECT_EQ(buffer.size(), 21u);
+  ASSERT_TRUE(buffer.add(12.5, 0.0));
+  EXPECT_FALSE(buffer.valueAt(12.3));  // a gap wider than max_gap is not bridged
+  ASSERT_TRUE(buffer.add(14.5, 0.0));
+  EXPECT_FALSE(buffer.valueAt(12.0));  // older than the history
+  EXPECT_EQ(*buffer.newestStamp(), 14.5);
+}
+
+TEST(DepthFromPressure, OneBarOfSeaWaterIsAboutTenMetres)
+{
+  EXPECT_DOUBLE_EQ(depthFromPressure(101325.0, 101325.0, 1025.0), 0.0);
+  EXPECT_NEAR(depthFromPressure(101325.0 + 1025.0 * 9.80665 * 7.5, 101325.0, 1025.0), 7.5, 1e-12);
+  EXPECT_NEAR(depthFromPressure(201325.0, 101325.0, 1025.0), 9.94845, 1e-5);
+  EXPECT_LT(depthFromPressure(100000.0, 101325.0, 1000.0), 0.0);  // above the surface
+}
+
 }  // namespace
 }  // namespace tagloc

@@ -341,3 +341,114 @@ TEST(TagMap, FailedWriteKeepsTheOldFile)
   ASSERT_TRUE(tagloc::saveTagMap(path, sampleMap(), &error)) << error;  // without the limit it is replaced
   EXPECT_NE(readFile(path), "old\n");
 }
+
+TEST(TagMapGravity, MapsWithoutGravityStayAsTheyWere)
+{
+  tagloc::TagMap map;
+  std::string error;
+  ASSERT_TRUE(tagloc::tagMapFromYaml(kValid, "m.yaml", &map, &error)) << error;
+  EXPECT_FALSE(map.gravity);
+  EXPECT_FALSE(map.reference_depth);
+  const std::string text = tagloc::tagMapToYaml(sampleMap());
+  EXPECT_EQ(text.find("\ngravity"), std::string::npos) << text;
+  EXPECT_EQ(text.find("\nreference_depth"), std::string::npos) << text;
+}
+
+TEST(TagMapGravity, SaveThenLoadKeepsGravityAndDepth)
+{
+  std::mt19937 rng(43);
+  std::normal_distribution<double> n(0.0, 1.0);
+  const std::string dir = tempDir();
+  for (int trial = 0; trial < 20; ++trial)
+  {
+    tagloc::TagMap map = sampleMap();
+    tagloc::MapGravity g;
+    g.down = Eigen::Vector3d(n(rng), n(rng), n(rng)).normalized();
+    g.sigma = 0.001 + 0.01 * std::abs(n(rng));
+    g.frames = static_cast<unsigned>(trial * 37);
+    map.gravity = g;
+    if (trial % 2 == 0)
+    {
+      map.reference_depth = tagloc::MapDepth{3.0 * n(rng), 0.02 + 0.01 * std::abs(n(rng))};
+    }
+    const std::string path = dir + "/gravity.yaml";
+    std::string error;
+    ASSERT_TRUE(tagloc::saveTagMap(path, map, &error)) << error;
+    tagloc::TagMap back;
+    ASSERT_TRUE(tagloc::loadTagMap(path, &back, &error)) << error;
+    ASSERT_TRUE(back.gravity);
+    EXPECT_LT((back.gravity->down - g.down).norm(), 1e-11);
+    EXPECT_NEAR(back.gravity->sigma, g.sigma, 1e-11 * g.sigma);  // 12 significant digits
+    EXPECT_EQ(back.gravity->frames, g.frames);
+    ASSERT_EQ(back.reference_depth.has_value(), map.reference_depth.has_value());
+    if (map.reference_depth)
+    {
+      EXPECT_NEAR(back.reference_depth->depth, map.reference_depth->depth, 1e-11);
+      EXPECT_NEAR(back.reference_depth->sigma, map.reference_depth->sigma, 1e-11 * map.reference_depth->sigma);
+    }
+    EXPECT_EQ(tagloc::tagMapToYaml(back), readFile(path));
+  }
+}
+
+TEST(TagMapGravity, TheInterfaceExampleParsesWithDefaults)
+{
+  // gravity alone, as a map written by hand gives it: unit, default sigma, frames unknown.
+  tagloc::TagMap map;
+  std::string error;
+  const std::string text = std::string(kValid) + "gravity: {x: 0.0, y: 0.0, z: -1.0}\n";
+  ASSERT_TRUE(tagloc::tagMapFromYaml(text, "m.yaml", &map, &error)) << error;
+  ASSERT_TRUE(map.gravity);
+  EXPECT_LT((map.gravity->down - Eigen::Vector3d(0, 0, -1)).norm(), 1e-15);
+  EXPECT_DOUBLE_EQ(map.gravity->sigma, tagloc::kDefaultGravitySigma);
+  EXPECT_EQ(map.gravity->frames, 0u);
+  EXPECT_FALSE(map.reference_depth);
+  ASSERT_TRUE(tagloc::tagMapFromYaml(text + "reference_depth: 2.5\n", "m.yaml", &map, &error)) << error;
+  ASSERT_TRUE(map.reference_depth);
+  EXPECT_DOUBLE_EQ(map.reference_depth->depth, 2.5);
+  EXPECT_DOUBLE_EQ(map.reference_depth->sigma, tagloc::kDefaultReferenceDepthSigma);
+}
+
+TEST(TagMapGravity, ANearUnitGravityIsNormalised)
+{
+  tagloc::TagMap map;
+  std::string error;
+  const std::string text = std::string(kValid) + "gravity: {x: 0.006, y: 0.0, z: -1.004}\n";
+  ASSERT_TRUE(tagloc::tagMapFromYaml(text, "m.yaml", &map, &error)) << error;
+  ASSERT_TRUE(map.gravity);
+  EXPECT_NEAR(map.gravity->down.norm(), 1.0, 1e-15);
+  EXPECT_LT((map.gravity->down - Eigen::Vector3d(0.006, 0.0, -1.004).normalized()).norm(), 1e-15);
+}
+
+TEST(TagMapGravity, BadGravityIsRefusedWithItsKey)
+{
+  const std::string base = kValid;
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"gravity: {x: 0, y: 0, z: 0}\n", "gravity: not a unit vector (norm 0"},
+      {"gravity: {x: 0, y: 0, z: -9.81}\n", "gravity: not a unit vector (norm 9.81"},
+      {"gravity: {x: 0, y: 0, z: -0.9}\n", "gravity: not a unit vector (norm 0.9"},
+      {"gravity: {x: .nan, y: 0, z: -1}\n", "gravity.x: must be finite"},
+      {"gravity: {x: 0, y: .inf, z: -1}\n", "gravity.y: must be finite"},
+      {"gravity: {x: 0, y: 0}\n", "gravity.z: missing"},
+      {"gravity: [0, 0, -1]\n", "gravity: expected a map {x, y, z}"},
+      {"gravity: {x: 0, y: 0, z: down}\n", "gravity.z: expected a number, got 'down'"},
+      {"gravity: {x: 0, y: 0, z: -1}\ngravity_sigma: 0\n", "gravity_sigma: must be > 0 and < 1 (radians)"},
+      {"gravity: {x: 0, y: 0, z: -1}\ngravity_sigma: .nan\n", "gravity_sigma: must be finite"},
+      {"gravity: {x: 0, y: 0, z: -1}\ngravity_frames: -3\n", "gravity_frames: must be >= 0"},
+      {"gravity_sigma: 0.01\n", "gravity_sigma: given without gravity"},
+      {"reference_depth: 2.0\n", "reference_depth: needs gravity"},
+      {"gravity: {x: 0, y: 0, z: -1}\nreference_depth: .inf\n", "reference_depth: must be finite"},
+      {"gravity: {x: 0, y: 0, z: -1}\nreference_depth: 1\nreference_depth_sigma: -1\n",
+       "reference_depth_sigma: must be > 0 (metres)"},
+      {"gravity: {x: 0, y: 0, z: -1}\nreference_depth_sigma: 0.1\n", "reference_depth_sigma: given without"},
+  };
+  for (const auto& [extra, expect] : cases)
+  {
+    tagloc::TagMap map;
+    map.world_frame = "previous";
+    std::string error;
+    EXPECT_FALSE(tagloc::tagMapFromYaml(base + extra, "/maps/m.yaml", &map, &error)) << extra;
+    EXPECT_EQ(error.rfind("/maps/m.yaml: ", 0), 0u) << error;
+    EXPECT_NE(error.find(expect), std::string::npos) << "expected '" << expect << "' in: " << error;
+    EXPECT_EQ(map.world_frame, "previous");
+  }
+}
