@@ -28,6 +28,7 @@ catkin_package(
 set(TAGLOC_CORE_LIBRARIES ${catkin_LIBRARIES})
 list(FILTER TAGLOC_CORE_LIBRARIES INCLUDE REGEX "tagloc_core")
 add_library(tagloc_registration_core
+  src/core/gravity_estimator.cpp
   src/core/pair_collector.cpp
   src/core/pair_estimator.cpp
   src/core/pose_graph.cpp
@@ -64,6 +65,7 @@ install(DIRECTORY config test DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
 if(CATKIN_ENABLE_TESTING)
   catkin_add_gtest(tagloc_registration_core-test
     test/test_main.cpp
+    test/test_gravity_estimator.cpp
     test/test_pair_estimator.cpp
     test/test_pose_graph.cpp
     test/test_registrar.cpp

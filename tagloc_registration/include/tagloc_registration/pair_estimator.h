@@ -17,6 +17,7 @@
 #include "tagloc_localisation/camera_model.h"
 #include "tagloc_localisation/se3.h"
 #include "tagloc_localisation/tag_pose.h"
+#include "tagloc_registration/gravity_estimator.h"
 
 namespace tagloc
 {
@@ -27,6 +28,7 @@ struct PairFrame
   TagObservation parent;
   TagObservation child;
   CameraModel camera = CameraModel::pinhole(1, 1, 1, 1, 0, 0);  ///< the camera the frame was seen with
+  FrameAiding aiding;  ///< the vehicle's IMU (gravity) and pressure sensor (depth) at the frame, when used
 };
 
 /// The same frame with parent and child exchanged (for the inverted pair).

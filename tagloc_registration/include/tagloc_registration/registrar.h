@@ -34,6 +34,7 @@ struct RegistrarParams
   /// fails and says so.
   unsigned max_edge_frames = 2000;
   PairEstimatorParams estimator;
+  GravityEstimatorParams gravity;  ///< gravity and depth from the frames' FrameAiding (pair_estimator.h)
 };
 
 /// Bound and error bookkeeping of one tag relative to the reference.
@@ -105,6 +106,16 @@ public:
     return estimates_;
   }
 
+  /**
+   * @brief Gravity (and the reference tag's depth) from the inlier frames of every edge that carried a gravity
+   * measurement (PairFrame::aiding), recomputed with the tag poses; ok = false without any. When ok, map() carries it
+   * (TagMap::gravity, and TagMap::reference_depth when depths were given).
+   */
+  const GravityEstimate& gravity() const
+  {
+    return gravity_;
+  }
+
   /// Last pose-graph summary (empty error when not run).
   const PoseGraphResult& lastPoseGraph() const
   {
@@ -122,7 +133,10 @@ private:
 
   /// Recomputes map_, unreachable_, bounds_ from edges.
   void recompute(const std::vector<StoredEdge>& edges, TagMap* map, std::set<int>* unreachable,
-                 std::map<int, TagBound>* bounds, PoseGraphResult* graph) const;
+                 std::map<int, TagBound>* bounds, PoseGraphResult* graph, GravityEstimate* gravity) const;
+  /// Gravity from the edges' inlier frames with the tags' poses and bounds.
+  GravityEstimate estimateGravity(const std::vector<StoredEdge>& edges, const std::map<int, MapTag>& tags,
+                                  const std::map<int, TagBound>& bounds) const;
   std::vector<GraphEdge> graphEdges(const std::vector<StoredEdge>& edges, bool bound) const;
 
   RegistrarParams params_;
@@ -132,6 +146,7 @@ private:
   std::map<int, TagBound> bounds_;
   std::vector<PairEstimate> estimates_;
   PoseGraphResult last_graph_;
+  GravityEstimate gravity_;
 };
 
 }  // namespace tagloc

@@ -33,6 +33,8 @@ void Registrar::reset()
   unreachable_.clear();
   bounds_.clear();
   last_graph_ = PoseGraphResult();
+  gravity_ = GravityEstimate();
+  gravity_.error = "no gravity measurements";
   map_ = TagMap();
   map_.family = params_.family;
   map_.world_frame = params_.world_frame;
@@ -71,8 +73,61 @@ std::vector<GraphEdge> Registrar::graphEdges(const std::vector<StoredEdge>& edge
   return out;
 }
 
+GravityEstimate Registrar::estimateGravity(const std::vector<StoredEdge>& edges, const std::map<int, MapTag>& tags,
+                                           const std::map<int, TagBound>& bounds) const
+{
+  GravityEstimator estimator(params_.gravity);
+  for (const StoredEdge& se : edges)
+  {
+    for (std::size_t i = 0; i < se.frames.size() && i < se.estimate.inlier.size(); ++i)
+    {
+      const PairFrame& f = se.frames[i];
+      if (!se.estimate.inlier[i] || !f.aiding.gravity)
+      {
+        continue;
+      }
+      const int solution = i < se.estimate.solution.size() ? se.estimate.solution[i] : 0;
+      // Frames are stored oriented parent -> child of the stored edge.
+      const TagObservation* views[2] = {&f.parent, &f.child};
+      const int ids[2] = {se.parent, se.child};
+      const bool alt[2] = {(solution & 1) != 0, (solution & 2) != 0};
+      for (int k = 0; k < 2; ++k)
+      {
+        const TagObservation& obs = *views[k];
+        GravityRecord r;
+        r.stamp = f.stamp;
+        r.tag = ids[k];
+        r.T_cam_tag = alt[k] ? obs.T_cam_tag_alt : obs.T_cam_tag;
+        r.aiding = f.aiding;
+        // Single-image rotation bound of the tag's pose (corner noise of the edge's estimate).
+        const double corner_sigma = std::max(se.estimate.corner_sigma, 0.05);
+        const Matrix6d info = tagPoseInformation(r.T_cam_tag, params_.tag_size, f.camera, corner_sigma);
+        const Eigen::LDLT<Matrix6d> ldlt(info);
+        if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 0.0))
+        {
+          continue;
+        }
+        const Matrix6d cov = ldlt.solve(Matrix6d::Identity());
+        r.rotation_covariance = 0.5 * (cov.bottomRightCorner<3, 3>() + cov.bottomRightCorner<3, 3>().transpose());
+        estimator.add(r);
+      }
+    }
+  }
+  std::map<int, Eigen::Isometry3d> poses;
+  for (const auto& [id, tag] : tags)
+  {
+    poses[id] = tag.T_world_tag;
+  }
+  std::map<int, Eigen::Matrix3d> rotation_cov;
+  for (const auto& [id, b] : bounds)
+  {
+    rotation_cov[id] = b.covariance.bottomRightCorner<3, 3>();
+  }
+  return estimator.estimate(poses, rotation_cov);
+}
+
 void Registrar::recompute(const std::vector<StoredEdge>& edges, TagMap* map, std::set<int>* unreachable,
-                          std::map<int, TagBound>* bounds, PoseGraphResult* graph) const
+                          std::map<int, TagBound>* bounds, PoseGraphResult* graph, GravityEstimate* gravity) const
 {
   const std::vector<GraphEdge> weighted = graphEdges(edges, false);
   std::vector<MapEdge> map_edges;
@@ -115,6 +170,17 @@ void Registrar::recompute(const std::vector<StoredEdge>& edges, TagMap* map, std
     b.translation = std::sqrt(std::max(0.0, cov.topLeftCorner<3, 3>().trace()));
     b.rotation = std::sqrt(std::max(0.0, cov.bottomRightCorner<3, 3>().trace()));
     (*bounds)[id] = b;
+  }
+  *gravity = estimateGravity(edges, map->tags, *bounds);
+  map->gravity.reset();
+  map->reference_depth.reset();
+  if (gravity->ok)
+  {
+    map->gravity = MapGravity{gravity->down, std::max(gravity->sigma, 1e-6), gravity->frames};
+    if (gravity->has_depth)
+    {
+      map->reference_depth = MapDepth{gravity->depth, std::max(gravity->depth_sigma, 1e-6)};
+    }
   }
 }
 
@@ -268,7 +334,8 @@ AddPairResult Registrar::addPair(int parent, int child, const std::vector<PairFr
   std::set<int> unreachable;
   std::map<int, TagBound> bounds;
   PoseGraphResult graph;
-  recompute(edges, &map, &unreachable, &bounds, &graph);
+  GravityEstimate gravity;
+  recompute(edges, &map, &unreachable, &bounds, &graph, &gravity);
 
   // Commit.
   edges_ = edges;
@@ -276,6 +343,7 @@ AddPairResult Registrar::addPair(int parent, int child, const std::vector<PairFr
   unreachable_ = unreachable;
   bounds_ = bounds;
   last_graph_ = graph;
+  gravity_ = gravity;
   estimates_.clear();
   for (const StoredEdge& se : edges_)
   {
@@ -333,6 +401,16 @@ AddPairResult Registrar::addPair(int parent, int child, const std::vector<PairFr
   if (!unreachable_.empty())
   {
     m << " (" << unreachable_.size() << " registered but not connected yet)";
+  }
+  if (gravity_.ok)
+  {
+    m << "; gravity from " << gravity_.frames << " images (" << gravity_.rejected << " measurements gated out), "
+      << text::fixed(gravity_.sigma * kRadToDeg, 3) << " deg (1 sigma)";
+    if (gravity_.has_depth)
+    {
+      m << ", reference tag " << text::fixed(gravity_.depth, 3) << " m below the surface ("
+        << text::fixed(gravity_.depth_sigma * 100.0, 1) << " cm)";
+    }
   }
   result.message = m.str();
   return result;
