@@ -10,7 +10,8 @@ reference_tag: 0              # id whose frame is the world frame (H_ref^world =
 world_frame: map              # tf parent of the tag_<id> frames and of ~markers
 camera_frame: camera_optical_frame  # the images' expected header frame_id (the launch's camera_frame arg, child of
                               # the camera-mount tf). Only checked: images in another frame are reported once (log
-                              # and diagnostics); "" = no check. (The launch also sets base_frame: not used here.)
+                              # and diagnostics); "" = no check
+base_frame: base_link         # vehicle body frame; the pressure sensor sits at its origin (tf camera <- base_frame)
 # map_path: ~/.ros/tagloc_map.yaml   # file written by ~save_map with an empty path (default $HOME/.ros/tagloc_map.yaml)
 
 # --- register_pair -------------------------------------------------------------------------------------------------
@@ -40,6 +41,18 @@ min_inlier_fraction: 0.5      # fewer inliers than this fraction of min_frames f
 corner_sigma: 0.0             # px, corner noise for the Cramer-Rao bound; 0 = estimated from the residuals
 repeat_max_mahalanobis: 6.0   # a repeat whose new frames differ from the edge by more std devs fails
 pose_graph: true              # least squares over all edges when they form loops (else Eq. 4 chain only)
+
+# --- the vehicle's IMU and pressure sensor (gravity and the reference tag's depth in the map) -----------------------
+imu_topic: ""                 # sensor_msgs/Imu (orientation in a gravity-aligned frame, arbitrary yaw); "" = not used
+pressure_topic: ""            # sensor_msgs/FluidPressure (Pa) of a sensor at base_frame's origin; "" = not used
+water_density: 1025.0         # kg/m^3 (sea water; 1000 fresh water)
+surface_pressure: 101325.0    # Pa at the water surface
+imu_attitude_sigma: 0.0035    # rad (0.2 deg), white attitude noise of the IMU per axis
+imu_attitude_bias_sigma: 0.0017  # rad (0.1 deg), constant tilt error of the IMU and its mount (does not average out)
+imu_correlation_time: 1.0     # s, images closer in time than this count as one independent attitude sample
+imu_max_gap: 0.1              # s, longest gap between IMU messages interpolated across (else the image has none)
+pressure_sigma: 150.0         # Pa (about 1.5 cm of sea water), pressure noise
+pressure_max_gap: 0.5         # s, same for pressure messages
 
 # --- detector (libapriltag) ------------------------------------------------------------------------------------------
 quad_decimate: 2.0            # >= 1; 2 is several times faster than 1 on noisy 720p frames (docs/PERFORMANCE.md)

@@ -5,9 +5,11 @@
 #include <nodelet/nodelet.h>
 #include <std_msgs/String.h>
 #include <tagloc_msgs/TagDetectionArray.h>
+#include <tf2_eigen/tf2_eigen.h>
 #include <visualization_msgs/MarkerArray.h>
 
 #include <chrono>
+#include <cmath>
 #include <sstream>
 
 namespace tagloc
@@ -121,6 +123,17 @@ std::string reportOf(const TagMap& map, const std::vector<PairEstimate>& estimat
       << ", frame_bound_rotation: " << p.frame_bound_rotation << ", corner_sigma: " << p.corner_sigma
       << ", alternative_solutions: " << p.alternative_solutions_used << "}\n";
   }
+  if (map.gravity)
+  {
+    const Eigen::Vector3d& d = map.gravity->down;
+    y << "gravity: {x: " << d.x() << ", y: " << d.y() << ", z: " << d.z() << ", sigma: " << map.gravity->sigma
+      << ", frames: " << map.gravity->frames << "}\n";
+    if (map.reference_depth)
+    {
+      y << "reference_depth: {depth: " << map.reference_depth->depth << ", sigma: " << map.reference_depth->sigma
+        << "}\n";
+    }
+  }
   if (loop.closes_loop)
   {
     y << "loop_closure: {parent: " << loop.edge.parent << ", child: " << loop.edge.child
@@ -149,6 +162,8 @@ RegistrationRos::~RegistrationRos()
   }
   frames_cv_.notify_all();
   camera_sub_.shutdown();
+  imu_sub_.shutdown();
+  pressure_sub_.shutdown();
   register_srv_.shutdown();
   save_srv_.shutdown();
   reset_srv_.shutdown();
@@ -220,6 +235,28 @@ bool RegistrationRos::start()
   map_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &map_queue_);
   register_spinner_->start();
   map_spinner_->start();
+
+  attitudes_ = AttitudeBuffer(2.0, params_.imu_max_gap);
+  depths_ = ScalarBuffer(5.0, params_.pressure_max_gap);
+  if (!params_.imu_topic.empty())
+  {
+    tf_buffer_ = std::make_unique<tf2_ros::Buffer>();
+    tf_listener_ = std::make_unique<tf2_ros::TransformListener>(*tf_buffer_, nh_, false);
+    imu_sub_ = nh_.subscribe(params_.imu_topic, 200, &RegistrationRos::imuCallback, this);
+    if (!params_.pressure_topic.empty())
+    {
+      pressure_sub_ = nh_.subscribe(params_.pressure_topic, 50, &RegistrationRos::pressureCallback, this);
+    }
+    NODELET_INFO_STREAM(
+        "gravity for the map from the IMU on "
+        << imu_sub_.getTopic()
+        << (pressure_sub_ ? ", depth from the pressure on " + pressure_sub_.getTopic() : std::string()));
+  }
+  else if (!params_.pressure_topic.empty())
+  {
+    NODELET_WARN_STREAM("~pressure_topic " << params_.pressure_topic
+                                           << " is not used without ~imu_topic (the depth is measured along gravity)");
+  }
 
   publishMap();  // also the connected tags for ~detections, before the first image
   it_ = std::make_unique<image_transport::ImageTransport>(nh_);
@@ -336,6 +373,7 @@ void RegistrationRos::detectAndPublish(const std_msgs::Header& header, const cv:
 {
   const std::vector<Detection> detections = detector_->detect(gray, cv::Rect(), &camera);
   const std::vector<TagView> views = viewTags(detections, params_.tag_size, camera, params_.gates);
+  const FrameAiding aiding = imu_sub_ ? aidingAt(header) : FrameAiding();
   tagloc_msgs::TagDetectionArray array;
   array.header = header;
   for (std::size_t i = 0; i < views.size(); ++i)
@@ -345,7 +383,7 @@ void RegistrationRos::detectAndPublish(const std_msgs::Header& header, const cv:
   }
   {
     std::lock_guard<std::mutex> lock(mutex_);
-    const std::vector<bool> used = collector_->addFrame(call, header.stamp.toSec(), views, camera);
+    const std::vector<bool> used = collector_->addFrame(call, header.stamp.toSec(), views, camera, aiding);
     for (std::size_t i = 0; i < views.size(); ++i)
     {
       array.detections[i].in_map = connected_.count(views[i].id) > 0;
@@ -504,6 +542,165 @@ void RegistrationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   status.add("reference tag", params_.reference_tag);
   status.add("world frame", params_.world_frame);
   status.add("camera frame", frame_mismatch.empty() ? params_.camera_frame : frame_mismatch);
+  if (imu_sub_)
+  {
+    GravityEstimate gravity;
+    {
+      std::lock_guard<std::mutex> lock(map_mutex_);
+      gravity = registrar_->gravity();
+    }
+    std::lock_guard<std::mutex> lock(sensor_mutex_);
+    status.add("imu", imu_sub_.getTopic() + ": " + std::to_string(imu_messages_) + " messages (" +
+                          std::to_string(imu_without_orientation_) + " without orientation, ignored)");
+    if (pressure_sub_)
+    {
+      status.add("pressure", pressure_sub_.getTopic() + ": " + std::to_string(pressure_messages_) + " messages");
+    }
+    status.add("images with gravity", aided_images_);
+    status.add("images without gravity", unaided_images_);
+    status.add("last problem of the sensors", aiding_problem_.empty() ? "none" : aiding_problem_);
+    if (gravity.ok)
+    {
+      status.add("gravity samples used", gravity.records);
+      status.add("gravity", "from " + std::to_string(gravity.frames) + " images (" + std::to_string(gravity.rejected) +
+                                " gated out), sigma " + text::fixed(gravity.sigma * 180.0 / M_PI, 3) + " deg");
+      status.add("reference depth", gravity.has_depth ? text::fixed(gravity.depth, 3) + " m, sigma " +
+                                                            text::fixed(gravity.depth_sigma, 3) + " m"
+                                                      : std::string("none (no pressure at the images)"));
+    }
+    else
+    {
+      status.add("gravity samples used", 0);
+      status.add("gravity", "none: " + gravity.error);
+    }
+  }
+}
+
+void RegistrationRos::imuCallback(const sensor_msgs::ImuConstPtr& msg)
+{
+  std::lock_guard<std::mutex> lock(sensor_mutex_);
+  ++imu_messages_;
+  if (msg->orientation_covariance[0] == -1.0)
+  {
+    // sensor_msgs/Imu: no orientation estimate. Only the attitude is used here.
+    if (imu_without_orientation_++ == 0)
+    {
+      NODELET_WARN_STREAM("IMU messages on " << imu_sub_.getTopic()
+                                             << " have no orientation (orientation_covariance[0] == -1): ignored, the "
+                                                "map gets no gravity from them. Reported once");
+    }
+    return;
+  }
+  const Eigen::Quaterniond q(msg->orientation.w, msg->orientation.x, msg->orientation.y, msg->orientation.z);
+  if (!attitudes_.add({msg->header.stamp.toSec(), q}))
+  {
+    NODELET_WARN_STREAM_THROTTLE(10.0, "IMU message on " << imu_sub_.getTopic() << " at " << msg->header.stamp
+                                                         << " ignored: orientation not a finite unit quaternion, or "
+                                                            "stamp not newer than the previous one");
+    return;
+  }
+  imu_frame_ = msg->header.frame_id;
+}
+
+void RegistrationRos::pressureCallback(const sensor_msgs::FluidPressureConstPtr& msg)
+{
+  std::lock_guard<std::mutex> lock(sensor_mutex_);
+  ++pressure_messages_;
+  const double depth = depthFromPressure(msg->fluid_pressure, params_.surface_pressure, params_.water_density);
+  if (!depths_.add(msg->header.stamp.toSec(), depth))
+  {
+    NODELET_WARN_STREAM_THROTTLE(10.0, "pressure message on " << pressure_sub_.getTopic() << " at " << msg->header.stamp
+                                                              << " ignored: not finite, or stamp not newer than the "
+                                                                 "previous one");
+  }
+}
+
+std::optional<Eigen::Isometry3d> RegistrationRos::mount(const std::string& target, const std::string& source,
+                                                        std::string* why)
+{
+  const auto key = std::make_pair(target, source);
+  const auto it = mounts_.find(key);
+  if (it != mounts_.end())
+  {
+    return it->second;
+  }
+  try
+  {
+    const Eigen::Isometry3d T = tf2::transformToEigen(tf_buffer_->lookupTransform(target, source, ros::Time(0)));
+    mounts_[key] = T;
+    return T;
+  }
+  catch (const tf2::TransformException& ex)
+  {
+    *why = "no tf " + target + " <- " + source + " (" + ex.what() + ")";
+    return std::nullopt;
+  }
+}
+
+FrameAiding RegistrationRos::aidingAt(const std_msgs::Header& image)
+{
+  FrameAiding aiding;
+  const double stamp = image.stamp.toSec();
+  std::optional<Eigen::Vector3d> down_imu;
+  std::optional<double> base_depth;
+  std::string imu_frame;
+  std::string problem;
+  {
+    std::lock_guard<std::mutex> lock(sensor_mutex_);
+    down_imu = attitudes_.downAt(stamp);
+    imu_frame = imu_frame_;
+    if (pressure_sub_)
+    {
+      base_depth = depths_.valueAt(stamp);
+    }
+    if (!down_imu)
+    {
+      const auto newest = attitudes_.newestStamp();
+      problem = "no IMU attitude on " + imu_sub_.getTopic() + " within ~imu_max_gap of the image at " +
+                text::fixed(stamp, 3) + " s (" +
+                (newest ? "newest at " + text::fixed(*newest, 3) + " s" : std::string("none received yet")) + ")";
+    }
+  }
+  if (down_imu)
+  {
+    const auto T_cam_imu = mount(image.frame_id, imu_frame, &problem);
+    if (T_cam_imu)
+    {
+      GravityMeasurement g{(T_cam_imu->linear() * *down_imu).normalized(), params_.imu_attitude_sigma};
+      const std::string bad = checkGravityMeasurement(g);
+      if (bad.empty())
+      {
+        aiding.gravity = g;
+      }
+      else
+      {
+        problem = "IMU gravity at the image unusable: " + bad;
+      }
+    }
+  }
+  if (aiding.gravity && pressure_sub_)
+  {
+    if (!base_depth)
+    {
+      problem = "no pressure on " + pressure_sub_.getTopic() + " within ~pressure_max_gap of the image at " +
+                text::fixed(stamp, 3) + " s: the image gives gravity but no depth";
+    }
+    else if (const auto T_cam_base = mount(image.frame_id, params_.base_frame, &problem))
+    {
+      aiding.depth = cameraDepth(*base_depth, aiding.gravity->down, *T_cam_base);
+      aiding.depth_sigma = params_.pressure_sigma / (params_.water_density * kStandardGravity);
+    }
+  }
+  {
+    std::lock_guard<std::mutex> lock(sensor_mutex_);
+    ++(aiding.gravity ? aided_images_ : unaided_images_);
+    aiding_problem_ = problem;
+  }
+  if (!problem.empty())
+  {
+    NODELET_WARN_STREAM_THROTTLE(10.0, problem << "; registration goes on without it (throttled)");
+  }
+  return aiding;
 }
 
 bool RegistrationRos::saveMapCallback(tagloc_msgs::SaveMap::Request& req, tagloc_msgs::SaveMap::Response& res)
@@ -534,10 +731,12 @@ void RegistrationRos::saveMap(const tagloc_msgs::SaveMap::Request& req, tagloc_m
   res.path = path;
   TagMap map;
   std::set<int> unreachable;
+  std::string gravity_error;
   {
     std::lock_guard<std::mutex> lock(map_mutex_);
     map = registrar_->map();
     unreachable = registrar_->unreachable();
+    gravity_error = registrar_->gravity().error;
   }
   std::string error;
   if (!saveTagMap(path, map, &error))
@@ -550,6 +749,19 @@ void RegistrationRos::saveMap(const tagloc_msgs::SaveMap::Request& req, tagloc_m
   res.num_tags = static_cast<uint32_t>(map.tags.size());
   std::ostringstream m;
   m << "saved " << map.tags.size() << " tags and " << map.edges.size() << " edges to " << path;
+  if (map.gravity)
+  {
+    m << " with gravity from " << map.gravity->frames << " images (sigma "
+      << text::fixed(map.gravity->sigma * 180.0 / M_PI, 3) << " deg)";
+    if (map.reference_depth)
+    {
+      m << " and the reference tag's depth " << text::fixed(map.reference_depth->depth, 3) << " m";
+    }
+  }
+  else if (imu_sub_)
+  {
+    m << " without gravity (" << gravity_error << ")";
+  }
   if (!unreachable.empty())
   {
     m << "; not saved (registered but not connected to reference tag " << params_.reference_tag << "):";

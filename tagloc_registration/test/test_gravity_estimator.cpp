@@ -67,11 +67,11 @@ struct Cage
 
 struct Noise
 {
-  double imu = 0.1 * kDeg;      ///< white attitude noise per axis
-  double bias = 0.1 * kDeg;     ///< constant attitude bias per axis (drawn once per run)
-  double tag = 0.05 * kDeg;     ///< single-image tag rotation noise per axis
-  double depth = 0.01;          ///< metres, pressure noise
-  double outliers = 0.0;        ///< fraction of images with a 10 deg gravity error
+  double imu = 0.1 * kDeg;   ///< white attitude noise per axis
+  double bias = 0.1 * kDeg;  ///< constant attitude bias per axis (drawn once per run)
+  double tag = 0.05 * kDeg;  ///< single-image tag rotation noise per axis
+  double depth = 0.01;       ///< metres, pressure noise
+  double outliers = 0.0;     ///< fraction of images with a 10 deg gravity error
   bool depths = true;
 };
 
@@ -110,8 +110,8 @@ GravityEstimator makeRecords(const Cage& cage, const Noise& noise, std::mt19937&
     }
     g.down = err * down_true_cam;
     g.sigma = noise.imu;
-    const double depth_cam = kReferenceDepth + (-Eigen::Vector3d::UnitZ()).dot(
-                                                   T_true_cam.translation() - cage.T_true_world.translation());
+    const double depth_cam =
+        kReferenceDepth + (-Eigen::Vector3d::UnitZ()).dot(T_true_cam.translation() - cage.T_true_world.translation());
     for (int id : {2 * face, 2 * face + 1})
     {
       GravityRecord r;
@@ -307,8 +307,7 @@ TEST(GravityEstimator, CameraDepthUsesTheMount)
   // Pitched nose-down by 30 deg: the camera, 0.5 m ahead, is 0.25 m deeper, its 0.2 m drop 0.173 m.
   const Eigen::Matrix3d R_level_base = Eigen::AngleAxisd(30.0 * kDeg, Eigen::Vector3d::UnitY()).toRotationMatrix();
   const Eigen::Vector3d down_cam_pitched = (R_level_base * T_base_cam.linear()).transpose() * -Eigen::Vector3d::UnitZ();
-  EXPECT_NEAR(cameraDepth(3.0, down_cam_pitched, T_base_cam.inverse()), 3.0 + 0.25 + 0.2 * std::cos(30.0 * kDeg),
-              1e-4);
+  EXPECT_NEAR(cameraDepth(3.0, down_cam_pitched, T_base_cam.inverse()), 3.0 + 0.25 + 0.2 * std::cos(30.0 * kDeg), 1e-4);
 }
 
 // ---- the registrar -----------------------------------------------------------------------------------------------
@@ -329,8 +328,8 @@ std::vector<PairFrame> aidedDwell(const std::vector<Eigen::Isometry3d>& tags, in
   {
     const Eigen::Vector3d eye = mid + 1.4 * normal + Eigen::Vector3d(j(rng), j(rng), j(rng));
     const Eigen::Isometry3d T_true_cam = lookAt(eye, mid + Eigen::Vector3d(j(rng), j(rng), j(rng)));
-    auto f = test::pairFrame(parent, tags[parent], child, tags[child], T_true_cam, kSize, camera, 0.3, rng,
-                             t0 + k / 30.0);
+    auto f =
+        test::pairFrame(parent, tags[parent], child, tags[child], T_true_cam, kSize, camera, 0.3, rng, t0 + k / 30.0);
     if (!f)
     {
       continue;

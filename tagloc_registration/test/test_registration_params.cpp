@@ -85,7 +85,7 @@ TEST(RegistrationParams, DefaultsAreThoseOfTheYamlFile)
                     visited.insert(name);
                     expectSame("config/registration.yaml", name, value, yaml[name]);
                   });
-  EXPECT_EQ(visited.size(), 31u);
+  EXPECT_EQ(visited.size(), 42u);
   for (const auto& entry : yaml)
   {
     EXPECT_TRUE(visited.count(entry.first.as<std::string>()))
@@ -176,6 +176,17 @@ TEST(RegistrationParams, EachBadValueNamesItsParameter)
       {"corner_sigma", [](RegistrationParams& p) { p.registrar.estimator.corner_sigma = -0.1; }},
       {"repeat_max_mahalanobis", [](RegistrationParams& p) { p.registrar.repeat_max_mahalanobis = 0.0; }},
       {"nthreads", [](RegistrationParams& p) { p.detector.nthreads = 0; }},
+      {"base_frame", [](RegistrationParams& p) { p.base_frame = ""; }},
+      {"water_density", [](RegistrationParams& p) { p.water_density = 0.0; }},
+      {"water_density", [](RegistrationParams& p) { p.water_density = std::nan(""); }},
+      {"surface_pressure", [](RegistrationParams& p) { p.surface_pressure = -1.0; }},
+      {"imu_attitude_sigma", [](RegistrationParams& p) { p.imu_attitude_sigma = 0.0; }},
+      {"imu_attitude_sigma", [](RegistrationParams& p) { p.imu_attitude_sigma = 1.0; }},
+      {"imu_attitude_bias_sigma", [](RegistrationParams& p) { p.registrar.gravity.bias_sigma = -0.1; }},
+      {"imu_correlation_time", [](RegistrationParams& p) { p.registrar.gravity.correlation_time = -1.0; }},
+      {"imu_max_gap", [](RegistrationParams& p) { p.imu_max_gap = 0.0; }},
+      {"pressure_sigma", [](RegistrationParams& p) { p.pressure_sigma = 0.0; }},
+      {"pressure_max_gap", [](RegistrationParams& p) { p.pressure_max_gap = -1.0; }},
   };
   for (const auto& [name, edit] : cases)
   {

@@ -74,21 +74,21 @@ struct GravityRecord
 struct GravityEstimate
 {
   bool ok = false;
-  std::string error;                                  ///< why not ok
-  Eigen::Vector3d down = -Eigen::Vector3d::UnitZ();   ///< unit, world frame
-  double sigma = 0.0;                                 ///< rad, the larger axis of the 2x2 covariance
+  std::string error;                                     ///< why not ok
+  Eigen::Vector3d down = -Eigen::Vector3d::UnitZ();      ///< unit, world frame
+  double sigma = 0.0;                                    ///< rad, the larger axis of the 2x2 covariance
   Eigen::Matrix2d covariance = Eigen::Matrix2d::Zero();  ///< rad^2, about basis() of down
-  double white_sigma = 0.0;      ///< rad, the averaged (noise) part alone
-  double map_sigma = 0.0;        ///< rad, the tags' world poses' part alone
-  unsigned records = 0;          ///< records used
-  unsigned rejected = 0;         ///< records gated out
-  unsigned refused = 0;          ///< records add() refused (not stored)
-  unsigned frames = 0;           ///< distinct images among the records used
-  unsigned independent = 0;      ///< correlation_time bins among them
-  double rms_residual = 0.0;     ///< rad, RMS angle of the records used about the mean
+  double white_sigma = 0.0;                              ///< rad, the averaged (noise) part alone
+  double map_sigma = 0.0;                                ///< rad, the tags' world poses' part alone
+  unsigned records = 0;                                  ///< records used
+  unsigned rejected = 0;                                 ///< records gated out
+  unsigned refused = 0;                                  ///< records add() refused (not stored)
+  unsigned frames = 0;                                   ///< distinct images among the records used
+  unsigned independent = 0;                              ///< correlation_time bins among them
+  double rms_residual = 0.0;                             ///< rad, RMS angle of the records used about the mean
   bool has_depth = false;
-  double depth = 0.0;            ///< depth of the world origin below the surface, metres
-  double depth_sigma = 0.0;      ///< metres
+  double depth = 0.0;        ///< depth of the world origin below the surface, metres
+  double depth_sigma = 0.0;  ///< metres
   unsigned depth_records = 0;
 };
 

@@ -138,10 +138,11 @@ public:
    * which joins the running call when stamped at or after its start. A frame whose call ended (or was replaced)
    * meanwhile is ignored. The first detection of each id of the pair counts for its statistics; with both passing
    * the gates the frame is collected, and the call ends (kCollected) with request.min_frames of them.
+   * @param aiding the vehicle's sensors at the image (FrameAiding, gravity_estimator.h), kept with the frame
    * @return per tag: used by the call (both tags of a collected frame).
    */
   std::vector<bool> addFrame(unsigned long serial, double stamp, const std::vector<TagView>& tags,
-                             const CameraModel& camera);
+                             const CameraModel& camera, const FrameAiding& aiding = FrameAiding());
 
   /// Ends the call and returns its outcome (state kIdle and no frames when none ran); the collector is then idle.
   CollectOutcome finish();

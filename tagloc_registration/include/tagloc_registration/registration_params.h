@@ -32,6 +32,16 @@ struct RegistrationParams
   double clock_stall_timeout = 10.0;                  ///< seconds of wall time with ROS time standing still
   int queue_size = 5;                                 ///< image subscriber queue
   double preview_rate = 5.0;                          ///< Hz (wall time) of ~detections between calls, 0 = off
+  // The vehicle's IMU and pressure sensor (gravity and the reference tag's depth in the map).
+  std::string base_frame = "base_link";  ///< the pressure sensor sits at its origin (tf camera <- base_frame)
+  std::string imu_topic;                 ///< sensor_msgs/Imu; "" = not used
+  std::string pressure_topic;            ///< sensor_msgs/FluidPressure; "" = not used
+  double water_density = 1025.0;         ///< kg/m^3
+  double surface_pressure = 101325.0;    ///< Pa, at the water surface (the atmosphere)
+  double imu_attitude_sigma = 0.0035;    ///< rad, white attitude noise of the IMU per axis (0.2 deg)
+  double pressure_sigma = 150.0;         ///< Pa, pressure noise (1.5 cm of sea water)
+  double imu_max_gap = 0.1;              ///< s, longest gap between IMU messages interpolated across
+  double pressure_max_gap = 0.5;         ///< s, same for the pressure messages
   QualityGates gates;
   RegistrarParams registrar;  ///< family, world frame, reference tag and size are copied in by finalise()
   DetectorParams detector;    ///< family and max_hamming are copied in by finalise()
@@ -50,6 +60,7 @@ void visitParameters(RegistrationParams& p, Visitor&& visit)
   visit("reference_tag", p.reference_tag);
   visit("world_frame", p.world_frame);
   visit("camera_frame", p.camera_frame);
+  visit("base_frame", p.base_frame);
   visit("min_frames", p.min_frames);
   visit("timeout", p.timeout);
   visit("clock_stall_timeout", p.clock_stall_timeout);
@@ -70,6 +81,16 @@ void visitParameters(RegistrationParams& p, Visitor&& visit)
   visit("corner_sigma", p.registrar.estimator.corner_sigma);
   visit("repeat_max_mahalanobis", p.registrar.repeat_max_mahalanobis);
   visit("pose_graph", p.registrar.use_pose_graph);
+  visit("imu_topic", p.imu_topic);
+  visit("pressure_topic", p.pressure_topic);
+  visit("water_density", p.water_density);
+  visit("surface_pressure", p.surface_pressure);
+  visit("imu_attitude_sigma", p.imu_attitude_sigma);
+  visit("imu_attitude_bias_sigma", p.registrar.gravity.bias_sigma);
+  visit("imu_correlation_time", p.registrar.gravity.correlation_time);
+  visit("imu_max_gap", p.imu_max_gap);
+  visit("pressure_sigma", p.pressure_sigma);
+  visit("pressure_max_gap", p.pressure_max_gap);
   visit("quad_decimate", p.detector.quad_decimate);
   visit("quad_sigma", p.detector.quad_sigma);
   visit("refine_edges", p.detector.refine_edges);

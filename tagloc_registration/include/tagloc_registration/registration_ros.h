@@ -10,6 +10,12 @@
  * call's logic (which frames count, when it ends, the failure message) is tagloc::PairCollector (ROS-free). While a
  * call collects frames every image is processed; otherwise images are processed for the ~detections preview only, at
  * most ~preview_rate per second (wall time) and only while someone subscribes.
+ *
+ * With ~imu_topic (and ~pressure_topic) set, the IMU's attitudes (and the pressure sensor's depths) are buffered on
+ * the node handle's queue; each image of a call gets the gravity direction in its camera frame (through the tf
+ * camera <- Imu frame_id) and the camera's depth (through the tf camera <- ~base_frame), which the registrar turns
+ * into the map's gravity and reference depth. A sensor that is missing, late or stopped only leaves images without
+ * them (warned, throttled); registration never waits for it.
  */
 #pragma once
 
@@ -18,13 +24,18 @@
 #include <ros/callback_queue.h>
 #include <ros/ros.h>
 #include <sensor_msgs/CameraInfo.h>
+#include <sensor_msgs/FluidPressure.h>
 #include <sensor_msgs/Image.h>
+#include <sensor_msgs/Imu.h>
 #include <std_srvs/Trigger.h>
 #include <tagloc_msgs/RegisterPair.h>
 #include <tagloc_msgs/SaveMap.h>
+#include <tf2_ros/buffer.h>
 #include <tf2_ros/static_transform_broadcaster.h>
+#include <tf2_ros/transform_listener.h>
 
 #include <condition_variable>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -32,6 +43,7 @@
 #include <string>
 #include <vector>
 
+#include "tagloc_localisation/attitude.h"
 #include "tagloc_localisation/camera_model.h"
 #include "tagloc_localisation/detector.h"
 #include "tagloc_localisation/ros_common.h"
@@ -93,6 +105,13 @@ private:
   void diagnose(diagnostic_updater::DiagnosticStatusWrapper& status);
   /// tf world_frame -> tag_<id> (one static broadcaster, one vector), ~markers and ~report from the registrar.
   void publishMap();
+  void imuCallback(const sensor_msgs::ImuConstPtr& msg);
+  void pressureCallback(const sensor_msgs::FluidPressureConstPtr& msg);
+  /// The IMU's gravity and the camera's depth at an image (camera frame = its frame_id), what the sensors can give
+  /// (image thread only; what they cannot is warned, throttled, and kept for the diagnostics).
+  FrameAiding aidingAt(const std_msgs::Header& image);
+  /// Static tf target <- source, cached once found (the mounts are static); nothing (the reason in *why) otherwise.
+  std::optional<Eigen::Isometry3d> mount(const std::string& target, const std::string& source, std::string* why);
 
   ros::NodeHandle nh_;
   ros::NodeHandle pnh_;
@@ -136,6 +155,20 @@ private:
   bool last_call_ok_ = true;
   AddPairResult last_loop_;  ///< the last accepted pair that closed a loop (closes_loop false: none yet)
   tf2_ros::StaticTransformBroadcaster tf_broadcaster_;
+
+  // The vehicle's IMU and pressure sensor (only with ~imu_topic / ~pressure_topic).
+  ros::Subscriber imu_sub_, pressure_sub_;
+  std::unique_ptr<tf2_ros::Buffer> tf_buffer_;
+  std::unique_ptr<tf2_ros::TransformListener> tf_listener_;
+  std::mutex sensor_mutex_;  ///< attitudes_, depths_, imu_frame_, the counts
+  AttitudeBuffer attitudes_;
+  ScalarBuffer depths_;  ///< depth of base_frame's origin, metres
+  std::string imu_frame_;
+  unsigned long imu_messages_ = 0, imu_without_orientation_ = 0, pressure_messages_ = 0;
+  // Image thread only, but read by the diagnostics under sensor_mutex_.
+  std::map<std::pair<std::string, std::string>, Eigen::Isometry3d> mounts_;
+  unsigned long aided_images_ = 0, unaided_images_ = 0;
+  std::string aiding_problem_;  ///< why the last image got no gravity (or depth), empty when it did
 };
 
 }  // namespace tagloc

@@ -80,8 +80,8 @@ double median(std::vector<double> v)
 struct WorldRecord
 {
   const GravityRecord* record;
-  Eigen::Vector3d v;        ///< down in world
-  Eigen::Vector3d u;        ///< down in the tag frame
+  Eigen::Vector3d v;  ///< down in world
+  Eigen::Vector3d u;  ///< down in the tag frame
   Eigen::Matrix3d R_world_tag;
   Eigen::Vector3d t_world_cam;
 };
@@ -134,14 +134,12 @@ bool GravityEstimator::add(const GravityRecord& record, std::string* why)
   {
     return refuse("gravity: " + problem);
   }
-  if (!std::isfinite(record.stamp) || !record.T_cam_tag.matrix().allFinite() ||
-      !record.rotation_covariance.allFinite())
+  if (!std::isfinite(record.stamp) || !record.T_cam_tag.matrix().allFinite() || !record.rotation_covariance.allFinite())
   {
     return refuse("stamp, tag pose or its covariance not finite");
   }
-  if (record.aiding.depth &&
-      !(std::isfinite(*record.aiding.depth) && std::isfinite(record.aiding.depth_sigma) &&
-        record.aiding.depth_sigma >= 0.0))
+  if (record.aiding.depth && !(std::isfinite(*record.aiding.depth) && std::isfinite(record.aiding.depth_sigma) &&
+                               record.aiding.depth_sigma >= 0.0))
   {
     return refuse("depth or its sigma not finite, or the sigma negative");
   }

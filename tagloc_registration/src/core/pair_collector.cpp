@@ -164,7 +164,7 @@ void PairCollector::countBadImage(unsigned long serial, const std::string& probl
 }
 
 std::vector<bool> PairCollector::addFrame(unsigned long serial, double stamp, const std::vector<TagView>& tags,
-                                          const CameraModel& camera)
+                                          const CameraModel& camera, const FrameAiding& aiding)
 {
   std::vector<bool> used(tags.size(), false);
   if (state_ != CollectState::kCollecting)
@@ -231,6 +231,7 @@ std::vector<bool> PairCollector::addFrame(unsigned long serial, double stamp, co
   f.parent = *parent.obs;
   f.child = *child.obs;
   f.camera = camera;
+  f.aiding = aiding;
   frames_.push_back(f);
   used[index[0]] = true;
   used[index[1]] = true;

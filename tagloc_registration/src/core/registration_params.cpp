@@ -120,6 +120,37 @@ std::vector<ParameterError> checkParameters(const RegistrationParams& p)
   {
     fail("repeat_max_mahalanobis", num(p.registrar.repeat_max_mahalanobis), "must be > 0");
   }
+  if (p.base_frame.empty())
+  {
+    fail("base_frame", "''", "must not be empty (the frame the pressure sensor sits at)");
+  }
+  const auto positive = [&](const char* name, double v, const std::string& unit)
+  {
+    if (!(v > 0.0 && std::isfinite(v)))
+    {
+      fail(name, num(v), "must be > 0 (" + unit + ")");
+    }
+  };
+  positive("water_density", p.water_density, "kg/m^3; 1025 sea water, 1000 fresh water");
+  if (!(p.surface_pressure >= 0.0 && std::isfinite(p.surface_pressure)))
+  {
+    fail("surface_pressure", num(p.surface_pressure), "must be >= 0 (Pa; 101325 at sea level)");
+  }
+  if (!(p.imu_attitude_sigma > 0.0 && p.imu_attitude_sigma < 0.5))
+  {
+    fail("imu_attitude_sigma", num(p.imu_attitude_sigma), "must be in (0, 0.5) (radians)");
+  }
+  if (!(p.registrar.gravity.bias_sigma >= 0.0 && p.registrar.gravity.bias_sigma < 0.5))
+  {
+    fail("imu_attitude_bias_sigma", num(p.registrar.gravity.bias_sigma), "must be in [0, 0.5) (radians)");
+  }
+  if (!(p.registrar.gravity.correlation_time >= 0.0 && std::isfinite(p.registrar.gravity.correlation_time)))
+  {
+    fail("imu_correlation_time", num(p.registrar.gravity.correlation_time), "must be >= 0 (seconds)");
+  }
+  positive("imu_max_gap", p.imu_max_gap, "seconds");
+  positive("pressure_sigma", p.pressure_sigma, "Pa");
+  positive("pressure_max_gap", p.pressure_max_gap, "seconds");
   if (p.detector.nthreads < 1)
   {
     fail("nthreads", std::to_string(p.detector.nthreads), "must be >= 1 (detector threads)");
