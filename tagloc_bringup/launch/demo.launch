@@ -15,6 +15,10 @@
   <arg name="camera_mount" default="0 0 0 -1.5708 0 -1.5708"/>
   <arg name="reference_tag" default="0"/>
   <arg name="rviz" default="false"/>
+  <arg name="imu" default="" doc="sensor_msgs/Imu topic of the vehicle (attitude in a gravity-aligned frame, arbitrary yaw); empty = not used"/>
+  <arg name="pressure" default="" doc="sensor_msgs/FluidPressure topic (Pa) of a depth sensor at base_frame's origin; empty = not used"/>
+  <arg name="imu_frame" default="imu_link" doc="the Imu messages' header frame_id (child of the imu_mount static tf)"/>
+  <arg name="imu_mount" default="0 0 0 0 0 0" doc="x y z yaw pitch roll of imu_frame in base_frame (static tf, published when imu is set)"/>
   <!-- beyond the common args -->
   <arg name="scene" default="lab" doc="bundled scene name: lab, tank, netpen_frame"/>
   <arg name="fixtures" default="$(find tagloc_bringup)/../build/tagloc_demo/$(arg scene)"
@@ -29,6 +33,9 @@
 
   <node pkg="tf2_ros" type="static_transform_publisher" name="tagloc_camera_mount"
         args="$(arg camera_mount) $(arg base_frame) $(arg camera_frame)"/>
+
+  <node if="$(eval arg('imu') != '')" pkg="tf2_ros" type="static_transform_publisher" name="tagloc_imu_mount"
+        args="$(arg imu_mount) $(arg base_frame) $(arg imu_frame)"/>
   <node pkg="nodelet" type="nodelet" name="tagloc_manager" args="manager" output="$(arg output)"/>
 
   <node pkg="nodelet" type="nodelet" name="tagloc_registration" output="$(arg output)"
@@ -41,6 +48,8 @@
     <param name="base_frame" value="$(arg base_frame)"/>
     <param name="camera_frame" value="$(arg camera_frame)"/>
     <param name="reference_tag" value="$(arg reference_tag)"/>
+    <param if="$(eval arg('imu') != '')" name="imu_topic" type="str" value="$(arg imu)"/>
+    <param if="$(eval arg('pressure') != '')" name="pressure_topic" type="str" value="$(arg pressure)"/>
     <remap from="camera/image_raw" to="$(arg camera_ns)/$(arg image)"/>
   </node>
 
@@ -55,6 +64,8 @@
     <param name="camera_frame" value="$(arg camera_frame)"/>
     <param name="reference_tag" value="$(arg reference_tag)"/>
     <param name="estimator" value="$(arg estimator)"/>
+    <param if="$(eval arg('imu') != '')" name="imu_topic" type="str" value="$(arg imu)"/>
+    <param if="$(eval arg('pressure') != '')" name="pressure_topic" type="str" value="$(arg pressure)"/>
     <remap from="image" to="$(arg camera_ns)/$(arg image)"/>
   </node>
 

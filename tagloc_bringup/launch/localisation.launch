@@ -15,6 +15,10 @@
   <arg name="camera_mount" default="0 0 0 -1.5708 0 -1.5708"/>
   <arg name="reference_tag" default="0" doc="accepted for symmetry with registration.launch; unused here (the map fixes the world frame)"/>
   <arg name="rviz" default="true"/>
+  <arg name="imu" default="" doc="sensor_msgs/Imu topic of the vehicle (attitude in a gravity-aligned frame, arbitrary yaw); empty = not used"/>
+  <arg name="pressure" default="" doc="sensor_msgs/FluidPressure topic (Pa) of a depth sensor at base_frame's origin; empty = not used"/>
+  <arg name="imu_frame" default="imu_link" doc="the Imu messages' header frame_id (child of the imu_mount static tf)"/>
+  <arg name="imu_mount" default="0 0 0 0 0 0" doc="x y z yaw pitch roll of imu_frame in base_frame (static tf, published when imu is set)"/>
   <!-- beyond the common args -->
   <arg name="estimator" default="fused" doc="fused (all visible map tags) or best_tag (paper Eq. 6)"/>
   <arg name="odom_frame" default="" doc="set to publish world_frame -> odom_frame (REP-105) instead of -> base_frame"/>
@@ -26,6 +30,9 @@
 
   <node pkg="tf2_ros" type="static_transform_publisher" name="tagloc_camera_mount"
         args="$(arg camera_mount) $(arg base_frame) $(arg camera_frame)"/>
+
+  <node if="$(eval arg('imu') != '')" pkg="tf2_ros" type="static_transform_publisher" name="tagloc_imu_mount"
+        args="$(arg imu_mount) $(arg base_frame) $(arg imu_frame)"/>
 
   <node unless="$(arg standalone)" pkg="nodelet" type="nodelet" name="tagloc_manager" args="manager"
         output="$(arg output)"/>
@@ -42,6 +49,8 @@
     <param name="estimator" value="$(arg estimator)"/>
     <param name="odom_frame" value="$(arg odom_frame)"/>
     <param name="publish_tf" value="$(arg publish_tf)"/>
+    <param if="$(eval arg('imu') != '')" name="imu_topic" type="str" value="$(arg imu)"/>
+    <param if="$(eval arg('pressure') != '')" name="pressure_topic" type="str" value="$(arg pressure)"/>
     <remap from="image" to="$(arg camera_ns)/$(arg image)"/>
     <remap from="camera_info" to="$(arg camera_ns)/camera_info"/>
   </node>

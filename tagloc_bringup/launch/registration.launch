@@ -17,6 +17,10 @@
   <arg name="camera_mount" default="0 0 0 -1.5708 0 -1.5708"/>
   <arg name="reference_tag" default="0"/>
   <arg name="rviz" default="true"/>
+  <arg name="imu" default="" doc="sensor_msgs/Imu topic of the vehicle (attitude in a gravity-aligned frame, arbitrary yaw); empty = not used"/>
+  <arg name="pressure" default="" doc="sensor_msgs/FluidPressure topic (Pa) of a depth sensor at base_frame's origin; empty = not used"/>
+  <arg name="imu_frame" default="imu_link" doc="the Imu messages' header frame_id (child of the imu_mount static tf)"/>
+  <arg name="imu_mount" default="0 0 0 0 0 0" doc="x y z yaw pitch roll of imu_frame in base_frame (static tf, published when imu is set)"/>
   <!-- beyond the common args -->
   <arg name="standalone" default="false" doc="run the nodelet in its own process instead of tagloc_manager"/>
   <arg name="config" default="$(find tagloc_registration)/config/registration.yaml" doc="parameter file"/>
@@ -25,6 +29,9 @@
 
   <node pkg="tf2_ros" type="static_transform_publisher" name="tagloc_camera_mount"
         args="$(arg camera_mount) $(arg base_frame) $(arg camera_frame)"/>
+
+  <node if="$(eval arg('imu') != '')" pkg="tf2_ros" type="static_transform_publisher" name="tagloc_imu_mount"
+        args="$(arg imu_mount) $(arg base_frame) $(arg imu_frame)"/>
 
   <node unless="$(arg standalone)" pkg="nodelet" type="nodelet" name="tagloc_manager" args="manager"
         output="$(arg output)"/>
@@ -39,6 +46,8 @@
     <param name="base_frame" value="$(arg base_frame)"/>
     <param name="camera_frame" value="$(arg camera_frame)"/>
     <param name="reference_tag" value="$(arg reference_tag)"/>
+    <param if="$(eval arg('imu') != '')" name="imu_topic" type="str" value="$(arg imu)"/>
+    <param if="$(eval arg('pressure') != '')" name="pressure_topic" type="str" value="$(arg pressure)"/>
     <remap from="camera/image_raw" to="$(arg camera_ns)/$(arg image)"/>
     <remap from="camera/camera_info" to="$(arg camera_ns)/camera_info"/>
   </node>
