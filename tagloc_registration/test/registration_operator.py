@@ -26,6 +26,11 @@ Parameters (private, tolerances as <test> params):
   ~min_settled_id_match (0.95): fraction of the frames with the camera settled on a pair whose detected ids are
       exactly the fully visible ones of the ground truth (the moving frames are blurred: reported only)
   ~in_map_lag (s, 0.5): in_map is checked on images stamped before the call that connects the tag or this long after
+  ~scene_file (str, optional): the scene (tagloc_scene/1, z up) whose reference tag gives the true gravity in the
+      world frame; with it the saved map must carry gravity within ~max_gravity_error (rad, 0.0035) and
+      ~max_gravity_error_over_sigma (4.0) sigmas, gravity_frames >= ~min_gravity_frames (100), and, with
+      ~surface_depth (m, the depth of the scene's z = 0), reference_depth within ~max_depth_error (m, 0.02) and
+      4 sigmas. Without it the map must have no gravity and no reference_depth (no IMU: the map as without one).
   ~max_median_corner_error (px, 0.3), ~max_median_position_error (fraction of the distance, 0.005),
       ~max_median_rotation_error (rad, 0.0087): ~detections corners and tag poses against the ground truth
 The live ~detections are recorded all along and checked against the images (stamps, frame) and the ground truth
@@ -554,6 +559,51 @@ class LabRegistration(unittest.TestCase):
         print("\n".join(lines))
         sys.stdout.flush()
         self.assertEqual(failures, [])
+
+    def test_9_gravity(self):
+        self.assertTrue(self.s.final_save.success, self.s.final_save.message)
+        data, _, _ = load_map(self.s.map_path)
+        scene_file = rospy.get_param("~scene_file", "")
+        if not scene_file:
+            self.assertNotIn("gravity", data)
+            self.assertNotIn("reference_depth", data)
+            return
+        with open(scene_file) as f:
+            scene = yaml.safe_load(f)
+        ref = int(scene.get("reference_tag", 0))
+        tag = [t for t in scene["tags"] if int(t["id"]) == ref][0]
+        if "quaternion" in tag:
+            x, y, z, w = [float(v) for v in tag["quaternion"]]
+            R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                          [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                          [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        else:
+            r, p, yw = [float(v) for v in tag["rpy"]]
+            Rx = np.array([[1, 0, 0], [0, math.cos(r), -math.sin(r)], [0, math.sin(r), math.cos(r)]])
+            Ry = np.array([[math.cos(p), 0, math.sin(p)], [0, 1, 0], [-math.sin(p), 0, math.cos(p)]])
+            Rz = np.array([[math.cos(yw), -math.sin(yw), 0], [math.sin(yw), math.cos(yw), 0], [0, 0, 1]])
+            R = Rz @ Ry @ Rx
+        truth = R.T @ np.array([0.0, 0.0, -1.0])
+        self.assertIn("gravity", data, "the map has no gravity although an IMU was given")
+        g = np.array([float(data["gravity"][k]) for k in ("x", "y", "z")])
+        err = math.atan2(np.linalg.norm(np.cross(g, truth)), float(g @ truth))
+        sigma = float(data["gravity_sigma"])
+        frames = int(data["gravity_frames"])
+        lines = ["", "gravity in the map: %.4f deg from the truth, sigma %.4f deg, %d images" % (
+            math.degrees(err), math.degrees(sigma), frames)]
+        self.assertLess(err, float(rospy.get_param("~max_gravity_error", 0.0035)))
+        self.assertLess(err, float(rospy.get_param("~max_gravity_error_over_sigma", 4.0)) * sigma)
+        self.assertGreaterEqual(frames, int(rospy.get_param("~min_gravity_frames", 100)))
+        if rospy.has_param("~surface_depth"):
+            depth_truth = float(rospy.get_param("~surface_depth")) - float(tag["position"][2])
+            self.assertIn("reference_depth", data)
+            derr = float(data["reference_depth"]) - depth_truth
+            lines.append("reference depth: %.4f m (truth %.4f m), sigma %.4f m" % (
+                float(data["reference_depth"]), depth_truth, float(data["reference_depth_sigma"])))
+            self.assertLess(abs(derr), float(rospy.get_param("~max_depth_error", 0.02)))
+            self.assertLess(abs(derr), 4.0 * float(data["reference_depth_sigma"]))
+        print("\n".join(lines))
+        sys.stdout.flush()
 
 
 if __name__ == "__main__":
