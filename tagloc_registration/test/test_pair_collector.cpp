@@ -194,6 +194,38 @@ TEST(PairCollector, WaitsForASimulatedClockToStart)
   EXPECT_EQ(c.tick(22.0, 61.1), CollectState::kTimedOut);
 }
 
+TEST(PairCollector, FramesKeepTheSensorsOfTheirImage)
+{
+  PairCollector c(params());
+  View view;
+  c.start(request(3), 50.0);
+  ASSERT_EQ(c.tick(10.0, 50.1), CollectState::kCollecting);
+  for (int k = 0; k < 3; ++k)
+  {
+    const double stamp = 10.0 + 0.1 * k;
+    FrameAiding aiding;
+    if (k != 1)  // the IMU missed the second image
+    {
+      aiding.gravity = GravityMeasurement{Eigen::Vector3d(0.0, std::sin(0.1 * k), std::cos(0.1 * k)), 0.003};
+      aiding.depth = 2.0 + k;
+      aiding.depth_sigma = 0.01;
+    }
+    const unsigned long call = c.admit(stamp, "");
+    ASSERT_NE(call, 0u);
+    c.addFrame(call, stamp, view.tags({kParent, kChild}), view.camera, aiding);
+  }
+  const CollectOutcome out = c.finish();
+  ASSERT_EQ(out.state, CollectState::kCollected);
+  ASSERT_EQ(out.frames.size(), 3u);
+  ASSERT_TRUE(out.frames[0].aiding.gravity && out.frames[2].aiding.gravity);
+  EXPECT_FALSE(out.frames[1].aiding.gravity);
+  EXPECT_FALSE(out.frames[1].aiding.depth);
+  EXPECT_NEAR(out.frames[2].aiding.gravity->down.y(), std::sin(0.2), 1e-15);
+  EXPECT_DOUBLE_EQ(*out.frames[2].aiding.depth, 4.0);
+  // The inverted frame of a repeat keeps them.
+  EXPECT_DOUBLE_EQ(*swapped(out.frames[2]).aiding.depth, 4.0);
+}
+
 TEST(PairCollector, AClockThatNeverStartsAborts)
 {
   PairCollector c(params());

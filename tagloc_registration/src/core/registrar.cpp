@@ -99,7 +99,8 @@ GravityEstimate Registrar::estimateGravity(const std::vector<StoredEdge>& edges,
         r.tag = ids[k];
         r.T_cam_tag = alt[k] ? obs.T_cam_tag_alt : obs.T_cam_tag;
         r.aiding = f.aiding;
-        // Single-image rotation bound of the tag's pose (corner noise of the edge's estimate).
+        // Single-image rotation bound of the tag's pose (corner noise of the edge's estimate, at least 0.05 px: an
+        // estimate from near-perfect corners must not make one image's tag pose exact).
         const double corner_sigma = std::max(se.estimate.corner_sigma, 0.05);
         const Matrix6d info = tagPoseInformation(r.T_cam_tag, params_.tag_size, f.camera, corner_sigma);
         const Eigen::LDLT<Matrix6d> ldlt(info);
