@@ -28,6 +28,7 @@ catkin_package(
 set(TAGLOC_CORE_LIBRARIES ${catkin_LIBRARIES})
 list(FILTER TAGLOC_CORE_LIBRARIES INCLUDE REGEX "tagloc_core")
 add_library(tagloc_registration_core
+  src/core/gravity_estimator.cpp
   src/core/pair_collector.cpp
   src/core/pair_estimator.cpp
   src/core/pose_graph.cpp
@@ -64,6 +65,7 @@ install(DIRECTORY config test DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
 if(CATKIN_ENABLE_TESTING)
   catkin_add_gtest(tagloc_registration_core-test
     test/test_main.cpp
+    test/test_gravity_estimator.cpp
     test/test_pair_estimator.cpp
     test/test_pose_graph.cpp
     test/test_registrar.cpp
@@ -87,6 +89,9 @@ if(CATKIN_ENABLE_TESTING)
       map_path:=${CMAKE_BINARY_DIR}/tagloc_registration_services_test_map.yaml)
     add_rostest(test/registration_lab.test DEPENDENCIES tagloc_fixtures tagloc_registration_nodelet
       ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures map_path:=${CMAKE_BINARY_DIR}/tagloc_registration_lab_test_map.yaml)
+    add_rostest(test/registration_gravity.test DEPENDENCIES tagloc_fixtures tagloc_registration_nodelet
+      ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures
+      map_path:=${CMAKE_BINARY_DIR}/tagloc_registration_gravity_test_map.yaml)
     # Nodelets loaded and unloaded 30 times into one manager while images flow: services, output, manager RSS. Only
     # the registration nodelet here: with kinds:="localisation registration" the localisation nodelet is cycled too,
     # and one of its instances sometimes answers no ~reload_map call although the service is advertised (a known
