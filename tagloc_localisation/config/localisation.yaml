@@ -29,6 +29,17 @@ prior_translation_sigma: 0.1  # double, m: motion between consecutive images for
 prior_rotation_sigma: 0.1     # double, rad
 evidence_time: 3.0            # double, s: memory of a track's accumulated evidence
 max_alternative_probability: 0.01  # double 0..1: a pose whose other candidates keep more probability is refused
+
+# --- the vehicle's attitude sensor (used with a map that has gravity: registration with an IMU) ---
+imu_topic: ""                 # string: sensor_msgs/Imu topic ("" = not used; the launch's `imu` arg sets it)
+pressure_topic: ""            # string: sensor_msgs/FluidPressure topic (the launch's `pressure` arg; not used here yet)
+imu_max_gap: 0.1              # double > 0, s: IMU samples further apart are not interpolated (no prior for the image)
+imu_attitude_sigma: 0.0035    # double > 0, rad: the IMU's roll/pitch error (0.2 deg)
+imu_heading_noise: 0.0035     # double > 0, rad: the IMU's yaw noise from one sample to the next
+imu_heading_random_walk: 0.001  # double >= 0, rad/sqrt(s): how fast the tie of the IMU's yaw to the world's loses trust
+heading_tie_sigma: 0.0087     # double > 0, rad: a pose ties the IMU's yaw to the world's only when its heading is this sure
+heading_max_sigma: 0.035      # double >= 0, rad: a tie less sure than this gives no heading (gravity still used)
+attitude_gate: 16.0           # double > 0, chi-square: a prior that no candidate pose agrees with is left out
                                   # (no pose) instead of published with the mixture covariance; 1 = never refused
 eq6_distance_scale: 1.0       # double, m: Eq. 6 score = distance / this + viewing angle / eq6_angle_scale
 eq6_angle_scale: 0.5          # double, rad

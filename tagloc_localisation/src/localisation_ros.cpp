@@ -35,6 +35,18 @@ LocalisationRos::LocalisationRos(ros::NodeHandle nh, ros::NodeHandle pnh, const 
   advertise();
   loadFirstMap();
   startDiagnostics();
+  if (!params_.imu_topic.empty())
+  {
+    imu_buffer_ = AttitudeBuffer(2.0, params_.imu_max_gap);
+    imu_sub_ = nh_.subscribe(params_.imu_topic, 200, &LocalisationRos::imuCallback, this);
+    NODELET_INFO("tagloc localisation: IMU attitude on %s (a prior with a map that has gravity)",
+                 imu_sub_.getTopic().c_str());
+  }
+  if (!params_.pressure_topic.empty())
+  {
+    NODELET_INFO("tagloc localisation: ~pressure_topic %s is not used by the localisation (yet)",
+                 params_.pressure_topic.c_str());
+  }
   it_ = std::make_unique<image_transport::ImageTransport>(nh_);
   const image_transport::TransportHints hints("raw", ros::TransportHints(), pnh_);
   camera_sub_ = it_->subscribeCamera("image", static_cast<uint32_t>(params_.queue_size),
@@ -235,7 +247,68 @@ std::shared_ptr<const PipelineFrame> LocalisationRos::makeFrame(const sensor_msg
   frame->camera = camera_;
   frame->stamp = image->header.stamp.toSec();
   frame->frame_id = image->header.frame_id;
+  if (imu_sub_)
+  {
+    frame->imu = imuAttitudeAt(image->header);
+  }
   return frame;
+}
+
+void LocalisationRos::imuCallback(const sensor_msgs::ImuConstPtr& msg)
+{
+  AttitudeSample sample;
+  std::string why;
+  std::lock_guard<std::mutex> lock(imu_mutex_);
+  ++imu_messages_;
+  bool ok = attitudeSampleOf(*msg, &sample, &why);
+  if (ok && !imu_buffer_.add(sample))
+  {
+    ok = false;
+    why = "stamp not newer than the previous one";
+  }
+  if (!ok)
+  {
+    ++imu_refused_;
+    NODELET_WARN_THROTTLE(10.0, "IMU message on %s at %.3f ignored: %s", imu_sub_.getTopic().c_str(),
+                          msg->header.stamp.toSec(), why.c_str());
+    return;
+  }
+  imu_frame_ = msg->header.frame_id;
+}
+
+std::optional<ImuAttitude> LocalisationRos::imuAttitudeAt(const std_msgs::Header& image)
+{
+  std::optional<Eigen::Quaterniond> q;
+  std::string imu_frame;
+  {
+    std::lock_guard<std::mutex> lock(imu_mutex_);
+    q = imu_buffer_.attitudeAt(image.stamp.toSec());
+    imu_frame = imu_frame_;
+  }
+  if (!q)
+  {
+    return std::nullopt;
+  }
+  auto it = imu_mounts_.find(image.frame_id + " " + imu_frame);
+  if (it == imu_mounts_.end())
+  {
+    try
+    {
+      const Eigen::Isometry3d T_cam_imu =
+          tf2::transformToEigen(tf_buffer_.lookupTransform(image.frame_id, imu_frame, ros::Time(0)));
+      it = imu_mounts_.emplace(image.frame_id + " " + imu_frame, T_cam_imu.linear()).first;
+    }
+    catch (const tf2::TransformException& ex)
+    {
+      NODELET_WARN_THROTTLE(5.0, "no IMU mount %s <- %s: %s; no attitude prior", image.frame_id.c_str(),
+                            imu_frame.c_str(), ex.what());
+      return std::nullopt;
+    }
+  }
+  ImuAttitude a;
+  a.q_G_imu = *q;
+  a.R_cam_imu = it->second;
+  return a;
 }
 
 bool LocalisationRos::mountOf(const PipelineFrame& frame, Eigen::Isometry3d* T_base_cam, std::string* error)
@@ -426,6 +499,16 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   stat.add("windows at full resolution (small tags)", c.full_res_windows);
   stat.add("windows from search seeds", c.seeded_windows);
   stat.add("tracking losses (windows found no map tag)", c.lost_frames);
+  if (imu_sub_)
+  {
+    std::lock_guard<std::mutex> lock(imu_mutex_);
+    stat.add("IMU", imu_sub_.getTopic() + ": " + std::to_string(imu_messages_) + " messages, " +
+                        std::to_string(imu_refused_) + " ignored");
+  }
+  stat.add("estimates with the IMU attitude prior", c.attitude_used);
+  stat.add("... with its heading (IMU yaw tied to the world)", c.heading_used);
+  stat.add("attitude priors left out (no candidate pose agreed)", c.attitude_rejected);
+  stat.add("frames without an IMU attitude (map with gravity)", c.attitude_missing);
   stat.add("last problem", pipeline_->lastProblem());
 }
 

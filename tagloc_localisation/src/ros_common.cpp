@@ -260,4 +260,22 @@ std::string describeImage(const sensor_msgs::Image& image)
   return s.str();
 }
 
+bool attitudeSampleOf(const sensor_msgs::Imu& msg, AttitudeSample* sample, std::string* why)
+{
+  if (msg.orientation_covariance[0] == -1.0)
+  {
+    *why = "no orientation (orientation_covariance[0] == -1)";
+    return false;
+  }
+  const Eigen::Quaterniond q(msg.orientation.w, msg.orientation.x, msg.orientation.y, msg.orientation.z);
+  if (!q.coeffs().allFinite() || std::abs(q.norm() - 1.0) > 0.1)
+  {
+    *why = "orientation not a finite unit quaternion";
+    return false;
+  }
+  sample->stamp = msg.header.stamp.toSec();
+  sample->q_G_imu = q.normalized();
+  return true;
+}
+
 }  // namespace tagloc

@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "tagloc_localisation/attitude.h"
 #include "tagloc_localisation/detector.h"
 #include "tagloc_localisation/fused_pose.h"
 #include "tagloc_localisation/parameter_error.h"
@@ -36,6 +37,13 @@ struct LocalisationParams
   DetectorParams detector;            ///< the full-frame detector
   TagTrackerParams tracker;
   LocaliserParams localiser;
+  /// The vehicle's attitude sensor (attitude.h): sensor_msgs/Imu topic, empty = not used; with a map that has
+  /// gravity, its attitude at each image's stamp is the fused estimator's prior.
+  std::string imu_topic;
+  /// sensor_msgs/FluidPressure topic (the launch passes it to both nodelets; the localisation does not use depth yet).
+  std::string pressure_topic;
+  double imu_max_gap = 0.1;     ///< s: IMU samples further apart than this are not interpolated between
+  AttitudeAidingParams aiding;  ///< noise of the IMU's attitude, the heading tie
 };
 
 /**
@@ -96,6 +104,15 @@ void visitParameters(LocalisationParams& p, Visitor&& visit)
   visit("max_alternative_probability", l.max_alternative_probability);
   visit("max_iterations", l.max_iterations);
   visit("max_hypotheses", l.max_hypotheses);
+  visit("imu_topic", p.imu_topic);
+  visit("pressure_topic", p.pressure_topic);
+  visit("imu_max_gap", p.imu_max_gap);
+  visit("imu_attitude_sigma", p.aiding.tilt_sigma);
+  visit("imu_heading_noise", p.aiding.heading_noise);
+  visit("imu_heading_random_walk", p.aiding.heading_random_walk);
+  visit("heading_tie_sigma", p.aiding.heading_tie_sigma);
+  visit("heading_max_sigma", p.aiding.heading_max_sigma);
+  visit("attitude_gate", l.attitude_gate_chi2);
   visit("diagnostics_min_rate", p.diagnostics_min_rate);
 }
 

@@ -32,6 +32,7 @@
 #include <string>
 #include <vector>
 
+#include "tagloc_localisation/attitude.h"
 #include "tagloc_localisation/camera_model.h"
 #include "tagloc_localisation/detector.h"
 #include "tagloc_localisation/fused_pose.h"
@@ -51,6 +52,10 @@ struct PipelineFrame
   std::string frame_id;                       ///< the image's frame, for the camera mount
   /// the caller's (e.g. the messages), returned with the result; keeps gray's pixels alive while a background
   /// search reads them
+  /// The IMU's attitude at the image's stamp and the camera <- IMU rotation (the wrapper's, from its Imu messages and
+  /// tf); none without an IMU or when no sample is near the stamp. With a map that has gravity it is the fused
+  /// estimator's prior (AttitudeAiding).
+  std::optional<ImuAttitude> imu;
   std::shared_ptr<const void> user;
   /// when the image arrived: the per-frame time in the counters is from here to its result
   std::chrono::steady_clock::time_point received = std::chrono::steady_clock::now();
@@ -92,6 +97,10 @@ struct PipelineCounters
   unsigned long acquisition_fallbacks = 0;  ///< acquisitions whose coarse full frame found no map tag
   unsigned long repeated_stamps = 0;        ///< images refused: the stamp of the last pose again
   unsigned long refused_ambiguous = 0;      ///< poses refused: alternatives above max_alternative_probability
+  unsigned long attitude_used = 0;          ///< estimates with the IMU's attitude prior in them
+  unsigned long heading_used = 0;           ///< ... with its heading too (the IMU's yaw tied to the world's)
+  unsigned long attitude_rejected = 0;      ///< estimates whose prior no candidate agreed with (left out)
+  unsigned long attitude_missing = 0;       ///< frames of a map with gravity but no IMU attitude at their stamp
   int last_tags_seen = 0, last_tags_used = 0;
   double time_sum_ms = 0.0, time_max_ms = 0.0, detect_sum_ms = 0.0, estimate_sum_ms = 0.0;
   double search_sum_ms = 0.0, search_max_ms = 0.0;
@@ -213,6 +222,7 @@ private:
   mutable std::mutex mutex_;  ///< guards everything below
   std::unique_ptr<TagTracker> tracker_;
   Localiser localiser_;
+  AttitudeAiding aiding_;
   std::optional<TagMap> map_;
   unsigned long map_generation_ = 0;  ///< counts map loads: a search result of an older map is dropped
   std::string map_error_ = "no map loaded yet";

@@ -13,6 +13,7 @@
 #include <ros/ros.h>
 #include <sensor_msgs/CameraInfo.h>
 #include <sensor_msgs/Image.h>
+#include <sensor_msgs/Imu.h>
 #include <std_srvs/Trigger.h>
 #include <tf2_ros/buffer.h>
 #include <tf2_ros/static_transform_broadcaster.h>
@@ -21,6 +22,7 @@
 
 #include <cv_bridge/cv_bridge.h>
 #include <nav_msgs/Path.h>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -81,6 +83,11 @@ private:
   /// The pipeline's sink: ~detections, ~pose, tf, the path (called with the pipeline's lock held).
   void publish(const PipelineResult& result);
   bool mountOf(const PipelineFrame& frame, Eigen::Isometry3d* T_base_cam, std::string* error);
+  /// ~imu_topic's messages into imu_buffer_ (refused ones reported, throttled).
+  void imuCallback(const sensor_msgs::ImuConstPtr& msg);
+  /// The IMU's attitude at an image's stamp with the camera <- IMU rotation (tf, cached per camera frame); none when
+  /// there is no IMU, no sample near the stamp or no tf (reported, throttled).
+  std::optional<ImuAttitude> imuAttitudeAt(const std_msgs::Header& image);
   void publishDetections(const std_msgs::Header& header, const PipelineResult& result);
   void publishPose(const std_msgs::Header& header, const PoseEstimate& estimate);
   void publishTf(const Eigen::Isometry3d& T_world_base, const ros::Time& stamp);
@@ -97,6 +104,14 @@ private:
   CameraInfoCache camera_cache_;               ///< the camera of the last camera_info
   std::shared_ptr<const CameraModel> camera_;  ///< a copy of camera_cache_'s, shared with the frames using it
   bool warned_frame_ = false;
+
+  std::map<std::string, Eigen::Matrix3d> imu_mounts_;  ///< R_cam_imu per camera frame (image callback only)
+
+  std::mutex imu_mutex_;  ///< guards what follows (the IMU's callback adds, the image callback reads)
+  AttitudeBuffer imu_buffer_;
+  std::string imu_frame_;  ///< the frame_id of the last Imu message
+  unsigned long imu_messages_ = 0, imu_refused_ = 0;
+  ros::Subscriber imu_sub_;
 
   std::mutex path_mutex_;  ///< guards path_ (the sink adds, the timer takes)
   PoseHistory<geometry_msgs::PoseStamped> path_;

@@ -14,6 +14,7 @@
 #include <ros/node_handle.h>
 #include <sensor_msgs/CameraInfo.h>
 #include <sensor_msgs/Image.h>
+#include <sensor_msgs/Imu.h>
 #include <tagloc_msgs/TagDetection.h>
 
 #include <Eigen/Geometry>
@@ -23,6 +24,7 @@
 #include <string>
 #include <vector>
 
+#include "tagloc_localisation/attitude.h"
 #include "tagloc_localisation/camera_model.h"
 #include "tagloc_localisation/detector.h"
 #include "tagloc_localisation/tag_map.h"
@@ -161,5 +163,12 @@ std::string defaultMapPath();
 /// A short description of an image for error messages: "mono8 1280x720 step 1280, 921600 bytes, stamp 12.345 s,
 /// frame 'camera'".
 std::string describeImage(const sensor_msgs::Image& image);
+
+/**
+ * @brief The attitude of a sensor_msgs/Imu message for an AttitudeBuffer (stamp, orientation of its frame in the IMU's
+ * gravity-aligned frame). False, with why, when the message has no orientation (orientation_covariance[0] == -1,
+ * as sensor_msgs/Imu says) or it is not a finite, near-unit quaternion.
+ */
+bool attitudeSampleOf(const sensor_msgs::Imu& msg, AttitudeSample* sample, std::string* why);
 
 }  // namespace tagloc

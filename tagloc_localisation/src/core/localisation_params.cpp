@@ -115,6 +115,13 @@ void checkLocaliser(const LocalisationParams& p, Checker* c)
              "max_alternative_probability", l.max_alternative_probability, "must be 0..1 (1 = never refused)");
   c->require(l.max_iterations >= 1, "max_iterations", l.max_iterations, "must be >= 1");
   c->require(l.max_hypotheses >= 1, "max_hypotheses", l.max_hypotheses, "must be >= 1");
+  c->positive("imu_max_gap", p.imu_max_gap);
+  c->positive("imu_attitude_sigma", p.aiding.tilt_sigma);
+  c->positive("imu_heading_noise", p.aiding.heading_noise);
+  c->nonNegative("imu_heading_random_walk", p.aiding.heading_random_walk);
+  c->positive("heading_tie_sigma", p.aiding.heading_tie_sigma);
+  c->nonNegative("heading_max_sigma", p.aiding.heading_max_sigma);
+  c->positive("attitude_gate", l.attitude_gate_chi2);
   c->require(p.diagnostics_min_rate >= 0.0, "diagnostics_min_rate", p.diagnostics_min_rate, "must be >= 0 (Hz)");
 }
 }  // namespace

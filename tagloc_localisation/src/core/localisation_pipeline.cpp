@@ -30,6 +30,7 @@ std::unique_ptr<LocalisationPipeline> LocalisationPipeline::create(const Localis
     return nullptr;
   }
   p->localiser_.setParams(params.localiser);
+  p->aiding_ = AttitudeAiding(params.aiding);
   if (params.tracker.enabled)
   {
     LocalisationPipeline* self = p.get();
@@ -79,6 +80,7 @@ bool LocalisationPipeline::loadMap(const std::string& path, std::string* message
     map_file_ = path;
     map_error_.clear();
     localiser_.reset();
+    aiding_.reset();
     tracker_->setMap(*map_);
     *message = "map " + path + " loaded: " + std::to_string(map_->tags.size()) + " tags";
     return true;
@@ -330,7 +332,22 @@ bool LocalisationPipeline::localise(const std::shared_ptr<const PipelineFrame>& 
   }
   else if (map_ && map_tag_seen)
   {
-    result.estimate = localiser_.estimate(observations, *map_, camera, T_base_cam, frame->stamp);
+    std::optional<AttitudePrior> prior;
+    if (map_->gravity && frame->imu)
+    {
+      prior = aiding_.prior(frame->stamp, *frame->imu, map_->gravity->down, map_->gravity->sigma);
+    }
+    counters_.attitude_missing += map_->gravity && !params_.imu_topic.empty() && !frame->imu;
+    result.estimate =
+        localiser_.estimate(observations, *map_, camera, T_base_cam, frame->stamp, prior ? &*prior : nullptr);
+    counters_.attitude_used += result.estimate.attitude_used;
+    counters_.heading_used += result.estimate.heading_used;
+    counters_.attitude_rejected += result.estimate.attitude_rejected;
+    if (prior && result.estimate.valid)
+    {
+      aiding_.update(frame->stamp, *frame->imu, map_->gravity->down, result.estimate.T_world_cam.linear(),
+                     result.estimate.covariance.bottomRightCorner<3, 3>(), result.estimate.heading_used);
+    }
     if (result.estimate.valid || result.estimate.refused_ambiguous)
     {
       tracker_->update(result.estimate.T_world_cam, frame->stamp);  // a refused pose still places the windows
