@@ -92,6 +92,9 @@ if(CATKIN_ENABLE_TESTING)
     add_rostest(test/registration_gravity.test DEPENDENCIES tagloc_fixtures tagloc_registration_nodelet
       ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures
       map_path:=${CMAKE_BINARY_DIR}/tagloc_registration_gravity_test_map.yaml)
+    add_rostest(test/registration_gravity_bag.test DEPENDENCIES tagloc_fixtures tagloc_registration_nodelet
+      ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures
+      map_path:=${CMAKE_BINARY_DIR}/tagloc_registration_gravity_bag_test_map.yaml)
     # Nodelets loaded and unloaded 30 times into one manager while images flow: services, output, manager RSS. Only
     # the registration nodelet here: with kinds:="localisation registration" the localisation nodelet is cycled too,
     # and one of its instances sometimes answers no ~reload_map call although the service is advertised (a known
