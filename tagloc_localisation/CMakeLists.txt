@@ -124,7 +124,7 @@ if(CATKIN_ENABLE_TESTING)
   # here works; cmake_language(DEFER) would need CMake 3.19, newer than Noetic's 3.16).
   find_package(rostest REQUIRED)
   set(TAGLOC_FIXTURES_DIR ${CMAKE_BINARY_DIR}/tagloc_fixtures)
-  foreach(t localisation_bag_fused localisation_bag_best_tag localisation_reload localisation_inputs)
+  foreach(t localisation_bag_fused localisation_bag_imu localisation_bag_best_tag localisation_reload localisation_inputs)
     add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet tagloc_fixtures
       ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
   endforeach()

@@ -40,6 +40,7 @@ imu_heading_random_walk: 0.001  # double >= 0, rad/sqrt(s): how fast the tie of 
 heading_tie_sigma: 0.0087     # double > 0, rad: a pose ties the IMU's yaw to the world's only when its heading is this sure
 heading_max_sigma: 0.035      # double >= 0, rad: a tie less sure than this gives no heading (gravity still used)
 attitude_gate: 16.0           # double > 0, chi-square: a prior that no candidate pose agrees with is left out
+refuse_attitude_conflict: true  # bool: ... and then no pose for that image (false: the corners' own pose)
                                   # (no pose) instead of published with the mixture covariance; 1 = never refused
 eq6_distance_scale: 1.0       # double, m: Eq. 6 score = distance / this + viewing angle / eq6_angle_scale
 eq6_angle_scale: 0.5          # double, rad

@@ -508,6 +508,7 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   stat.add("estimates with the IMU attitude prior", c.attitude_used);
   stat.add("... with its heading (IMU yaw tied to the world)", c.heading_used);
   stat.add("attitude priors left out (no candidate pose agreed)", c.attitude_rejected);
+  stat.add("poses refused: corners and IMU disagree (refuse_attitude_conflict)", c.refused_attitude);
   stat.add("frames without an IMU attitude (map with gravity)", c.attitude_missing);
   stat.add("last problem", pipeline_->lastProblem());
 }

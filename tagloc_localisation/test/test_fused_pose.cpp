@@ -741,9 +741,9 @@ TEST(FusedPose, AttitudePriorSeparatesTheBranchesOfAFarSingleTag)
   EXPECT_GE(full_c.used, frames * 99 / 100);
   EXPECT_GE(full_c.published, frames * 99 / 100);
   // (near the tag's normal the mirror is within a degree of the truth: "mirrored" is then noise, the error small;
-  // a frame whose corners contradict the prior beyond attitude_gate_chi2 goes without it, as the image says)
+  // a frame whose corners contradict the prior beyond attitude_gate_chi2 gets no pose)
   EXPECT_EQ(full_c.far_off_with_prior, 0);
-  EXPECT_LE(full_c.far_off, full_c.rejected);
+  EXPECT_EQ(full_c.far_off, 0) << "a frame whose prior was left out is refused (refuse_attitude_conflict)";
   EXPECT_LE(full_c.flips, plain_c.flips / 2);
   EXPECT_LT(full_c.err_sq / full_c.published, plain_c.err_sq / plain_c.published);
   EXPECT_LT(full_c.tilt_sq, 2.25 * full_c.tilt_var);
@@ -755,7 +755,8 @@ TEST(FusedPose, AttitudePriorSeparatesTheBranchesOfAFarSingleTag)
 TEST(FusedPose, AttitudePriorThatContradictsTheTagsIsGatedNotAbsorbed)
 {
   // Three tags in view fix the rotation to about 0.3 deg: a prior 5 deg off disagrees with the candidate the image
-  // decides and is left out (the pose is the one without it); a right prior of 0.2 deg makes the rotation better.
+  // decides and is left out: no pose by default (refuse_attitude_conflict), the pose without it otherwise; a right
+  // prior of 0.2 deg makes the rotation better.
   const TagMap map = labMap();
   const CameraModel camera = labCamera();
   std::mt19937 rng(41);
@@ -770,12 +771,18 @@ TEST(FusedPose, AttitudePriorThatContradictsTheTagsIsGatedNotAbsorbed)
       continue;
     }
     ++trials;
-    Localiser plain(params(Estimator::kFused, 0.3)), wrong(params(Estimator::kFused, 0.3)),
-        right(params(Estimator::kFused, 0.3));
+    LocaliserParams publishing = params(Estimator::kFused, 0.3);
+    publishing.refuse_attitude_conflict = false;
+    Localiser plain(params(Estimator::kFused, 0.3)), wrong(publishing), right(params(Estimator::kFused, 0.3)),
+        refusing(params(Estimator::kFused, 0.3));
     const PoseEstimate ep = plain.estimate(obs, map, camera, mount(), 0.0);
     AttitudePrior bad = noisyAttitude(T_world_cam, 0.0035, 0.0, &rng);
     bad.down_cam = Eigen::AngleAxisd(5.0 * kPi / 180.0, bad.down_cam.unitOrthogonal()) * bad.down_cam;
     const PoseEstimate ew = wrong.estimate(obs, map, camera, mount(), 0.0, &bad);
+    const PoseEstimate eref = refusing.estimate(obs, map, camera, mount(), 0.0, &bad);
+    EXPECT_FALSE(eref.valid);
+    EXPECT_TRUE(eref.refused_attitude && eref.attitude_rejected) << eref.message;
+    EXPECT_NE(eref.message.find("IMU"), std::string::npos) << eref.message;
     const AttitudePrior good = noisyAttitude(T_world_cam, 0.0035, 0.0, &rng);
     const PoseEstimate er = right.estimate(obs, map, camera, mount(), 0.0, &good);
     ASSERT_TRUE(ep.valid && ew.valid && er.valid);

@@ -580,23 +580,29 @@ void RegistrationRos::imuCallback(const sensor_msgs::ImuConstPtr& msg)
 {
   std::lock_guard<std::mutex> lock(sensor_mutex_);
   ++imu_messages_;
-  if (msg->orientation_covariance[0] == -1.0)
+  AttitudeSample sample;
+  std::string why;
+  if (!attitudeSampleOf(*msg, &sample, &why))
   {
-    // sensor_msgs/Imu: no orientation estimate. Only the attitude is used here.
-    if (imu_without_orientation_++ == 0)
+    if (msg->orientation_covariance[0] == -1.0)
     {
-      NODELET_WARN_STREAM("IMU messages on " << imu_sub_.getTopic()
-                                             << " have no orientation (orientation_covariance[0] == -1): ignored, the "
-                                                "map gets no gravity from them. Reported once");
+      // sensor_msgs/Imu: no orientation estimate. Only the attitude is used here.
+      if (imu_without_orientation_++ == 0)
+      {
+        NODELET_WARN_STREAM("IMU messages on " << imu_sub_.getTopic()
+                                               << " have no orientation (orientation_covariance[0] == -1): ignored, "
+                                                  "the map gets no gravity from them. Reported once");
+      }
+      return;
     }
+    NODELET_WARN_STREAM_THROTTLE(
+        10.0, "IMU message on " << imu_sub_.getTopic() << " at " << msg->header.stamp << " ignored: " << why);
     return;
   }
-  const Eigen::Quaterniond q(msg->orientation.w, msg->orientation.x, msg->orientation.y, msg->orientation.z);
-  if (!attitudes_.add({msg->header.stamp.toSec(), q}))
+  if (!attitudes_.add(sample))
   {
     NODELET_WARN_STREAM_THROTTLE(10.0, "IMU message on " << imu_sub_.getTopic() << " at " << msg->header.stamp
-                                                         << " ignored: orientation not a finite unit quaternion, or "
-                                                            "stamp not newer than the previous one");
+                                                         << " ignored: stamp not newer than the previous one");
     return;
   }
   imu_frame_ = msg->header.frame_id;

@@ -201,7 +201,8 @@ struct Scene
   const SceneTag* tag(int id) const;
   /// T_scene_map: pose of the world frame (= reference tag frame) in the scene frame.
   Eigen::Isometry3d T_scene_map() const;
-  /// The ground-truth map: every tag in the reference tag's frame (format tagloc_map/1), no edges.
+  /// The ground-truth map: every tag in the reference tag's frame (format tagloc_map/1), no edges; its gravity (the
+  /// scene's -z, sigma 1e-4 rad) and the reference tag's depth below water.surface_z (sigma 1 mm).
   TagMap truthMap() const;
 };
 

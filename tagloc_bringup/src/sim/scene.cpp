@@ -538,6 +538,18 @@ TagMap Scene::truthMap() const
     }
     map.tags[t.id] = m;
   }
+  // the scene's z is up: gravity along its -z, exactly; the reference tag's depth below the scene's water surface
+  MapGravity g;
+  g.down = (T_map_scene.linear() * -Eigen::Vector3d::UnitZ()).normalized();
+  g.sigma = 1e-4;
+  map.gravity = g;
+  for (const auto& t : tags)
+  {
+    if (t.id == reference_tag)
+    {
+      map.reference_depth = MapDepth{water.surface_z - t.T_scene_tag.translation().z(), 1e-3};
+    }
+  }
   return map;
 }
 

@@ -4,7 +4,7 @@
  * Localiser; no ROS master).
  *
  *   tagloc_evaluate_localiser --scene NAME|FILE.yaml [--adversarial N [--first-seed S]] [--fps F] [--decimate D]
- *                             [--frames-csv FILE] [--explain-mm E]
+ *                             [--frames-csv FILE] [--explain-mm E] [--imu]
  *
  * Without --adversarial the scene's own localisation path is played (the bags' frames); with it, the seeded
  * adversarial episodes of tagloc_bringup/adversarial.h. Frames are rendered as tagloc_make_bags renders them (motion
@@ -18,6 +18,8 @@
  * for fused the frames more than 3 sigma (its own position covariance) worse than best_tag. Lock-ins: runs of
  * frames with a rotation error above 2 deg longer than 3 frames while a second usable tag (<= 60 deg, >= 25 px) is
  * in view, or longer than 10 frames at all.
+ * --imu adds a third estimator, fused+imu: the fused one with the scene's simulated IMU (tagloc_bringup/inertial.h)
+ * along the path as its attitude prior (AttitudeAiding, the nodelet's defaults) and the truth map's gravity.
  * --explain-mm E prints, for every frame whose fused position error exceeds E mm, each detection against the truth:
  * distance, viewing angle, size, corner error (pixels, largest of the four), the refinement's corner sigma, and what
  * the fused estimator did with it.
@@ -32,9 +34,11 @@
 #include <vector>
 
 #include "tagloc_bringup/adversarial.h"
+#include "tagloc_bringup/inertial.h"
 #include "tagloc_bringup/renderer.h"
 #include "tagloc_bringup/scene.h"
 #include "tagloc_bringup/trajectory.h"
+#include "tagloc_localisation/attitude.h"
 #include "tagloc_localisation/detector.h"
 #include "tagloc_localisation/fused_pose.h"
 #include "tagloc_localisation/se3.h"
@@ -88,6 +92,7 @@ struct LockIns
   }
 };
 
+const char* kEstimators[] = {"fused", "best_tag", "fused+imu"};
 const char* kClasses[] = {"one tag", "far frontal", "grazing beside near", "several good", "all with a tag"};
 }  // namespace
 
@@ -97,6 +102,7 @@ int main(int argc, char** argv)
   AdversarialOptions adv;
   adv.count = 0;
   double fps = 10.0, decimate = 2.0, explain_mm = -1.0;
+  bool with_imu = false;
   for (int i = 1; i < argc; ++i)
   {
     const std::string a = argv[i];
@@ -115,10 +121,12 @@ int main(int argc, char** argv)
       frames_csv = argv[++i];
     else if (a == "--explain-mm" && has)
       explain_mm = std::atof(argv[++i]);
+    else if (a == "--imu")
+      with_imu = true;
     else
     {
       std::cerr << "usage: tagloc_evaluate_localiser --scene NAME|FILE.yaml [--adversarial N [--first-seed S]] "
-                   "[--fps F] [--decimate D] [--frames-csv FILE] [--explain-mm E]\n";
+                   "[--fps F] [--decimate D] [--frames-csv FILE] [--explain-mm E] [--imu]\n";
       return 2;
     }
   }
@@ -162,7 +170,24 @@ int main(int argc, char** argv)
   const Eigen::Isometry3d T_map_scene = invert(scene.T_scene_map());
   LocaliserParams fp, bp;
   bp.estimator = Estimator::kBestTag;
-  Localiser fused(fp), best(bp);
+  Localiser fused(fp), best(bp), aided(fp);
+  // --imu: the scene's simulated IMU (inertial.h) along the path, and the truth map's gravity (the scene's -z)
+  const int M = with_imu ? 3 : 2;
+  AttitudeBuffer imu_buffer(1e9, 0.1);
+  AttitudeAiding aiding{AttitudeAidingParams()};
+  const Eigen::Vector3d down_world = T_map_scene.linear() * -Eigen::Vector3d::UnitZ();
+  const Eigen::Matrix3d R_cam_imu = (invert(scene.T_base_cam) * scene.imu.T_base_imu).linear();
+  if (with_imu)
+  {
+    const InertialSequence inertial =
+        simulateInertialForImages(scene, *path, scene.start_time + 1000.0, path->duration(), 7);
+    for (const ImuSample& s : inertial.imu)
+    {
+      imu_buffer.add({s.stamp, s.q_G_imu});
+    }
+  }
+  int one_tag_over_1deg[3] = {0, 0, 0};
+  int aided_with_prior = 0, aided_with_heading = 0, aided_refused_conflict = 0;
   std::ofstream csv;
   if (!frames_csv.empty())
   {
@@ -170,8 +195,8 @@ int main(int argc, char** argv)
     csv << "frame,t,class,visible,fused_ok,fused_err,fused_rot_deg,fused_nees,fused_ambiguous,best_ok,best_err,"
            "best_rot_deg,best_nees\n";
   }
-  Stats stats[5][2];
-  LockIns locks[2];
+  Stats stats[5][3];
+  LockIns locks[3];
   int frames_with_tag = 0;
   const unsigned n = static_cast<unsigned>(std::floor(path->duration() * fps + 1e-9)) + 1;
   for (unsigned k = 0; k < n; ++k)
@@ -226,10 +251,30 @@ int main(int argc, char** argv)
         obs.push_back(*o);
       }
     }
-    const PoseEstimate e[2] = {fused.estimate(obs, map, camera, scene.T_base_cam, stamp),
-                               best.estimate(obs, map, camera, scene.T_base_cam, stamp)};
-    double err[2] = {-1, -1}, rot[2] = {-1, -1}, ne[2] = {-1, -1};
-    for (int m = 0; m < 2; ++m)
+    PoseEstimate e[3] = {fused.estimate(obs, map, camera, scene.T_base_cam, stamp),
+                         best.estimate(obs, map, camera, scene.T_base_cam, stamp), PoseEstimate()};
+    if (with_imu)
+    {
+      std::optional<AttitudePrior> prior;
+      ImuAttitude imu;
+      if (const auto q = imu_buffer.attitudeAt(stamp))
+      {
+        imu.q_G_imu = *q;
+        imu.R_cam_imu = R_cam_imu;
+        prior = aiding.prior(stamp, imu, down_world, 0.001);
+      }
+      e[2] = aided.estimate(obs, map, camera, scene.T_base_cam, stamp, prior ? &*prior : nullptr);
+      aided_with_prior += e[2].attitude_used;
+      aided_with_heading += e[2].heading_used;
+      aided_refused_conflict += e[2].refused_attitude;
+      if (prior && e[2].valid)
+      {
+        aiding.update(stamp, imu, down_world, e[2].T_world_cam.linear(), e[2].covariance.bottomRightCorner<3, 3>(),
+                      e[2].heading_used);
+      }
+    }
+    double err[3] = {-1, -1, -1}, rot[3] = {-1, -1, -1}, ne[3] = {-1, -1, -1};
+    for (int m = 0; m < M; ++m)
     {
       if (e[m].valid)
       {
@@ -246,18 +291,22 @@ int main(int argc, char** argv)
         ++stats[c][m].n;
       }
       locks[m].add(e[m].valid && rot[m] > 2.0, usable_second >= 2);
+      one_tag_over_1deg[m] += visible == 1 && e[m].valid && rot[m] > 1.0;
     }
-    if (e[0].valid && e[1].valid)
+    for (int m : {0, 2})
     {
-      const double sigma =
-          std::sqrt(Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(e[0].covariance.topLeftCorner<3, 3>())
-                        .eigenvalues()
-                        .maxCoeff());
-      if (err[0] - err[1] > 3.0 * sigma)
+      if (m < M && e[m].valid && e[1].valid)
       {
-        for (int c : classes)
+        const double sigma =
+            std::sqrt(Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(e[m].covariance.topLeftCorner<3, 3>())
+                          .eigenvalues()
+                          .maxCoeff());
+        if (err[m] - err[1] > 3.0 * sigma)
         {
-          ++stats[c][0].worse3;
+          for (int c : classes)
+          {
+            ++stats[c][m].worse3;
+          }
         }
       }
     }
@@ -307,7 +356,7 @@ int main(int argc, char** argv)
       "> 3 sigma worse than best_tag |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (int c = 0; c < 5; ++c)
   {
-    for (int m = 0; m < 2; ++m)
+    for (int m = 0; m < M; ++m)
     {
       const Stats& s = stats[c][m];
       if (s.n == 0)
@@ -316,11 +365,26 @@ int main(int argc, char** argv)
       }
       const int L = std::max(1, s.localised);
       std::printf("| %s | %s | %d | %d (%.1f %%) | %.2f | %.2f | %.1f | %.3f | %.2f | %.2f | %s |\n", kClasses[c],
-                  m == 0 ? "fused" : "best_tag", s.n, s.localised, 100.0 * s.localised / s.n, 1e3 * std::sqrt(s.e2 / L),
+                  kEstimators[m], s.n, s.localised, 100.0 * s.localised / s.n, 1e3 * std::sqrt(s.e2 / L),
                   1e3 * s.esum / L, 1e3 * s.emax, std::sqrt(s.r2 / L), s.rmax, s.nees / L,
-                  m == 0 ? std::to_string(s.worse3).c_str() : "");
+                  m != 1 ? std::to_string(s.worse3).c_str() : "");
     }
   }
-  std::printf("lock-ins: fused %d, best_tag %d\n", locks[0].count, locks[1].count);
+  std::printf("lock-ins: fused %d, best_tag %d", locks[0].count, locks[1].count);
+  if (with_imu)
+  {
+    std::printf(", fused+imu %d", locks[2].count);
+  }
+  std::printf("\nframes with one map tag in view localised with a rotation error above 1 deg: fused %d, best_tag %d",
+              one_tag_over_1deg[0], one_tag_over_1deg[1]);
+  if (with_imu)
+  {
+    std::printf(", fused+imu %d", one_tag_over_1deg[2]);
+    std::printf(
+        "\nfused+imu: %d estimates with the attitude prior (%d with a heading), %d refused as the corners and "
+        "the IMU disagreed",
+        aided_with_prior, aided_with_heading, aided_refused_conflict);
+  }
+  std::printf("\n");
   return 0;
 }

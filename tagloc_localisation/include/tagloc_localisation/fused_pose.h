@@ -91,6 +91,10 @@ struct LocaliserParams
   /// (corners and prior, each candidate solved again with it) exceeds the corners' best alone by more than this: no
   /// candidate pose agrees with both (16 = 99.97 % for 2 degrees of freedom, 99.89 % for 3 with a heading).
   double attitude_gate_chi2 = 16.0;
+  /// Fused, with an AttitudePrior left out (attitude_gate_chi2): true (default) refuses the pose (refused_attitude:
+  /// the corners and the attitude sensor disagree, and on the rendered sequences it is the corners that are wrong:
+  /// blurred or tiny tags); false publishes the corners' own pose.
+  bool refuse_attitude_conflict = true;
   int max_iterations = 20;  ///< Ceres iterations per solve
   /// Fused: how many of the best-scoring distinct single-tag planar solutions are refined per image (the live tracks'
   /// poses are refined too); 1 = only the best.
@@ -137,6 +141,9 @@ struct PoseEstimate
   /// Not valid only because alternative_probability exceeds max_alternative_probability: T_world_cam, T_world_base,
   /// covariance and the tags' reports are those of the likeliest pose (e.g. for tracking windows), not to publish.
   bool refused_ambiguous = false;
+  /// Not valid only because the attitude prior was left out and refuse_attitude_conflict is set: the rest is as for
+  /// refused_ambiguous.
+  bool refused_attitude = false;
   /// Fused with an AttitudePrior: it entered the choice between candidates, the pose and its covariance...
   bool attitude_used = false;
   /// ... or no candidate pose agreed with both it and the corners (attitude_gate_chi2): left out of this image.

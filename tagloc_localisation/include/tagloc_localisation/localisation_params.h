@@ -113,6 +113,7 @@ void visitParameters(LocalisationParams& p, Visitor&& visit)
   visit("heading_tie_sigma", p.aiding.heading_tie_sigma);
   visit("heading_max_sigma", p.aiding.heading_max_sigma);
   visit("attitude_gate", l.attitude_gate_chi2);
+  visit("refuse_attitude_conflict", l.refuse_attitude_conflict);
   visit("diagnostics_min_rate", p.diagnostics_min_rate);
 }
 

@@ -100,6 +100,7 @@ struct PipelineCounters
   unsigned long attitude_used = 0;          ///< estimates with the IMU's attitude prior in them
   unsigned long heading_used = 0;           ///< ... with its heading too (the IMU's yaw tied to the world's)
   unsigned long attitude_rejected = 0;      ///< estimates whose prior no candidate agreed with (left out)
+  unsigned long refused_attitude = 0;       ///< ... and refused for it (refuse_attitude_conflict)
   unsigned long attitude_missing = 0;       ///< frames of a map with gravity but no IMU attitude at their stamp
   int last_tags_seen = 0, last_tags_used = 0;
   double time_sum_ms = 0.0, time_max_ms = 0.0, detect_sum_ms = 0.0, estimate_sum_ms = 0.0;

@@ -514,6 +514,14 @@ PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations
     prior_stamp_ = stamp;
     prior_T_world_cam_ = result.T_world_cam;
   }
+  if (result.valid && result.attitude_rejected && params_.refuse_attitude_conflict)
+  {
+    // The attitude sensor and the corners disagree beyond attitude_gate_chi2: no pose this time.
+    result.valid = false;
+    result.refused_attitude = true;
+    result.message = "the corners disagree with the IMU's attitude (attitude_gate): no pose";
+    return result;
+  }
   if (result.valid && result.alternative_probability > params_.max_alternative_probability)
   {
     // The image and the tracks' history cannot tell the candidates apart well enough: no pose this time (the

@@ -348,7 +348,7 @@ bool LocalisationPipeline::localise(const std::shared_ptr<const PipelineFrame>& 
       aiding_.update(frame->stamp, *frame->imu, map_->gravity->down, result.estimate.T_world_cam.linear(),
                      result.estimate.covariance.bottomRightCorner<3, 3>(), result.estimate.heading_used);
     }
-    if (result.estimate.valid || result.estimate.refused_ambiguous)
+    if (result.estimate.valid || result.estimate.refused_ambiguous || result.estimate.refused_attitude)
     {
       tracker_->update(result.estimate.T_world_cam, frame->stamp);  // a refused pose still places the windows
     }
@@ -359,6 +359,7 @@ bool LocalisationPipeline::localise(const std::shared_ptr<const PipelineFrame>& 
     else
     {
       counters_.refused_ambiguous += result.estimate.refused_ambiguous;
+      counters_.refused_attitude += result.estimate.refused_attitude;
       result.problem = result.estimate.message;
     }
   }

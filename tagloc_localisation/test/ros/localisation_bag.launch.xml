@@ -10,10 +10,15 @@
   <arg name="tracking" default="true"/>
   <!-- 0: the corner-noise model of the nodelet's default (its covariance is what the tests check) -->
   <arg name="corner_sigma" default="0.0"/>
+  <!-- the bag's simulated IMU (e.g. /imu/data) as the attitude prior; the mount as the scene's imu.mount -->
+  <arg name="imu" default=""/>
+  <arg name="imu_mount" default="0 0 0 0 0 0"/>
   <param name="use_sim_time" value="true"/>
 
   <node pkg="tf2_ros" type="static_transform_publisher" name="camera_mount"
         args="0 0 0 -1.5708 0 -1.5708 base_link camera_optical_frame"/>
+  <node if="$(eval arg('imu') != '')" pkg="tf2_ros" type="static_transform_publisher" name="imu_mount"
+        args="$(arg imu_mount) base_link imu_link"/>
   <node pkg="nodelet" type="nodelet" name="tagloc_manager" args="manager" output="screen"/>
   <node pkg="nodelet" type="nodelet" name="tagloc_localisation" output="screen"
         args="load tagloc_localisation/LocalisationNodelet tagloc_manager">
@@ -23,6 +28,7 @@
     <param name="quad_decimate" value="$(arg quad_decimate)"/>
     <param name="tracking" value="$(arg tracking)"/>
     <param name="corner_sigma" value="$(arg corner_sigma)"/>
+    <param name="imu_topic" value="$(arg imu)"/>
     <param name="world_frame" value="map"/>
     <param name="base_frame" value="base_link"/>
     <param name="camera_frame" value="camera_optical_frame"/>

@@ -99,12 +99,16 @@ class LocalisationChecker(unittest.TestCase):
                          self.on_detections, queue_size=10000)
 
         self.frame_times = []
+        self.attitude_used = 0.0  # estimates with the IMU's attitude prior in them (diagnostics counters, summed)
         rospy.Subscriber('/diagnostics', DiagnosticArray, self.on_diagnostics, queue_size=100)
 
     def on_diagnostics(self, msg):
         for st in msg.status:
             if st.name.endswith('localisation'):
                 values = {kv.key: kv.value for kv in st.values}
+                with self.lock:
+                    if not self.frozen:
+                        self.attitude_used += float(values.get('estimates with the IMU attitude prior', 0))
                 if 'per-frame time mean (ms)' in values and float(values.get('frames in', 0)) > 0:
                     with self.lock:
                         if not self.frozen:
@@ -308,6 +312,7 @@ class LocalisationChecker(unittest.TestCase):
             report['per-frame callback ms (diagnostics windows: mean of means, max; detection, poses+estimator)'] = [
                 float(np.mean([t[0] for t in busy])), float(np.max([t[1] for t in busy])),
                 float(np.mean([t[2] for t in busy])), float(np.mean([t[3] for t in busy]))]
+        report['estimates with the IMU attitude prior (diagnostics)'] = self.attitude_used
         report['worst rotation frames (deg, m, t, tags, nees)'] = sorted(worst, reverse=True)[:10]
         # Corner error of the detector against the exact projected corners the bag carries (when it does).
         errs = []
@@ -347,6 +352,10 @@ class LocalisationChecker(unittest.TestCase):
             self.assertGreaterEqual(all_stats['nees_mean'], nees_min)
         if nees_max >= 0:
             self.assertLessEqual(all_stats['nees_mean'], nees_max)
+        min_aided = rospy.get_param('~min_attitude_fraction', -1.0)
+        if min_aided >= 0:
+            self.assertGreaterEqual(self.attitude_used, min_aided * n_ok,
+                                    'the IMU attitude prior was in %d estimates, %d poses' % (self.attitude_used, n_ok))
         max_lockins = rospy.get_param('~max_lockins', -1)
         if max_lockins >= 0:
             self.assertLessEqual(lock['count'], max_lockins, 'lock-ins at t = %s' % lock['at'][:10])
