@@ -898,7 +898,8 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
   //     prior adds to a candidate's cost is its chi-square against that candidate (to first order, against the
   //     sensor's and the candidate's own uncertainty together). The prior is an outlier, and this image goes without
   //     it, when the best joint cost exceeds the image's best alone by more than attitude_gate_chi2 (no candidate
-  //     agrees with both). Candidates that the prior pulls to the same minimum are one.
+  //     agrees with both). Candidates that the prior pulls to the same minimum, or to minima closer than their
+  //     uncertainty, are one.
   if (g)
   {
     double image_best = std::numeric_limits<double>::infinity();
@@ -945,11 +946,21 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
       j.cost = cappedCost(j.T_world_cam, thr, nullptr) + attitudeResidual(*g, j.T_world_cam).squaredNorm();
       j.attitude_chi2 = std::max(0.0, j.cost - c.cost);
       lowest = std::min(lowest, j.cost - image_best);
+      // With the prior the branches that survive are often a degree or less apart (a tag seen nearly face-on):
+      // minima closer than their own uncertainty (chi-square 6 over the 6 dof) are one candidate.
+      const auto cov_j = covarianceOf(j.T_world_cam, j.inliers, true);
+      const Eigen::Isometry3d T_world_base_j = vehiclePoseFromCamera(j.T_world_cam, T_base_cam);
       auto same = std::find_if(joint.begin(), joint.end(),
                                [&](const Candidate& o)
                                {
-                                 return (o.T_world_cam.translation() - j.T_world_cam.translation()).norm() < 2e-3 &&
-                                        rotationDistance(o.T_world_cam, j.T_world_cam) < 1.75e-3;
+                                 if ((o.T_world_cam.translation() - j.T_world_cam.translation()).norm() < 2e-3 &&
+                                     rotationDistance(o.T_world_cam, j.T_world_cam) < 1.75e-3)
+                                 {
+                                   return true;
+                                 }
+                                 const Vector6d d =
+                                     poseError(vehiclePoseFromCamera(o.T_world_cam, T_base_cam), T_world_base_j);
+                                 return cov_j && nees(d, *cov_j) < 6.0;
                                });
       if (same == joint.end())
       {

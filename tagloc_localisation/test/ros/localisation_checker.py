@@ -99,7 +99,7 @@ class LocalisationChecker(unittest.TestCase):
                          self.on_detections, queue_size=10000)
 
         self.frame_times = []
-        self.attitude_used = 0.0  # estimates with the IMU's attitude prior in them (diagnostics counters, summed)
+        self.attitude_used = 0.0  # estimates with the IMU's attitude prior in them (the diagnostics' running count)
         rospy.Subscriber('/diagnostics', DiagnosticArray, self.on_diagnostics, queue_size=100)
 
     def on_diagnostics(self, msg):
@@ -108,7 +108,8 @@ class LocalisationChecker(unittest.TestCase):
                 values = {kv.key: kv.value for kv in st.values}
                 with self.lock:
                     if not self.frozen:
-                        self.attitude_used += float(values.get('estimates with the IMU attitude prior', 0))
+                        self.attitude_used = max(self.attitude_used,
+                                                 float(values.get('estimates with the IMU attitude prior', 0)))
                 if 'per-frame time mean (ms)' in values and float(values.get('frames in', 0)) > 0:
                     with self.lock:
                         if not self.frozen:
