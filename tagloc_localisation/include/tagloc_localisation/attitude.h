@@ -11,6 +11,8 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
 #include <deque>
 #include <optional>
 #include <utility>
@@ -124,28 +126,63 @@ private:
 Eigen::Vector3d downInImu(const Eigen::Quaterniond& q_G_imu);
 
 /**
- * @brief Attitudes in time order, kept for `history` seconds behind the newest; interpolated (slerp) at any stamp that
- * lies between two samples at most `max_gap` apart, or within `max_gap` / 2 of the newest or oldest sample (taken as
- * it is). Not thread-safe.
+ * @brief Readings in time order, the one mechanism of AttitudeBuffer and ScalarBuffer: kept for `history` seconds
+ * behind the newest; at(stamp) interpolates (`interpolate(a, b, f)`, f in [0, 1]) between the two readings around a
+ * stamp when they are at most `max_gap` apart, and takes the newest or oldest as it is within `max_gap` / 2 of it.
  */
-class AttitudeBuffer
+template <class T>
+class TimedSeries
 {
 public:
-  explicit AttitudeBuffer(double history = 2.0, double max_gap = 0.1) : history_(history), max_gap_(max_gap) {}
+  TimedSeries(double history, double max_gap) : history_(history), max_gap_(max_gap) {}
 
-  /// Adds a sample. Refused (false, nothing stored) when the orientation is not finite or far from unit (|q| outside
-  /// 0.9..1.1) or the stamp is not newer than the newest sample's (out of order or repeated).
-  bool add(const AttitudeSample& sample);
+  /// Refused (false) when the stamp is not finite or not newer than the newest reading's.
+  bool add(double stamp, const T& value)
+  {
+    if (!std::isfinite(stamp) || (!samples_.empty() && !(stamp > samples_.back().first)))
+    {
+      return false;
+    }
+    samples_.emplace_back(stamp, value);
+    while (samples_.size() > 1 && samples_.front().first < stamp - history_)
+    {
+      samples_.pop_front();
+    }
+    return true;
+  }
 
-  /// q_G_imu at `stamp`, or nothing when no sample is close enough (see the class comment).
-  std::optional<Eigen::Quaterniond> attitudeAt(double stamp) const;
+  template <class Interpolate>
+  std::optional<T> at(double stamp, Interpolate interpolate) const
+  {
+    if (samples_.empty() || !std::isfinite(stamp))
+    {
+      return std::nullopt;
+    }
+    const double reach = 0.5 * max_gap_;
+    if (stamp >= samples_.back().first)
+    {
+      return stamp - samples_.back().first <= reach ? std::optional<T>(samples_.back().second) : std::nullopt;
+    }
+    if (stamp <= samples_.front().first)
+    {
+      return samples_.front().first - stamp <= reach ? std::optional<T>(samples_.front().second) : std::nullopt;
+    }
+    // first reading newer than stamp; its predecessor is at or before it
+    const auto after = std::upper_bound(samples_.begin(), samples_.end(), stamp,
+                                        [](double s, const std::pair<double, T>& a) { return s < a.first; });
+    const auto before = after - 1;
+    const double gap = after->first - before->first;
+    if (gap > max_gap_)
+    {
+      return std::nullopt;
+    }
+    return interpolate(before->second, after->second, (stamp - before->first) / gap);
+  }
 
-  /// downInImu(attitudeAt(stamp)).
-  std::optional<Eigen::Vector3d> downAt(double stamp) const;
-
-  /// Stamp of the newest sample; nothing when empty.
-  std::optional<double> newestStamp() const;
-
+  std::optional<double> newestStamp() const
+  {
+    return samples_.empty() ? std::nullopt : std::optional<double>(samples_.back().first);
+  }
   void clear()
   {
     samples_.clear();
@@ -158,7 +195,45 @@ public:
 private:
   double history_;
   double max_gap_;
-  std::deque<AttitudeSample> samples_;
+  std::deque<std::pair<double, T>> samples_;  ///< (stamp, value)
+};
+
+/**
+ * @brief Attitudes in time order, kept for `history` seconds behind the newest; interpolated (slerp) at any stamp that
+ * lies between two samples at most `max_gap` apart, or within `max_gap` / 2 of the newest or oldest sample (taken as
+ * it is). Not thread-safe.
+ */
+class AttitudeBuffer
+{
+public:
+  explicit AttitudeBuffer(double history = 2.0, double max_gap = 0.1) : series_(history, max_gap) {}
+
+  /// Adds a sample. Refused (false, nothing stored) when the orientation is not finite or far from unit (|q| outside
+  /// 0.9..1.1) or the stamp is not newer than the newest sample's (out of order or repeated).
+  bool add(const AttitudeSample& sample);
+
+  /// q_G_imu at `stamp`, or nothing when no sample is close enough (see the class comment).
+  std::optional<Eigen::Quaterniond> attitudeAt(double stamp) const;
+
+  /// downInImu(attitudeAt(stamp)).
+  std::optional<Eigen::Vector3d> downAt(double stamp) const;
+
+  /// Stamp of the newest sample; nothing when empty.
+  std::optional<double> newestStamp() const
+  {
+    return series_.newestStamp();
+  }
+  void clear()
+  {
+    series_.clear();
+  }
+  std::size_t size() const
+  {
+    return series_.size();
+  }
+
+private:
+  TimedSeries<Eigen::Quaterniond> series_;  ///< q_G_imu, normalised
 };
 
 /// Standard gravity, m/s^2 (the pressure-to-depth conversion).
@@ -181,7 +256,7 @@ inline double depthFromPressure(double pressure, double surface_pressure, double
 class ScalarBuffer
 {
 public:
-  explicit ScalarBuffer(double history = 2.0, double max_gap = 0.2) : history_(history), max_gap_(max_gap) {}
+  explicit ScalarBuffer(double history = 2.0, double max_gap = 0.2) : series_(history, max_gap) {}
 
   /// Adds a reading; refused (false) when the value or stamp is not finite or the stamp not newer than the newest.
   bool add(double stamp, double value);
@@ -190,21 +265,21 @@ public:
   std::optional<double> valueAt(double stamp) const;
 
   /// Stamp of the newest reading; nothing when empty.
-  std::optional<double> newestStamp() const;
-
+  std::optional<double> newestStamp() const
+  {
+    return series_.newestStamp();
+  }
   void clear()
   {
-    samples_.clear();
+    series_.clear();
   }
   std::size_t size() const
   {
-    return samples_.size();
+    return series_.size();
   }
 
 private:
-  double history_;
-  double max_gap_;
-  std::deque<std::pair<double, double>> samples_;  ///< (stamp, value)
+  TimedSeries<double> series_;
 };
 
 }  // namespace tagloc
