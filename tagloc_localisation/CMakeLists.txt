@@ -35,6 +35,7 @@ add_library(tagloc_core
   src/core/vehicle_pose.cpp
   src/core/corner_noise.cpp
   src/core/attitude.cpp
+  src/core/odometry_filter.cpp
 )
 target_include_directories(tagloc_core PUBLIC include ${EIGEN3_INCLUDE_DIR} ${OpenCV_INCLUDE_DIRS}
   PRIVATE ${YAML_CPP_INCLUDE_DIR} ${CERES_INCLUDE_DIRS} ${TAGLOC_APRILTAG_INCLUDE_DIRS})
@@ -62,6 +63,7 @@ if(CATKIN_ENABLE_TESTING)
     test/core/test_vehicle_pose.cpp
     test/core/test_detector.cpp
     test/core/test_attitude.cpp
+    test/core/test_odometry_filter.cpp
   )
   target_link_libraries(tagloc_core-test tagloc_core ${TAGLOC_APRILTAG_LIBRARIES})
   target_include_directories(tagloc_core-test PRIVATE ${TAGLOC_APRILTAG_INCLUDE_DIRS})

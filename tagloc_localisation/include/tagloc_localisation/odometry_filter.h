@@ -1,0 +1,200 @@
+/**
+ * @file odometry_filter.h
+ * @brief The vehicle's continuous pose between and through images (ROS-free): an error-state Kalman filter driven by
+ * the IMU's angular velocity and specific force, corrected by each image's pose (fused_pose.h, with its covariance)
+ * and by the pressure sensor's depth, each gated.
+ *
+ * Frames: world = the map's world frame, imu = the IMU's frame (rigidly mounted on base by T_base_imu), base = the
+ * vehicle body frame. T_a_b is the pose of b in a. Lengths in metres, angles in radians, times in seconds.
+ *
+ * State: position p and velocity v of imu's origin in world, orientation R = R_world_imu, gyro bias b_g and
+ * accelerometer bias b_a (imu axes), and the depth offset d0 (the depth the pressure sensor would read at the world's
+ * origin: the map's reference tag depth, sensor offset included). The error state (16) is [dp, dv, dtheta, db_g, db_a,
+ * dd0] with p = p^ + dp (world axes), R = R^ Exp(dtheta) (imu axes) and the rest additive. Prediction integrates the
+ * IMU's readings (bias removed, gravity g * down_world added) between samples; the covariance grows with the readings'
+ * noise densities and the biases' random walks.
+ *
+ * Time: readings and measurements may arrive out of order within `max_delay` (an image's pose comes after the IMU has
+ * run past its stamp): the filter keeps a settled state `max_delay` behind the newest event and the events after
+ * it, and replays them in stamp order when an older event arrives. A measurement older than the settled state is
+ * dropped (counted).
+ *
+ * Trust: the filter starts at the first pose (velocity 0 with initial_velocity_sigma), and stops (nothing published
+ * until the next pose starts it again) when the IMU's readings are further apart than max_imu_gap, when no pose was
+ * accepted for max_dead_reckoning seconds, when its position's standard deviation along any axis exceeds
+ * max_position_sigma, or after max_rejections poses in a row were refused by the gate (the last one restarts it).
+ */
+#pragma once
+
+#include <Eigen/Geometry>
+#include <deque>
+#include <optional>
+
+#include "tagloc_localisation/se3.h"
+
+namespace tagloc
+{
+/// One reading of the IMU's rate gyro and accelerometer.
+struct InertialReading
+{
+  double stamp = 0.0;                                             ///< s
+  Eigen::Vector3d angular_velocity = Eigen::Vector3d::Zero();     ///< rad/s, imu axes
+  Eigen::Vector3d linear_acceleration = Eigen::Vector3d::Zero();  ///< specific force, m/s^2, imu axes (+g up at rest)
+  /// Unit down in imu axes from the IMU's attitude, when it has one (only used to find the world's down when the map
+  /// has no gravity).
+  std::optional<Eigen::Vector3d> down_imu;
+};
+
+struct OdometryFilterParams
+{
+  // defaults: a consumer MEMS IMU's datasheet (300 ug/sqrt(Hz), 0.011 deg/s/sqrt(Hz))
+  double gyro_noise = 2e-4;               ///< rad/s/sqrt(Hz): the gyro's white noise density
+  double accel_noise = 3e-3;              ///< m/s^2/sqrt(Hz): the accelerometer's
+  double gyro_bias_random_walk = 5e-5;    ///< rad/s/sqrt(s)
+  double accel_bias_random_walk = 5e-4;   ///< m/s^2/sqrt(s)
+  double gyro_bias_sigma = 0.01;          ///< rad/s: the gyro bias before any pose (per axis)
+  double accel_bias_sigma = 0.1;          ///< m/s^2: the accelerometer bias before any pose (per axis)
+  double initial_velocity_sigma = 0.5;    ///< m/s: the velocity when the filter starts (per axis)
+  double depth_offset_random_walk = 1e-3; ///< m/sqrt(s): drift of the pressure sensor's offset (weather, tide)
+  double gravity = 9.80665;               ///< m/s^2: the magnitude of gravity
+  double pose_gate_chi2 = 22.5;           ///< 6 dof: a pose further from the prediction is refused (p = 0.001)
+  double depth_gate_chi2 = 16.0;          ///< 1 dof: a depth further from the prediction is refused
+  int max_rejections = 5;                 ///< poses refused in a row after which the last one restarts the filter
+  double max_dead_reckoning = 10.0;       ///< s without an accepted pose after which the filter stops
+  double max_position_sigma = 0.5;        ///< m: a position less certain than this (any axis) stops the filter
+  double max_imu_gap = 0.1;               ///< s: readings further apart than this stop the filter
+  double max_delay = 0.3;                 ///< s: how late (behind the newest reading) a measurement may arrive
+};
+
+/// The filter's estimate at one instant, for base (the vehicle), in the conventions of ~pose and nav_msgs/Odometry.
+struct OdometryEstimate
+{
+  double stamp = 0.0;
+  Eigen::Isometry3d T_world_base = Eigen::Isometry3d::Identity();
+  /// [dp, dtheta] of base in world: position world axes, rotation about the world's fixed axes (fused_pose.h)
+  Matrix6d pose_covariance = Matrix6d::Zero();
+  Eigen::Vector3d linear_velocity = Eigen::Vector3d::Zero();   ///< of base's origin, m/s, base axes
+  Eigen::Vector3d angular_velocity = Eigen::Vector3d::Zero();  ///< rad/s, base axes
+  Matrix6d twist_covariance = Matrix6d::Zero();                ///< [linear, angular], base axes
+  double since_pose = 0.0;  ///< s since the last accepted pose (dead reckoning when > an image period)
+};
+
+/// What became of a measurement.
+enum class OdometryUpdate
+{
+  kAccepted,
+  kStarted,    ///< a pose started (or restarted) the filter
+  kRejected,   ///< outside the gate
+  kIgnored,    ///< a depth before the filter runs, or an input that is not finite
+  kTooLate,    ///< older than the settled state (more than max_delay behind the newest reading)
+};
+
+/// Running counts, for diagnostics.
+struct OdometryCounters
+{
+  unsigned long readings = 0, poses_accepted = 0, poses_rejected = 0, depths_accepted = 0, depths_rejected = 0,
+                too_late = 0, starts = 0, stops_imu_gap = 0, stops_dead_reckoning = 0, stops_uncertain = 0,
+                restarts_rejected = 0;
+};
+
+/**
+ * @brief The error-state Kalman filter of the file comment. Not thread-safe.
+ */
+class OdometryFilter
+{
+public:
+  using Vector16d = Eigen::Matrix<double, 16, 1>;
+  using Matrix16d = Eigen::Matrix<double, 16, 16>;
+
+  explicit OdometryFilter(const OdometryFilterParams& params = {});
+
+  /// The IMU's mount (base <- imu) and the pressure sensor's position in base; both may change (then the filter
+  /// restarts).
+  void setMounts(const Eigen::Isometry3d& T_base_imu, const Eigen::Vector3d& pressure_in_base);
+  /// The world's down (unit, the map's gravity); without it the filter takes it from the IMU's attitude and the first
+  /// pose.
+  void setGravity(const std::optional<Eigen::Vector3d>& down_world);
+  /// The map's reference tag depth (m, positive down) and its sigma; without it the first depth sets the offset.
+  void setReferenceDepth(const std::optional<double>& depth, double sigma);
+  /// Forgets everything (e.g. a new map); the next pose starts the filter.
+  void reset();
+
+  /// An IMU reading; false (ignored) when not finite or not newer than the newest.
+  bool addReading(const InertialReading& reading);
+  /// An image's pose of base in world with its covariance (fused_pose.h convention).
+  OdometryUpdate addPose(double stamp, const Eigen::Isometry3d& T_world_base, const Matrix6d& covariance);
+  /// The pressure sensor's depth (m, positive down) and its sigma (m).
+  OdometryUpdate addDepth(double stamp, double depth, double sigma);
+
+  /// The estimate at the newest event, when the filter runs.
+  std::optional<OdometryEstimate> estimate() const;
+  bool running() const
+  {
+    return current_.running;
+  }
+  const OdometryCounters& counters() const
+  {
+    return counters_;
+  }
+
+private:
+  struct State
+  {
+    bool running = false;
+    bool has_reading = false;
+    double stamp = 0.0;
+    double reading_dt = 0.01;  ///< s between the last two readings
+    Eigen::Vector3d omega = Eigen::Vector3d::Zero(), accel = Eigen::Vector3d::Zero();  ///< the last reading
+    std::optional<Eigen::Vector3d> down_imu;
+    Eigen::Vector3d p = Eigen::Vector3d::Zero(), v = Eigen::Vector3d::Zero();
+    Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+    Eigen::Vector3d b_g = Eigen::Vector3d::Zero(), b_a = Eigen::Vector3d::Zero();
+    double d0 = 0.0;
+    bool has_depth_offset = false;
+    Matrix16d P = Matrix16d::Zero();
+    double last_pose = 0.0;
+    int rejections = 0;
+    std::optional<Eigen::Vector3d> down_world;  ///< the map's, or found at the start
+  };
+  enum class Kind
+  {
+    kReading,
+    kPose,
+    kDepth
+  };
+  struct Event
+  {
+    Kind kind = Kind::kReading;
+    double stamp = 0.0;
+    InertialReading reading;
+    Eigen::Isometry3d T_world_base = Eigen::Isometry3d::Identity();
+    Matrix6d covariance = Matrix6d::Zero();
+    double depth = 0.0, depth_sigma = 0.0;
+  };
+
+  /// Inserts an event in stamp order and brings current_ up to date; the outcome of the event on current_.
+  OdometryUpdate add(const Event& event);
+  /// Applies one event to a state; counts only when `count`.
+  OdometryUpdate apply(const Event& event, State* s, bool count);
+  void propagate(State* s, double to) const;
+  OdometryUpdate updatePose(const Event& e, State* s, bool count);
+  OdometryUpdate updateDepth(const Event& e, State* s, bool count);
+  void start(const Event& e, State* s) const;
+  void stop(State* s, unsigned long* counter, bool count);
+
+  OdometryFilterParams params_;
+  Eigen::Isometry3d T_base_imu_ = Eigen::Isometry3d::Identity();
+  Eigen::Vector3d pressure_in_imu_ = Eigen::Vector3d::Zero();
+  std::optional<Eigen::Vector3d> map_down_;
+  std::optional<double> reference_depth_;
+  double reference_depth_sigma_ = 0.0;
+
+  State settled_;             ///< the state after every event older than the newest reading minus max_delay
+  std::deque<Event> events_;  ///< the events after settled_, in stamp order
+  State current_;             ///< settled_ with events_ applied
+  double newest_reading_ = -1e300;
+  double newest_event_ = -1e300;  ///< newest stamp of any event
+  OdometryCounters counters_;
+};
+
+}  // namespace tagloc

@@ -1,0 +1,477 @@
+#include "tagloc_localisation/odometry_filter.h"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <cmath>
+
+namespace tagloc
+{
+namespace
+{
+// Error-state layout.
+constexpr int kP = 0, kV = 3, kTh = 6, kBg = 9, kBa = 12, kD = 15;
+
+Eigen::Matrix3d expSO3(const Eigen::Vector3d& w)
+{
+  const double angle = w.norm();
+  if (angle < 1e-12)
+  {
+    return Eigen::Matrix3d::Identity() + skew(w);
+  }
+  return Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
+}
+
+Eigen::Vector3d logSO3(const Eigen::Matrix3d& R)
+{
+  const Eigen::AngleAxisd aa(R);
+  return aa.angle() * aa.axis();
+}
+
+bool finite(const Eigen::Isometry3d& T)
+{
+  return T.matrix().allFinite();
+}
+}  // namespace
+
+OdometryFilter::OdometryFilter(const OdometryFilterParams& params) : params_(params) {}
+
+void OdometryFilter::setMounts(const Eigen::Isometry3d& T_base_imu, const Eigen::Vector3d& pressure_in_base)
+{
+  const Eigen::Vector3d pressure_in_imu = invert(T_base_imu) * pressure_in_base;
+  if (!T_base_imu.isApprox(T_base_imu_, 1e-9) || !pressure_in_imu.isApprox(pressure_in_imu_, 1e-9))
+  {
+    T_base_imu_ = T_base_imu;
+    pressure_in_imu_ = pressure_in_imu;
+    reset();
+  }
+}
+
+void OdometryFilter::setGravity(const std::optional<Eigen::Vector3d>& down_world)
+{
+  map_down_ = down_world ? std::optional<Eigen::Vector3d>(down_world->normalized()) : std::nullopt;
+  reset();
+}
+
+void OdometryFilter::setReferenceDepth(const std::optional<double>& depth, double sigma)
+{
+  reference_depth_ = depth;
+  reference_depth_sigma_ = sigma;
+  reset();
+}
+
+void OdometryFilter::reset()
+{
+  const bool had_reading = current_.has_reading;
+  const State last = current_;
+  settled_ = State();
+  current_ = State();
+  events_.clear();
+  if (had_reading)
+  {
+    // keep the last reading so that the next pose can start the filter before the next reading arrives
+    settled_.has_reading = current_.has_reading = true;
+    settled_.stamp = current_.stamp = last.stamp;
+    settled_.omega = current_.omega = last.omega;
+    settled_.accel = current_.accel = last.accel;
+    settled_.down_imu = current_.down_imu = last.down_imu;
+  }
+}
+
+bool OdometryFilter::addReading(const InertialReading& reading)
+{
+  if (!std::isfinite(reading.stamp) || !reading.angular_velocity.allFinite() ||
+      !reading.linear_acceleration.allFinite() || !(reading.stamp > newest_reading_))
+  {
+    return false;
+  }
+  Event e;
+  e.kind = Kind::kReading;
+  e.stamp = reading.stamp;
+  e.reading = reading;
+  newest_reading_ = reading.stamp;
+  add(e);
+  return true;
+}
+
+OdometryUpdate OdometryFilter::addPose(double stamp, const Eigen::Isometry3d& T_world_base, const Matrix6d& covariance)
+{
+  if (!std::isfinite(stamp) || !finite(T_world_base) || !covariance.allFinite())
+  {
+    return OdometryUpdate::kIgnored;
+  }
+  Event e;
+  e.kind = Kind::kPose;
+  e.stamp = stamp;
+  e.T_world_base = T_world_base;
+  e.covariance = 0.5 * (covariance + covariance.transpose());
+  return add(e);
+}
+
+OdometryUpdate OdometryFilter::addDepth(double stamp, double depth, double sigma)
+{
+  if (!std::isfinite(stamp) || !std::isfinite(depth) || !std::isfinite(sigma) || !(sigma > 0.0))
+  {
+    return OdometryUpdate::kIgnored;
+  }
+  Event e;
+  e.kind = Kind::kDepth;
+  e.stamp = stamp;
+  e.depth = depth;
+  e.depth_sigma = sigma;
+  return add(e);
+}
+
+OdometryUpdate OdometryFilter::add(const Event& event)
+{
+  if (settled_.has_reading && event.stamp < settled_.stamp)
+  {
+    ++counters_.too_late;
+    return OdometryUpdate::kTooLate;
+  }
+  // after the events of the same stamp (a reading before a measurement of its stamp keeps its order)
+  const auto at = std::upper_bound(events_.begin(), events_.end(), event.stamp,
+                                   [](double s, const Event& e) { return s < e.stamp; });
+  const bool last = at == events_.end();
+  const auto inserted = events_.insert(at, event);
+  OdometryUpdate outcome = OdometryUpdate::kAccepted;
+  if (last)
+  {
+    outcome = apply(*inserted, &current_, false);
+  }
+  else
+  {
+    current_ = settled_;
+    for (auto it = events_.begin(); it != events_.end(); ++it)
+    {
+      const OdometryUpdate o = apply(*it, &current_, false);
+      if (it == inserted)
+      {
+        outcome = o;
+      }
+    }
+  }
+  // settle what can no longer be overtaken (counted once, here)
+  newest_event_ = std::max(newest_event_, event.stamp);
+  while (!events_.empty() && events_.front().stamp < newest_event_ - params_.max_delay)
+  {
+    apply(events_.front(), &settled_, true);
+    events_.pop_front();
+  }
+  return outcome;
+}
+
+void OdometryFilter::stop(State* s, unsigned long* counter, bool count)
+{
+  s->running = false;
+  s->rejections = 0;
+  if (count)
+  {
+    ++*counter;
+  }
+}
+
+OdometryUpdate OdometryFilter::apply(const Event& e, State* s, bool count)
+{
+  switch (e.kind)
+  {
+    case Kind::kReading:
+    {
+      const InertialReading& r = e.reading;
+      if (count)
+      {
+        ++counters_.readings;
+      }
+      if (s->running)
+      {
+        if (r.stamp - s->stamp > params_.max_imu_gap)
+        {
+          stop(s, &counters_.stops_imu_gap, count);
+        }
+        else
+        {
+          // the mean of the last and this reading over the interval
+          const Eigen::Vector3d omega = s->omega, accel = s->accel;
+          s->omega = 0.5 * (omega + r.angular_velocity);
+          s->accel = 0.5 * (accel + r.linear_acceleration);
+          propagate(s, r.stamp);
+        }
+      }
+      if (s->has_reading && r.stamp > s->stamp)
+      {
+        s->reading_dt = r.stamp - s->stamp;
+      }
+      s->has_reading = true;
+      s->stamp = r.stamp;
+      s->omega = r.angular_velocity;
+      s->accel = r.linear_acceleration;
+      s->down_imu = r.down_imu;
+      if (s->running)
+      {
+        const Eigen::Vector3d sigma = s->P.block<3, 3>(kP, kP).diagonal().cwiseSqrt();
+        if (r.stamp - s->last_pose > params_.max_dead_reckoning)
+        {
+          stop(s, &counters_.stops_dead_reckoning, count);
+        }
+        else if (sigma.maxCoeff() > params_.max_position_sigma)
+        {
+          stop(s, &counters_.stops_uncertain, count);
+        }
+      }
+      return OdometryUpdate::kAccepted;
+    }
+    case Kind::kPose:
+      return updatePose(e, s, count);
+    case Kind::kDepth:
+      return updateDepth(e, s, count);
+  }
+  return OdometryUpdate::kIgnored;
+}
+
+void OdometryFilter::propagate(State* s, double to) const
+{
+  const double dt = to - s->stamp;
+  if (!(dt > 0.0))
+  {
+    return;
+  }
+  const Eigen::Vector3d g = params_.gravity * s->down_world.value_or(-Eigen::Vector3d::UnitZ());
+  const Eigen::Vector3d omega = s->omega - s->b_g;
+  const Eigen::Vector3d accel = s->accel - s->b_a;
+  // the specific force turned by the orientation at the middle of the step (at the start, a turn of 0.3 rad/s
+  // over 10 ms tilts gravity's 9.8 m/s^2 by 1.5 mrad: 1.5 cm of error after 2 s)
+  const Eigen::Matrix3d R = s->R * expSO3(0.5 * omega * dt);
+  const Eigen::Vector3d a_world = R * accel + g;
+  s->p += s->v * dt + 0.5 * a_world * dt * dt;
+  s->v += a_world * dt;
+  s->R = s->R * expSO3(omega * dt);
+  s->stamp = to;
+
+  Matrix16d F = Matrix16d::Identity();
+  F.block<3, 3>(kP, kV) = Eigen::Matrix3d::Identity() * dt;
+  F.block<3, 3>(kV, kTh) = -R * skew(accel) * dt;
+  F.block<3, 3>(kV, kBa) = -R * dt;
+  F.block<3, 3>(kTh, kTh) = expSO3(-omega * dt);  // (R at the middle above: the same to first order)
+  F.block<3, 3>(kTh, kBg) = -Eigen::Matrix3d::Identity() * dt;
+  Vector16d q = Vector16d::Zero();
+  q.segment<3>(kV).setConstant(params_.accel_noise * params_.accel_noise * dt);
+  q.segment<3>(kTh).setConstant(params_.gyro_noise * params_.gyro_noise * dt);
+  q.segment<3>(kBg).setConstant(params_.gyro_bias_random_walk * params_.gyro_bias_random_walk * dt);
+  q.segment<3>(kBa).setConstant(params_.accel_bias_random_walk * params_.accel_bias_random_walk * dt);
+  q(kD) = params_.depth_offset_random_walk * params_.depth_offset_random_walk * dt;
+  s->P = F * s->P * F.transpose();
+  s->P.diagonal() += q;
+}
+
+void OdometryFilter::start(const Event& e, State* s) const
+{
+  const Eigen::Isometry3d T_world_imu = e.T_world_base * T_base_imu_;
+  const Eigen::Vector3d t_ib = invert(T_base_imu_).translation();  // base's origin in imu
+  const double depth_var = s->P(kD, kD);
+  s->running = true;
+  s->stamp = e.stamp;
+  s->p = T_world_imu.translation();
+  s->R = T_world_imu.linear();
+  s->v.setZero();
+  s->b_g.setZero();
+  s->b_a.setZero();
+  s->rejections = 0;
+  s->last_pose = e.stamp;
+  s->P.setZero();
+  // [dp_base, dtheta_world] -> [dp_imu, dtheta_imu]: p = p_base - R t_ib, R = Exp(dtheta_w) R^ -> dtheta = R^T dtheta_w
+  Matrix6d M = Matrix6d::Zero();
+  M.block<3, 3>(0, 0).setIdentity();
+  M.block<3, 3>(0, 3) = s->R * skew(t_ib) * s->R.transpose();
+  M.block<3, 3>(3, 3) = s->R.transpose();
+  const Matrix6d C = M * e.covariance * M.transpose();
+  s->P.block<3, 3>(kP, kP) = C.block<3, 3>(0, 0);
+  s->P.block<3, 3>(kP, kTh) = C.block<3, 3>(0, 3);
+  s->P.block<3, 3>(kTh, kP) = C.block<3, 3>(3, 0);
+  s->P.block<3, 3>(kTh, kTh) = C.block<3, 3>(3, 3);
+  s->P.block<3, 3>(kV, kV) = Eigen::Matrix3d::Identity() * std::pow(params_.initial_velocity_sigma, 2);
+  s->P.block<3, 3>(kBg, kBg) = Eigen::Matrix3d::Identity() * std::pow(params_.gyro_bias_sigma, 2);
+  s->P.block<3, 3>(kBa, kBa) = Eigen::Matrix3d::Identity() * std::pow(params_.accel_bias_sigma, 2);
+  if (map_down_)
+  {
+    s->down_world = map_down_;
+  }
+  else if (!s->down_world && s->down_imu)
+  {
+    s->down_world = (s->R * *s->down_imu).normalized();
+  }
+  if (reference_depth_)
+  {
+    s->d0 = *reference_depth_;
+    s->has_depth_offset = true;
+    s->P(kD, kD) = std::max(reference_depth_sigma_ * reference_depth_sigma_, 1e-8);
+  }
+  else if (!s->has_depth_offset)
+  {
+    s->P(kD, kD) = 0.0;  // set by the first depth
+  }
+  else
+  {
+    s->P(kD, kD) = depth_var + 1e-4;  // a restart keeps the offset found (its correlations are gone: 1 cm more)
+  }
+}
+
+OdometryUpdate OdometryFilter::updatePose(const Event& e, State* s, bool count)
+{
+  if (!s->has_reading || std::abs(e.stamp - s->stamp) > params_.max_imu_gap)
+  {
+    // nothing to predict with: no reading yet, or none for too long (the IMU stopped)
+    if (s->running)
+    {
+      stop(s, &counters_.stops_imu_gap, count);
+    }
+    return OdometryUpdate::kIgnored;
+  }
+  if (!s->running)
+  {
+    start(e, s);
+    if (count)
+    {
+      ++counters_.starts;
+    }
+    return OdometryUpdate::kStarted;
+  }
+  propagate(s, e.stamp);
+  const Eigen::Vector3d t_ib = invert(T_base_imu_).translation();
+  const Eigen::Matrix3d R_ib = invert(T_base_imu_).linear();
+  const Eigen::Vector3d p_base = s->p + s->R * t_ib;
+  const Eigen::Matrix3d R_wb = s->R * R_ib;
+  Vector6d r;
+  r.head<3>() = e.T_world_base.translation() - p_base;
+  r.tail<3>() = logSO3(e.T_world_base.linear() * R_wb.transpose());
+  Eigen::Matrix<double, 6, 16> H = Eigen::Matrix<double, 6, 16>::Zero();
+  H.block<3, 3>(0, kP).setIdentity();
+  H.block<3, 3>(0, kTh) = -s->R * skew(t_ib);
+  H.block<3, 3>(3, kTh) = s->R;
+  const Matrix6d S = H * s->P * H.transpose() + e.covariance;
+  const Eigen::LDLT<Matrix6d> ldlt(S);
+  if (ldlt.info() != Eigen::Success)
+  {
+    return OdometryUpdate::kIgnored;
+  }
+  const double chi2 = r.dot(ldlt.solve(r));
+  if (!(chi2 <= params_.pose_gate_chi2))
+  {
+    if (++s->rejections >= params_.max_rejections)
+    {
+      start(e, s);
+      if (count)
+      {
+        ++counters_.restarts_rejected;
+      }
+      return OdometryUpdate::kStarted;
+    }
+    if (count)
+    {
+      ++counters_.poses_rejected;
+    }
+    return OdometryUpdate::kRejected;
+  }
+  const Eigen::Matrix<double, 16, 6> K = ldlt.solve(H * s->P).transpose();
+  const Vector16d dx = K * r;
+  s->p += dx.segment<3>(kP);
+  s->v += dx.segment<3>(kV);
+  s->R = s->R * expSO3(dx.segment<3>(kTh));
+  s->b_g += dx.segment<3>(kBg);
+  s->b_a += dx.segment<3>(kBa);
+  s->d0 += dx(kD);
+  const Matrix16d IKH = Matrix16d::Identity() - K * H;
+  s->P = IKH * s->P * IKH.transpose() + K * e.covariance * K.transpose();
+  s->P = 0.5 * (s->P + s->P.transpose());
+  s->rejections = 0;
+  s->last_pose = e.stamp;
+  if (count)
+  {
+    ++counters_.poses_accepted;
+  }
+  return OdometryUpdate::kAccepted;
+}
+
+OdometryUpdate OdometryFilter::updateDepth(const Event& e, State* s, bool count)
+{
+  if (!s->running || !s->down_world || e.stamp - s->stamp > params_.max_imu_gap)
+  {
+    return OdometryUpdate::kIgnored;
+  }
+  propagate(s, e.stamp);
+  const Eigen::Vector3d& down = *s->down_world;
+  const Eigen::Vector3d sensor = s->p + s->R * pressure_in_imu_;
+  if (!s->has_depth_offset)
+  {
+    // the first depth gives the offset: loosely, so that this update sets it and leaves the position alone
+    s->d0 = e.depth - down.dot(sensor);
+    s->P(kD, kD) = 1.0;
+    s->has_depth_offset = true;
+  }
+  const double r = e.depth - (s->d0 + down.dot(sensor));
+  Eigen::Matrix<double, 1, 16> H = Eigen::Matrix<double, 1, 16>::Zero();
+  H.block<1, 3>(0, kP) = down.transpose();
+  H.block<1, 3>(0, kTh) = -down.transpose() * s->R * skew(pressure_in_imu_);
+  H(0, kD) = 1.0;
+  const double var = e.depth_sigma * e.depth_sigma;
+  const double S = (H * s->P * H.transpose())(0, 0) + var;
+  if (!(r * r / S <= params_.depth_gate_chi2))
+  {
+    if (count)
+    {
+      ++counters_.depths_rejected;
+    }
+    return OdometryUpdate::kRejected;
+  }
+  const Vector16d K = s->P * H.transpose() / S;
+  const Vector16d dx = K * r;
+  s->p += dx.segment<3>(kP);
+  s->v += dx.segment<3>(kV);
+  s->R = s->R * expSO3(dx.segment<3>(kTh));
+  s->b_g += dx.segment<3>(kBg);
+  s->b_a += dx.segment<3>(kBa);
+  s->d0 += dx(kD);
+  const Matrix16d IKH = Matrix16d::Identity() - K * H;
+  s->P = IKH * s->P * IKH.transpose() + var * K * K.transpose();
+  s->P = 0.5 * (s->P + s->P.transpose());
+  if (count)
+  {
+    ++counters_.depths_accepted;
+  }
+  return OdometryUpdate::kAccepted;
+}
+
+std::optional<OdometryEstimate> OdometryFilter::estimate() const
+{
+  const State& s = current_;
+  if (!s.running)
+  {
+    return std::nullopt;
+  }
+  OdometryEstimate out;
+  out.stamp = s.stamp;
+  const Eigen::Isometry3d T_imu_base = invert(T_base_imu_);
+  const Eigen::Vector3d t_ib = T_imu_base.translation();
+  Eigen::Isometry3d T_world_imu = Eigen::Isometry3d::Identity();
+  T_world_imu.linear() = s.R;
+  T_world_imu.translation() = s.p;
+  out.T_world_base = T_world_imu * T_imu_base;
+  // [dp_imu, dtheta_imu] -> [dp_base, dtheta_world]
+  Eigen::Matrix<double, 6, 16> J = Eigen::Matrix<double, 6, 16>::Zero();
+  J.block<3, 3>(0, kP).setIdentity();
+  J.block<3, 3>(0, kTh) = -s.R * skew(t_ib);
+  J.block<3, 3>(3, kTh) = s.R;
+  out.pose_covariance = J * s.P * J.transpose();
+  const Eigen::Vector3d omega = s.omega - s.b_g;  // imu axes
+  const Eigen::Matrix3d R_bi = T_base_imu_.linear();
+  const Eigen::Matrix3d R_world_base = out.T_world_base.linear();
+  out.angular_velocity = R_bi * omega;
+  out.linear_velocity = R_world_base.transpose() * (s.v + s.R * omega.cross(t_ib));
+  Matrix6d T = Matrix6d::Zero();
+  T.block<3, 3>(0, 0) = R_world_base.transpose() * s.P.block<3, 3>(kV, kV) * R_world_base;
+  T.block<3, 3>(3, 3) = R_bi * s.P.block<3, 3>(kBg, kBg) * R_bi.transpose() +
+                        Eigen::Matrix3d::Identity() * params_.gyro_noise * params_.gyro_noise / s.reading_dt;
+  out.twist_covariance = T;
+  out.since_pose = s.stamp - s.last_pose;
+  return out;
+}
+
+}  // namespace tagloc

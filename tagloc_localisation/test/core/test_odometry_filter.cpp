@@ -1,0 +1,463 @@
+// The odometry filter on seeded synthetic trajectories: an IMU made from the exact motion (noise, biases), poses at
+// 10 Hz with a known covariance delivered late, depths at 20 Hz; accuracy, dead reckoning through stretches without
+// poses against the covariance (NEES), gating, stops and restarts.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <vector>
+
+#include "tagloc_localisation/odometry_filter.h"
+#include "tagloc_localisation/se3.h"
+
+namespace tagloc
+{
+namespace
+{
+constexpr double kG = 9.80665;
+
+Eigen::Matrix3d expRot(const Eigen::Vector3d& w)
+{
+  const double a = w.norm();
+  return a < 1e-15 ? Eigen::Matrix3d::Identity() : Eigen::AngleAxisd(a, w / a).toRotationMatrix();
+}
+
+Eigen::Vector3d logRot(const Eigen::Matrix3d& R)
+{
+  const Eigen::AngleAxisd aa(R);
+  return aa.angle() * aa.axis();
+}
+
+/// A smooth seeded motion of base in a world frame whose down is not -z (the reference tag's frame is arbitrary).
+struct Motion
+{
+  Eigen::Matrix3d R_world_level;  ///< the world's axes in a z-up frame
+  double a[3], w[3], ph[3], yaw_rate, tilt;
+
+  explicit Motion(std::mt19937& rng)
+  {
+    std::uniform_real_distribution<double> u(0.0, 1.0);
+    R_world_level = rotationFromRollPitchYaw(2.0 * u(rng) - 1.0, 2.0 * u(rng) - 1.0, 6.0 * u(rng)).transpose();
+    for (int i = 0; i < 3; ++i)
+    {
+      a[i] = 0.3 + 0.7 * u(rng);   // m
+      w[i] = 0.15 + 0.25 * u(rng); // rad/s: accelerations up to about 0.1 m/s^2
+      ph[i] = 6.28 * u(rng);
+    }
+    a[2] *= 0.4;
+    yaw_rate = 0.1 + 0.2 * u(rng);
+    tilt = 0.05 + 0.1 * u(rng);
+  }
+  Eigen::Vector3d down() const
+  {
+    return R_world_level * -Eigen::Vector3d::UnitZ();
+  }
+  Eigen::Isometry3d T_world_base(double t) const
+  {
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    Eigen::Vector3d p_level(a[0] * std::sin(w[0] * t + ph[0]), a[1] * std::sin(w[1] * t + ph[1]),
+                            -1.0 + a[2] * std::sin(w[2] * t + ph[2]));
+    const Eigen::Matrix3d R_level = rotationFromRollPitchYaw(tilt * std::sin(0.3 * t), tilt * std::cos(0.23 * t),
+                                                             yaw_rate * t + 0.5 * std::sin(0.2 * t));
+    T.linear() = R_world_level * R_level;
+    T.translation() = R_world_level * p_level;
+    return T;
+  }
+};
+
+struct Sensors
+{
+  double gyro_noise = 1.7e-4, accel_noise = 2e-3;  // densities
+  double gyro_bias = 0.0035, accel_bias = 0.05;    // per axis, constant
+  double pose_sigma_p = 0.005, pose_sigma_r = 0.0035;
+  double depth_sigma = 0.015, depth_offset = 0.04;
+};
+
+class Scenario
+{
+public:
+  Scenario(unsigned seed, const Eigen::Isometry3d& T_base_imu)
+    : rng_(seed), motion_(rng_), T_base_imu_(T_base_imu)
+  {
+    std::normal_distribution<double> n(0.0, 1.0);
+    gyro_bias_ = Eigen::Vector3d(n(rng_), n(rng_), n(rng_)) * sensors_.gyro_bias;
+    accel_bias_ = Eigen::Vector3d(n(rng_), n(rng_), n(rng_)) * sensors_.accel_bias;
+  }
+
+  const Motion& motion() const
+  {
+    return motion_;
+  }
+
+  InertialReading reading(double t, double rate)
+  {
+    const double h = 1e-3;
+    const Eigen::Isometry3d Tm = motion_.T_world_base(t - h) * T_base_imu_, T0 = motion_.T_world_base(t) * T_base_imu_,
+                            Tp = motion_.T_world_base(t + h) * T_base_imu_;
+    const Eigen::Vector3d omega = logRot(Tm.linear().transpose() * Tp.linear()) / (2.0 * h);
+    const Eigen::Vector3d acc = (Tp.translation() - 2.0 * T0.translation() + Tm.translation()) / (h * h);
+    const Eigen::Vector3d f = T0.linear().transpose() * (acc - kG * motion_.down());
+    std::normal_distribution<double> n(0.0, 1.0);
+    InertialReading r;
+    r.stamp = t;
+    r.angular_velocity = omega + gyro_bias_ + Eigen::Vector3d(n(rng_), n(rng_), n(rng_)) * sensors_.gyro_noise *
+                                                  std::sqrt(rate);
+    r.linear_acceleration = f + accel_bias_ + Eigen::Vector3d(n(rng_), n(rng_), n(rng_)) * sensors_.accel_noise *
+                                                  std::sqrt(rate);
+    r.down_imu = T0.linear().transpose() * motion_.down();
+    return r;
+  }
+
+  Eigen::Isometry3d pose(double t, Matrix6d* covariance)
+  {
+    std::normal_distribution<double> n(0.0, 1.0);
+    Eigen::Isometry3d T = motion_.T_world_base(t);
+    const Eigen::Vector3d dp = Eigen::Vector3d(n(rng_), n(rng_), n(rng_)) * sensors_.pose_sigma_p;
+    const Eigen::Vector3d dr = Eigen::Vector3d(n(rng_), n(rng_), n(rng_)) * sensors_.pose_sigma_r;
+    T.translation() += dp;
+    T.linear() = expRot(dr) * T.linear();
+    covariance->setZero();
+    covariance->diagonal() << Eigen::Vector3d::Constant(std::pow(sensors_.pose_sigma_p, 2)),
+        Eigen::Vector3d::Constant(std::pow(sensors_.pose_sigma_r, 2));
+    return T;
+  }
+
+  /// Depth below the surface of a sensor at pressure_in_base: the world's origin 2 m deep, plus the sensor's offset.
+  double depth(double t, const Eigen::Vector3d& pressure_in_base)
+  {
+    std::normal_distribution<double> n(0.0, sensors_.depth_sigma);
+    return 2.0 + sensors_.depth_offset + motion_.down().dot(motion_.T_world_base(t) * pressure_in_base) + n(rng_);
+  }
+
+  Sensors sensors_;
+
+private:
+  std::mt19937 rng_;
+  Motion motion_;
+  Eigen::Isometry3d T_base_imu_;
+  Eigen::Vector3d gyro_bias_, accel_bias_;
+};
+
+Eigen::Isometry3d tankMount()
+{
+  return fromXyzYawPitchRoll(0.05, -0.03, 0.10, 1.5708, 0.0, 0.0);
+}
+
+double positionNees(const OdometryEstimate& e, const Eigen::Isometry3d& truth)
+{
+  const Eigen::Vector3d d = truth.translation() - e.T_world_base.translation();
+  return d.dot(e.pose_covariance.block<3, 3>(0, 0).ldlt().solve(d));
+}
+
+struct RunFigures
+{
+  std::vector<double> errors_with_poses, nees_with_poses;
+  double gap_error_at_2s = -1.0, gap_nees_at_2s = -1.0, gap_vertical_at_8s = -1.0;
+  std::vector<double> gap_nees;
+  double max_step = 0.0;  ///< between consecutive estimates, after 5 s and away from the gap
+  int estimates = 0, readings = 0;
+};
+
+/// 100 Hz readings, 10 Hz poses delivered 60 ms late (and none in [gap_begin, gap_end)), 20 Hz depths.
+RunFigures run(unsigned seed, double duration, double gap_begin, double gap_end, bool with_depth,
+               OdometryFilter* filter_out = nullptr)
+{
+  Scenario sc(seed, tankMount());
+  const Eigen::Vector3d pressure_in_base(0.0, 0.0, 0.05);
+  OdometryFilter local;
+  OdometryFilter& f = filter_out ? *filter_out : local;
+  f.setMounts(tankMount(), pressure_in_base);
+  f.setGravity(sc.motion().down());
+  f.setReferenceDepth(2.0 + sc.sensors_.depth_offset, 0.005);
+  RunFigures out;
+  const double rate = 100.0;
+  std::vector<std::pair<double, double>> pending;  // (stamp of the image, delivery time)
+  int next_pose = 0;
+  std::optional<Eigen::Vector3d> previous;
+  for (int k = 0; k * 0.01 <= duration; ++k)
+  {
+    const double t = k / rate;
+    f.addReading(sc.reading(t, rate));
+    ++out.readings;
+    // the pose of the image at next_pose * 0.1 arrives 60 ms after it
+    while (next_pose * 0.1 + 0.06 <= t + 1e-9)
+    {
+      const double ti = next_pose * 0.1;
+      ++next_pose;
+      if (ti >= gap_begin && ti < gap_end)
+      {
+        continue;
+      }
+      Matrix6d C;
+      const Eigen::Isometry3d T = sc.pose(ti, &C);
+      f.addPose(ti, T, C);
+    }
+    if (with_depth && k % 5 == 0)
+    {
+      f.addDepth(t, sc.depth(t, pressure_in_base), sc.sensors_.depth_sigma);
+    }
+    const std::optional<OdometryEstimate> e = f.estimate();
+    if (!e)
+    {
+      previous.reset();
+      continue;
+    }
+    ++out.estimates;
+    const Eigen::Isometry3d truth = sc.motion().T_world_base(e->stamp);
+    const double err = (truth.translation() - e->T_world_base.translation()).norm();
+    const bool settled = t > 5.0 && (t < gap_begin || t > gap_end + 1.0);
+    if (previous && settled)
+    {
+      out.max_step = std::max(out.max_step, (e->T_world_base.translation() - *previous).norm());
+    }
+    previous = e->T_world_base.translation();
+    const bool in_gap = t >= gap_begin + 0.06 && t < gap_end;
+    if (!in_gap && t > 5.0)
+    {
+      out.errors_with_poses.push_back(err);
+      out.nees_with_poses.push_back(positionNees(*e, truth));
+    }
+    if (in_gap)
+    {
+      out.gap_nees.push_back(positionNees(*e, truth));
+      if (std::abs(t - (gap_begin + 2.0)) < 0.005)
+      {
+        out.gap_error_at_2s = err;
+        out.gap_nees_at_2s = positionNees(*e, truth);
+      }
+      if (std::abs(t - (gap_begin + 8.0)) < 0.005)
+      {
+        out.gap_vertical_at_8s =
+            std::abs(sc.motion().down().dot(truth.translation() - e->T_world_base.translation()));
+      }
+    }
+  }
+  return out;
+}
+
+double mean(const std::vector<double>& v)
+{
+  double s = 0.0;
+  for (double x : v)
+  {
+    s += x;
+  }
+  return v.empty() ? 0.0 : s / v.size();
+}
+
+double rms(const std::vector<double>& v)
+{
+  double s = 0.0;
+  for (double x : v)
+  {
+    s += x * x;
+  }
+  return v.empty() ? 0.0 : std::sqrt(s / v.size());
+}
+
+}  // namespace
+
+TEST(OdometryFilter, WithPosesItIsBetterThanThePosesAndConsistent)
+{
+  std::vector<double> errors, nees;
+  for (unsigned seed = 1; seed <= 10; ++seed)
+  {
+    const RunFigures r = run(seed, 40.0, 1e9, 1e9, true);
+    // the first pose (image at 0 s) arrives with the seventh reading; from then on an estimate with every reading
+    EXPECT_EQ(r.estimates, r.readings - 6) << "seed " << seed;
+    errors.insert(errors.end(), r.errors_with_poses.begin(), r.errors_with_poses.end());
+    nees.insert(nees.end(), r.nees_with_poses.begin(), r.nees_with_poses.end());
+    EXPECT_LT(r.max_step, 0.01) << "seed " << seed;
+  }
+  // poses of 5 mm per axis (8.7 mm in 3-D) at 10 Hz, smoothed by the IMU between them
+  EXPECT_LT(rms(errors), 0.0087);
+  EXPECT_GT(mean(nees), 1.5);
+  EXPECT_LT(mean(nees), 4.5);
+  std::printf("with poses: RMS %.2f mm over %zu estimates, mean position NEES %.2f (3 dof)\n", 1e3 * rms(errors),
+              errors.size(), mean(nees));
+}
+
+TEST(OdometryFilter, DeadReckonsThroughTenSecondsWithoutPosesWithinItsCovariance)
+{
+  std::vector<double> at2, nees2, gap_nees, vertical;
+  for (unsigned seed = 1; seed <= 20; ++seed)
+  {
+    const RunFigures r = run(seed, 45.0, 25.0, 35.0, true);
+    ASSERT_GE(r.gap_error_at_2s, 0.0) << "seed " << seed << ": no estimate 2 s into the gap";
+    at2.push_back(r.gap_error_at_2s);
+    nees2.push_back(r.gap_nees_at_2s);
+    gap_nees.insert(gap_nees.end(), r.gap_nees.begin(), r.gap_nees.end());
+    vertical.push_back(r.gap_vertical_at_8s);
+  }
+  // poses of 5 mm per axis leave the velocity known to about 6 mm/s per axis when they stop: 2 s later most runs are
+  // within 5 cm, and every one within its covariance
+  const double worst = *std::max_element(at2.begin(), at2.end());
+  const long within = std::count_if(at2.begin(), at2.end(), [](double e) { return e < 0.05; });
+  EXPECT_LT(rms(at2), 0.035);
+  EXPECT_GE(within, 18);
+  int covered = 0;
+  for (double n : nees2)
+  {
+    covered += n < 11.34 ? 1 : 0;  // chi-square 3 dof, 99 %
+  }
+  EXPECT_GE(covered, 18);
+  EXPECT_GT(mean(gap_nees), 0.5);
+  EXPECT_LT(mean(gap_nees), 6.0);
+  // the depth keeps the vertical while the horizontal drifts
+  EXPECT_LT(*std::max_element(vertical.begin(), vertical.end()), 0.03);
+  std::printf("2 s into the gap: worst %.1f mm, RMS %.1f mm, %ld of 20 within 5 cm, %d of 20 within the 99 %% ellipsoid; mean NEES over the "
+              "gap %.2f; vertical 8 s in: worst %.1f mm\n",
+              1e3 * worst, 1e3 * rms(at2), within, covered, mean(gap_nees), 1e3 * *std::max_element(vertical.begin(),
+                                                                                               vertical.end()));
+}
+
+TEST(OdometryFilter, LateMeasurementsGiveTheSameEstimateAsTimelyOnes)
+{
+  Scenario a(7, tankMount());
+  Scenario b(7, tankMount());
+  OdometryFilter late, timely;
+  for (OdometryFilter* f : {&late, &timely})
+  {
+    f->setMounts(tankMount(), Eigen::Vector3d::Zero());
+    f->setGravity(a.motion().down());
+  }
+  std::vector<std::pair<double, Eigen::Isometry3d>> queued;
+  Matrix6d C;
+  for (int k = 0; k <= 1000; ++k)
+  {
+    const double t = k * 0.01;
+    const InertialReading r = a.reading(t, 100.0);
+    b.reading(t, 100.0);  // keep the two generators in step
+    if (k % 10 == 0)
+    {
+      const Eigen::Isometry3d T = a.pose(t, &C);
+      b.pose(t, &C);
+      timely.addReading(r);
+      timely.addPose(t, T, C);
+      late.addReading(r);
+      queued.emplace_back(t, T);
+    }
+    else
+    {
+      timely.addReading(r);
+      late.addReading(r);
+    }
+    // poses reach `late` 0.15 s after their image
+    while (!queued.empty() && queued.front().first + 0.15 <= t + 1e-9)
+    {
+      late.addPose(queued.front().first, queued.front().second, C);
+      queued.erase(queued.begin());
+    }
+  }
+  // the last poses are still on their way: deliver them
+  for (const auto& q : queued)
+  {
+    late.addPose(q.first, q.second, C);
+  }
+  const std::optional<OdometryEstimate> el = late.estimate(), et = timely.estimate();
+  ASSERT_TRUE(el && et);
+  EXPECT_NEAR((el->T_world_base.translation() - et->T_world_base.translation()).norm(), 0.0, 1e-9);
+  EXPECT_NEAR(rotationDistance(el->T_world_base, et->T_world_base), 0.0, 1e-9);
+  EXPECT_NEAR((el->pose_covariance - et->pose_covariance).norm(), 0.0, 1e-12);
+  EXPECT_EQ(late.counters().too_late, 0u);
+}
+
+TEST(OdometryFilter, AnOutlierPoseIsRefusedAndAMovedVehicleRestartsIt)
+{
+  Scenario sc(3, tankMount());
+  OdometryFilter f;
+  f.setMounts(tankMount(), Eigen::Vector3d::Zero());
+  f.setGravity(sc.motion().down());
+  Matrix6d C;
+  auto step = [&](int k, const Eigen::Vector3d& offset) {
+    const double t = k * 0.01;
+    f.addReading(sc.reading(t, 100.0));
+    if (k % 10 == 0)
+    {
+      Eigen::Isometry3d T = sc.pose(t, &C);
+      T.translation() += offset;
+      return f.addPose(t, T, C);
+    }
+    return OdometryUpdate::kIgnored;
+  };
+  for (int k = 0; k < 1000; ++k)
+  {
+    step(k, Eigen::Vector3d::Zero());
+  }
+  const OdometryUpdate outlier = step(1000, Eigen::Vector3d(0.3, 0.0, 0.0));
+  EXPECT_EQ(outlier, OdometryUpdate::kRejected);
+  const std::optional<OdometryEstimate> e = f.estimate();
+  ASSERT_TRUE(e);
+  EXPECT_LT((e->T_world_base.translation() - sc.motion().T_world_base(10.0).translation()).norm(), 0.02);
+  // the vehicle's poses move by 0.3 m for good (e.g. a new map's origin): after max_rejections it follows them
+  OdometryUpdate last = OdometryUpdate::kIgnored;
+  int k = 1001;
+  for (int n = 1; n < OdometryFilterParams().max_rejections; ++k)
+  {
+    const OdometryUpdate u = step(k, Eigen::Vector3d(0.3, 0.0, 0.0));
+    if (u != OdometryUpdate::kIgnored)
+    {
+      last = u;
+      ++n;
+    }
+  }
+  EXPECT_EQ(last, OdometryUpdate::kStarted);
+  for (int end = k + 200; k < end; ++k)
+  {
+    step(k, Eigen::Vector3d(0.3, 0.0, 0.0));
+  }
+  const std::optional<OdometryEstimate> moved = f.estimate();
+  ASSERT_TRUE(moved);
+  EXPECT_LT((moved->T_world_base.translation() - sc.motion().T_world_base(moved->stamp).translation() -
+             Eigen::Vector3d(0.3, 0.0, 0.0))
+                .norm(),
+            0.03);
+}
+
+TEST(OdometryFilter, StopsWhenTheImuStopsOrNoPoseComesForTooLong)
+{
+  Scenario sc(5, Eigen::Isometry3d::Identity());
+  OdometryFilter f;
+  f.setGravity(sc.motion().down());
+  Matrix6d C;
+  EXPECT_FALSE(f.estimate()) << "nothing before the first pose";
+  for (int k = 0; k <= 500; ++k)
+  {
+    f.addReading(sc.reading(k * 0.01, 100.0));
+    if (k % 10 == 0)
+    {
+      f.addPose(k * 0.01, sc.pose(k * 0.01, &C), C);
+    }
+  }
+  ASSERT_TRUE(f.estimate());
+  // the IMU falls silent; images go on: the poses are not propagated over the silence
+  EXPECT_EQ(f.addPose(5.5, sc.pose(5.5, &C), C), OdometryUpdate::kIgnored);
+  EXPECT_FALSE(f.estimate());
+  // the IMU comes back: the next pose starts it again
+  for (int k = 600; k <= 700; ++k)
+  {
+    f.addReading(sc.reading(k * 0.01, 100.0));
+  }
+  EXPECT_FALSE(f.estimate());
+  EXPECT_EQ(f.addPose(7.0, sc.pose(7.0, &C), C), OdometryUpdate::kStarted);
+  ASSERT_TRUE(f.estimate());
+  // no pose for longer than max_dead_reckoning: it stops, never publishing an estimate older than that
+  const double limit = OdometryFilterParams().max_dead_reckoning;
+  double last_seen = 0.0;
+  for (int k = 701; k * 0.01 < 7.0 + limit + 2.0; ++k)
+  {
+    f.addReading(sc.reading(k * 0.01, 100.0));
+    if (const std::optional<OdometryEstimate> e = f.estimate())
+    {
+      last_seen = e->stamp;
+      EXPECT_LE(e->since_pose, limit + 1e-9);
+    }
+  }
+  EXPECT_FALSE(f.estimate());
+  EXPECT_GT(last_seen, 7.5);
+  EXPECT_GE(f.counters().stops_imu_gap, 1u);
+  EXPECT_EQ(f.counters().stops_dead_reckoning + f.counters().stops_uncertain, 1u);
+}
+
+}  // namespace tagloc
