@@ -32,7 +32,7 @@ max_alternative_probability: 0.01  # double 0..1: a pose whose other candidates 
 
 # --- the vehicle's attitude sensor (used with a map that has gravity: registration with an IMU) ---
 imu_topic: ""                 # string: sensor_msgs/Imu topic ("" = not used; the launch's `imu` arg sets it)
-pressure_topic: ""            # string: sensor_msgs/FluidPressure topic (the launch's `pressure` arg; not used here yet)
+pressure_topic: ""            # string: sensor_msgs/FluidPressure topic (the launch's `pressure` arg; with imu_topic: depth in ~odometry)
 imu_max_gap: 0.1              # double > 0, s: IMU samples further apart are not interpolated (no prior for the image)
 imu_attitude_sigma: 0.0035    # double > 0, rad: the IMU's roll/pitch error (0.2 deg)
 imu_heading_noise: 0.0035     # double > 0, rad: the IMU's yaw noise from one sample to the next
@@ -41,6 +41,26 @@ heading_tie_sigma: 0.0087     # double > 0, rad: a pose ties the IMU's yaw to th
 heading_max_sigma: 0.035      # double >= 0, rad: a tie less sure than this gives no heading (gravity still used)
 attitude_gate: 16.0           # double > 0, chi-square: a prior that no candidate pose agrees with is left out
 refuse_attitude_conflict: true  # bool: ... and then no pose for that image (false: the corners' own pose)
+# --- ~odometry: the IMU's gyro and accelerometer between images, corrected by each pose and the depth ---
+odometry: true                # bool: with imu_topic, publish ~odometry at the IMU's rate
+odometry_tf: false            # bool: with publish_tf, the tf comes from ~odometry (IMU rate) instead of ~pose
+gyro_noise: 0.0002            # double > 0, rad/s/sqrt(Hz): the gyro's white noise density
+accel_noise: 0.003            # double > 0, m/s^2/sqrt(Hz): the accelerometer's (300 ug/sqrt(Hz))
+gyro_bias_random_walk: 0.00005  # double >= 0, rad/s/sqrt(s)
+accel_bias_random_walk: 0.0005  # double >= 0, m/s^2/sqrt(s)
+gyro_bias_sigma: 0.01         # double > 0, rad/s: the gyro bias before the first pose
+accel_bias_sigma: 0.1         # double > 0, m/s^2: the accelerometer bias before the first pose
+odometry_velocity_sigma: 0.5  # double > 0, m/s: the velocity when the filter starts
+odometry_pose_gate: 22.5      # double > 0, chi-square (6 dof): a pose further from the prediction is refused
+odometry_max_rejections: 5    # int >= 1: poses refused in a row after which the filter restarts from the last
+odometry_max_dead_reckoning: 10.0  # double > 0, s: without an accepted pose for this long, ~odometry stops
+odometry_max_position_sigma: 0.5   # double > 0, m: a position less sure than this (any axis) stops ~odometry
+odometry_max_delay: 0.3       # double >= 0, s: how late a pose or depth may arrive behind the newest IMU sample
+water_density: 1025.0         # double > 0, kg/m^3
+surface_pressure: 101325.0    # double >= 0, Pa: the pressure at the water surface
+pressure_sigma: 150.0         # double > 0, Pa: the pressure sensor's noise (1.5 cm of sea water)
+pressure_gate: 16.0           # double > 0, chi-square (1 dof): a depth further from the prediction is refused
+depth_offset_random_walk: 0.001  # double >= 0, m/sqrt(s): drift of the depth reading's offset (weather, tide)
                                   # (no pose) instead of published with the mixture covariance; 1 = never refused
 eq6_distance_scale: 1.0       # double, m: Eq. 6 score = distance / this + viewing angle / eq6_angle_scale
 eq6_angle_scale: 0.5          # double, rad

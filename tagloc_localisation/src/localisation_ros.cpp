@@ -2,6 +2,7 @@
 
 #include <cv_bridge/cv_bridge.h>
 #include <geometry_msgs/PoseWithCovarianceStamped.h>
+#include <nav_msgs/Odometry.h>
 #include <nodelet/nodelet.h>  // NODELET_* logging macros (named after getName())
 #include <tagloc_msgs/TagDetectionArray.h>
 #include <tf2_eigen/tf2_eigen.h>
@@ -22,6 +23,7 @@ LocalisationRos::LocalisationRos(ros::NodeHandle nh, ros::NodeHandle pnh, const 
     NODELET_FATAL("tagloc localisation: not started (bad parameter, see above); nothing is subscribed");
     return;
   }
+  odometry_ = OdometryFilter(params_.odometry_filter);
   std::string error;
   pipeline_ = LocalisationPipeline::create(
       params_, [this](const PipelineFrame& f, Eigen::Isometry3d* T, std::string* e) { return mountOf(f, T, e); },
@@ -39,12 +41,21 @@ LocalisationRos::LocalisationRos(ros::NodeHandle nh, ros::NodeHandle pnh, const 
   {
     imu_buffer_ = AttitudeBuffer(2.0, params_.imu_max_gap);
     imu_sub_ = nh_.subscribe(params_.imu_topic, 200, &LocalisationRos::imuCallback, this);
-    NODELET_INFO("tagloc localisation: IMU attitude on %s (a prior with a map that has gravity)",
-                 imu_sub_.getTopic().c_str());
+    NODELET_INFO("tagloc localisation: IMU attitude on %s (a prior with a map that has gravity)%s",
+                 imu_sub_.getTopic().c_str(), params_.odometry ? "; its rates drive ~odometry" : "");
+    if (params_.odometry)
+    {
+      odometry_pub_ = pnh_.advertise<nav_msgs::Odometry>("odometry", 200);
+      if (!params_.pressure_topic.empty())
+      {
+        pressure_sub_ = nh_.subscribe(params_.pressure_topic, 50, &LocalisationRos::pressureCallback, this);
+        NODELET_INFO("tagloc localisation: depth from %s in ~odometry", pressure_sub_.getTopic().c_str());
+      }
+    }
   }
-  if (!params_.pressure_topic.empty())
+  else if (!params_.pressure_topic.empty())
   {
-    NODELET_INFO("tagloc localisation: ~pressure_topic %s is not used by the localisation (yet)",
+    NODELET_WARN("tagloc localisation: ~pressure_topic %s is used only with ~imu_topic (for ~odometry): ignored",
                  params_.pressure_topic.c_str());
   }
   it_ = std::make_unique<image_transport::ImageTransport>(nh_);
@@ -137,7 +148,14 @@ bool LocalisationRos::loadMap(const std::string& path, std::string* message)
   }
   if (loaded)
   {
-    static_broadcaster_.sendTransform(tagTransforms(*pipeline_->map(), params_.world_frame, ros::Time::now()));
+    const std::optional<TagMap> map = pipeline_->map();
+    static_broadcaster_.sendTransform(tagTransforms(*map, params_.world_frame, ros::Time::now()));
+    // a new map is a new world frame: the odometry starts again from its first pose
+    std::lock_guard<std::mutex> lock(odometry_mutex_);
+    odometry_.setGravity(map->gravity ? std::optional<Eigen::Vector3d>(map->gravity->down) : std::nullopt);
+    odometry_.setReferenceDepth(
+        map->reference_depth ? std::optional<double>(map->reference_depth->depth) : std::nullopt,
+        map->reference_depth ? map->reference_depth->sigma : 0.0);
   }
   return loaded;
 }
@@ -258,22 +276,150 @@ void LocalisationRos::imuCallback(const sensor_msgs::ImuConstPtr& msg)
 {
   AttitudeSample sample;
   std::string why;
-  std::lock_guard<std::mutex> lock(imu_mutex_);
-  ++imu_messages_;
   bool ok = attitudeSampleOf(*msg, &sample, &why);
-  if (ok && !imu_buffer_.add(sample))
   {
-    ok = false;
-    why = "stamp not newer than the previous one";
+    std::lock_guard<std::mutex> lock(imu_mutex_);
+    ++imu_messages_;
+    if (ok && !imu_buffer_.add(sample))
+    {
+      ok = false;
+      why = "stamp not newer than the previous one";
+    }
+    if (ok)
+    {
+      imu_frame_ = msg->header.frame_id;
+    }
+    else
+    {
+      ++imu_refused_;
+      NODELET_WARN_THROTTLE(10.0, "IMU attitude on %s at %.3f ignored: %s", imu_sub_.getTopic().c_str(),
+                            msg->header.stamp.toSec(), why.c_str());
+    }
   }
-  if (!ok)
+  if (odometry_pub_)
   {
-    ++imu_refused_;
-    NODELET_WARN_THROTTLE(10.0, "IMU message on %s at %.3f ignored: %s", imu_sub_.getTopic().c_str(),
-                          msg->header.stamp.toSec(), why.c_str());
+    // the rates drive the odometry whether or not the message has an attitude
+    odometryStep(*msg, ok ? std::optional<Eigen::Vector3d>(downInImu(sample.q_G_imu)) : std::nullopt);
+  }
+}
+
+void LocalisationRos::odometryStep(const sensor_msgs::Imu& msg, const std::optional<Eigen::Vector3d>& down_imu)
+{
+  if (msg.angular_velocity_covariance[0] == -1.0 || msg.linear_acceleration_covariance[0] == -1.0)
+  {
+    std::lock_guard<std::mutex> lock(odometry_mutex_);
+    ++imu_without_rates_;
+    NODELET_WARN_THROTTLE(10.0,
+                          "IMU message on %s has no angular velocity or linear acceleration (covariance[0] = "
+                          "-1): no ~odometry",
+                          imu_sub_.getTopic().c_str());
     return;
   }
-  imu_frame_ = msg->header.frame_id;
+  Eigen::Isometry3d T_base_imu;
+  if (!sensorMount(msg.header.frame_id, &T_base_imu))
+  {
+    return;
+  }
+  InertialReading r;
+  r.stamp = msg.header.stamp.toSec();
+  r.angular_velocity = Eigen::Vector3d(msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z);
+  r.linear_acceleration =
+      Eigen::Vector3d(msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z);
+  r.down_imu = down_imu;
+  std::optional<OdometryEstimate> estimate;
+  {
+    std::lock_guard<std::mutex> lock(odometry_mutex_);
+    odometry_.setImuMount(T_base_imu);
+    if (!odometry_.addReading(r))
+    {
+      NODELET_WARN_THROTTLE(10.0, "IMU message on %s at %.3f not used by ~odometry (not finite, or not newer)",
+                            imu_sub_.getTopic().c_str(), r.stamp);
+      return;
+    }
+    estimate = odometry_.estimate();
+    odometry_running_ = estimate.has_value();
+  }
+  if (estimate)
+  {
+    publishOdometry(*estimate);
+  }
+}
+
+bool LocalisationRos::sensorMount(const std::string& frame, Eigen::Isometry3d* T_base_frame)
+{
+  {
+    std::lock_guard<std::mutex> lock(odometry_mutex_);
+    const auto it = sensor_mounts_.find(frame);
+    if (it != sensor_mounts_.end())
+    {
+      *T_base_frame = it->second;
+      return true;
+    }
+  }
+  try
+  {
+    *T_base_frame = tf2::transformToEigen(tf_buffer_.lookupTransform(params_.base_frame, frame, ros::Time(0)));
+  }
+  catch (const tf2::TransformException& ex)
+  {
+    NODELET_WARN_THROTTLE(5.0, "no sensor mount %s <- %s: %s; not used by ~odometry", params_.base_frame.c_str(),
+                          frame.c_str(), ex.what());
+    return false;
+  }
+  std::lock_guard<std::mutex> lock(odometry_mutex_);
+  sensor_mounts_[frame] = *T_base_frame;
+  return true;
+}
+
+void LocalisationRos::pressureCallback(const sensor_msgs::FluidPressureConstPtr& msg)
+{
+  Eigen::Isometry3d T_base_sensor;
+  const bool mounted = sensorMount(msg->header.frame_id, &T_base_sensor);
+  std::lock_guard<std::mutex> lock(odometry_mutex_);
+  ++pressure_messages_;
+  const double scale = params_.water_density * kStandardGravity;
+  if (!mounted || !std::isfinite(msg->fluid_pressure))
+  {
+    ++pressure_refused_;
+    return;
+  }
+  odometry_.setPressureSensor(T_base_sensor.translation());
+  const OdometryUpdate u =
+      odometry_.addDepth(msg->header.stamp.toSec(),
+                         depthFromPressure(msg->fluid_pressure, params_.surface_pressure, params_.water_density),
+                         params_.pressure_sigma / scale);
+  if (u == OdometryUpdate::kTooLate || u == OdometryUpdate::kIgnored)
+  {
+    ++pressure_refused_;
+  }
+}
+
+void LocalisationRos::publishOdometry(const OdometryEstimate& e)
+{
+  const nav_msgs::OdometryPtr odom = boost::make_shared<nav_msgs::Odometry>();
+  odom->header.stamp = ros::Time(e.stamp);
+  odom->header.frame_id = params_.world_frame;
+  odom->child_frame_id = params_.base_frame;
+  odom->pose.pose = toPoseMsg(e.T_world_base);
+  odom->twist.twist.linear.x = e.linear_velocity.x();
+  odom->twist.twist.linear.y = e.linear_velocity.y();
+  odom->twist.twist.linear.z = e.linear_velocity.z();
+  odom->twist.twist.angular.x = e.angular_velocity.x();
+  odom->twist.twist.angular.y = e.angular_velocity.y();
+  odom->twist.twist.angular.z = e.angular_velocity.z();
+  for (int r = 0; r < 6; ++r)
+  {
+    for (int c = 0; c < 6; ++c)
+    {
+      odom->pose.covariance[6 * r + c] = e.pose_covariance(r, c);
+      odom->twist.covariance[6 * r + c] = e.twist_covariance(r, c);
+    }
+  }
+  odometry_pub_.publish(odom);
+  if (params_.publish_tf && params_.odometry_tf)
+  {
+    publishTf(e.T_world_base, odom->header.stamp);
+  }
 }
 
 std::optional<ImuAttitude> LocalisationRos::imuAttitudeAt(const std_msgs::Header& image)
@@ -348,6 +494,12 @@ void LocalisationRos::publish(const PipelineResult& result)
     publishDetections(messages.image->header, result);
     if (result.estimate.valid)
     {
+      if (odometry_pub_)
+      {
+        std::lock_guard<std::mutex> lock(odometry_mutex_);
+        odometry_.addPose(messages.image->header.stamp.toSec(), result.estimate.T_world_base,
+                          result.estimate.covariance);
+      }
       publishPose(messages.image->header, result.estimate);
     }
     else if (!result.estimate.message.empty())
@@ -398,7 +550,13 @@ void LocalisationRos::publishPose(const std_msgs::Header& header, const PoseEsti
   }
   pose_pub_.publish(pose);
   output_rate_->tick();
-  if (params_.publish_tf)
+  bool odometry_tf = false;
+  if (params_.odometry_tf && odometry_pub_)
+  {
+    std::lock_guard<std::mutex> lock(odometry_mutex_);
+    odometry_tf = odometry_running_;  // the tf comes from ~odometry while it runs
+  }
+  if (params_.publish_tf && !odometry_tf)
   {
     publishTf(estimate.T_world_base, header.stamp);
   }
@@ -510,6 +668,28 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   stat.add("attitude priors left out (no candidate pose agreed)", c.attitude_rejected);
   stat.add("poses refused: corners and IMU disagree (refuse_attitude_conflict)", c.refused_attitude);
   stat.add("frames without an IMU attitude (map with gravity)", c.attitude_missing);
+  if (odometry_pub_)
+  {
+    std::lock_guard<std::mutex> lock(odometry_mutex_);
+    const OdometryCounters& o = odometry_.counters();
+    stat.add("odometry", odometry_running_ ? "running" : "stopped (until the next pose)");
+    stat.add("odometry: poses accepted / refused by the gate",
+             std::to_string(o.poses_accepted) + " / " + std::to_string(o.poses_rejected));
+    stat.add("odometry: depths accepted / refused",
+             std::to_string(o.depths_accepted) + " / " + std::to_string(o.depths_rejected));
+    stat.add("odometry: measurements too late (odometry_max_delay)", o.too_late);
+    stat.add("odometry: starts / restarts after refused poses",
+             std::to_string(o.starts) + " / " + std::to_string(o.restarts_rejected));
+    stat.add("odometry: stops (IMU gap / no pose for odometry_max_dead_reckoning / position too uncertain)",
+             std::to_string(o.stops_imu_gap) + " / " + std::to_string(o.stops_dead_reckoning) + " / " +
+                 std::to_string(o.stops_uncertain));
+    stat.add("IMU messages without rates", imu_without_rates_);
+    if (pressure_sub_)
+    {
+      stat.add("pressure", pressure_sub_.getTopic() + ": " + std::to_string(pressure_messages_) + " messages, " +
+                               std::to_string(pressure_refused_) + " not used");
+    }
+  }
   stat.add("last problem", pipeline_->lastProblem());
 }
 

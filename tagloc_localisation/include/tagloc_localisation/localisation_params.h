@@ -14,6 +14,7 @@
 #include "tagloc_localisation/attitude.h"
 #include "tagloc_localisation/detector.h"
 #include "tagloc_localisation/fused_pose.h"
+#include "tagloc_localisation/odometry_filter.h"
 #include "tagloc_localisation/parameter_error.h"
 #include "tagloc_localisation/tag_tracker.h"
 
@@ -40,10 +41,16 @@ struct LocalisationParams
   /// The vehicle's attitude sensor (attitude.h): sensor_msgs/Imu topic, empty = not used; with a map that has
   /// gravity, its attitude at each image's stamp is the fused estimator's prior.
   std::string imu_topic;
-  /// sensor_msgs/FluidPressure topic (the launch passes it to both nodelets; the localisation does not use depth yet).
+  /// sensor_msgs/FluidPressure topic: with imu_topic, its depth corrects ~odometry.
   std::string pressure_topic;
-  double imu_max_gap = 0.1;     ///< s: IMU samples further apart than this are not interpolated between
-  AttitudeAidingParams aiding;  ///< noise of the IMU's attitude, the heading tie
+  double imu_max_gap = 0.1;              ///< s: IMU samples further apart than this are not interpolated between
+  AttitudeAidingParams aiding;           ///< noise of the IMU's attitude, the heading tie
+  bool odometry = true;                  ///< with imu_topic: ~odometry (odometry_filter.h) at the IMU's rate
+  bool odometry_tf = false;              ///< with publish_tf: the tf from ~odometry (IMU rate) instead of from ~pose
+  double water_density = 1025.0;         ///< kg/m^3
+  double surface_pressure = 101325.0;    ///< Pa
+  double pressure_sigma = 150.0;         ///< Pa: the pressure sensor's noise (1.5 cm of sea water)
+  OdometryFilterParams odometry_filter;  ///< max_imu_gap and gravity are set by finalise()
 };
 
 /**
@@ -114,13 +121,34 @@ void visitParameters(LocalisationParams& p, Visitor&& visit)
   visit("heading_max_sigma", p.aiding.heading_max_sigma);
   visit("attitude_gate", l.attitude_gate_chi2);
   visit("refuse_attitude_conflict", l.refuse_attitude_conflict);
+  OdometryFilterParams& o = p.odometry_filter;
+  visit("odometry", p.odometry);
+  visit("odometry_tf", p.odometry_tf);
+  visit("gyro_noise", o.gyro_noise);
+  visit("accel_noise", o.accel_noise);
+  visit("gyro_bias_random_walk", o.gyro_bias_random_walk);
+  visit("accel_bias_random_walk", o.accel_bias_random_walk);
+  visit("gyro_bias_sigma", o.gyro_bias_sigma);
+  visit("accel_bias_sigma", o.accel_bias_sigma);
+  visit("odometry_velocity_sigma", o.initial_velocity_sigma);
+  visit("odometry_pose_gate", o.pose_gate_chi2);
+  visit("odometry_max_rejections", o.max_rejections);
+  visit("odometry_max_dead_reckoning", o.max_dead_reckoning);
+  visit("odometry_max_position_sigma", o.max_position_sigma);
+  visit("odometry_max_delay", o.max_delay);
+  visit("water_density", p.water_density);
+  visit("surface_pressure", p.surface_pressure);
+  visit("pressure_sigma", p.pressure_sigma);
+  visit("pressure_gate", o.depth_gate_chi2);
+  visit("depth_offset_random_walk", o.depth_offset_random_walk);
   visit("diagnostics_min_rate", p.diagnostics_min_rate);
 }
 
 /// Every out-of-range parameter, in visitParameters() order (empty: all valid). Detector::create's checks come on top.
 std::vector<ParameterError> checkParameters(const LocalisationParams& p);
 
-/// Sets the values derived from others: localiser.estimator from estimator (call after checkParameters() passed).
+/// Sets the values derived from others: localiser.estimator from estimator, odometry_filter.max_imu_gap from
+/// imu_max_gap (call after checkParameters() passed).
 void finalise(LocalisationParams* p);
 
 }  // namespace tagloc

@@ -12,6 +12,7 @@
 #include <ros/callback_queue.h>
 #include <ros/ros.h>
 #include <sensor_msgs/CameraInfo.h>
+#include <sensor_msgs/FluidPressure.h>
 #include <sensor_msgs/Image.h>
 #include <sensor_msgs/Imu.h>
 #include <std_srvs/Trigger.h>
@@ -83,8 +84,16 @@ private:
   /// The pipeline's sink: ~detections, ~pose, tf, the path (called with the pipeline's lock held).
   void publish(const PipelineResult& result);
   bool mountOf(const PipelineFrame& frame, Eigen::Isometry3d* T_base_cam, std::string* error);
-  /// ~imu_topic's messages into imu_buffer_ (refused ones reported, throttled).
+  /// ~imu_topic's messages into imu_buffer_ (refused ones reported, throttled) and, with ~odometry, into the
+  /// odometry filter, publishing ~odometry.
   void imuCallback(const sensor_msgs::ImuConstPtr& msg);
+  /// The IMU's rates into the odometry filter and ~odometry (and its tf) out (imu callback only).
+  void odometryStep(const sensor_msgs::Imu& msg, const std::optional<Eigen::Vector3d>& down_imu);
+  /// ~pressure_topic's messages: depths into the odometry filter.
+  void pressureCallback(const sensor_msgs::FluidPressureConstPtr& msg);
+  void publishOdometry(const OdometryEstimate& estimate);
+  /// The static tf base_frame <- frame (cached per frame; imu and pressure callbacks); false when not (yet) known.
+  bool sensorMount(const std::string& frame, Eigen::Isometry3d* T_base_frame);
   /// The IMU's attitude at an image's stamp with the camera <- IMU rotation (tf, cached per camera frame); none when
   /// there is no IMU, no sample near the stamp or no tf (reported, throttled).
   std::optional<ImuAttitude> imuAttitudeAt(const std_msgs::Header& image);
@@ -112,6 +121,15 @@ private:
   std::string imu_frame_;  ///< the frame_id of the last Imu message
   unsigned long imu_messages_ = 0, imu_refused_ = 0;
   ros::Subscriber imu_sub_;
+
+  // ~odometry (only with ~imu_topic and ~odometry).
+  std::mutex odometry_mutex_;  ///< guards what follows (IMU and pressure callbacks, the pipeline's sink, diagnostics)
+  OdometryFilter odometry_;
+  bool odometry_running_ = false;  ///< the filter published its last estimate
+  unsigned long imu_without_rates_ = 0, pressure_messages_ = 0, pressure_refused_ = 0;
+  std::map<std::string, Eigen::Isometry3d> sensor_mounts_;  ///< base <- frame (guarded by odometry_mutex_)
+  ros::Subscriber pressure_sub_;
+  ros::Publisher odometry_pub_;
 
   std::mutex path_mutex_;  ///< guards path_ (the sink adds, the timer takes)
   PoseHistory<geometry_msgs::PoseStamped> path_;

@@ -22,7 +22,8 @@
  * Trust: the filter starts at the first pose (velocity 0 with initial_velocity_sigma), and stops (nothing published
  * until the next pose starts it again) when the IMU's readings are further apart than max_imu_gap, when no pose was
  * accepted for max_dead_reckoning seconds, when its position's standard deviation along any axis exceeds
- * max_position_sigma, or after max_rejections poses in a row were refused by the gate (the last one restarts it).
+ * max_position_sigma. After max_rejections poses in a row refused by the gate the last one restarts it where it is
+ * (position and orientation; the velocity and biases are kept, the velocity with initial_velocity_sigma).
  */
 #pragma once
 
@@ -48,22 +49,22 @@ struct InertialReading
 struct OdometryFilterParams
 {
   // defaults: a consumer MEMS IMU's datasheet (300 ug/sqrt(Hz), 0.011 deg/s/sqrt(Hz))
-  double gyro_noise = 2e-4;               ///< rad/s/sqrt(Hz): the gyro's white noise density
-  double accel_noise = 3e-3;              ///< m/s^2/sqrt(Hz): the accelerometer's
-  double gyro_bias_random_walk = 5e-5;    ///< rad/s/sqrt(s)
-  double accel_bias_random_walk = 5e-4;   ///< m/s^2/sqrt(s)
-  double gyro_bias_sigma = 0.01;          ///< rad/s: the gyro bias before any pose (per axis)
-  double accel_bias_sigma = 0.1;          ///< m/s^2: the accelerometer bias before any pose (per axis)
-  double initial_velocity_sigma = 0.5;    ///< m/s: the velocity when the filter starts (per axis)
-  double depth_offset_random_walk = 1e-3; ///< m/sqrt(s): drift of the pressure sensor's offset (weather, tide)
-  double gravity = 9.80665;               ///< m/s^2: the magnitude of gravity
-  double pose_gate_chi2 = 22.5;           ///< 6 dof: a pose further from the prediction is refused (p = 0.001)
-  double depth_gate_chi2 = 16.0;          ///< 1 dof: a depth further from the prediction is refused
-  int max_rejections = 5;                 ///< poses refused in a row after which the last one restarts the filter
-  double max_dead_reckoning = 10.0;       ///< s without an accepted pose after which the filter stops
-  double max_position_sigma = 0.5;        ///< m: a position less certain than this (any axis) stops the filter
-  double max_imu_gap = 0.1;               ///< s: readings further apart than this stop the filter
-  double max_delay = 0.3;                 ///< s: how late (behind the newest reading) a measurement may arrive
+  double gyro_noise = 2e-4;                ///< rad/s/sqrt(Hz): the gyro's white noise density
+  double accel_noise = 3e-3;               ///< m/s^2/sqrt(Hz): the accelerometer's
+  double gyro_bias_random_walk = 5e-5;     ///< rad/s/sqrt(s)
+  double accel_bias_random_walk = 5e-4;    ///< m/s^2/sqrt(s)
+  double gyro_bias_sigma = 0.01;           ///< rad/s: the gyro bias before any pose (per axis)
+  double accel_bias_sigma = 0.1;           ///< m/s^2: the accelerometer bias before any pose (per axis)
+  double initial_velocity_sigma = 0.5;     ///< m/s: the velocity when the filter starts (per axis)
+  double depth_offset_random_walk = 1e-3;  ///< m/sqrt(s): drift of the pressure sensor's offset (weather, tide)
+  double gravity = 9.80665;                ///< m/s^2: the magnitude of gravity
+  double pose_gate_chi2 = 22.5;            ///< 6 dof: a pose further from the prediction is refused (p = 0.001)
+  double depth_gate_chi2 = 16.0;           ///< 1 dof: a depth further from the prediction is refused
+  int max_rejections = 5;                  ///< poses refused in a row after which the last one restarts the filter
+  double max_dead_reckoning = 10.0;        ///< s without an accepted pose after which the filter stops
+  double max_position_sigma = 0.5;         ///< m: a position less certain than this (any axis) stops the filter
+  double max_imu_gap = 0.1;                ///< s: readings further apart than this stop the filter
+  double max_delay = 0.3;                  ///< s: how late (behind the newest reading) a measurement may arrive
 };
 
 /// The filter's estimate at one instant, for base (the vehicle), in the conventions of ~pose and nav_msgs/Odometry.
@@ -83,10 +84,10 @@ struct OdometryEstimate
 enum class OdometryUpdate
 {
   kAccepted,
-  kStarted,    ///< a pose started (or restarted) the filter
-  kRejected,   ///< outside the gate
-  kIgnored,    ///< a depth before the filter runs, or an input that is not finite
-  kTooLate,    ///< older than the settled state (more than max_delay behind the newest reading)
+  kStarted,   ///< a pose started (or restarted) the filter
+  kRejected,  ///< outside the gate
+  kIgnored,   ///< a depth before the filter runs, or an input that is not finite
+  kTooLate,   ///< older than the settled state (more than max_delay behind the newest reading)
 };
 
 /// Running counts, for diagnostics.
@@ -108,9 +109,13 @@ public:
 
   explicit OdometryFilter(const OdometryFilterParams& params = {});
 
-  /// The IMU's mount (base <- imu) and the pressure sensor's position in base; both may change (then the filter
-  /// restarts).
-  void setMounts(const Eigen::Isometry3d& T_base_imu, const Eigen::Vector3d& pressure_in_base);
+  /// The IMU's mount (base <- imu); a different one restarts the filter.
+  void setImuMount(const Eigen::Isometry3d& T_base_imu);
+  /// The pressure sensor's position in base (default its origin), for the depths that follow.
+  void setPressureSensor(const Eigen::Vector3d& pressure_in_base)
+  {
+    pressure_in_base_ = pressure_in_base;
+  }
   /// The world's down (unit, the map's gravity); without it the filter takes it from the IMU's attitude and the first
   /// pose.
   void setGravity(const std::optional<Eigen::Vector3d>& down_world);
@@ -179,12 +184,12 @@ private:
   void propagate(State* s, double to) const;
   OdometryUpdate updatePose(const Event& e, State* s, bool count);
   OdometryUpdate updateDepth(const Event& e, State* s, bool count);
-  void start(const Event& e, State* s) const;
+  void start(const Event& e, State* s, bool keep_motion) const;
   void stop(State* s, unsigned long* counter, bool count);
 
   OdometryFilterParams params_;
   Eigen::Isometry3d T_base_imu_ = Eigen::Isometry3d::Identity();
-  Eigen::Vector3d pressure_in_imu_ = Eigen::Vector3d::Zero();
+  Eigen::Vector3d pressure_in_base_ = Eigen::Vector3d::Zero();
   std::optional<Eigen::Vector3d> map_down_;
   std::optional<double> reference_depth_;
   double reference_depth_sigma_ = 0.0;

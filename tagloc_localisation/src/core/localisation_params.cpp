@@ -122,6 +122,24 @@ void checkLocaliser(const LocalisationParams& p, Checker* c)
   c->positive("heading_tie_sigma", p.aiding.heading_tie_sigma);
   c->nonNegative("heading_max_sigma", p.aiding.heading_max_sigma);
   c->positive("attitude_gate", l.attitude_gate_chi2);
+  const OdometryFilterParams& o = p.odometry_filter;
+  c->positive("gyro_noise", o.gyro_noise);
+  c->positive("accel_noise", o.accel_noise);
+  c->nonNegative("gyro_bias_random_walk", o.gyro_bias_random_walk);
+  c->nonNegative("accel_bias_random_walk", o.accel_bias_random_walk);
+  c->positive("gyro_bias_sigma", o.gyro_bias_sigma);
+  c->positive("accel_bias_sigma", o.accel_bias_sigma);
+  c->positive("odometry_velocity_sigma", o.initial_velocity_sigma);
+  c->positive("odometry_pose_gate", o.pose_gate_chi2);
+  c->require(o.max_rejections >= 1, "odometry_max_rejections", o.max_rejections, "must be >= 1");
+  c->positive("odometry_max_dead_reckoning", o.max_dead_reckoning);
+  c->positive("odometry_max_position_sigma", o.max_position_sigma);
+  c->nonNegative("odometry_max_delay", o.max_delay);
+  c->positive("water_density", p.water_density);
+  c->nonNegative("surface_pressure", p.surface_pressure);
+  c->positive("pressure_sigma", p.pressure_sigma);
+  c->positive("pressure_gate", o.depth_gate_chi2);
+  c->nonNegative("depth_offset_random_walk", o.depth_offset_random_walk);
   c->require(p.diagnostics_min_rate >= 0.0, "diagnostics_min_rate", p.diagnostics_min_rate, "must be >= 0 (Hz)");
 }
 }  // namespace
@@ -140,6 +158,7 @@ std::vector<ParameterError> checkParameters(const LocalisationParams& p)
 void finalise(LocalisationParams* p)
 {
   parseEstimator(p->estimator, &p->localiser.estimator);
+  p->odometry_filter.max_imu_gap = p->imu_max_gap;
 }
 
 }  // namespace tagloc

@@ -35,13 +35,11 @@ bool finite(const Eigen::Isometry3d& T)
 
 OdometryFilter::OdometryFilter(const OdometryFilterParams& params) : params_(params) {}
 
-void OdometryFilter::setMounts(const Eigen::Isometry3d& T_base_imu, const Eigen::Vector3d& pressure_in_base)
+void OdometryFilter::setImuMount(const Eigen::Isometry3d& T_base_imu)
 {
-  const Eigen::Vector3d pressure_in_imu = invert(T_base_imu) * pressure_in_base;
-  if (!T_base_imu.isApprox(T_base_imu_, 1e-9) || !pressure_in_imu.isApprox(pressure_in_imu_, 1e-9))
+  if (!T_base_imu.isApprox(T_base_imu_, 1e-9))
   {
     T_base_imu_ = T_base_imu;
-    pressure_in_imu_ = pressure_in_imu;
     reset();
   }
 }
@@ -262,8 +260,12 @@ void OdometryFilter::propagate(State* s, double to) const
   s->P.diagonal() += q;
 }
 
-void OdometryFilter::start(const Event& e, State* s) const
+void OdometryFilter::start(const Event& e, State* s, bool keep_motion) const
 {
+  // a restart after refused poses keeps the velocity and the biases (loosely: the velocity with its initial sigma);
+  // a wrong stretch of poses then costs their own error, not a drift from a velocity of zero
+  const Eigen::Vector3d v = s->v, b_g = s->b_g, b_a = s->b_a;
+  const Eigen::Matrix3d P_bg = s->P.block<3, 3>(kBg, kBg), P_ba = s->P.block<3, 3>(kBa, kBa);
   const Eigen::Isometry3d T_world_imu = e.T_world_base * T_base_imu_;
   const Eigen::Vector3d t_ib = invert(T_base_imu_).translation();  // base's origin in imu
   const double depth_var = s->P(kD, kD);
@@ -290,6 +292,14 @@ void OdometryFilter::start(const Event& e, State* s) const
   s->P.block<3, 3>(kV, kV) = Eigen::Matrix3d::Identity() * std::pow(params_.initial_velocity_sigma, 2);
   s->P.block<3, 3>(kBg, kBg) = Eigen::Matrix3d::Identity() * std::pow(params_.gyro_bias_sigma, 2);
   s->P.block<3, 3>(kBa, kBa) = Eigen::Matrix3d::Identity() * std::pow(params_.accel_bias_sigma, 2);
+  if (keep_motion)
+  {
+    s->v = v;
+    s->b_g = b_g;
+    s->b_a = b_a;
+    s->P.block<3, 3>(kBg, kBg) = P_bg;
+    s->P.block<3, 3>(kBa, kBa) = P_ba;
+  }
   if (map_down_)
   {
     s->down_world = map_down_;
@@ -327,7 +337,7 @@ OdometryUpdate OdometryFilter::updatePose(const Event& e, State* s, bool count)
   }
   if (!s->running)
   {
-    start(e, s);
+    start(e, s, false);
     if (count)
     {
       ++counters_.starts;
@@ -357,7 +367,7 @@ OdometryUpdate OdometryFilter::updatePose(const Event& e, State* s, bool count)
   {
     if (++s->rejections >= params_.max_rejections)
     {
-      start(e, s);
+      start(e, s, true);
       if (count)
       {
         ++counters_.restarts_rejected;
@@ -398,7 +408,8 @@ OdometryUpdate OdometryFilter::updateDepth(const Event& e, State* s, bool count)
   }
   propagate(s, e.stamp);
   const Eigen::Vector3d& down = *s->down_world;
-  const Eigen::Vector3d sensor = s->p + s->R * pressure_in_imu_;
+  const Eigen::Vector3d pressure_in_imu = invert(T_base_imu_) * pressure_in_base_;
+  const Eigen::Vector3d sensor = s->p + s->R * pressure_in_imu;
   if (!s->has_depth_offset)
   {
     // the first depth gives the offset: loosely, so that this update sets it and leaves the position alone
@@ -409,7 +420,7 @@ OdometryUpdate OdometryFilter::updateDepth(const Event& e, State* s, bool count)
   const double r = e.depth - (s->d0 + down.dot(sensor));
   Eigen::Matrix<double, 1, 16> H = Eigen::Matrix<double, 1, 16>::Zero();
   H.block<1, 3>(0, kP) = down.transpose();
-  H.block<1, 3>(0, kTh) = -down.transpose() * s->R * skew(pressure_in_imu_);
+  H.block<1, 3>(0, kTh) = -down.transpose() * s->R * skew(pressure_in_imu);
   H(0, kD) = 1.0;
   const double var = e.depth_sigma * e.depth_sigma;
   const double S = (H * s->P * H.transpose())(0, 0) + var;

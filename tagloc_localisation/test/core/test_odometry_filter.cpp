@@ -41,8 +41,8 @@ struct Motion
     R_world_level = rotationFromRollPitchYaw(2.0 * u(rng) - 1.0, 2.0 * u(rng) - 1.0, 6.0 * u(rng)).transpose();
     for (int i = 0; i < 3; ++i)
     {
-      a[i] = 0.3 + 0.7 * u(rng);   // m
-      w[i] = 0.15 + 0.25 * u(rng); // rad/s: accelerations up to about 0.1 m/s^2
+      a[i] = 0.3 + 0.7 * u(rng);    // m
+      w[i] = 0.15 + 0.25 * u(rng);  // rad/s: accelerations up to about 0.1 m/s^2
       ph[i] = 6.28 * u(rng);
     }
     a[2] *= 0.4;
@@ -77,8 +77,7 @@ struct Sensors
 class Scenario
 {
 public:
-  Scenario(unsigned seed, const Eigen::Isometry3d& T_base_imu)
-    : rng_(seed), motion_(rng_), T_base_imu_(T_base_imu)
+  Scenario(unsigned seed, const Eigen::Isometry3d& T_base_imu) : rng_(seed), motion_(rng_), T_base_imu_(T_base_imu)
   {
     std::normal_distribution<double> n(0.0, 1.0);
     gyro_bias_ = Eigen::Vector3d(n(rng_), n(rng_), n(rng_)) * sensors_.gyro_bias;
@@ -101,10 +100,10 @@ public:
     std::normal_distribution<double> n(0.0, 1.0);
     InertialReading r;
     r.stamp = t;
-    r.angular_velocity = omega + gyro_bias_ + Eigen::Vector3d(n(rng_), n(rng_), n(rng_)) * sensors_.gyro_noise *
-                                                  std::sqrt(rate);
-    r.linear_acceleration = f + accel_bias_ + Eigen::Vector3d(n(rng_), n(rng_), n(rng_)) * sensors_.accel_noise *
-                                                  std::sqrt(rate);
+    r.angular_velocity =
+        omega + gyro_bias_ + Eigen::Vector3d(n(rng_), n(rng_), n(rng_)) * sensors_.gyro_noise * std::sqrt(rate);
+    r.linear_acceleration =
+        f + accel_bias_ + Eigen::Vector3d(n(rng_), n(rng_), n(rng_)) * sensors_.accel_noise * std::sqrt(rate);
     r.down_imu = T0.linear().transpose() * motion_.down();
     return r;
   }
@@ -167,7 +166,8 @@ RunFigures run(unsigned seed, double duration, double gap_begin, double gap_end,
   const Eigen::Vector3d pressure_in_base(0.0, 0.0, 0.05);
   OdometryFilter local;
   OdometryFilter& f = filter_out ? *filter_out : local;
-  f.setMounts(tankMount(), pressure_in_base);
+  f.setImuMount(tankMount());
+  f.setPressureSensor(pressure_in_base);
   f.setGravity(sc.motion().down());
   f.setReferenceDepth(2.0 + sc.sensors_.depth_offset, 0.005);
   RunFigures out;
@@ -228,8 +228,7 @@ RunFigures run(unsigned seed, double duration, double gap_begin, double gap_end,
       }
       if (std::abs(t - (gap_begin + 8.0)) < 0.005)
       {
-        out.gap_vertical_at_8s =
-            std::abs(sc.motion().down().dot(truth.translation() - e->T_world_base.translation()));
+        out.gap_vertical_at_8s = std::abs(sc.motion().down().dot(truth.translation() - e->T_world_base.translation()));
       }
     }
   }
@@ -306,10 +305,12 @@ TEST(OdometryFilter, DeadReckonsThroughTenSecondsWithoutPosesWithinItsCovariance
   EXPECT_LT(mean(gap_nees), 6.0);
   // the depth keeps the vertical while the horizontal drifts
   EXPECT_LT(*std::max_element(vertical.begin(), vertical.end()), 0.03);
-  std::printf("2 s into the gap: worst %.1f mm, RMS %.1f mm, %ld of 20 within 5 cm, %d of 20 within the 99 %% ellipsoid; mean NEES over the "
-              "gap %.2f; vertical 8 s in: worst %.1f mm\n",
-              1e3 * worst, 1e3 * rms(at2), within, covered, mean(gap_nees), 1e3 * *std::max_element(vertical.begin(),
-                                                                                               vertical.end()));
+  std::printf(
+      "2 s into the gap: worst %.1f mm, RMS %.1f mm, %ld of 20 within 5 cm, %d of 20 within the 99 %% ellipsoid; mean "
+      "NEES over the "
+      "gap %.2f; vertical 8 s in: worst %.1f mm\n",
+      1e3 * worst, 1e3 * rms(at2), within, covered, mean(gap_nees),
+      1e3 * *std::max_element(vertical.begin(), vertical.end()));
 }
 
 TEST(OdometryFilter, LateMeasurementsGiveTheSameEstimateAsTimelyOnes)
@@ -319,7 +320,7 @@ TEST(OdometryFilter, LateMeasurementsGiveTheSameEstimateAsTimelyOnes)
   OdometryFilter late, timely;
   for (OdometryFilter* f : {&late, &timely})
   {
-    f->setMounts(tankMount(), Eigen::Vector3d::Zero());
+    f->setImuMount(tankMount());
     f->setGravity(a.motion().down());
   }
   std::vector<std::pair<double, Eigen::Isometry3d>> queued;
@@ -367,10 +368,11 @@ TEST(OdometryFilter, AnOutlierPoseIsRefusedAndAMovedVehicleRestartsIt)
 {
   Scenario sc(3, tankMount());
   OdometryFilter f;
-  f.setMounts(tankMount(), Eigen::Vector3d::Zero());
+  f.setImuMount(tankMount());
   f.setGravity(sc.motion().down());
   Matrix6d C;
-  auto step = [&](int k, const Eigen::Vector3d& offset) {
+  auto step = [&](int k, const Eigen::Vector3d& offset)
+  {
     const double t = k * 0.01;
     f.addReading(sc.reading(t, 100.0));
     if (k % 10 == 0)
