@@ -62,10 +62,19 @@ add_custom_command(
   DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/lab.yaml
   COMMENT "tagloc_fixtures: writing the lab bags into ${TAGLOC_FIXTURES_DIR}"
   VERBATIM)
-add_custom_target(tagloc_fixtures DEPENDS ${TAGLOC_FIXTURE_FILES})
+# the tank's own localisation path (17 s to render, 340 MB): the odometry rostests with its 200 Hz IMU turned 90 deg
+set(TAGLOC_TANK_FIXTURE_FILES ${TAGLOC_FIXTURES_DIR}/tank_localisation.bag ${TAGLOC_FIXTURES_DIR}/tank_truth_map.yaml)
+add_custom_command(
+  OUTPUT ${TAGLOC_TANK_FIXTURE_FILES}
+  COMMAND $<TARGET_FILE:tagloc_make_bags> --scene ${CMAKE_CURRENT_SOURCE_DIR}/scenes/tank.yaml
+          --out ${TAGLOC_FIXTURES_DIR} --only localisation
+  DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/tank.yaml
+  COMMENT "tagloc_fixtures: writing the tank localisation bag into ${TAGLOC_FIXTURES_DIR}"
+  VERBATIM)
+add_custom_target(tagloc_fixtures DEPENDS ${TAGLOC_FIXTURE_FILES} ${TAGLOC_TANK_FIXTURE_FILES})
 
 # The estimator's adversarial sequences of every bundled scene (20 seeded episodes each, tagloc_bringup/adversarial.h)
-# and the tank's and netpen_frame's own localisation paths: target tagloc_adversarial_fixtures (about 5.5 GB, 7000
+# and netpen_frame's own localisation path (the tank's is in tagloc_fixtures): target tagloc_adversarial_fixtures (about 5.5 GB, 7000
 # frames), played by the rostests localisation_adversarial_<scene> and localisation_bag_<scene> that
 # docs/accuracy/localisation.md runs by hand (not part of make test yet: see there).
 set(TAGLOC_ADVERSARIAL_SEEDS 20)
@@ -81,7 +90,7 @@ foreach(scene lab tank netpen_frame)
     VERBATIM)
   list(APPEND TAGLOC_ADVERSARIAL_FILES ${files})
 endforeach()
-foreach(scene tank netpen_frame)
+foreach(scene netpen_frame)
   set(files ${TAGLOC_FIXTURES_DIR}/${scene}_localisation.bag ${TAGLOC_FIXTURES_DIR}/${scene}_truth_map.yaml)
   add_custom_command(
     OUTPUT ${files}
