@@ -16,7 +16,7 @@
   <arg name="reference_tag" default="0" doc="accepted for symmetry with registration.launch; unused here (the map fixes the world frame)"/>
   <arg name="rviz" default="true"/>
   <arg name="imu" default="" doc="sensor_msgs/Imu topic of the vehicle (attitude in a gravity-aligned frame, arbitrary yaw); empty = not used"/>
-  <arg name="pressure" default="" doc="sensor_msgs/FluidPressure topic (Pa) of a depth sensor at base_frame's origin; empty = not used"/>
+  <arg name="pressure" default="" doc="sensor_msgs/FluidPressure topic (Pa) of a depth sensor (its position: the tf base_frame to its frame_id); empty = not used"/>
   <arg name="imu_frame" default="imu_link" doc="the Imu messages' header frame_id (child of the imu_mount static tf)"/>
   <arg name="imu_mount" default="0 0 0 0 0 0" doc="x y z yaw pitch roll of imu_frame in base_frame (static tf, published when imu is set)"/>
   <!-- beyond the common args -->
