@@ -19,7 +19,10 @@
  * frames with a rotation error above 2 deg longer than 3 frames while a second usable tag (<= 60 deg, >= 25 px) is
  * in view, or longer than 10 frames at all.
  * --imu adds a third estimator, fused+imu: the fused one with the scene's simulated IMU (tagloc_bringup/inertial.h)
- * along the path as its attitude prior (AttitudeAiding, the nodelet's defaults) and the truth map's gravity.
+ * along the path as its attitude prior (AttitudeAiding, the nodelet's defaults) and the truth map's gravity; and the
+ * odometry (OdometryFilter, the nodelet's defaults) fed with that IMU's rates, fused+imu's poses and the simulated
+ * pressure sensor's depth, evaluated at every image's stamp (after its pose), split by the time since its last
+ * accepted pose.
  * --explain-mm E prints, for every frame whose fused position error exceeds E mm, each detection against the truth:
  * distance, viewing angle, size, corner error (pixels, largest of the four), the refinement's corner sigma, and what
  * the fused estimator did with it.
@@ -41,6 +44,8 @@
 #include "tagloc_localisation/attitude.h"
 #include "tagloc_localisation/detector.h"
 #include "tagloc_localisation/fused_pose.h"
+#include "tagloc_localisation/localisation_params.h"
+#include "tagloc_localisation/odometry_filter.h"
 #include "tagloc_localisation/se3.h"
 #include "tagloc_localisation/tag_pose.h"
 
@@ -174,13 +179,25 @@ int main(int argc, char** argv)
   // --imu: the scene's simulated IMU (inertial.h) along the path, and the truth map's gravity (the scene's -z)
   const int M = with_imu ? 3 : 2;
   AttitudeBuffer imu_buffer(1e9, 0.1);
+  InertialSequence inertial;
+  std::size_t next_reading = 0, next_pressure = 0;
+  OdometryFilter odometry{OdometryFilterParams()};
+  odometry.setImuMount(scene.imu.T_base_imu);
+  odometry.setGravity(map.gravity ? std::optional<Eigen::Vector3d>(map.gravity->down) : std::nullopt);
+  odometry.setReferenceDepth(map.reference_depth ? std::optional<double>(map.reference_depth->depth) : std::nullopt,
+                             map.reference_depth ? map.reference_depth->sigma : 0.0);
+  // odometry at the images: [0] while poses come (the last accepted within 0.15 s), [1] 0.15-1 s since one,
+  // [2] 1-2 s, [3] 2-5 s, [4] more; with the frames it was stopped in
+  const char* kSince[] = {"poses coming (< 0.15 s)", "0.15-1 s without", "1-2 s without", "2-5 s without",
+                          "> 5 s without"};
+  Stats odo[5];
+  int odo_stopped = 0;
   AttitudeAiding aiding{AttitudeAidingParams()};
   const Eigen::Vector3d down_world = T_map_scene.linear() * -Eigen::Vector3d::UnitZ();
   const Eigen::Matrix3d R_cam_imu = (invert(scene.T_base_cam) * scene.imu.T_base_imu).linear();
   if (with_imu)
   {
-    const InertialSequence inertial =
-        simulateInertialForImages(scene, *path, scene.start_time + 1000.0, path->duration(), 7);
+    inertial = simulateInertialForImages(scene, *path, scene.start_time + 1000.0, path->duration(), 7);
     for (const ImuSample& s : inertial.imu)
     {
       imu_buffer.add({s.stamp, s.q_G_imu});
@@ -271,6 +288,46 @@ int main(int argc, char** argv)
       {
         aiding.update(stamp, imu, down_world, e[2].T_world_cam.linear(), e[2].covariance.bottomRightCorner<3, 3>(),
                       e[2].heading_used);
+      }
+      // the odometry: the IMU's readings and depths up to this image, then its pose
+      for (; next_reading < inertial.imu.size() && inertial.imu[next_reading].stamp <= stamp + 1e-9; ++next_reading)
+      {
+        const ImuSample& r = inertial.imu[next_reading];
+        InertialReading reading;
+        reading.stamp = r.stamp;
+        reading.angular_velocity = r.angular_velocity;
+        reading.linear_acceleration = r.linear_acceleration;
+        reading.down_imu = downInImu(r.q_G_imu);
+        odometry.addReading(reading);
+      }
+      for (; next_pressure < inertial.pressure.size() && inertial.pressure[next_pressure].stamp <= stamp + 1e-9;
+           ++next_pressure)
+      {
+        const PressureSample& p = inertial.pressure[next_pressure];
+        odometry.addDepth(p.stamp,
+                          depthFromPressure(p.fluid_pressure, scene.water.surface_pressure, scene.water.density),
+                          LocalisationParams().pressure_sigma / (scene.water.density * kStandardGravity));
+      }
+      if (e[2].valid)
+      {
+        odometry.addPose(stamp, e[2].T_world_base, e[2].covariance);
+      }
+      if (const std::optional<OdometryEstimate> o = odometry.estimate())
+      {
+        const int bin = o->since_pose < 0.15  ? 0
+                        : o->since_pose < 1.0 ? 1
+                        : o->since_pose < 2.0 ? 2
+                        : o->since_pose < 5.0 ? 3
+                                              : 4;
+        Stats& s = odo[bin];
+        ++s.n;
+        s.add((o->T_world_base.translation() - truth.translation()).norm(),
+              rotationDistance(o->T_world_base, truth) / kDeg,
+              nees(poseError(truth, o->T_world_base), o->pose_covariance));
+      }
+      else
+      {
+        ++odo_stopped;
       }
     }
     double err[3] = {-1, -1, -1}, rot[3] = {-1, -1, -1}, ne[3] = {-1, -1, -1};
@@ -384,6 +441,25 @@ int main(int argc, char** argv)
         "\nfused+imu: %d estimates with the attitude prior (%d with a heading), %d refused as the corners and "
         "the IMU disagreed",
         aided_with_prior, aided_with_heading, aided_refused_conflict);
+    std::printf(
+        "\nodometry at the images (after their pose), by the time since its last accepted pose; stopped in %d "
+        "of %u frames\n| since a pose | frames | RMS mm | mean mm | max mm | rot RMS deg | rot max deg | mean NEES (6 "
+        "dof) |\n"
+        "|---|---|---|---|---|---|---|---|\n",
+        odo_stopped, n);
+    for (int b = 0; b < 5; ++b)
+    {
+      const Stats& s = odo[b];
+      const int L = std::max(1, s.localised);
+      std::printf("| %s | %d | %.2f | %.2f | %.1f | %.3f | %.2f | %.2f |\n", kSince[b], s.n, 1e3 * std::sqrt(s.e2 / L),
+                  1e3 * s.esum / L, 1e3 * s.emax, std::sqrt(s.r2 / L), s.rmax, s.nees / L);
+    }
+    const OdometryCounters& c = odometry.counters();
+    std::printf(
+        "odometry: poses accepted %lu, refused %lu, restarts after refused poses %lu, starts %lu, depths %lu / "
+        "%lu refused, stops: IMU gap %lu, dead reckoning %lu, uncertain %lu",
+        c.poses_accepted, c.poses_rejected, c.restarts_rejected, c.starts, c.depths_accepted, c.depths_rejected,
+        c.stops_imu_gap, c.stops_dead_reckoning, c.stops_uncertain);
   }
   std::printf("\n");
   return 0;
