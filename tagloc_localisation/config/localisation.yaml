@@ -52,10 +52,10 @@ gyro_bias_sigma: 0.01         # double > 0, rad/s: the gyro bias before the firs
 accel_bias_sigma: 0.1         # double > 0, m/s^2: the accelerometer bias before the first pose
 odometry_velocity_sigma: 0.5  # double > 0, m/s: the velocity when the filter starts
 odometry_pose_gate: 22.5      # double > 0, chi-square (6 dof): a pose further from the prediction is refused
-odometry_max_rejections: 5    # int >= 1: poses refused in a row after which the filter restarts from the last
+odometry_max_rejections: 10   # int >= 1: poses refused in a row after which the filter restarts from the last
 odometry_max_dead_reckoning: 10.0  # double > 0, s: without an accepted pose for this long, ~odometry stops
 odometry_max_position_sigma: 0.5   # double > 0, m: a position less sure than this (any axis) stops ~odometry
-odometry_max_delay: 0.3       # double >= 0, s: how late a pose or depth may arrive behind the newest IMU sample
+odometry_max_delay: 0.5       # double >= 0, s: how late a pose or depth may arrive behind the newest IMU sample
 water_density: 1025.0         # double > 0, kg/m^3
 surface_pressure: 101325.0    # double >= 0, Pa: the pressure at the water surface
 pressure_sigma: 150.0         # double > 0, Pa: the pressure sensor's noise (1.5 cm of sea water)

@@ -338,6 +338,16 @@ void LocalisationRos::odometryStep(const sensor_msgs::Imu& msg, const std::optio
     }
     estimate = odometry_.estimate();
     odometry_running_ = estimate.has_value();
+    // one message per stamp, in order: a pose stamped after the newest IMU message (the IMU late) moves the estimate
+    // past the readings that follow it
+    if (estimate && !(estimate->stamp > odometry_stamp_))
+    {
+      estimate.reset();
+    }
+    if (estimate)
+    {
+      odometry_stamp_ = estimate->stamp;
+    }
   }
   if (estimate)
   {

@@ -126,6 +126,7 @@ private:
   std::mutex odometry_mutex_;  ///< guards what follows (IMU and pressure callbacks, the pipeline's sink, diagnostics)
   OdometryFilter odometry_;
   bool odometry_running_ = false;  ///< the filter published its last estimate
+  double odometry_stamp_ = -1e300;  ///< stamp of the last ~odometry message
   unsigned long imu_without_rates_ = 0, pressure_messages_ = 0, pressure_refused_ = 0;
   std::map<std::string, Eigen::Isometry3d> sensor_mounts_;  ///< base <- frame (guarded by odometry_mutex_)
   ros::Subscriber pressure_sub_;

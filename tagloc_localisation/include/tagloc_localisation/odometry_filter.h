@@ -23,7 +23,8 @@
  * until the next pose starts it again) when the IMU's readings are further apart than max_imu_gap, when no pose was
  * accepted for max_dead_reckoning seconds, when its position's standard deviation along any axis exceeds
  * max_position_sigma. After max_rejections poses in a row refused by the gate the last one restarts it where it is
- * (position and orientation; the velocity and biases are kept, the velocity with initial_velocity_sigma).
+ * (position and orientation; the velocity from the last two refused poses, with initial_velocity_sigma; the biases
+ * kept when plausible).
  */
 #pragma once
 
@@ -60,11 +61,11 @@ struct OdometryFilterParams
   double gravity = 9.80665;                ///< m/s^2: the magnitude of gravity
   double pose_gate_chi2 = 22.5;            ///< 6 dof: a pose further from the prediction is refused (p = 0.001)
   double depth_gate_chi2 = 16.0;           ///< 1 dof: a depth further from the prediction is refused
-  int max_rejections = 5;                  ///< poses refused in a row after which the last one restarts the filter
+  int max_rejections = 10;                 ///< poses refused in a row after which the last one restarts the filter
   double max_dead_reckoning = 10.0;        ///< s without an accepted pose after which the filter stops
   double max_position_sigma = 0.5;         ///< m: a position less certain than this (any axis) stops the filter
   double max_imu_gap = 0.1;                ///< s: readings further apart than this stop the filter
-  double max_delay = 0.3;                  ///< s: how late (behind the newest reading) a measurement may arrive
+  double max_delay = 0.5;                  ///< s: how late (behind the newest reading) a measurement may arrive
 };
 
 /// The filter's estimate at one instant, for base (the vehicle), in the conventions of ~pose and nav_msgs/Odometry.
@@ -159,6 +160,9 @@ private:
     Matrix16d P = Matrix16d::Zero();
     double last_pose = 0.0;
     int rejections = 0;
+    bool has_refused = false;  ///< the last pose was refused: its stamp and position
+    double refused_stamp = 0.0;
+    Eigen::Vector3d refused_position = Eigen::Vector3d::Zero();
     std::optional<Eigen::Vector3d> down_world;  ///< the map's, or found at the start
   };
   enum class Kind

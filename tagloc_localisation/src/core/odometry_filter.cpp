@@ -262,10 +262,19 @@ void OdometryFilter::propagate(State* s, double to) const
 
 void OdometryFilter::start(const Event& e, State* s, bool keep_motion) const
 {
-  // a restart after refused poses keeps the velocity and the biases (loosely: the velocity with its initial sigma);
-  // a wrong stretch of poses then costs their own error, not a drift from a velocity of zero
-  const Eigen::Vector3d v = s->v, b_g = s->b_g, b_a = s->b_a;
+  // a restart after refused poses takes the velocity the last two refused poses give (with its initial sigma), not
+  // zero, and keeps the biases when they are plausible (within 3 sigma of their prior): a diverged filter's are not
+  Eigen::Vector3d v = Eigen::Vector3d::Zero();
+  if (keep_motion && s->has_refused && e.stamp - s->refused_stamp > 1e-3 && e.stamp - s->refused_stamp < 0.5)
+  {
+    v = (e.T_world_base.translation() - s->refused_position) / (e.stamp - s->refused_stamp);
+  }
+  const bool plausible = (s->b_g.cwiseAbs().array() < 3.0 * params_.gyro_bias_sigma).all() &&
+                         (s->b_a.cwiseAbs().array() < 3.0 * params_.accel_bias_sigma).all();
+  keep_motion = keep_motion && plausible;
+  const Eigen::Vector3d b_g = s->b_g, b_a = s->b_a;
   const Eigen::Matrix3d P_bg = s->P.block<3, 3>(kBg, kBg), P_ba = s->P.block<3, 3>(kBa, kBa);
+  s->has_refused = false;
   const Eigen::Isometry3d T_world_imu = e.T_world_base * T_base_imu_;
   const Eigen::Vector3d t_ib = invert(T_base_imu_).translation();  // base's origin in imu
   const double depth_var = s->P(kD, kD);
@@ -292,9 +301,9 @@ void OdometryFilter::start(const Event& e, State* s, bool keep_motion) const
   s->P.block<3, 3>(kV, kV) = Eigen::Matrix3d::Identity() * std::pow(params_.initial_velocity_sigma, 2);
   s->P.block<3, 3>(kBg, kBg) = Eigen::Matrix3d::Identity() * std::pow(params_.gyro_bias_sigma, 2);
   s->P.block<3, 3>(kBa, kBa) = Eigen::Matrix3d::Identity() * std::pow(params_.accel_bias_sigma, 2);
+  s->v = v;  // imu's and base's velocity differ by the turn's lever arm: within initial_velocity_sigma
   if (keep_motion)
   {
-    s->v = v;
     s->b_g = b_g;
     s->b_a = b_a;
     s->P.block<3, 3>(kBg, kBg) = P_bg;
@@ -374,6 +383,9 @@ OdometryUpdate OdometryFilter::updatePose(const Event& e, State* s, bool count)
       }
       return OdometryUpdate::kStarted;
     }
+    s->has_refused = true;
+    s->refused_stamp = e.stamp;
+    s->refused_position = e.T_world_base.translation();
     if (count)
     {
       ++counters_.poses_rejected;
@@ -392,6 +404,7 @@ OdometryUpdate OdometryFilter::updatePose(const Event& e, State* s, bool count)
   s->P = IKH * s->P * IKH.transpose() + K * e.covariance * K.transpose();
   s->P = 0.5 * (s->P + s->P.transpose());
   s->rejections = 0;
+  s->has_refused = false;
   s->last_pose = e.stamp;
   if (count)
   {
