@@ -128,6 +128,14 @@ if(CATKIN_ENABLE_TESTING)
     add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet tagloc_fixtures
       ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
   endforeach()
+  # ~odometry: an image gap (ros/topic_gap_relay.py), ~pose beside it, sensors that stop, and the checker's own
+  # evaluation on odometry made from the truth (localisation_bag_odometry_tank.test needs the tank bag of
+  # tagloc_adversarial_fixtures: run by hand).
+  foreach(t localisation_bag_odometry localisation_bag_odometry_pose localisation_odometry_sensor_cut
+      odometry_checker_selftest)
+    add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet tagloc_fixtures
+      ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
+  endforeach()
   # Hostile images, camera_info, stamps and map files into localisation.launch (ros/hostile_checker.py).
   add_rostest(test/localisation_hostile.test DEPENDENCIES tagloc_localisation_nodelet tagloc_fixtures
     ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
