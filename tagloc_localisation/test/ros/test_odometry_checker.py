@@ -28,7 +28,8 @@ def make_messages(truth, p, rng, offset=None, offset_after=0.0, scale_cov=1.0, f
     (time constant 0.5 s) of standard deviation sigma (growing in blind stretches) and that covariance times
     scale_cov; optionally a position offset (m, world axes) from offset_after s after the first image on."""
     stamps = sorted((s + 1e-9 * n, rospy.Time(s, n)) for s, n in truth.imu_keys)
-    stamps = [(t, k) for t, k in stamps if truth.first_tagged <= t <= truth.stamps[-1] and (until is None or t <= until)]
+    stamps = [(t, k) for t, k in stamps
+              if truth.first_tagged <= t <= truth.stamps[-1] and (until is None or t <= until)]
     msgs = []
     err = np.zeros(3)
     last = None
