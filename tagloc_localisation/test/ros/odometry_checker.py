@@ -10,7 +10,8 @@ camera_info, and the ground-truth map, and decides per image from the truth alon
 inside a blind stretch are "in the gap"; the others, after the first image with a tag, are "with tags".
 
 Errors in the convention of ~pose: dp = p_true - p_est (world axes, m), dtheta = Log(R_true R_est^T) (about the
-world's fixed axes, rad); position NEES = dp^T P_pp^-1 dp (3 dof, mean 3 when consistent).
+world's fixed axes, rad); position NEES = dp^T P_pp^-1 dp (3 dof, mean 3 when consistent); the rotation NEES (3 dof)
+and the twist errors (against the truth's finite differences) are reported.
 
 Parameters (private), tolerances with a negative value skip their check:
   ~bag, ~truth_map, ~camera_mount ("x y z yaw pitch roll" of the camera in base_link)
@@ -240,7 +241,7 @@ def evaluate(records, pose_stamps, truth, p):
           'odometry at %.1f Hz while up, IMU at %.1f Hz' % (rate, truth.imu_rate))
 
     # Errors against the truth.
-    rows = []  # (t, |dp|, |dtheta|, position nees, in gap, |dv|, |dw|, sigma_p)
+    rows = []  # (t, |dp|, |dtheta|, position nees, in gap, |dv|, |dw|, sigma_p, rotation nees)
     for r in recs:
         tr = truth.at(r['t'])
         if tr is None or not np.all(np.isfinite(r['p'])):
@@ -250,22 +251,24 @@ def evaluate(records, pose_stamps, truth, p):
         dth = rot_log(T[:3, :3] @ r['R'].T)
         try:
             nees = float(dp @ np.linalg.solve(r['C'][:3, :3], dp))
+            rot_nees = float(dth @ np.linalg.solve(r['C'][3:, 3:], dth))
         except np.linalg.LinAlgError:
-            nees = float('inf')
+            nees = rot_nees = float('inf')
         rows.append((r['t'], float(np.linalg.norm(dp)), float(np.linalg.norm(dth)), nees, truth.in_blind(r['t']),
                      float(np.linalg.norm(r['v'] - v_true)), float(np.linalg.norm(r['w'] - w_true)),
-                     math.sqrt(max(0.0, np.trace(r['C'][:3, :3])))))
+                     math.sqrt(max(0.0, np.trace(r['C'][:3, :3]))), rot_nees))
 
     def stats(sel):
         if not sel:
             return None
-        a = np.array([s[1:4] + s[5:8] for s in sel])
+        a = np.array([s[1:4] + s[5:9] for s in sel])
         return {'n': len(sel), 'rms_m': float(np.sqrt(np.mean(a[:, 0] ** 2))), 'max_m': float(np.max(a[:, 0])),
                 'rot_rms_deg': float(np.degrees(np.sqrt(np.mean(a[:, 1] ** 2)))),
                 'rot_max_deg': float(np.degrees(np.max(a[:, 1]))), 'nees_mean': float(np.mean(a[:, 2])),
                 'nees_median': float(np.median(a[:, 2])), 'velocity_rms_mps': float(np.sqrt(np.mean(a[:, 3] ** 2))),
                 'angular_velocity_rms_degps': float(np.degrees(np.sqrt(np.mean(a[:, 4] ** 2)))),
-                'predicted_rms_m': float(np.sqrt(np.mean(a[:, 5] ** 2)))}
+                'predicted_rms_m': float(np.sqrt(np.mean(a[:, 5] ** 2))),
+                'rotation_nees_mean': float(np.mean(a[:, 6]))}
 
     first = truth.first_tagged if truth.first_tagged is not None else float('inf')
     report['all'] = stats(rows)
