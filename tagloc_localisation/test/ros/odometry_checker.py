@@ -214,6 +214,12 @@ def evaluate(records, pose_stamps, truth, p):
                                   for a, b in truth.blind]}
     keys = [r['key'] for r in recs]
     report['duplicate_stamps'] = len(keys) - len(set(keys))
+    seen = set()
+    report['duplicate_stamp_times'] = []  # s from the first image
+    for r in recs:
+        if r['key'] in seen and len(report['duplicate_stamp_times']) < 10:
+            report['duplicate_stamp_times'].append(round(r['t'] - truth.image_origin, 3))
+        seen.add(r['key'])
     report['stamps_not_imu'] = sum(1 for k in keys if k not in truth.imu_keys)
     report['wrong_frame'] = sum(1 for r in recs if r['frame'] != p['world_frame'])
     report['wrong_child_frame'] = sum(1 for r in recs if r['child'] != p['base_frame'])
