@@ -3,7 +3,9 @@
 
 Reads the bag itself: the ground truth /ground_truth/base_pose (T_world_base at the image stamps; interpolated at
 each odometry stamp between its two neighbours, position linearly, rotation by slerp), the IMU stamps, the
-camera_info, and the ground-truth map, and decides per image from the truth alone whether a map tag is fully visible
+camera_info, and the ground-truth map; with ~imu_mount set, the rotation and angular velocity come from the exact
+/ground_truth/imu (IMU rate, its gravity-aligned frame tied to the world by the truth poses) instead, which follows
+fast turns that 10 Hz slerp cannot; and decides per image from the truth alone whether a map tag is fully visible
 (localisation_checker's rule). An image "with a tag" is one with a fully visible map tag that the nodelet receives
 (not left out by an image gap relay). A blind stretch is the time between two consecutive images with a tag more than
 ~blind_min apart (no pose to correct the filter): a stretch of the bag without tags, or the relay's gap. Messages
@@ -18,6 +20,7 @@ Parameters (private), tolerances with a negative value skip their check:
   ~odometry_topic (/tagloc_localisation/odometry), ~pose_topic (/tagloc_localisation/pose),
   ~world_frame (map), ~base_frame (base_link): header.frame_id and child_frame_id of every message
   ~imu_bag_topic (/imu/data): the IMU in the bag; every odometry stamp must be one of its stamps
+  ~imu_mount ("x y z yaw pitch roll" of imu_link in base_link; default "": /ground_truth/imu not used)
   ~image_bag_topic (/camera/image_raw), ~gap_start, ~gap_length (s; gap_length <= 0 = no relay gap): the image gap
       of topic_gap_relay (the same window: origin = the first image's stamp in the bag)
   ~min_rate_fraction: odometry messages per second while the filter is up (runs of messages no more than
@@ -60,7 +63,8 @@ from topic_gap_relay import first_stamp, in_window
 DEFAULTS = {
     'odometry_topic': '/tagloc_localisation/odometry', 'pose_topic': '/tagloc_localisation/pose',
     'world_frame': 'map', 'base_frame': 'base_link', 'camera_mount': '0 0 0 -1.5708 0 -1.5708',
-    'imu_bag_topic': '/imu/data', 'pressure_bag_topic': '/pressure', 'image_bag_topic': '/camera/image_raw',
+    'imu_bag_topic': '/imu/data', 'imu_mount': '', 'pressure_bag_topic': '/pressure',
+    'image_bag_topic': '/camera/image_raw',
     'gap_start': 0.0, 'gap_length': 0.0, 'imu_cut': -1.0, 'pressure_cut': -1.0,
     'blind_min': 0.25, 'max_pause': 0.25, 'min_rate_fraction': 0.95, 'max_rms': -1.0, 'max_error': -1.0,
     'max_rotation_rms': -1.0, 'probe_after': 2.0, 'max_gap_error': -1.0, 'min_gap_coverage': None,
@@ -150,6 +154,36 @@ class BagTruth(object):
         self.v_world = np.gradient(P, self.stamps, axis=0) if len(P) > 2 else np.zeros_like(P)
         self.w_body = [rot_log(self.T[i][:3, :3].T @ self.T[i + 1][:3, :3]) / (self.stamps[i + 1] - self.stamps[i])
                        for i in range(len(self.T) - 1)]
+        self.imu_truth = None
+        self.imu_alignment_spread_deg = None
+        if p['imu_mount']:
+            self.load_imu_truth(p)
+
+    def load_imu_truth(self, p):
+        """R_world_base and w_base at the IMU rate from /ground_truth/imu: R_world_base = A R_g_imu R_base_imu^T with
+        A = R_world_g the constant tie of the IMU's gravity-aligned frame to the world (mean over the truth poses)."""
+        R_bi = ypr_to_T(*[float(v) for v in p['imu_mount'].split()])[:3, :3]
+        t, R, w = [], [], []
+        with rosbag.Bag(p['bag']) as bag:
+            for _, m, _ in bag.read_messages(topics=['/ground_truth/imu']):
+                o, a = m.orientation, m.angular_velocity
+                t.append(m.header.stamp.to_sec())
+                R.append(quat_to_rot(o.x, o.y, o.z, o.w))
+                w.append(R_bi @ np.array([a.x, a.y, a.z]))
+        if len(t) < 2:
+            return
+        t = np.array(t)
+        ties = []
+        for ts, T in zip(self.stamps, self.T):
+            i = int(np.argmin(np.abs(t - ts)))
+            if abs(t[i] - ts) < 1e-6:
+                ties.append(T[:3, :3] @ R_bi @ R[i].T)
+        if not ties:
+            return
+        U, _, Vt = np.linalg.svd(sum(ties))
+        A = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt  # chordal mean
+        self.imu_alignment_spread_deg = float(max(np.degrees(np.linalg.norm(rot_log(A.T @ B))) for B in ties))
+        self.imu_truth = (t, [A @ Ri @ R_bi.T for Ri in R], np.array(w))
 
     def at(self, t):
         """(T_world_base 4x4, v_base, w_base) of the truth at stamp t (s), None outside the truth's span."""
@@ -164,8 +198,16 @@ class BagTruth(object):
         T = np.eye(4)
         T[:3, 3] = (1 - a) * T0[:3, 3] + a * T1[:3, 3]
         T[:3, :3] = T0[:3, :3] @ rot_exp(a * rot_log(T0[:3, :3].T @ T1[:3, :3]))  # slerp
+        w_base = self.w_body[i]
+        if self.imu_truth is not None:
+            ti, Ri, wi = self.imu_truth
+            j = int(np.searchsorted(ti, t, side='right')) - 1
+            if 0 <= j < len(ti) - 1:
+                b = (t - ti[j]) / (ti[j + 1] - ti[j])
+                T[:3, :3] = Ri[j] @ rot_exp(b * rot_log(Ri[j].T @ Ri[j + 1]))
+                w_base = (1 - b) * wi[j] + b * wi[j + 1]
         v_base = T[:3, :3].T @ ((1 - a) * self.v_world[i] + a * self.v_world[i + 1])
-        return T, v_base, self.w_body[i]
+        return T, v_base, w_base
 
     def in_blind(self, t):
         return any(a < t < b for a, b in self.blind)
@@ -210,6 +252,8 @@ def evaluate(records, pose_stamps, truth, p):
 
     recs = sorted(records, key=lambda r: r['t'])
     report = {'label': p['label'], 'messages': len(recs), 'imu_rate_hz': truth.imu_rate,
+              'truth_rotation': 'ground_truth/imu' if truth.imu_truth is not None else 'slerp of the image-rate poses',
+              'truth_imu_tie_spread_deg': truth.imu_alignment_spread_deg,
               'blind_stretches': [[round(a - truth.image_origin, 3), round(b - truth.image_origin, 3)]
                                   for a, b in truth.blind]}
     keys = [r['key'] for r in recs]
