@@ -6,9 +6,9 @@ an IMU cut must fail, each for its own reason.
 
 Parameters (private): ~bag, ~truth_map (the lab bag and its truth map), ~imu_mount, ~gap_start, ~gap_length (s, the
 image gap the evaluation assumes, as odometry_checker), ~max_rms, ~max_error, ~max_rotation_rms, ~max_gap_error,
-~nees_min, ~nees_max, ~max_step, ~min_rate_fraction (the tolerances given to the evaluation), ~sigma (m, the stand-in's position
-error standard deviation per axis where tags are in view, default 0.004), ~sigma_growth (m/s^2, its growth in a
-blind stretch: sigma + sigma_growth * s^2 after s seconds, default 0.002), ~seed.
+~nees_min, ~nees_max, ~max_step, ~min_rate_fraction (the tolerances given to the evaluation), ~sigma (m, the
+stand-in's position error standard deviation per axis where tags are in view, default 0.004), ~sigma_growth (m/s^2,
+its growth in a blind stretch: sigma + sigma_growth * s^2 after s seconds, default 0.002), ~seed.
 """
 import math
 import sys
