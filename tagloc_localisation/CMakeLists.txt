@@ -130,11 +130,10 @@ if(CATKIN_ENABLE_TESTING)
     add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet tagloc_fixtures
       ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
   endforeach()
-  # ~odometry: an image gap (ros/topic_gap_relay.py), ~pose beside it, sensors that stop, and the checker's own
-  # evaluation on odometry made from the truth (localisation_bag_odometry_tank.test needs the tank bag of
-  # tagloc_adversarial_fixtures: run by hand).
+  # ~odometry: an image gap (ros/topic_gap_relay.py), ~pose beside it, sensors that stop, the tank's IMU turned and
+  # off the origin, and the checker's own evaluation on odometry made from the truth.
   foreach(t localisation_bag_odometry localisation_bag_odometry_pose localisation_odometry_sensor_cut
-      odometry_checker_selftest)
+      localisation_bag_odometry_tank odometry_checker_selftest)
     add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet tagloc_fixtures
       ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
   endforeach()

@@ -125,7 +125,7 @@ private:
   // ~odometry (only with ~imu_topic and ~odometry).
   std::mutex odometry_mutex_;  ///< guards what follows (IMU and pressure callbacks, the pipeline's sink, diagnostics)
   OdometryFilter odometry_;
-  bool odometry_running_ = false;  ///< the filter published its last estimate
+  bool odometry_running_ = false;   ///< the filter published its last estimate
   double odometry_stamp_ = -1e300;  ///< stamp of the last ~odometry message
   unsigned long imu_without_rates_ = 0, pressure_messages_ = 0, pressure_refused_ = 0;
   std::map<std::string, Eigen::Isometry3d> sensor_mounts_;  ///< base <- frame (guarded by odometry_mutex_)

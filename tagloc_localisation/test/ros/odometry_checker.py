@@ -25,7 +25,9 @@ Parameters (private), tolerances with a negative value skip their check:
       of topic_gap_relay (the same window: origin = the first image's stamp in the bag)
   ~min_rate_fraction: odometry messages per second while the filter is up (runs of messages no more than
       ~max_pause s apart, default 0.25) >= this fraction of the bag's IMU rate
-  ~max_rms, ~max_error (m), ~max_rotation_rms (deg): position RMS, max and rotation RMS with tags
+  ~max_rms, ~max_error (m), ~max_rotation_rms (deg): position RMS, max and rotation RMS with tags, leaving out the
+      first ~settle_time s (default 0) of each run of messages (the filter starts from one pose, whose error it
+      carries until the next poses are in; reported as "with tags, from the starts")
   ~probe_after (s, default 2.0), ~max_gap_error (m): in every blind stretch at least probe_after long, the position
       error of the message nearest to (last image with a tag + probe_after) (within ~max_pause), and
   ~min_gap_coverage (s, default probe_after): how long odometry kept publishing into each such stretch
@@ -70,7 +72,7 @@ DEFAULTS = {
     'max_rotation_rms': -1.0, 'probe_after': 2.0, 'max_gap_error': -1.0, 'min_gap_coverage': None,
     'nees_min': -1.0, 'nees_max': -1.0, 'max_step': -1.0, 'step_sigmas': 3.0, 'max_velocity_rms': -1.0,
     'max_angular_velocity_rms': -1.0, 'min_poses_after_cut': 5, 'min_pressure_cut_coverage': 2.0,
-    'min_messages': 100, 'timeout': 240.0, 'idle_timeout': 8.0, 'report': '', 'label': 'odometry'}
+    'min_messages': 100, 'settle_time': 0.0, 'timeout': 240.0, 'idle_timeout': 8.0, 'report': '', 'label': 'odometry'}
 
 
 def read_params():
@@ -322,7 +324,13 @@ def evaluate(records, pose_stamps, truth, p):
 
     first = truth.first_tagged if truth.first_tagged is not None else float('inf')
     report['all'] = stats(rows)
-    report['with tags'] = stats([s for s in rows if not s[4] and s[0] >= first])
+    starts = [a for a, _, _ in up]
+
+    def settling(t):
+        return any(a <= t < a + p['settle_time'] for a in starts)
+
+    report['with tags, from the starts'] = stats([s for s in rows if not s[4] and s[0] >= first])
+    report['with tags'] = stats([s for s in rows if not s[4] and s[0] >= first and not settling(s[0])])
     report['in gap'] = stats([s for s in rows if s[4]])
     tagged = report['with tags']
     check(tagged is not None, 'no odometry where tags are in view')
