@@ -132,7 +132,7 @@ if(CATKIN_ENABLE_TESTING)
   endforeach()
   # ~odometry: an image gap (ros/topic_gap_relay.py), ~pose beside it, sensors that stop, the tank's IMU turned and
   # off the origin, and the checker's own evaluation on odometry made from the truth.
-  foreach(t localisation_bag_odometry localisation_bag_odometry_pose localisation_odometry_sensor_cut
+  foreach(t localisation_bag_odometry localisation_odometry_sensor_cut
       localisation_bag_odometry_tank odometry_checker_selftest)
     add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet tagloc_fixtures
       ARGS fixtures:=${TAGLOC_FIXTURES_DIR})

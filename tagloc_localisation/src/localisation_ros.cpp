@@ -690,9 +690,11 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
     stat.add("odometry: measurements too late (odometry_max_delay)", o.too_late);
     stat.add("odometry: starts / restarts after refused poses",
              std::to_string(o.starts) + " / " + std::to_string(o.restarts_rejected));
-    stat.add("odometry: stops (IMU gap / no pose for odometry_max_dead_reckoning / position too uncertain)",
-             std::to_string(o.stops_imu_gap) + " / " + std::to_string(o.stops_dead_reckoning) + " / " +
-                 std::to_string(o.stops_uncertain));
+    stat.add(
+        "odometry: stops (IMU gap / IMU reading out of range / no pose for odometry_max_dead_reckoning / "
+        "position too uncertain)",
+        std::to_string(o.stops_imu_gap) + " / " + std::to_string(o.stops_imu_range) + " / " +
+            std::to_string(o.stops_dead_reckoning) + " / " + std::to_string(o.stops_uncertain));
     stat.add("IMU messages without rates", imu_without_rates_);
     if (pressure_sub_)
     {

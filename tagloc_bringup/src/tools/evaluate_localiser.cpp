@@ -29,7 +29,6 @@
  */
 #include <cmath>
 #include <cstdio>
-#include <cstdlib>
 #include <fstream>
 #include <iostream>
 #include <map>
@@ -457,9 +456,9 @@ int main(int argc, char** argv)
     const OdometryCounters& c = odometry.counters();
     std::printf(
         "odometry: poses accepted %lu, refused %lu, restarts after refused poses %lu, starts %lu, depths %lu / "
-        "%lu refused, stops: IMU gap %lu, dead reckoning %lu, uncertain %lu",
+        "%lu refused, stops: IMU gap %lu, IMU out of range %lu, dead reckoning %lu, uncertain %lu",
         c.poses_accepted, c.poses_rejected, c.restarts_rejected, c.starts, c.depths_accepted, c.depths_rejected,
-        c.stops_imu_gap, c.stops_dead_reckoning, c.stops_uncertain);
+        c.stops_imu_gap, c.stops_imu_range, c.stops_dead_reckoning, c.stops_uncertain);
   }
   std::printf("\n");
   return 0;

@@ -136,6 +136,8 @@ void visitParameters(LocalisationParams& p, Visitor&& visit)
   visit("odometry_max_dead_reckoning", o.max_dead_reckoning);
   visit("odometry_max_position_sigma", o.max_position_sigma);
   visit("odometry_max_delay", o.max_delay);
+  visit("imu_max_angular_rate", o.max_angular_rate);
+  visit("imu_max_acceleration", o.max_acceleration);
   visit("water_density", p.water_density);
   visit("surface_pressure", p.surface_pressure);
   visit("pressure_sigma", p.pressure_sigma);

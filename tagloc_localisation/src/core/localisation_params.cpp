@@ -135,6 +135,8 @@ void checkLocaliser(const LocalisationParams& p, Checker* c)
   c->positive("odometry_max_dead_reckoning", o.max_dead_reckoning);
   c->positive("odometry_max_position_sigma", o.max_position_sigma);
   c->nonNegative("odometry_max_delay", o.max_delay);
+  c->positive("imu_max_angular_rate", o.max_angular_rate);
+  c->positive("imu_max_acceleration", o.max_acceleration);
   c->positive("water_density", p.water_density);
   c->nonNegative("surface_pressure", p.surface_pressure);
   c->positive("pressure_sigma", p.pressure_sigma);

@@ -185,6 +185,11 @@ OdometryUpdate OdometryFilter::apply(const Event& e, State* s, bool count)
         {
           stop(s, &counters_.stops_imu_gap, count);
         }
+        else if (r.angular_velocity.norm() > params_.max_angular_rate ||
+                 r.linear_acceleration.norm() > params_.max_acceleration)
+        {
+          stop(s, &counters_.stops_imu_range, count);
+        }
         else
         {
           // the mean of the last and this reading over the interval
