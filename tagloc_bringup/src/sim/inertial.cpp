@@ -12,22 +12,6 @@ namespace sim
 {
 namespace
 {
-Eigen::Matrix3d expSO3(const Eigen::Vector3d& v)
-{
-  const double angle = v.norm();
-  if (angle < 1e-15)
-  {
-    return Eigen::Matrix3d::Identity() + skew(v);
-  }
-  return Eigen::AngleAxisd(angle, v / angle).toRotationMatrix();
-}
-
-Eigen::Vector3d logSO3(const Eigen::Matrix3d& R)
-{
-  const Eigen::AngleAxisd aa(R);
-  return aa.angle() * aa.axis();
-}
-
 /// Sample indices k with t_begin <= k / rate <= t_end.
 std::pair<long, long> sampleRange(double t_begin, double t_end, double rate)
 {
@@ -54,7 +38,7 @@ RigidMotion rigidMotion(const Scene& scene, const Trajectory& trajectory, const 
   const double cr = std::clamp(t, kStepRotation, duration - kStepRotation);
   const Eigen::Matrix3d R_minus = pose(cr - kStepRotation).linear();
   const Eigen::Matrix3d R_plus = pose(cr + kStepRotation).linear();
-  m.angular_velocity = logSO3(R_minus.transpose() * R_plus) / (2.0 * kStepRotation);  // body (x) frame
+  m.angular_velocity = logRotation(R_minus.transpose() * R_plus) / (2.0 * kStepRotation);  // body (x) frame
   const double ca = std::clamp(t, kStepAcceleration, duration - kStepAcceleration);
   const Eigen::Vector3d p0 = pose(ca).translation();
   const Eigen::Vector3d p_minus = pose(ca - kStepAcceleration).translation();
@@ -134,7 +118,7 @@ InertialSequence simulateInertial(const Scene& scene, const Trajectory& trajecto
     ImuSample sample;
     sample.t = t;
     sample.stamp = truth.stamp;
-    sample.q_G_imu = Eigen::Quaterniond(expSO3(truth.attitude_error) * R_G_imu).normalized();
+    sample.q_G_imu = Eigen::Quaterniond(expRotation(truth.attitude_error) * R_G_imu).normalized();
     sample.angular_velocity = truth.angular_velocity + gyro_bias + gyro_noise;
     sample.linear_acceleration = truth.linear_acceleration + accel_bias + accel_noise;
     out.imu.push_back(sample);

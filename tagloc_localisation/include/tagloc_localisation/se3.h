@@ -63,6 +63,12 @@ Vector6d toVector(const Eigen::Isometry3d& T);
 /// Inverse of toVector.
 Eigen::Isometry3d fromVector(const Vector6d& v);
 
+/// Rotation of the rotation vector w (angle |w| about w / |w|, radians): SO(3)'s exponential map.
+Eigen::Matrix3d expRotation(const Eigen::Vector3d& w);
+
+/// Rotation vector of R (angle in [0, pi] times the axis): SO(3)'s logarithm, inverse of expRotation.
+Eigen::Vector3d logRotation(const Eigen::Matrix3d& R);
+
 /// Skew-symmetric matrix of v: skew(v) * w = v x w.
 Eigen::Matrix3d skew(const Eigen::Vector3d& v);
 

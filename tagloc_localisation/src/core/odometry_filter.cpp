@@ -11,20 +11,16 @@ namespace
 // Error-state layout.
 constexpr int kP = 0, kV = 3, kTh = 6, kBg = 9, kBa = 12, kD = 15;
 
-Eigen::Matrix3d expSO3(const Eigen::Vector3d& w)
+/// Adds an error-state correction to the nominal state (the file comment's perturbations).
+template <class State>
+void inject(const Eigen::Matrix<double, 16, 1>& dx, State* s)
 {
-  const double angle = w.norm();
-  if (angle < 1e-12)
-  {
-    return Eigen::Matrix3d::Identity() + skew(w);
-  }
-  return Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
-}
-
-Eigen::Vector3d logSO3(const Eigen::Matrix3d& R)
-{
-  const Eigen::AngleAxisd aa(R);
-  return aa.angle() * aa.axis();
+  s->p += dx.segment<3>(kP);
+  s->v += dx.segment<3>(kV);
+  s->R = s->R * expRotation(dx.segment<3>(kTh));
+  s->b_g += dx.segment<3>(kBg);
+  s->b_a += dx.segment<3>(kBa);
+  s->d0 += dx(kD);
 }
 
 bool finite(const Eigen::Isometry3d& T)
@@ -242,18 +238,18 @@ void OdometryFilter::propagate(State* s, double to) const
   const Eigen::Vector3d accel = s->accel - s->b_a;
   // the specific force turned by the orientation at the middle of the step (at the start, a turn of 0.3 rad/s
   // over 10 ms tilts gravity's 9.8 m/s^2 by 1.5 mrad: 1.5 cm of error after 2 s)
-  const Eigen::Matrix3d R = s->R * expSO3(0.5 * omega * dt);
+  const Eigen::Matrix3d R = s->R * expRotation(0.5 * omega * dt);
   const Eigen::Vector3d a_world = R * accel + g;
   s->p += s->v * dt + 0.5 * a_world * dt * dt;
   s->v += a_world * dt;
-  s->R = s->R * expSO3(omega * dt);
+  s->R = s->R * expRotation(omega * dt);
   s->stamp = to;
 
   Matrix16d F = Matrix16d::Identity();
   F.block<3, 3>(kP, kV) = Eigen::Matrix3d::Identity() * dt;
   F.block<3, 3>(kV, kTh) = -R * skew(accel) * dt;
   F.block<3, 3>(kV, kBa) = -R * dt;
-  F.block<3, 3>(kTh, kTh) = expSO3(-omega * dt);  // (R at the middle above: the same to first order)
+  F.block<3, 3>(kTh, kTh) = expRotation(-omega * dt);  // (R at the middle above: the same to first order)
   F.block<3, 3>(kTh, kBg) = -Eigen::Matrix3d::Identity() * dt;
   Vector16d q = Vector16d::Zero();
   q.segment<3>(kV).setConstant(params_.accel_noise * params_.accel_noise * dt);
@@ -365,7 +361,7 @@ OdometryUpdate OdometryFilter::updatePose(const Event& e, State* s, bool count)
   const Eigen::Matrix3d R_wb = s->R * R_ib;
   Vector6d r;
   r.head<3>() = e.T_world_base.translation() - p_base;
-  r.tail<3>() = logSO3(e.T_world_base.linear() * R_wb.transpose());
+  r.tail<3>() = logRotation(e.T_world_base.linear() * R_wb.transpose());
   Eigen::Matrix<double, 6, 16> H = Eigen::Matrix<double, 6, 16>::Zero();
   H.block<3, 3>(0, kP).setIdentity();
   H.block<3, 3>(0, kTh) = -s->R * skew(t_ib);
@@ -399,12 +395,7 @@ OdometryUpdate OdometryFilter::updatePose(const Event& e, State* s, bool count)
   }
   const Eigen::Matrix<double, 16, 6> K = ldlt.solve(H * s->P).transpose();
   const Vector16d dx = K * r;
-  s->p += dx.segment<3>(kP);
-  s->v += dx.segment<3>(kV);
-  s->R = s->R * expSO3(dx.segment<3>(kTh));
-  s->b_g += dx.segment<3>(kBg);
-  s->b_a += dx.segment<3>(kBa);
-  s->d0 += dx(kD);
+  inject(dx, s);
   const Matrix16d IKH = Matrix16d::Identity() - K * H;
   s->P = IKH * s->P * IKH.transpose() + K * e.covariance * K.transpose();
   s->P = 0.5 * (s->P + s->P.transpose());
@@ -452,12 +443,7 @@ OdometryUpdate OdometryFilter::updateDepth(const Event& e, State* s, bool count)
   }
   const Vector16d K = s->P * H.transpose() / S;
   const Vector16d dx = K * r;
-  s->p += dx.segment<3>(kP);
-  s->v += dx.segment<3>(kV);
-  s->R = s->R * expSO3(dx.segment<3>(kTh));
-  s->b_g += dx.segment<3>(kBg);
-  s->b_a += dx.segment<3>(kBa);
-  s->d0 += dx(kD);
+  inject(dx, s);
   const Matrix16d IKH = Matrix16d::Identity() - K * H;
   s->P = IKH * s->P * IKH.transpose() + var * K * K.transpose();
   s->P = 0.5 * (s->P + s->P.transpose());

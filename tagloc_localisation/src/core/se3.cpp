@@ -128,6 +128,22 @@ Eigen::Isometry3d fromVector(const Vector6d& v)
   return T;
 }
 
+Eigen::Matrix3d expRotation(const Eigen::Vector3d& w)
+{
+  const double angle = w.norm();
+  if (angle < 1e-15)
+  {
+    return Eigen::Matrix3d::Identity() + skew(w);
+  }
+  return Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
+}
+
+Eigen::Vector3d logRotation(const Eigen::Matrix3d& R)
+{
+  const Eigen::AngleAxisd aa(R);
+  return aa.angle() * aa.axis();
+}
+
 Eigen::Matrix3d skew(const Eigen::Vector3d& v)
 {
   Eigen::Matrix3d S;

@@ -17,18 +17,6 @@ namespace
 {
 constexpr double kG = 9.80665;
 
-Eigen::Matrix3d expRot(const Eigen::Vector3d& w)
-{
-  const double a = w.norm();
-  return a < 1e-15 ? Eigen::Matrix3d::Identity() : Eigen::AngleAxisd(a, w / a).toRotationMatrix();
-}
-
-Eigen::Vector3d logRot(const Eigen::Matrix3d& R)
-{
-  const Eigen::AngleAxisd aa(R);
-  return aa.angle() * aa.axis();
-}
-
 /// A smooth seeded motion of base in a world frame whose down is not -z (the reference tag's frame is arbitrary).
 struct Motion
 {
@@ -94,7 +82,7 @@ public:
     const double h = 1e-3;
     const Eigen::Isometry3d Tm = motion_.T_world_base(t - h) * T_base_imu_, T0 = motion_.T_world_base(t) * T_base_imu_,
                             Tp = motion_.T_world_base(t + h) * T_base_imu_;
-    const Eigen::Vector3d omega = logRot(Tm.linear().transpose() * Tp.linear()) / (2.0 * h);
+    const Eigen::Vector3d omega = logRotation(Tm.linear().transpose() * Tp.linear()) / (2.0 * h);
     const Eigen::Vector3d acc = (Tp.translation() - 2.0 * T0.translation() + Tm.translation()) / (h * h);
     const Eigen::Vector3d f = T0.linear().transpose() * (acc - kG * motion_.down());
     std::normal_distribution<double> n(0.0, 1.0);
@@ -115,7 +103,7 @@ public:
     const Eigen::Vector3d dp = Eigen::Vector3d(n(rng_), n(rng_), n(rng_)) * sensors_.pose_sigma_p;
     const Eigen::Vector3d dr = Eigen::Vector3d(n(rng_), n(rng_), n(rng_)) * sensors_.pose_sigma_r;
     T.translation() += dp;
-    T.linear() = expRot(dr) * T.linear();
+    T.linear() = expRotation(dr) * T.linear();
     covariance->setZero();
     covariance->diagonal() << Eigen::Vector3d::Constant(std::pow(sensors_.pose_sigma_p, 2)),
         Eigen::Vector3d::Constant(std::pow(sensors_.pose_sigma_r, 2));
