@@ -81,6 +81,18 @@ def rot_log(R):
     return angle * axis
 
 
+def map_tags(tag_map):
+    """The tags of a map file (yaml.safe_load of it): id, size and T_world_tag (4x4)."""
+    tags = []
+    for t in tag_map['tags']:
+        T = np.eye(4)
+        o, p = t['orientation'], t['position']
+        T[:3, :3] = quat_to_rot(o['x'], o['y'], o['z'], o['w'])
+        T[:3, 3] = [p['x'], p['y'], p['z']]
+        tags.append({'id': t['id'], 'size': t['size'], 'T': T})
+    return tags
+
+
 def key(stamp):
     return (stamp.secs, stamp.nsecs)
 
@@ -209,13 +221,7 @@ class LocalisationChecker(unittest.TestCase):
         truth, info, tag_map, T_base_cam = self.load_truth()
         self.assertTrue(truth, 'no ground truth in the bag')
         self.assertIsNotNone(info, 'no camera_info in the bag')
-        tags = []
-        for t in tag_map['tags']:
-            T = np.eye(4)
-            o, p = t['orientation'], t['position']
-            T[:3, :3] = quat_to_rot(o['x'], o['y'], o['z'], o['w'])
-            T[:3, 3] = [p['x'], p['y'], p['z']]
-            tags.append({'id': t['id'], 'size': t['size'], 'T': T})
+        tags = map_tags(tag_map)
         frames = {}
         for k, (t, T) in truth.items():
             full, any_visible, geometry = self.visibility(T, T_base_cam, info, tags)

@@ -59,7 +59,7 @@ import yaml
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 
-from localisation_checker import LocalisationChecker, key, pose_to_T, quat_to_rot, rot_log, ypr_to_T
+from localisation_checker import LocalisationChecker, key, map_tags, pose_to_T, quat_to_rot, rot_log, ypr_to_T
 from topic_gap_relay import first_stamp, in_window
 
 DEFAULTS = {
@@ -128,13 +128,7 @@ class BagTruth(object):
         self.imu_rate = (len(imu_t) - 1) / (imu_t[-1] - imu_t[0]) if len(imu_t) > 1 else 0.0
         with open(p['truth_map']) as f:
             tag_map = yaml.safe_load(f)
-        tags = []
-        for t in tag_map['tags']:
-            T = np.eye(4)
-            o, q = t['orientation'], t['position']
-            T[:3, :3] = quat_to_rot(o['x'], o['y'], o['z'], o['w'])
-            T[:3, 3] = [q['x'], q['y'], q['z']]
-            tags.append({'id': t['id'], 'size': t['size'], 'T': T})
+        tags = map_tags(tag_map)
         T_base_cam = ypr_to_T(*[float(v) for v in p['camera_mount'].split()])
         self.image_origin = first_stamp(p['bag'], p['image_bag_topic'])
         self.imu_origin = first_stamp(p['bag'], p['imu_bag_topic'])
