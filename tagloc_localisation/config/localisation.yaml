@@ -55,8 +55,8 @@ odometry_pose_gate: 22.5      # double > 0, chi-square (6 dof): a pose further f
 odometry_max_rejections: 10   # int >= 1: poses refused in a row after which the filter restarts from the last
 odometry_max_dead_reckoning: 10.0  # double > 0, s: without an accepted pose for this long, ~odometry stops
 odometry_max_position_sigma: 0.5   # double > 0, m: a position less sure than this (any axis) stops ~odometry
-imu_max_angular_rate: 8.7     # double > 0, rad/s: a faster turn (500 deg/s) stops ~odometry (until the next pose)
-imu_max_acceleration: 40.0    # double > 0, m/s^2: a larger specific force (4 g) stops ~odometry (until the next pose)
+imu_max_angular_rate: 34.9    # double > 0, rad/s: a reading at the gyro's full scale (2000 deg/s) stops ~odometry (until the next pose)
+imu_max_acceleration: 156.9   # double > 0, m/s^2: a reading at the accelerometer's full scale (16 g) stops ~odometry (until the next pose)
 odometry_max_delay: 0.5       # double >= 0, s: how late a pose or depth may arrive behind the newest IMU sample
 water_density: 1025.0         # double > 0, kg/m^3
 surface_pressure: 101325.0    # double >= 0, Pa: the pressure at the water surface

@@ -21,8 +21,8 @@
  *
  * Trust: the filter starts at the first pose (velocity 0 with initial_velocity_sigma), and stops (nothing published
  * until the next pose starts it again) when the IMU's readings are further apart than max_imu_gap, when no pose was
- * accepted for max_dead_reckoning seconds, when a reading is beyond max_angular_rate or max_acceleration (a spin or
- * a shock the prediction cannot follow, or a glitch), when its position's standard deviation along any axis exceeds
+ * accepted for max_dead_reckoning seconds, when a reading reaches max_angular_rate or max_acceleration (the sensor's
+ * full scale: saturated, or a glitch), when its position's standard deviation along any axis exceeds
  * max_position_sigma. After max_rejections poses in a row refused by the gate the last one restarts it where it is
  * (position and orientation; the velocity from the last two refused poses, with initial_velocity_sigma; the biases
  * kept when plausible).
@@ -66,10 +66,10 @@ struct OdometryFilterParams
   double max_dead_reckoning = 10.0;        ///< s without an accepted pose after which the filter stops
   double max_position_sigma = 0.5;         ///< m: a position less certain than this (any axis) stops the filter
   double max_imu_gap = 0.1;                ///< s: readings further apart than this stop the filter
-  /// rad/s and m/s^2: a reading beyond either is outside what the prediction can follow (or a glitch): the filter
-  /// stops (until the next pose)
-  double max_angular_rate = 8.7;
-  double max_acceleration = 40.0;
+  /// rad/s and m/s^2: a reading at either is at a consumer MEMS IMU's full scale (2000 deg/s, 16 g): saturated, or a
+  /// glitch; the prediction cannot follow it, and the filter stops (until the next pose)
+  double max_angular_rate = 34.9;
+  double max_acceleration = 156.9;
   double max_delay = 0.5;  ///< s: how late (behind the newest reading) a measurement may arrive
 };
 
