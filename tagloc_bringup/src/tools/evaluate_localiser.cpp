@@ -191,6 +191,8 @@ int main(int argc, char** argv)
                           "> 5 s without"};
   Stats odo[5];
   int odo_stopped = 0;
+  // the nodelet's default pressure noise, in metres of this scene's water
+  const double depth_sigma = LocalisationParams().pressure_sigma / (scene.water.density * kStandardGravity);
   AttitudeAiding aiding{AttitudeAidingParams()};
   const Eigen::Vector3d down_world = T_map_scene.linear() * -Eigen::Vector3d::UnitZ();
   const Eigen::Matrix3d R_cam_imu = (invert(scene.T_base_cam) * scene.imu.T_base_imu).linear();
@@ -305,7 +307,7 @@ int main(int argc, char** argv)
         const PressureSample& p = inertial.pressure[next_pressure];
         odometry.addDepth(p.stamp,
                           depthFromPressure(p.fluid_pressure, scene.water.surface_pressure, scene.water.density),
-                          LocalisationParams().pressure_sigma / (scene.water.density * kStandardGravity));
+                          depth_sigma);
       }
       if (e[2].valid)
       {
