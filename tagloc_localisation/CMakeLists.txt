@@ -36,6 +36,7 @@ add_library(tagloc_core
   src/core/corner_noise.cpp
   src/core/attitude.cpp
   src/core/odometry_filter.cpp
+  src/core/motion_filter.cpp
 )
 target_include_directories(tagloc_core PUBLIC include ${EIGEN3_INCLUDE_DIR} ${OpenCV_INCLUDE_DIRS}
   PRIVATE ${YAML_CPP_INCLUDE_DIR} ${CERES_INCLUDE_DIRS} ${TAGLOC_APRILTAG_INCLUDE_DIRS})
@@ -64,6 +65,7 @@ if(CATKIN_ENABLE_TESTING)
     test/core/test_detector.cpp
     test/core/test_attitude.cpp
     test/core/test_odometry_filter.cpp
+    test/core/test_motion_filter.cpp
   )
   target_link_libraries(tagloc_core-test tagloc_core ${TAGLOC_APRILTAG_LIBRARIES})
   target_include_directories(tagloc_core-test PRIVATE ${TAGLOC_APRILTAG_INCLUDE_DIRS})

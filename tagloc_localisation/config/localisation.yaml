@@ -29,6 +29,11 @@ prior_translation_sigma: 0.1  # double, m: motion between consecutive images for
 prior_rotation_sigma: 0.1     # double, rad
 evidence_time: 3.0            # double, s: memory of a track's accumulated evidence
 max_alternative_probability: 0.01  # double 0..1: a pose whose other candidates keep more probability is refused
+motion_filter: true           # bool, fused: ~pose from a constant-velocity filter over the images' poses (false: each image alone)
+motion_acceleration_noise: 1.0          # double, m/s^2/sqrt(Hz): the vehicle's white acceleration
+motion_angular_acceleration_noise: 1.0  # double, rad/s^2/sqrt(Hz)
+motion_gate: 22.5             # double, chi-square (6 dof): an image this far from the prediction restarts the filter
+motion_max_gap: 1.0           # double, s: an image this long after the last pose restarts the filter
 
 # --- the vehicle's attitude sensor (used with a map that has gravity: registration with an IMU) ---
 imu_topic: ""                 # string: sensor_msgs/Imu topic ("" = not used; the launch's `imu` arg sets it)

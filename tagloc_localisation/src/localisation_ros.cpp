@@ -507,8 +507,9 @@ void LocalisationRos::publish(const PipelineResult& result)
       if (odometry_pub_)
       {
         std::lock_guard<std::mutex> lock(odometry_mutex_);
-        odometry_.addPose(messages.image->header.stamp.toSec(), result.estimate.T_world_base,
-                          result.estimate.covariance);
+        // the image's own pose: the odometry takes each image as independent of the others
+        odometry_.addPose(messages.image->header.stamp.toSec(), result.estimate.image_T_world_base,
+                          result.estimate.image_covariance);
       }
       publishPose(messages.image->header, result.estimate);
     }

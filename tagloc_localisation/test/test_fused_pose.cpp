@@ -455,9 +455,11 @@ TEST(FusedPose, CovarianceIsExpressedInTheWorldFrame)
 /// A seeded camera 2.6-3.6 m from tag 0, 12-25 degrees off its normal, drifting 1 cm per frame: a far single-tag
 /// view whose two planar solutions are distinct minima that one image often cannot tell apart. Returns the camera
 /// poses of `frames` images.
-std::vector<Eigen::Isometry3d> farSingleTagStreak(std::mt19937* rng, int frames)
+std::vector<Eigen::Isometry3d> farSingleTagStreak(std::mt19937* rng, int frames, double min_angle_deg = 12.0,
+                                                  double max_angle_deg = 25.0)
 {
-  std::uniform_real_distribution<double> u(-1.0, 1.0), angle(12.0 * kPi / 180.0, 25.0 * kPi / 180.0), dist(2.6, 3.6);
+  std::uniform_real_distribution<double> u(-1.0, 1.0), angle(min_angle_deg * kPi / 180.0, max_angle_deg * kPi / 180.0),
+      dist(2.6, 3.6);
   const double a = angle(*rng), az = kPi * u(*rng), d = dist(*rng);
   const Eigen::Vector3d eye = d * Eigen::Vector3d(std::sin(a) * std::cos(az), std::sin(a) * std::sin(az), std::cos(a));
   const Eigen::Vector3d drift = 0.01 * Eigen::Vector3d(u(*rng), u(*rng), 0.3 * u(*rng)).normalized();
@@ -527,8 +529,12 @@ TEST(FusedPose, FlipRejectedByASecondTagInTheSameFrame)
     const PoseEstimate eh = lh.estimate(pair, map, camera, mount(), 1.0);
     ASSERT_TRUE(eh.valid);
     after_history_flips += flipped(eh, map, 0, T_world_cam, camera);
-    // the same minimum (to the solver's tolerance) as without the history
-    EXPECT_LT(rotationDistance(eh.T_world_base, ef.T_world_base), 1e-3) << "the history changed a decided image";
+    // the image's own pose is the same minimum (to the solver's tolerance) as without the history, and the motion
+    // filter's, which the history fills in, stays inside that image's 99.9 % ellipsoid: the image decides
+    EXPECT_LT(rotationDistance(eh.image_T_world_base, ef.T_world_base), 1e-3) << "the history changed a decided image";
+    EXPECT_TRUE(eh.motion.has_value());
+    EXPECT_LT(nees(poseError(eh.T_world_base, ef.T_world_base), ef.covariance), 22.5)
+        << "the motion filter moved a decided image out of its own uncertainty";
   }
   ASSERT_GT(n, 200);
   std::cout << "ambiguous views: " << n << ", best_tag flips " << best_tag_flips << ", fused with a second tag "
@@ -582,6 +588,69 @@ TEST(FusedPose, SingleTagStreakFollowsBothBranchesAndCoversTheAlternative)
   EXPECT_LT(nees_sum / frames, 12.0);
 }
 
+TEST(FusedPose, MotionFilterFillsInTheSwingOfAFarSingleTag)
+{
+  // 40 seeded streaks of 30 frames of a far single tag seen within 8 deg of its normal, drifting at 0.1 m/s (0.1 px
+  // noise, the rendered scenes' corners; the refusing default): each image leaves the camera's swing about the tag
+  // loose (the two planar solutions merge into one broad minimum); the motion filter takes it from the images before.
+  // Against each image's pose alone, on the same corners, over the frames both publish after the first ten:
+  // smaller errors, and a covariance no more overconfident than the images' own.
+  const TagMap map = labMap();
+  const CameraModel camera = labCamera();
+  const double sigma = 0.1;
+  std::mt19937 rng(31);
+  double e_image = 0.0, e_filtered = 0.0, r_image = 0.0, r_filtered = 0.0, nees_filtered = 0.0, nees_image = 0.0;
+  int n = 0, restarts = 0, updates = 0;
+  for (int seed = 0; seed < 40; ++seed)
+  {
+    LocaliserParams on = params(Estimator::kFused, sigma), off = on;
+    on.max_alternative_probability = off.max_alternative_probability = 0.01;
+    off.motion_filter = false;
+    Localiser lf(on), li(off);
+    const auto poses = farSingleTagStreak(&rng, 30, 0.0, 8.0);
+    for (std::size_t k = 0; k < poses.size(); ++k)
+    {
+      const auto obs = observe(map, {0}, poses[k], camera, sigma, &rng);
+      const PoseEstimate ef = lf.estimate(obs, map, camera, mount(), 0.1 * k);
+      const PoseEstimate ei = li.estimate(obs, map, camera, mount(), 0.1 * k);
+      ASSERT_EQ(ef.valid, ei.valid) << "the filter must not change which images get a pose";
+      if (!ef.valid)
+      {
+        continue;
+      }
+      // the image's own pose is the unfiltered estimator's
+      EXPECT_LT(translationError(ef.image_T_world_base, ei.T_world_base), 1e-9);
+      restarts += ef.motion == MotionUpdate::kRestarted;
+      updates += ef.motion == MotionUpdate::kUpdated;
+      if (k < 10)
+      {
+        continue;
+      }
+      const Eigen::Isometry3d truth = poses[k] * invert(mount());
+      e_image += std::pow(translationError(ei.T_world_base, truth), 2);
+      e_filtered += std::pow(translationError(ef.T_world_base, truth), 2);
+      r_image += std::pow(rotationDistance(ei.T_world_base, truth), 2);
+      r_filtered += std::pow(rotationDistance(ef.T_world_base, truth), 2);
+      nees_filtered += std::min(100.0, nees(poseError(truth, ef.T_world_base), ef.covariance));
+      nees_image += std::min(100.0, nees(poseError(truth, ei.T_world_base), ei.covariance));
+      ++n;
+    }
+  }
+  ASSERT_GT(n, 500);
+  const double rms_i = std::sqrt(e_image / n), rms_f = std::sqrt(e_filtered / n);
+  std::cout << "far single-tag streaks, frames 10-29 published: " << n << "; position RMS per image " << 1e3 * rms_i
+            << " mm, filtered " << 1e3 * rms_f << " mm; rotation RMS " << std::sqrt(r_image / n) * 180.0 / kPi << " / "
+            << std::sqrt(r_filtered / n) * 180.0 / kPi << " deg; mean NEES (capped at 100) per image " << nees_image / n
+            << ", filtered " << nees_filtered / n << "; filter updates " << updates << ", restarts " << restarts
+            << std::endl;
+  // (measured: 0.79 and 0.79 of the per-image RMS; NEES 21.7 against the images' own 19.5: near face-on the
+  // image's likelihood is flatter than its linearisation, which the filter inherits but must not worsen much)
+  EXPECT_LT(rms_f, 0.85 * rms_i);
+  EXPECT_LT(r_filtered, 0.85 * 0.85 * r_image);
+  EXPECT_LT(nees_filtered, 1.3 * nees_image);
+  EXPECT_GT(updates, 10 * restarts);
+}
+
 TEST(FusedPose, RefusingAmbiguousPosesPublishesOnlyTheSeparatedOnes)
 {
   // The same kind of streaks, one localiser publishing every pose and one refusing those whose alternatives keep
@@ -610,7 +679,8 @@ TEST(FusedPose, RefusingAmbiguousPosesPublishesOnlyTheSeparatedOnes)
       refused += er.refused_ambiguous;
       EXPECT_EQ(er.valid, !ep.ambiguous) << "streak " << seed << " frame " << k;
       EXPECT_EQ(er.refused_ambiguous, ep.ambiguous);
-      EXPECT_LT((er.T_world_cam.translation() - ep.T_world_cam.translation()).norm(), 1e-9);
+      // the likeliest pose of the image itself (the motion filters differ: the refusing one skips refused frames)
+      EXPECT_LT((er.image_T_world_cam.translation() - ep.image_T_world_cam.translation()).norm(), 1e-9);
       if (er.refused_ambiguous)
       {
         EXPECT_NE(er.message.find("ambiguous"), std::string::npos) << er.message;

@@ -4,7 +4,7 @@
  * Localiser; no ROS master).
  *
  *   tagloc_evaluate_localiser --scene NAME|FILE.yaml [--adversarial N [--first-seed S]] [--fps F] [--decimate D]
- *                             [--frames-csv FILE] [--explain-mm E] [--imu]
+ *                             [--frames-csv FILE] [--explain-mm E] [--imu] [--per-image]
  *
  * Without --adversarial the scene's own localisation path is played (the bags' frames); with it, the seeded
  * adversarial episodes of tagloc_bringup/adversarial.h. Frames are rendered as tagloc_make_bags renders them (motion
@@ -23,6 +23,8 @@
  * odometry (OdometryFilter, the nodelet's defaults) fed with that IMU's rates, fused+imu's poses and the simulated
  * pressure sensor's depth, evaluated at every image's stamp (after its pose), split by the time since its last
  * accepted pose.
+ * --per-image adds "fused per image": the fused estimator without its motion filter (LocaliserParams::motion_filter
+ * false), each image's pose alone, as the fused one was before the filter; the CSV's image_* columns are its.
  * --explain-mm E prints, for every frame whose fused position error exceeds E mm, each detection against the truth:
  * distance, viewing angle, size, corner error (pixels, largest of the four), the refinement's corner sigma, and what
  * the fused estimator did with it.
@@ -96,7 +98,7 @@ struct LockIns
   }
 };
 
-const char* kEstimators[] = {"fused", "best_tag", "fused+imu"};
+const char* kEstimators[] = {"fused", "best_tag", "fused+imu", "fused per image"};
 const char* kClasses[] = {"one tag", "far frontal", "grazing beside near", "several good", "all with a tag"};
 }  // namespace
 
@@ -106,7 +108,7 @@ int main(int argc, char** argv)
   AdversarialOptions adv;
   adv.count = 0;
   double fps = 10.0, decimate = 2.0, explain_mm = -1.0;
-  bool with_imu = false;
+  bool with_imu = false, with_per_image = false;
   for (int i = 1; i < argc; ++i)
   {
     const std::string a = argv[i];
@@ -127,10 +129,12 @@ int main(int argc, char** argv)
       explain_mm = std::atof(argv[++i]);
     else if (a == "--imu")
       with_imu = true;
+    else if (a == "--per-image")
+      with_per_image = true;
     else
     {
       std::cerr << "usage: tagloc_evaluate_localiser --scene NAME|FILE.yaml [--adversarial N [--first-seed S]] "
-                   "[--fps F] [--decimate D] [--frames-csv FILE] [--explain-mm E] [--imu]\n";
+                   "[--fps F] [--decimate D] [--frames-csv FILE] [--explain-mm E] [--imu] [--per-image]\n";
       return 2;
     }
   }
@@ -174,9 +178,20 @@ int main(int argc, char** argv)
   const Eigen::Isometry3d T_map_scene = invert(scene.T_scene_map());
   LocaliserParams fp, bp;
   bp.estimator = Estimator::kBestTag;
-  Localiser fused(fp), best(bp), aided(fp);
+  LocaliserParams ip = fp;
+  ip.motion_filter = false;
+  Localiser fused(fp), best(bp), aided(fp), per_image(ip);
   // --imu: the scene's simulated IMU (inertial.h) along the path, and the truth map's gravity (the scene's -z)
-  const int M = with_imu ? 3 : 2;
+  std::vector<int> active = {0, 1};
+  if (with_imu)
+  {
+    active.push_back(2);
+  }
+  if (with_per_image)
+  {
+    active.push_back(3);
+  }
+  int motion_restarts = 0;
   AttitudeBuffer imu_buffer(1e9, 0.1);
   InertialSequence inertial;
   std::size_t next_reading = 0, next_pressure = 0;
@@ -204,17 +219,17 @@ int main(int argc, char** argv)
       imu_buffer.add({s.stamp, s.q_G_imu});
     }
   }
-  int one_tag_over_1deg[3] = {0, 0, 0};
+  int one_tag_over_1deg[4] = {0, 0, 0, 0};
   int aided_with_prior = 0, aided_with_heading = 0, aided_refused_conflict = 0;
   std::ofstream csv;
   if (!frames_csv.empty())
   {
     csv.open(frames_csv);
     csv << "frame,t,class,visible,fused_ok,fused_err,fused_rot_deg,fused_nees,fused_ambiguous,best_ok,best_err,"
-           "best_rot_deg,best_nees\n";
+           "best_rot_deg,best_nees,image_err,image_rot_deg,image_nees\n";
   }
-  Stats stats[5][3];
-  LockIns locks[3];
+  Stats stats[5][4];
+  LockIns locks[4];
   int frames_with_tag = 0;
   const unsigned n = static_cast<unsigned>(std::floor(path->duration() * fps + 1e-9)) + 1;
   for (unsigned k = 0; k < n; ++k)
@@ -269,8 +284,13 @@ int main(int argc, char** argv)
         obs.push_back(*o);
       }
     }
-    PoseEstimate e[3] = {fused.estimate(obs, map, camera, scene.T_base_cam, stamp),
-                         best.estimate(obs, map, camera, scene.T_base_cam, stamp), PoseEstimate()};
+    PoseEstimate e[4] = {fused.estimate(obs, map, camera, scene.T_base_cam, stamp),
+                         best.estimate(obs, map, camera, scene.T_base_cam, stamp), PoseEstimate(), PoseEstimate()};
+    motion_restarts += e[0].motion == MotionUpdate::kRestarted;
+    if (with_per_image)
+    {
+      e[3] = per_image.estimate(obs, map, camera, scene.T_base_cam, stamp);
+    }
     if (with_imu)
     {
       std::optional<AttitudePrior> prior;
@@ -287,8 +307,8 @@ int main(int argc, char** argv)
       aided_refused_conflict += e[2].refused_attitude;
       if (prior && e[2].valid)
       {
-        aiding.update(stamp, imu, down_world, e[2].T_world_cam.linear(), e[2].covariance.bottomRightCorner<3, 3>(),
-                      e[2].heading_used);
+        aiding.update(stamp, imu, down_world, e[2].image_T_world_cam.linear(),
+                      e[2].image_covariance.bottomRightCorner<3, 3>(), e[2].heading_used);
       }
       // the odometry: the IMU's readings and depths up to this image, then its pose
       for (; next_reading < inertial.imu.size() && inertial.imu[next_reading].stamp <= stamp + 1e-9; ++next_reading)
@@ -311,7 +331,7 @@ int main(int argc, char** argv)
       }
       if (e[2].valid)
       {
-        odometry.addPose(stamp, e[2].T_world_base, e[2].covariance);
+        odometry.addPose(stamp, e[2].image_T_world_base, e[2].image_covariance);
       }
       if (const std::optional<OdometryEstimate> o = odometry.estimate())
       {
@@ -331,8 +351,8 @@ int main(int argc, char** argv)
         ++odo_stopped;
       }
     }
-    double err[3] = {-1, -1, -1}, rot[3] = {-1, -1, -1}, ne[3] = {-1, -1, -1};
-    for (int m = 0; m < M; ++m)
+    double err[4] = {-1, -1, -1, -1}, rot[4] = {-1, -1, -1, -1}, ne[4] = {-1, -1, -1, -1};
+    for (int m : active)
     {
       if (e[m].valid)
       {
@@ -351,9 +371,9 @@ int main(int argc, char** argv)
       locks[m].add(e[m].valid && rot[m] > 2.0, usable_second >= 2);
       one_tag_over_1deg[m] += visible == 1 && e[m].valid && rot[m] > 1.0;
     }
-    for (int m : {0, 2})
+    for (int m : active)
     {
-      if (m < M && e[m].valid && e[1].valid)
+      if (m != 1 && e[m].valid && e[1].valid)
       {
         const double sigma =
             std::sqrt(Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(e[m].covariance.topLeftCorner<3, 3>())
@@ -403,7 +423,8 @@ int main(int argc, char** argv)
     {
       csv << k << "," << t << "," << (classes.empty() ? -1 : classes.front()) << "," << visible << "," << e[0].valid
           << "," << err[0] << "," << rot[0] << "," << ne[0] << "," << e[0].ambiguous << "," << e[1].valid << ","
-          << err[1] << "," << rot[1] << "," << ne[1] << "\n";
+          << err[1] << "," << rot[1] << "," << ne[1] << "," << err[3] << "," << rot[3] << "," << ne[3] << ","
+          << "\n";
     }
   }
   std::printf("tagloc_evaluate_localiser: scene %s, %s, %u frames at %.0f Hz, %d with a map tag fully visible\n",
@@ -414,7 +435,7 @@ int main(int argc, char** argv)
       "> 3 sigma worse than best_tag |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (int c = 0; c < 5; ++c)
   {
-    for (int m = 0; m < M; ++m)
+    for (int m : active)
     {
       const Stats& s = stats[c][m];
       if (s.n == 0)
@@ -428,13 +449,22 @@ int main(int argc, char** argv)
                   m != 1 ? std::to_string(s.worse3).c_str() : "");
     }
   }
+  std::printf("fused: the motion filter restarted at %d images\n", motion_restarts);
   std::printf("lock-ins: fused %d, best_tag %d", locks[0].count, locks[1].count);
   if (with_imu)
   {
     std::printf(", fused+imu %d", locks[2].count);
   }
+  if (with_per_image)
+  {
+    std::printf(", fused per image %d", locks[3].count);
+  }
   std::printf("\nframes with one map tag in view localised with a rotation error above 1 deg: fused %d, best_tag %d",
               one_tag_over_1deg[0], one_tag_over_1deg[1]);
+  if (with_per_image)
+  {
+    std::printf(", fused per image %d", one_tag_over_1deg[3]);
+  }
   if (with_imu)
   {
     std::printf(", fused+imu %d", one_tag_over_1deg[2]);

@@ -26,6 +26,7 @@
 #include "tagloc_localisation/attitude.h"
 #include "tagloc_localisation/camera_model.h"
 #include "tagloc_localisation/corner_noise.h"
+#include "tagloc_localisation/motion_filter.h"
 #include "tagloc_localisation/se3.h"
 #include "tagloc_localisation/tag_map.h"
 #include "tagloc_localisation/tag_pose.h"
@@ -95,7 +96,12 @@ struct LocaliserParams
   /// the corners and the attitude sensor disagree, and on the rendered sequences it is the corners that are wrong:
   /// blurred or tiny tags); false publishes the corners' own pose.
   bool refuse_attitude_conflict = true;
-  int max_iterations = 20;  ///< Ceres iterations per solve
+  /// Fused: the published pose is the constant-velocity motion filter's (motion_filter.h) over the images' poses: the
+  /// directions an image measures badly (a single far tag's swing) come from the images before it, the image's own
+  /// pose restarts it when the two disagree (its gate). false: each image's pose alone.
+  bool motion_filter = true;
+  MotionFilterParams motion;  ///< the motion filter's noise, gate and gap
+  int max_iterations = 20;    ///< Ceres iterations per solve
   /// Fused: how many of the best-scoring distinct single-tag planar solutions are refined per image (the live tracks'
   /// poses are refined too); 1 = only the best.
   int max_hypotheses = 4;
@@ -152,6 +158,14 @@ struct PoseEstimate
   double attitude_chi2 = -1.0;  ///< the prior's chi-square against the chosen candidate before the prior pulled it
                                 ///< (2 dof, 3 with a heading); -1 when not used
   std::string message;          ///< why there is no pose, when !valid
+  /// The pose from this image alone, before the motion filter, and its covariance (equal to T_world_cam,
+  /// T_world_base and covariance when the filter is off or restarted at this image): what a filter downstream (the
+  /// odometry, the IMU's heading tie) takes, as it does not repeat the previous images.
+  Eigen::Isometry3d image_T_world_cam = Eigen::Isometry3d::Identity();
+  Eigen::Isometry3d image_T_world_base = Eigen::Isometry3d::Identity();
+  Matrix6d image_covariance = Matrix6d::Zero();
+  /// What this image did to the motion filter (valid fused poses with LocaliserParams::motion_filter only).
+  std::optional<MotionUpdate> motion;
 };
 
 /**
@@ -198,6 +212,7 @@ public:
   {
     params_ = params;
     noise_ = CornerNoiseModel(noiseParams(params));
+    motion_ = MotionFilter(params.motion);
   }
 
   /**
@@ -254,6 +269,7 @@ private:
 
   LocaliserParams params_;
   CornerNoiseModel noise_;
+  MotionFilter motion_;
   std::vector<Track> tracks_;
   bool has_prior_ = false;
   double prior_stamp_ = 0.0;

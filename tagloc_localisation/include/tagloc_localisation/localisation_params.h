@@ -109,6 +109,11 @@ void visitParameters(LocalisationParams& p, Visitor&& visit)
   visit("eq6_distance_scale", l.weights.distance_scale);
   visit("eq6_angle_scale", l.weights.angle_scale);
   visit("max_alternative_probability", l.max_alternative_probability);
+  visit("motion_filter", l.motion_filter);
+  visit("motion_acceleration_noise", l.motion.acceleration_noise);
+  visit("motion_angular_acceleration_noise", l.motion.angular_acceleration_noise);
+  visit("motion_gate", l.motion.gate_chi2);
+  visit("motion_max_gap", l.motion.max_gap);
   visit("max_iterations", l.max_iterations);
   visit("max_hypotheses", l.max_hypotheses);
   visit("imu_topic", p.imu_topic);

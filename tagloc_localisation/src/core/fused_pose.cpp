@@ -435,7 +435,10 @@ double nees(const Vector6d& error, const Matrix6d& covariance)
   return error.dot(llt.solve(error));
 }
 
-Localiser::Localiser(const LocaliserParams& params) : params_(params), noise_(noiseParams(params)) {}
+Localiser::Localiser(const LocaliserParams& params)
+    : params_(params), noise_(noiseParams(params)), motion_(params.motion)
+{
+}
 
 CornerNoiseParams Localiser::noiseParams(const LocaliserParams& params)
 {
@@ -448,6 +451,7 @@ void Localiser::reset()
 {
   has_prior_ = false;
   tracks_.clear();
+  motion_.reset();
 }
 
 PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations, const TagMap& map,
@@ -520,9 +524,8 @@ PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations
     result.valid = false;
     result.refused_attitude = true;
     result.message = "the corners disagree with the IMU's attitude (attitude_gate): no pose";
-    return result;
   }
-  if (result.valid && result.alternative_probability > params_.max_alternative_probability)
+  else if (result.valid && result.alternative_probability > params_.max_alternative_probability)
   {
     // The image and the tracks' history cannot tell the candidates apart well enough: no pose this time (the
     // tracks keep following every branch, so a later image that separates them decides).
@@ -532,6 +535,16 @@ PoseEstimate Localiser::estimate(const std::vector<TagObservation>& observations
                      " candidate poses fit the corners, the others' probability " +
                      text::fixed(result.alternative_probability, 3) + " > max_alternative_probability " +
                      text::fixed(params_.max_alternative_probability, 3);
+  }
+  result.image_T_world_cam = result.T_world_cam;
+  result.image_T_world_base = result.T_world_base;
+  result.image_covariance = result.covariance;
+  if (result.valid && params_.estimator == Estimator::kFused && params_.motion_filter)
+  {
+    result.motion = motion_.update(stamp, result.T_world_base, result.covariance);
+    result.T_world_base = motion_.pose();
+    result.T_world_cam = compose(result.T_world_base, T_base_cam);
+    result.covariance = motion_.covariance();
   }
   return result;
 }

@@ -113,6 +113,10 @@ void checkLocaliser(const LocalisationParams& p, Checker* c)
   c->positive("eq6_angle_scale", l.weights.angle_scale);
   c->require(l.max_alternative_probability >= 0.0 && l.max_alternative_probability <= 1.0,
              "max_alternative_probability", l.max_alternative_probability, "must be 0..1 (1 = never refused)");
+  c->positive("motion_acceleration_noise", l.motion.acceleration_noise);
+  c->positive("motion_angular_acceleration_noise", l.motion.angular_acceleration_noise);
+  c->positive("motion_gate", l.motion.gate_chi2);
+  c->positive("motion_max_gap", l.motion.max_gap);
   c->require(l.max_iterations >= 1, "max_iterations", l.max_iterations, "must be >= 1");
   c->require(l.max_hypotheses >= 1, "max_hypotheses", l.max_hypotheses, "must be >= 1");
   c->positive("imu_max_gap", p.imu_max_gap);

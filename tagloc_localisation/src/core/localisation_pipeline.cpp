@@ -345,8 +345,9 @@ bool LocalisationPipeline::localise(const std::shared_ptr<const PipelineFrame>& 
     counters_.attitude_rejected += result.estimate.attitude_rejected;
     if (prior && result.estimate.valid)
     {
-      aiding_.update(frame->stamp, *frame->imu, map_->gravity->down, result.estimate.T_world_cam.linear(),
-                     result.estimate.covariance.bottomRightCorner<3, 3>(), result.estimate.heading_used);
+      // the image's own attitude: the motion filter's repeats the previous images, which the tie has already seen
+      aiding_.update(frame->stamp, *frame->imu, map_->gravity->down, result.estimate.image_T_world_cam.linear(),
+                     result.estimate.image_covariance.bottomRightCorner<3, 3>(), result.estimate.heading_used);
     }
     if (result.estimate.valid || result.estimate.refused_ambiguous || result.estimate.refused_attitude)
     {
