@@ -80,7 +80,8 @@ struct LockIns
 {
   int run = 0, run_with_second = 0, count = 0;
   bool counted = false;
-  void add(bool bad, bool second_usable)
+  std::vector<unsigned> frames;  ///< the frame at which each lock-in was counted
+  void add(bool bad, bool second_usable, unsigned frame)
   {
     if (!bad)
     {
@@ -94,6 +95,7 @@ struct LockIns
     {
       ++count;
       counted = true;
+      frames.push_back(frame);
     }
   }
 };
@@ -368,7 +370,7 @@ int main(int argc, char** argv)
       {
         ++stats[c][m].n;
       }
-      locks[m].add(e[m].valid && rot[m] > 2.0, usable_second >= 2);
+      locks[m].add(e[m].valid && rot[m] > 2.0, usable_second >= 2, k);
       one_tag_over_1deg[m] += visible == 1 && e[m].valid && rot[m] > 1.0;
     }
     for (int m : active)
@@ -390,9 +392,13 @@ int main(int argc, char** argv)
     }
     if (explain_mm >= 0.0 && e[0].valid && 1e3 * err[0] > explain_mm)
     {
-      std::printf("frame %u t %.1f: fused %.1f mm %.2f deg (NEES %.1f, %d used, start tag %d%s), best_tag %.1f mm\n", k,
-                  t, 1e3 * err[0], rot[0], ne[0], e[0].num_used, e[0].initial_tag, e[0].initial_alt ? " alt" : "",
-                  1e3 * err[1]);
+      // the camera's motion at the frame (central difference over 10 ms of the path)
+      const Eigen::Isometry3d A = path->cameraPose(t - 0.005), B = path->cameraPose(t + 0.005);
+      std::printf(
+          "frame %u t %.1f: fused %.1f mm %.2f deg (NEES %.1f, %d used, start tag %d%s), best_tag %.1f mm; "
+          "camera %.2f m/s %.1f deg/s\n",
+          k, t, 1e3 * err[0], rot[0], ne[0], e[0].num_used, e[0].initial_tag, e[0].initial_alt ? " alt" : "",
+          1e3 * err[1], (B.translation() - A.translation()).norm() / 0.01, rotationDistance(A, B) / 0.01 / kDeg);
       for (const Detection& d : detections)
       {
         const TagView* v = nullptr;
@@ -400,11 +406,12 @@ int main(int argc, char** argv)
         {
           v = w.id == d.id ? &w : v;
         }
-        double corner_err = -1.0, sigma = 0.0;
+        double corner_err = -1.0, sigma = 0.0, edge = 0.0;
         for (int c = 0; c < 4; ++c)
         {
           corner_err = v ? std::max(corner_err, (d.corners[c] - v->corners[c]).norm()) : -1.0;
           sigma = std::max(sigma, std::sqrt(d.fit_covariance[c].trace() / 2.0));
+          edge = std::max(edge, d.edge_width[c]);
         }
         std::string status = "not observed";
         for (const TagReport& r : e[0].tags)
@@ -414,9 +421,11 @@ int main(int argc, char** argv)
             status = std::string(tagStatusName(r.status)) + " rms " + std::to_string(r.rms_px) + " px " + r.reason;
           }
         }
-        std::printf("  tag %d: %.2f m %.0f deg %.0f px, corner error %.3f px, fit sigma %.3f px, margin %.0f: %s\n",
-                    d.id, v ? v->distance : -1.0, v ? v->viewing_angle / kDeg : -1.0, v ? v->size_px : -1.0, corner_err,
-                    sigma, d.decision_margin, status.c_str());
+        std::printf(
+            "  tag %d: %.2f m %.0f deg %.0f px, corner error %.3f px, fit sigma %.3f px, edge width %.2f px, margin "
+            "%.0f: %s\n",
+            d.id, v ? v->distance : -1.0, v ? v->viewing_angle / kDeg : -1.0, v ? v->size_px : -1.0, corner_err, sigma,
+            edge, d.decision_margin, status.c_str());
       }
     }
     if (csv)
@@ -450,6 +459,13 @@ int main(int argc, char** argv)
     }
   }
   std::printf("fused: the motion filter restarted at %d images\n", motion_restarts);
+  for (int m : active)
+  {
+    for (unsigned f : locks[m].frames)
+    {
+      std::printf("lock-in of %s counted at frame %u (t %.1f s)\n", kEstimators[m], f, f / fps);
+    }
+  }
   std::printf("lock-ins: fused %d, best_tag %d", locks[0].count, locks[1].count);
   if (with_imu)
   {
