@@ -228,7 +228,9 @@ int main(int argc, char** argv)
   {
     csv.open(frames_csv);
     csv << "frame,t,class,visible,fused_ok,fused_err,fused_rot_deg,fused_nees,fused_ambiguous,best_ok,best_err,"
-           "best_rot_deg,best_nees,image_err,image_rot_deg,image_nees\n";
+           "best_rot_deg,best_nees,image_err,image_rot_deg,image_nees,imu_ok,imu_err,imu_rot_deg,imu_nees,imu_image_"
+           "err,"
+           "imu_image_rot_deg\n";
   }
   Stats stats[5][4];
   LockIns locks[4];
@@ -433,7 +435,9 @@ int main(int argc, char** argv)
       csv << k << "," << t << "," << (classes.empty() ? -1 : classes.front()) << "," << visible << "," << e[0].valid
           << "," << err[0] << "," << rot[0] << "," << ne[0] << "," << e[0].ambiguous << "," << e[1].valid << ","
           << err[1] << "," << rot[1] << "," << ne[1] << "," << err[3] << "," << rot[3] << "," << ne[3] << ","
-          << "\n";
+          << e[2].valid << "," << err[2] << "," << rot[2] << "," << ne[2] << ","
+          << (e[2].valid ? (e[2].image_T_world_base.translation() - truth.translation()).norm() : -1.0) << ","
+          << (e[2].valid ? rotationDistance(e[2].image_T_world_base, truth) / kDeg : -1.0) << "\n";
     }
   }
   std::printf("tagloc_evaluate_localiser: scene %s, %s, %u frames at %.0f Hz, %d with a map tag fully visible\n",
