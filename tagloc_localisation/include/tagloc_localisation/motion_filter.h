@@ -94,7 +94,9 @@ public:
   }
 
 private:
-  void start(double stamp, const Eigen::Isometry3d& T_world_base, const Matrix6d& covariance);
+  /// (Re)starts at an image's pose (velocity 0, initial sigmas), records `chi2` as lastChi2() and returns `why`.
+  MotionUpdate start(double stamp, const Eigen::Isometry3d& T_world_base, const Matrix6d& covariance, MotionUpdate why,
+                     double chi2);
 
   MotionFilterParams params_;
   bool started_ = false;

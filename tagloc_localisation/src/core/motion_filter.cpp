@@ -7,9 +7,11 @@
 
 namespace tagloc
 {
-void MotionFilter::start(double stamp, const Eigen::Isometry3d& T_world_base, const Matrix6d& covariance)
+MotionUpdate MotionFilter::start(double stamp, const Eigen::Isometry3d& T_world_base, const Matrix6d& covariance,
+                                 MotionUpdate why, double chi2)
 {
   started_ = true;
+  last_chi2_ = chi2;
   stamp_ = stamp;
   T_world_base_ = T_world_base;
   twist_.setZero();
@@ -18,6 +20,7 @@ void MotionFilter::start(double stamp, const Eigen::Isometry3d& T_world_base, co
   const double sv = params_.initial_velocity_sigma, sw = params_.initial_angular_velocity_sigma;
   P_.block<3, 3>(6, 6) = sv * sv * Eigen::Matrix3d::Identity();
   P_.block<3, 3>(9, 9) = sw * sw * Eigen::Matrix3d::Identity();
+  return why;
 }
 
 MotionUpdate MotionFilter::update(double stamp, const Eigen::Isometry3d& T_world_base, const Matrix6d& covariance)
@@ -25,15 +28,11 @@ MotionUpdate MotionFilter::update(double stamp, const Eigen::Isometry3d& T_world
   const double dt = stamp - stamp_;
   if (!started_)
   {
-    start(stamp, T_world_base, covariance);
-    last_chi2_ = -1.0;
-    return MotionUpdate::kStarted;
+    return start(stamp, T_world_base, covariance, MotionUpdate::kStarted, -1.0);
   }
   if (!(dt > 0.0) || dt > params_.max_gap)
   {
-    start(stamp, T_world_base, covariance);
-    last_chi2_ = -1.0;
-    return MotionUpdate::kRestarted;
+    return start(stamp, T_world_base, covariance, MotionUpdate::kRestarted, -1.0);
   }
   // Prediction: the twist held over dt; the errors [dp, dtheta, dv, domega] carried along (the rotation error
   // turned with the rotation, the twist's errors integrated), white accelerations added.
@@ -65,9 +64,7 @@ MotionUpdate MotionFilter::update(double stamp, const Eigen::Isometry3d& T_world
   const double chi2 = r.dot(ldlt.solve(r));
   if (ldlt.info() != Eigen::Success || !std::isfinite(chi2) || chi2 > params_.gate_chi2)
   {
-    start(stamp, T_world_base, covariance);
-    last_chi2_ = std::isfinite(chi2) ? chi2 : -1.0;
-    return MotionUpdate::kRestarted;
+    return start(stamp, T_world_base, covariance, MotionUpdate::kRestarted, std::isfinite(chi2) ? chi2 : -1.0);
   }
   const Eigen::Matrix<double, 12, 6> K = P.leftCols<6>() * ldlt.solve(Matrix6d::Identity());
   const Eigen::Matrix<double, 12, 1> dx = K * r;
@@ -76,13 +73,9 @@ MotionUpdate MotionFilter::update(double stamp, const Eigen::Isometry3d& T_world
   T_post.translation() = T_pred.translation() + dx.head<3>();
   // The image decides: a result that this image's own uncertainty rejects (the prediction pulled it along a
   // direction the image measures well) is not kept; the filter starts again at the image's pose.
-  const Eigen::LLT<Matrix6d> image(covariance);
-  const Vector6d d = poseError(T_world_base, T_post);
-  if (image.info() == Eigen::Success && d.dot(image.solve(d)) > params_.gate_chi2)
+  if (nees(poseError(T_world_base, T_post), covariance) > params_.gate_chi2)
   {
-    start(stamp, T_world_base, covariance);
-    last_chi2_ = chi2;
-    return MotionUpdate::kRestarted;
+    return start(stamp, T_world_base, covariance, MotionUpdate::kRestarted, chi2);
   }
   T_world_base_ = T_post;
   twist_ += dx.tail<6>();
