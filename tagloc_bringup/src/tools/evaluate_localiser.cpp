@@ -78,9 +78,9 @@ struct Stats
 /// Lock-in counter over one estimator's frames.
 struct LockIns
 {
-  int run = 0, run_with_second = 0, count = 0;
+  int run = 0, run_with_second = 0;
   bool counted = false;
-  std::vector<unsigned> frames;  ///< the frame at which each lock-in was counted
+  std::vector<unsigned> frames;  ///< the frame at which each lock-in was counted (one per lock-in)
   void add(bool bad, bool second_usable, unsigned frame)
   {
     if (!bad)
@@ -93,7 +93,6 @@ struct LockIns
     run_with_second = second_usable ? run_with_second + 1 : 0;
     if (!counted && (run > 10 || run_with_second > 3))
     {
-      ++count;
       counted = true;
       frames.push_back(frame);
     }
@@ -244,6 +243,10 @@ int main(int argc, char** argv)
     const cv::Mat img =
         renderer.render(exposurePoses(*path, t, scene.exposure, camera, scene.effects.motion_blur), 1000000 + k);
     const Eigen::Isometry3d truth = T_map_scene * T_scene_cam * invert(scene.T_base_cam);
+    // errors of a pose of base against the truth: metres, degrees
+    const auto positionError = [&](const Eigen::Isometry3d& T)
+    { return (T.translation() - truth.translation()).norm(); };
+    const auto rotationError = [&](const Eigen::Isometry3d& T) { return rotationDistance(T, truth) / kDeg; };
     // classes from the truth
     int visible = 0, grazing = 0, usable_second = 0;
     bool far_frontal = false;
@@ -346,8 +349,7 @@ int main(int argc, char** argv)
                                               : 4;
         Stats& s = odo[bin];
         ++s.n;
-        s.add((o->T_world_base.translation() - truth.translation()).norm(),
-              rotationDistance(o->T_world_base, truth) / kDeg,
+        s.add(positionError(o->T_world_base), rotationError(o->T_world_base),
               nees(poseError(truth, o->T_world_base), o->pose_covariance));
       }
       else
@@ -360,8 +362,8 @@ int main(int argc, char** argv)
     {
       if (e[m].valid)
       {
-        err[m] = (e[m].T_world_base.translation() - truth.translation()).norm();
-        rot[m] = rotationDistance(e[m].T_world_base, truth) / kDeg;
+        err[m] = positionError(e[m].T_world_base);
+        rot[m] = rotationError(e[m].T_world_base);
         ne[m] = nees(poseError(truth, e[m].T_world_base), e[m].covariance);
         for (int c : classes)
         {
@@ -436,8 +438,8 @@ int main(int argc, char** argv)
           << "," << err[0] << "," << rot[0] << "," << ne[0] << "," << e[0].ambiguous << "," << e[1].valid << ","
           << err[1] << "," << rot[1] << "," << ne[1] << "," << err[3] << "," << rot[3] << "," << ne[3] << ","
           << e[2].valid << "," << err[2] << "," << rot[2] << "," << ne[2] << ","
-          << (e[2].valid ? (e[2].image_T_world_base.translation() - truth.translation()).norm() : -1.0) << ","
-          << (e[2].valid ? rotationDistance(e[2].image_T_world_base, truth) / kDeg : -1.0) << "\n";
+          << (e[2].valid ? positionError(e[2].image_T_world_base) : -1.0) << ","
+          << (e[2].valid ? rotationError(e[2].image_T_world_base) : -1.0) << "\n";
     }
   }
   std::printf("tagloc_evaluate_localiser: scene %s, %s, %u frames at %.0f Hz, %d with a map tag fully visible\n",
@@ -470,14 +472,14 @@ int main(int argc, char** argv)
       std::printf("lock-in of %s counted at frame %u (t %.1f s)\n", kEstimators[m], f, f / fps);
     }
   }
-  std::printf("lock-ins: fused %d, best_tag %d", locks[0].count, locks[1].count);
+  std::printf("lock-ins: fused %zu, best_tag %zu", locks[0].frames.size(), locks[1].frames.size());
   if (with_imu)
   {
-    std::printf(", fused+imu %d", locks[2].count);
+    std::printf(", fused+imu %zu", locks[2].frames.size());
   }
   if (with_per_image)
   {
-    std::printf(", fused per image %d", locks[3].count);
+    std::printf(", fused per image %zu", locks[3].frames.size());
   }
   std::printf("\nframes with one map tag in view localised with a rotation error above 1 deg: fused %d, best_tag %d",
               one_tag_over_1deg[0], one_tag_over_1deg[1]);
