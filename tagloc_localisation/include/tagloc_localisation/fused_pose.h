@@ -13,7 +13,9 @@
  *   p_true = p_est + dp                      (dp: position error of base in world, world axes, metres)
  *   R_true = Exp(dtheta) * R_est             (dtheta: small rotation about the world's fixed X, Y, Z axes, radians)
  * where (R_est, p_est) = T_world_base. The covariance is E[e e^T] = (J^T J)^-1 with J the Jacobian of the whitened
- * corner residuals (pixel residual / corner_sigma_px, distortion accounted for) with respect to e.
+ * corner residuals (pixel residual / corner_sigma_px, distortion accounted for) with respect to e. With the fused
+ * estimator's motion filter (LocaliserParams::motion_filter) that is each image's measurement, and the published
+ * pose and covariance are the filter's (PoseEstimate::image_* keep the image's own).
  */
 #pragma once
 
