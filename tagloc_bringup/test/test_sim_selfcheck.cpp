@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdio>
 #include <random>
+#include <tuple>
 #include <vector>
 
 #include "tagloc_bringup/renderer.h"
@@ -312,6 +313,39 @@ TEST(SimSelfCheck, CornerPixelBiasIsZero)
       // corners alone: 0.067-0.086 px)
       EXPECT_LT(st.rms(), 0.04);
     }
+  }
+}
+
+// A tag lit above the sensor's full scale, unevenly (the white paper clipped at 255 over part of the tag, more on one
+// side): the corners stay on the projected truth. A gradient centroid that took the clipped profiles as they are
+// would move each edge toward the black by more where the clip is stronger, skewing the outline as a tilt does.
+TEST(SimSelfCheck, CornersStayOnTheTruthWhereTheWhiteIsClipped)
+{
+  // paper 0.88 of full scale (the default): gain 1.15 + 0.2 puts the white at 0.84-1.19 x 255 across the tag (as the
+  // lab's tag 8), 1.3 + 0.3 at 0.88-1.41 x 255 (clipped over more than half of it). Measured corner RMS 0.043 and
+  // 0.147 px (the gradient centroid alone: 0.191 and 0.306 px; an unclipped tag: 0.018 px, CornerPixelBiasIsZero):
+  // where most of an edge's bright side is clipped the fit has only the lower part of the step to go by.
+  for (const auto& [gain, gradient, bound] :
+       std::vector<std::tuple<double, double, double>>{{1.15, 0.2, 0.06}, {1.3, 0.3, 0.2}})
+  {
+    std::string yaml = oneTagScene(2.0, 0.5);
+    char illumination[128];
+    std::snprintf(illumination, sizeof(illumination), "rpy: [0, 0, 0], illumination: {gain: %g, gradient: %g}}", gain,
+                  gradient);
+    yaml.replace(yaml.find("rpy: [0, 0, 0]}"), 15, illumination);
+    const Scene scene = parse(yaml);
+    Renderer renderer(scene);
+    const auto views = randomViews(30, 0.7, 3.0, 0.9, 43);
+    const CornerStats st = cornerErrors(renderer, scene, views, 1.0);
+    std::printf(
+        "clipped white (gain %.2f, gradient %.2f): corner error mean (%+.4f, %+.4f) px, rms %.3f px over %d "
+        "corners, %d views missed\n",
+        gain, gradient, st.mean().x(), st.mean().y(), st.rms(), st.n, st.missed);
+    ASSERT_GE(st.n, 100);
+    EXPECT_EQ(st.missed, 0);
+    EXPECT_LT(std::abs(st.mean().x()), 0.05);
+    EXPECT_LT(std::abs(st.mean().y()), 0.05);
+    EXPECT_LT(st.rms(), bound);
   }
 }
 

@@ -15,6 +15,7 @@ extern "C"  // the family headers of AprilTag 3 as Debian bullseye ships it have
 #include <apriltag/tagStandard52h13.h>
 }
 
+#include <Eigen/Cholesky>
 #include <Eigen/LU>
 #include <opencv2/imgproc.hpp>
 
@@ -76,8 +77,15 @@ struct FamilyHandle
   apriltag_family_t* family;
 };
 
-/// Bilinear grey value at (x, y), OpenCV pixel centres; false outside the image (and for NaN).
-inline bool bilinear(const cv::Mat& gray, double x, double y, double* value)
+/// A grey level where the sensor no longer follows the light: its full scale (255) or 0.
+inline bool saturatedGrey(uint8_t v)
+{
+  return v == 0 || v == 255;
+}
+
+/// Bilinear grey value at (x, y), OpenCV pixel centres; false outside the image (and for NaN). *saturated
+/// (optional) is set when one of the four pixels read is saturatedGrey().
+inline bool bilinear(const cv::Mat& gray, double x, double y, double* value, bool* saturated = nullptr)
 {
   if (!(x >= 0.0 && y >= 0.0 && x < gray.cols - 1.0 && y < gray.rows - 1.0))
   {
@@ -88,6 +96,10 @@ inline bool bilinear(const cv::Mat& gray, double x, double y, double* value)
   const uint8_t* r0 = gray.ptr<uint8_t>(y0) + x0;
   const uint8_t* r1 = r0 + gray.step[0];
   *value = (1.0 - fy) * ((1.0 - fx) * r0[0] + fx * r0[1]) + fy * ((1.0 - fx) * r1[0] + fx * r1[1]);
+  if (saturated && (saturatedGrey(r0[0]) || saturatedGrey(r0[1]) || saturatedGrey(r1[0]) || saturatedGrey(r1[1])))
+  {
+    *saturated = true;
+  }
   return true;
 }
 
@@ -169,13 +181,9 @@ struct ProfileSample
   Eigen::Matrix2d J;
 };
 
-/**
- * The grey profile across the edge a -> b of the fit plane (outward normal n) at sample j of kEdgeSamples: 2 steps + 3
- * bilinear reads at t_i = (i - steps - 1) kProfileStepPx along the edge's outward normal in pixels; *where (optional)
- * says where it was read. False when a read leaves the image.
- */
-bool readProfile(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
-                 const Eigen::Vector2d& n, int j, int steps, double* profile, ProfileSample* where = nullptr)
+/// Where the profile j of kEdgeSamples across the edge a -> b of the fit plane (outward normal n) is read.
+ProfileSample profileSample(const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
+                            const Eigen::Vector2d& n, int j)
 {
   ProfileSample s;
   const double f = kEdgeEndFraction + (1.0 - 2.0 * kEdgeEndFraction) * (j + 0.5) / kEdgeSamples;
@@ -189,10 +197,24 @@ bool readProfile(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector
   {
     s.normal = -s.normal;
   }
+  return s;
+}
+
+/**
+ * The grey profile across the edge a -> b of the fit plane (outward normal n) at sample j of kEdgeSamples: 2 steps + 3
+ * bilinear reads at t_i = (i - steps - 1) kProfileStepPx along the edge's outward normal in pixels; *where (optional)
+ * says where it was read; *saturated (optional) is set when a read touched a saturated pixel. False when a read
+ * leaves the image.
+ */
+bool readProfile(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
+                 const Eigen::Vector2d& n, int j, int steps, double* profile, ProfileSample* where = nullptr,
+                 bool* saturated = nullptr)
+{
+  const ProfileSample s = profileSample(plane, a, b, n, j);
   for (int i = 0; i < 2 * steps + 3; ++i)
   {
     const double t = (i - steps - 1) * kProfileStepPx;
-    if (!bilinear(gray, s.p.x() + t * s.normal.x(), s.p.y() + t * s.normal.y(), &profile[i]))
+    if (!bilinear(gray, s.p.x() + t * s.normal.x(), s.p.y() + t * s.normal.y(), &profile[i], saturated))
     {
       return false;
     }
@@ -209,10 +231,11 @@ bool readProfile(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector
  * the edge, in pixels (t in [-steps h, steps h] along the edge's pixel normal), gives the centroid of the gradient
  * of sign `polarity` (+1: brighter outside); the points, mapped back to the fit plane, get a line weighted by each
  * one's gradient mass. With polarity 0, only measures the contrast: *contrast_out = the summed grey difference
- * outside - inside.
+ * outside - inside. *saturated (optional) is set when a profile read touched a saturated pixel.
  */
 bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
-             const Eigen::Vector2d& n, int steps, int polarity, Line2* line, double* contrast_out = nullptr)
+             const Eigen::Vector2d& n, int steps, int polarity, Line2* line, double* contrast_out = nullptr,
+             bool* saturated = nullptr)
 {
   const double h = kProfileStepPx;
   const int np = 2 * steps + 3;  // profile at t_i = (i - steps - 1) h, i = 0 .. np - 1
@@ -224,7 +247,7 @@ bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& 
   for (int j = 0; j < kEdgeSamples; ++j)
   {
     ProfileSample at;
-    if (!readProfile(gray, plane, a, b, n, j, steps, profile, &at))
+    if (!readProfile(gray, plane, a, b, n, j, steps, profile, &at, saturated))
     {
       continue;
     }
@@ -288,6 +311,251 @@ bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& 
   const double s2 = var_perp * used / std::max(1, used - 2);
   line->var_offset = s2 / n_eff;
   line->var_angle = s2 / (n_eff * var_along);
+  return true;
+}
+
+/**
+ * The grey of a pixel at distance t (px) from a straight step edge, as a fraction of the step (*F), and its derivative
+ * in t (*f): the step blurred by a Gaussian of `sigma` px and averaged over the pixel's square, whose widths along the
+ * edge's normal are `wide` and `narrow` (|n_x| and |n_y|, the larger first): the distribution of a Gaussian plus two
+ * uniform variables, from the first and second integrals of the normal distribution function.
+ */
+void pixelFootprintStep(double t, double sigma, double wide, double narrow, double* F, double* f)
+{
+  const auto Phi = [](double x) { return 0.5 * std::erfc(-x * M_SQRT1_2); };
+  const auto phi = [](double x) { return std::exp(-0.5 * x * x) * (0.5 * M_2_SQRTPI * M_SQRT1_2); };
+  const auto Phi1 = [&](double x) { return x * Phi(x) + phi(x); };                          // integral of Phi
+  const auto Phi2 = [&](double x) { return 0.5 * ((x * x + 1.0) * Phi(x) + x * phi(x)); };  // integral of Phi1
+  if (narrow < 0.05)
+  {
+    const double h = 0.5 * wide;
+    *F = sigma / wide * (Phi1((t + h) / sigma) - Phi1((t - h) / sigma));
+    *f = (Phi((t + h) / sigma) - Phi((t - h) / sigma)) / wide;
+    return;
+  }
+  const double h1 = 0.5 * (wide + narrow), h2 = 0.5 * (wide - narrow);
+  const double k = sigma / (wide * narrow);
+  *F = sigma * k * (Phi2((t + h1) / sigma) - Phi2((t + h2) / sigma) - Phi2((t - h2) / sigma) + Phi2((t - h1) / sigma));
+  *f = k * (Phi1((t + h1) / sigma) - Phi1((t + h2) / sigma) - Phi1((t - h2) / sigma) + Phi1((t - h1) / sigma));
+}
+
+/**
+ * The edge a -> b of the fit plane (outward normal n), whose fitEdge() line is *line, fitted again to the pixels
+ * themselves where its profiles touch saturated pixels (a white above the sensor's full scale, a black at 0). There
+ * the gradient's saturated half is cut off and its centroid moves toward the other side; the blurred step is
+ * symmetric about the edge, so a model of it fitted to the pixels that are not saturated keeps the edge where it is.
+ * The pixels within half a pixel of each of the kEdgeSamples profile lines and within the profile's reach of the edge
+ * (steps h + 0.5 px), saturated ones left out, get grey = dark + contrast Phi(polarity (t - t0) / sigma), t the
+ * pixel's distance along the profile's normal, t0 = the line moved by (offset, angle) in the fit plane, seen along
+ * that normal; offset, angle, dark, contrast and log sigma by Levenberg-Marquardt from the line, the grey levels
+ * either side and sigma 0.7 px. The new line's variances are the fit's (residual variance times the inverse normal
+ * matrix), times the number of profile strips that share a pixel where they are closer than a pixel apart.
+ * False (line unchanged) when no pixel is saturated, there are fewer than 24 others, or the fit does not converge to
+ * a sigma of 0.2-3 px, a positive contrast and an edge within a pixel of the line.
+ */
+bool fitSaturatedEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
+                      const Eigen::Vector2d& n, int steps, int polarity, double fixed_sigma, Line2* line,
+                      double* sigma_out, double* saturated_fraction)
+{
+  const double reach = steps * kProfileStepPx + 0.5;
+  Eigen::Vector2d nf(-line->direction.y(), line->direction.x());  // the line's outward normal, fit plane
+  if (nf.dot(n) < 0.0)
+  {
+    nf = -nf;
+  }
+  struct PixelSample
+  {
+    double t, c, cu, v, grey;  // distance along the profile normal (px), d t0 / d offset, d t0 / d angle, place
+                               // along the edge (-1 .. 1), grey
+    double wide, narrow;       // the pixel's widths across the edge (pixelFootprintStep())
+  };
+  std::vector<PixelSample> samples;
+  samples.reserve(kEdgeSamples * 12);
+  int saturated = 0;
+  for (int j = 0; j < kEdgeSamples; ++j)
+  {
+    const ProfileSample at = profileSample(plane, a, b, n, j);
+    const double c = at.normal.dot(at.J * nf);
+    const double u = (at.m - line->point).dot(line->direction);
+    const Eigen::Vector2d tangent(-at.normal.y(), at.normal.x());
+    const double v = (2.0 * j + 1.0) / kEdgeSamples - 1.0;
+    const double wide = std::max(std::abs(at.normal.x()), std::abs(at.normal.y()));
+    const double narrow = std::min(std::abs(at.normal.x()), std::abs(at.normal.y()));
+    const int x0 = static_cast<int>(std::floor(at.p.x() - reach - 1.0));
+    const int y0 = static_cast<int>(std::floor(at.p.y() - reach - 1.0));
+    const int x1 = static_cast<int>(std::ceil(at.p.x() + reach + 1.0));
+    const int y1 = static_cast<int>(std::ceil(at.p.y() + reach + 1.0));
+    if (x0 < 0 || y0 < 0 || x1 >= gray.cols || y1 >= gray.rows)
+    {
+      continue;
+    }
+    for (int y = y0; y <= y1; ++y)
+    {
+      const uint8_t* row = gray.ptr<uint8_t>(y);
+      for (int x = x0; x <= x1; ++x)
+      {
+        const Eigen::Vector2d d(x - at.p.x(), y - at.p.y());
+        const double t = d.dot(at.normal);
+        if (std::abs(d.dot(tangent)) > 0.5 || std::abs(t) > reach)
+        {
+          continue;
+        }
+        if (saturatedGrey(row[x]))
+        {
+          ++saturated;
+          if (row[x] == 0)
+          {
+            continue;
+          }
+        }
+        samples.push_back({t, c, c * u, v, static_cast<double>(row[x]), wide, narrow});
+      }
+    }
+  }
+  const int count = static_cast<int>(samples.size());
+  constexpr int kParams = 7;  // offset, angle, dark and its slope along the edge, contrast and its slope, log sigma
+  if (saturated == 0 || count < 24)
+  {
+    return false;
+  }
+  // start: the mean grey more than a pixel either side of the line (255 or 0 where all of it is saturated)
+  double inner = 0.0, outer = 0.0;
+  int n_inner = 0, n_outer = 0;
+  for (const auto& p : samples)
+  {
+    if (polarity * p.t < -1.0)
+    {
+      inner += p.grey;
+      ++n_inner;
+    }
+    else if (polarity * p.t > 1.0)
+    {
+      outer += p.grey;
+      ++n_outer;
+    }
+  }
+  const double dark0 = n_inner ? inner / n_inner : 0.0;
+  // the sensor noise (grey levels): the spread on the dark side, where the step has settled
+  double side = 0.0, side2 = 0.0;
+  int n_side = 0;
+  for (const auto& p : samples)
+  {
+    if (polarity * p.t < -1.5 && p.grey < 255.0)
+    {
+      side += p.grey;
+      side2 += p.grey * p.grey;
+      ++n_side;
+    }
+  }
+  const double noise =
+      n_side >= 8 ? std::max(0.5, std::sqrt(std::max(0.0, side2 / n_side - (side / n_side) * (side / n_side)))) : 2.0;
+  const double bright0 = n_outer ? outer / n_outer : 255.0;
+  using Vector = Eigen::Matrix<double, kParams, 1>;
+  using Matrix = Eigen::Matrix<double, kParams, kParams>;
+  Vector x;
+  x << 0.0, 0.0, dark0, 0.0, bright0 - dark0, 0.0, std::log(fixed_sigma > 0.0 ? fixed_sigma : 0.7);
+  const auto evaluate = [&](const Vector& v, Matrix* H, Vector* g)
+  {
+    const double sigma = std::exp(v[6]);
+    double cost = 0.0;
+    if (H)
+    {
+      H->setZero();
+      g->setZero();
+    }
+    for (const auto& p : samples)
+    {
+      const double t0 = p.c * v[0] + p.cu * v[1];
+      const double z = polarity * (p.t - t0);
+      double Phi, phi;
+      pixelFootprintStep(z, sigma, p.wide, p.narrow, &Phi, &phi);
+      const double contrast = v[4] + v[5] * p.v;
+      const double mu = v[2] + v[3] * p.v + contrast * Phi;
+      // the expected grey of mu + noise clipped at 255
+      const double k = (mu - 255.0) / noise;
+      const double Pk = 0.5 * std::erfc(-k * M_SQRT1_2);
+      const double pk = std::exp(-0.5 * k * k) * (0.5 * M_2_SQRTPI * M_SQRT1_2);
+      const double r = p.grey - (mu - (mu - 255.0) * Pk - noise * pk);
+      const double dmu = 1.0 - Pk;
+      cost += r * r;
+      if (H)
+      {
+        const double dz = -polarity * contrast * phi;  // d model / d t0
+        double Phi_hi, Phi_lo, unused;
+        pixelFootprintStep(z, sigma * std::exp(1e-4), p.wide, p.narrow, &Phi_hi, &unused);
+        pixelFootprintStep(z, sigma * std::exp(-1e-4), p.wide, p.narrow, &Phi_lo, &unused);
+        Vector J;
+        J << dz * p.c, dz * p.cu, 1.0, p.v, Phi, Phi * p.v, contrast * (Phi_hi - Phi_lo) / 2e-4;
+        J *= dmu;
+        if (fixed_sigma > 0.0)
+        {
+          J[6] = 0.0;
+        }
+        *H += J * J.transpose();
+        *g += J * r;
+      }
+    }
+    if (H && fixed_sigma > 0.0)
+    {
+      (*H)(6, 6) = 1.0;
+    }
+    return cost;
+  };
+  Matrix H;
+  Vector g;
+  double cost = evaluate(x, &H, &g);
+  double lambda = 1e-3;
+  bool converged = false;
+  for (int iteration = 0; iteration < 50 && !converged; ++iteration)
+  {
+    Matrix A = H;
+    A.diagonal() *= 1.0 + lambda;
+    const Vector step = A.ldlt().solve(g);
+    if (!step.allFinite())
+    {
+      return false;
+    }
+    const Vector next = x + step;
+    const double next_cost = evaluate(next, nullptr, nullptr);
+    if (next_cost <= cost)
+    {
+      converged = std::abs(step[0]) * std::abs(samples[0].c) < 1e-7 && std::abs(step[6]) < 1e-6;
+      x = next;
+      cost = evaluate(x, &H, &g);
+      lambda = std::max(1e-9, 0.1 * lambda);
+    }
+    else
+    {
+      lambda *= 10.0;
+      converged = lambda > 1e8;
+    }
+  }
+  const double sigma = std::exp(x[6]);
+  *sigma_out = sigma;
+  *saturated_fraction = static_cast<double>(saturated) / (saturated + count);
+  const double max_c =
+      std::max_element(samples.begin(), samples.end(),
+                       [](const PixelSample& p, const PixelSample& q) { return std::abs(p.c) < std::abs(q.c); })
+          ->c;
+  if (!converged || !(sigma >= 0.2 && sigma <= 3.0) || !(std::abs(x[5]) < x[4]) || !(std::abs(x[0] * max_c) <= 1.0))
+  {
+    return false;
+  }
+  // Only a white above full scale or a black below 0 (beyond twice the noise) is corrected: one at full scale has
+  // only its noise clipped, and the centroid is as good there and steadier.
+  if (!(x[2] + x[4] + std::abs(x[5]) > 255.0 + 2.0 * noise || x[2] - std::abs(x[3]) < -2.0 * noise))
+  {
+    return false;
+  }
+  const Matrix C = H.ldlt().solve(Matrix::Identity()) * (cost / (count - kParams));
+  const double spacing_px =
+      (1.0 - 2.0 * kEdgeEndFraction) * (plane.toPixel(b) - plane.toPixel(a)).norm() / kEdgeSamples;
+  const double shared = std::max(1.0, 1.0 / std::max(spacing_px, 1e-3));
+  line->point += x[0] * nf;
+  const Eigen::Vector2d direction = (line->direction + x[1] * nf).normalized();
+  line->direction = direction;
+  line->var_offset = C(0, 0) * shared;
+  line->var_angle = C(1, 1) * shared;
   return true;
 }
 
@@ -800,14 +1068,17 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
   {
     centre = 0.25 * (c[0] + c[1] + c[2] + c[3]);
     std::array<Line2, 4> lines;
+    std::array<bool, 4> saturated{};
     for (int k = 0; k < 4; ++k)
     {
       const Eigen::Vector2d& a = c[k];
       const Eigen::Vector2d& b = c[(k + 1) % 4];
-      if (!fitEdge(gray, plane, a, b, outwardNormal(a, b, centre), steps, polarity, &lines[k]))
+      bool touched = false;
+      if (!fitEdge(gray, plane, a, b, outwardNormal(a, b, centre), steps, polarity, &lines[k], nullptr, &touched))
       {
         return false;
       }
+      saturated[k] = touched;
     }
     double moved = 0.0;
     for (int k = 0; k < 4; ++k)
@@ -827,6 +1098,59 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
     }
     if (moved < kConvergedPx)
     {
+      // Edges that read saturated pixels: fitted again to their unsaturated pixels, from the converged corners.
+      bool refitted = false;
+      std::array<Line2, 4> refit = lines;
+      std::array<double, 4> sigma{}, fraction{};
+      std::array<bool, 4> ok{};
+      int least = -1;
+      for (int k = 0; k < 4; ++k)
+      {
+        const Eigen::Vector2d& a = c[k];
+        const Eigen::Vector2d& b = c[(k + 1) % 4];
+        ok[k] = saturated[k] && fitSaturatedEdge(gray, plane, a, b, outwardNormal(a, b, centre), steps, polarity, 0.0,
+                                                 &refit[k], &sigma[k], &fraction[k]);
+        if (ok[k] && (least < 0 || fraction[k] < fraction[least]))
+        {
+          least = k;
+        }
+      }
+      for (int k = 0; k < 4; ++k)
+      {
+        if (!ok[k])
+        {
+          continue;
+        }
+        if (k != least && fraction[k] > fraction[least])
+        {
+          const Eigen::Vector2d& a = c[k];
+          const Eigen::Vector2d& b = c[(k + 1) % 4];
+          double unused_sigma, unused_fraction;
+          refit[k] = lines[k];
+          if (!fitSaturatedEdge(gray, plane, a, b, outwardNormal(a, b, centre), steps, polarity, sigma[least],
+                                &refit[k], &unused_sigma, &unused_fraction))
+          {
+            continue;
+          }
+        }
+        lines[k] = refit[k];
+        refitted = true;
+      }
+      if (refitted)
+      {
+        for (int k = 0; k < 4; ++k)
+        {
+          if (!intersect(lines[(k + 3) % 4], lines[k], &c[k]))
+          {
+            return false;
+          }
+          pixels[k] = plane.toPixel(c[k]);
+          if (!((pixels[k] - start[k]).norm() <= kMaxCornerMotionPx))
+          {
+            return false;
+          }
+        }
+      }
       *corners_io = pixels;
       if (fit_covariance)
       {
