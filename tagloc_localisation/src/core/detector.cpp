@@ -136,7 +136,10 @@ constexpr int kMaxWidthSteps = 8;                    // the edge-width measureme
 constexpr int kMaxProfile = 2 * kMaxWidthSteps + 3;  // profile samples for the largest half-range
 constexpr double kConvergedPx = 1e-6;                // stop when no corner moves more than this
 constexpr int kMaxIterations = 60;
-constexpr double kMaxCornerMotionPx = 2.0;  // farther from libapriltag's corner: refinement rejected
+constexpr double kMaxCornerMotionPx = 2.0;     // farther from libapriltag's corner: refinement rejected
+constexpr double kClipMargin = 0.05;           // fitClippedEdges(): clipped by less than this part of the step: kept
+constexpr double kMinClippedFitMass = 48.0;    // fitClippedEdges(): the least summed pixel weight of a fit
+constexpr int kMaxClippedFitIterations = 100;  // fitClippedEdges(): Levenberg-Marquardt steps at most
 
 /**
  * The plane the edges are straight in, and its map to pixels: the undistorted normalised image plane of a camera
@@ -339,55 +342,59 @@ void pixelFootprintStep(double t, double sigma, double wide, double narrow, doub
   *f = k * (Phi1((t + h1) / sigma) - Phi1((t + h2) / sigma) - Phi1((t - h2) / sigma) + Phi1((t - h1) / sigma));
 }
 
+/// One pixel read by fitClippedEdges(): its distance along the profile's normal from the edge's current line (px),
+/// d distance / d offset and d distance / d angle of the line, its place along the edge (-1 .. 1), its grey, and its
+/// square's widths across the edge (pixelFootprintStep()).
+struct EdgePixel
+{
+  double t, c, cu, v, grey, wide, narrow;
+  double weight;  // 1 - the distance from the profile line (px), tapered over the last half pixel of the reach
+};
+
+/// The pixels of one edge for fitClippedEdges(), and what they say about it.
+struct EdgePixels
+{
+  std::vector<EdgePixel> pixels;              // saturated ones included (the model knows the clip)
+  int saturated_low = 0, saturated_high = 0;  // pixels at 0, at 255
+  Eigen::Vector2d normal;                     // the line's outward normal, fit plane
+  double shared = 1.0;                        // profile strips per pixel along the edge (at least 1)
+};
+
 /**
- * The edge a -> b of the fit plane (outward normal n), whose fitEdge() line is *line, fitted again to the pixels
- * themselves where its profiles touch saturated pixels (a white above the sensor's full scale, a black at 0). There
- * the gradient's saturated half is cut off and its centroid moves toward the other side; the blurred step is
- * symmetric about the edge, so a model of it fitted to the pixels that are not saturated keeps the edge where it is.
- * The pixels within half a pixel of each of the kEdgeSamples profile lines and within the profile's reach of the edge
- * (steps h + 0.5 px), saturated ones left out, get grey = dark + contrast Phi(polarity (t - t0) / sigma), t the
- * pixel's distance along the profile's normal, t0 = the line moved by (offset, angle) in the fit plane, seen along
- * that normal; offset, angle, dark, contrast and log sigma by Levenberg-Marquardt from the line, the grey levels
- * either side and sigma 0.7 px. The new line's variances are the fit's (residual variance times the inverse normal
- * matrix), times the number of profile strips that share a pixel where they are closer than a pixel apart.
- * False (line unchanged) when no pixel is saturated, there are fewer than 24 others, or the fit does not converge to
- * a sigma of 0.2-3 px, a positive contrast and an edge within a pixel of the line.
+ * The pixels within a pixel of each of the kEdgeSamples profile lines across the edge a -> b of the fit plane
+ * (outward normal n; *line its fitEdge() line, through a and b) and within the profile's reach of it (steps h +
+ * 0.5 px), weighted 1 - their distance from the profile line and tapered to 0 over the reach's last half pixel (so
+ * that the fit changes continuously with the corners). False when a strip leaves the image.
  */
-bool fitSaturatedEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
-                      const Eigen::Vector2d& n, int steps, int polarity, double fixed_sigma, Line2* line,
-                      double* sigma_out, double* saturated_fraction)
+bool gatherEdgePixels(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
+                      const Eigen::Vector2d& n, int steps, const Line2& line, EdgePixels* out)
 {
   const double reach = steps * kProfileStepPx + 0.5;
-  Eigen::Vector2d nf(-line->direction.y(), line->direction.x());  // the line's outward normal, fit plane
-  if (nf.dot(n) < 0.0)
+  out->normal = Eigen::Vector2d(-line.direction.y(), line.direction.x());
+  if (out->normal.dot(n) < 0.0)
   {
-    nf = -nf;
+    out->normal = -out->normal;
   }
-  struct PixelSample
-  {
-    double t, c, cu, v, grey;  // distance along the profile normal (px), d t0 / d offset, d t0 / d angle, place
-                               // along the edge (-1 .. 1), grey
-    double wide, narrow;       // the pixel's widths across the edge (pixelFootprintStep())
-  };
-  std::vector<PixelSample> samples;
-  samples.reserve(kEdgeSamples * 12);
-  int saturated = 0;
+  out->pixels.clear();
+  out->pixels.reserve(kEdgeSamples * 12);
+  out->saturated_low = 0;
+  out->saturated_high = 0;
   for (int j = 0; j < kEdgeSamples; ++j)
   {
     const ProfileSample at = profileSample(plane, a, b, n, j);
-    const double c = at.normal.dot(at.J * nf);
-    const double u = (at.m - line->point).dot(line->direction);
-    const Eigen::Vector2d tangent(-at.normal.y(), at.normal.x());
+    const double c = at.normal.dot(at.J * out->normal);
+    const double u = (at.m - line.point).dot(line.direction);
     const double v = (2.0 * j + 1.0) / kEdgeSamples - 1.0;
     const double wide = std::max(std::abs(at.normal.x()), std::abs(at.normal.y()));
     const double narrow = std::min(std::abs(at.normal.x()), std::abs(at.normal.y()));
+    const Eigen::Vector2d tangent(-at.normal.y(), at.normal.x());
     const int x0 = static_cast<int>(std::floor(at.p.x() - reach - 1.0));
     const int y0 = static_cast<int>(std::floor(at.p.y() - reach - 1.0));
     const int x1 = static_cast<int>(std::ceil(at.p.x() + reach + 1.0));
     const int y1 = static_cast<int>(std::ceil(at.p.y() + reach + 1.0));
     if (x0 < 0 || y0 < 0 || x1 >= gray.cols || y1 >= gray.rows)
     {
-      continue;
+      return false;
     }
     for (int y = y0; y <= y1; ++y)
     {
@@ -396,108 +403,161 @@ bool fitSaturatedEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::V
       {
         const Eigen::Vector2d d(x - at.p.x(), y - at.p.y());
         const double t = d.dot(at.normal);
-        if (std::abs(d.dot(tangent)) > 0.5 || std::abs(t) > reach)
+        // weights that go to 0 at the strip's borders: the fit is a continuous function of the corners
+        const double weight = std::min(1.0 - std::abs(d.dot(tangent)), 2.0 * (reach - std::abs(t)));
+        if (!(weight > 0.0))
         {
           continue;
         }
-        if (saturatedGrey(row[x]))
-        {
-          ++saturated;
-          if (row[x] == 0)
-          {
-            continue;
-          }
-        }
-        samples.push_back({t, c, c * u, v, static_cast<double>(row[x]), wide, narrow});
+        out->saturated_low += row[x] == 0;
+        out->saturated_high += row[x] == 255;
+        out->pixels.push_back({t, c, c * u, v, static_cast<double>(row[x]), wide, narrow, std::min(1.0, weight)});
       }
     }
   }
-  const int count = static_cast<int>(samples.size());
-  constexpr int kParams = 7;  // offset, angle, dark and its slope along the edge, contrast and its slope, log sigma
-  if (saturated == 0 || count < 24)
+  const double spacing_px =
+      (1.0 - 2.0 * kEdgeEndFraction) * (plane.toPixel(b) - plane.toPixel(a)).norm() / kEdgeSamples;
+  out->shared = std::max(1.0, 1.0 / std::max(spacing_px, 1e-3));
+  return true;
+}
+
+/**
+ * The edges of one tag fitted to their pixels (gatherEdgePixels()), for the edges whose profiles read saturated
+ * pixels (a white above the sensor's full scale, a black at 0). There the gradient's saturated half is cut off and
+ * its centroid moves toward the other side; the blurred step is symmetric about the edge, so a model of it keeps
+ * the edge where it is. Each pixel's grey is modelled as the expected value of mu + noise clipped to 0-255, mu = dark +
+ * contrast Phi(polarity (t - t0)) with Phi the step blurred by a Gaussian of sigma and averaged over the pixel's
+ * square (pixelFootprintStep()), t0 the edge's line moved by (offset, angle) in the fit plane as seen along the
+ * pixel's profile normal, dark and contrast each varying linearly along the edge, each pixel weighted as gathered;
+ * the noise is the spread of the grey on the dark sides, weights rising from 1 to 2 px from the edges. One sigma for
+ * the whole tag: the lower part of a step alone does not tell its blur from its height, and the edges that are not
+ * saturated (all the edges given take part) measure it; an edge saturated on both sides (its black at 0 and its white
+ * at 255) is left out, as nothing tells its step's height. Levenberg-Marquardt from the lines, the grey levels either
+ * side and sigma 0.7 px. A line is replaced (variances: the fit's residual variance times the inverse normal matrix,
+ * times EdgePixels::shared) when its edge read a saturated pixel and its white is above full scale (or its black below
+ * 0) by more than twice the noise and kClipMargin of its contrast: a step clipped in its top 5 % moves the centroid by
+ * a few hundredths of a pixel, and there the centroid is steadier. False (lines unchanged) when the pixels' weights sum
+ * to less than kMinClippedFitMass, or the fit does not converge to a sigma of 0.2-3 px, positive contrasts and edges
+ * within a pixel of their lines.
+ */
+bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::array<Line2, 4>* lines)
+{
+  constexpr int kPerEdge = 6;                // offset, angle, dark and its slope along the edge, contrast and its slope
+  constexpr int kParams = 4 * kPerEdge + 1;  // and the tag's log sigma
+  using Vector = Eigen::Matrix<double, kParams, 1>;
+  using Matrix = Eigen::Matrix<double, kParams, kParams>;
+  Vector x = Vector::Zero();
+  double side = 0.0, side2 = 0.0, n_side = 0.0, mass = 0.0;
+  // an edge saturated on both sides says nothing of its step's height: left out
+  std::array<bool, 4> used{};
+  for (int k = 0; k < 4; ++k)
+  {
+    used[k] = edges[k].saturated_low == 0 || edges[k].saturated_high == 0;
+  }
+  for (int k = 0; k < 4; ++k)
+  {
+    if (!used[k])
+    {
+      continue;
+    }
+    double inner = 0.0, outer = 0.0;
+    int n_inner = 0, n_outer = 0;
+    for (const auto& p : edges[k].pixels)
+    {
+      if (polarity * p.t < -1.0)
+      {
+        inner += p.grey;
+        ++n_inner;
+        // the noise where the step has settled, weights rising from 1 to 2 px inside
+        const double w = p.weight * std::min(1.0, -polarity * p.t - 1.0);
+        if (p.grey > 0.0 && p.grey < 255.0)
+        {
+          side += w * p.grey;
+          side2 += w * p.grey * p.grey;
+          n_side += w;
+        }
+      }
+      else if (polarity * p.t > 1.0)
+      {
+        outer += p.grey;
+        ++n_outer;
+      }
+    }
+    const double dark0 = n_inner ? inner / n_inner : 0.0;
+    const double bright0 = n_outer ? outer / n_outer : 255.0;
+    x[kPerEdge * k + 2] = dark0;
+    x[kPerEdge * k + 4] = std::max(1.0, bright0 - dark0);
+    for (const auto& p : edges[k].pixels)
+    {
+      mass += p.weight;
+    }
+  }
+  x[kParams - 1] = std::log(0.7);
+  if (mass < kMinClippedFitMass)
   {
     return false;
   }
-  // start: the mean grey more than a pixel either side of the line (255 or 0 where all of it is saturated)
-  double inner = 0.0, outer = 0.0;
-  int n_inner = 0, n_outer = 0;
-  for (const auto& p : samples)
-  {
-    if (polarity * p.t < -1.0)
-    {
-      inner += p.grey;
-      ++n_inner;
-    }
-    else if (polarity * p.t > 1.0)
-    {
-      outer += p.grey;
-      ++n_outer;
-    }
-  }
-  const double dark0 = n_inner ? inner / n_inner : 0.0;
-  // the sensor noise (grey levels): the spread on the dark side, where the step has settled
-  double side = 0.0, side2 = 0.0;
-  int n_side = 0;
-  for (const auto& p : samples)
-  {
-    if (polarity * p.t < -1.5 && p.grey < 255.0)
-    {
-      side += p.grey;
-      side2 += p.grey * p.grey;
-      ++n_side;
-    }
-  }
   const double noise =
-      n_side >= 8 ? std::max(0.5, std::sqrt(std::max(0.0, side2 / n_side - (side / n_side) * (side / n_side)))) : 2.0;
-  const double bright0 = n_outer ? outer / n_outer : 255.0;
-  using Vector = Eigen::Matrix<double, kParams, 1>;
-  using Matrix = Eigen::Matrix<double, kParams, kParams>;
-  Vector x;
-  x << 0.0, 0.0, dark0, 0.0, bright0 - dark0, 0.0, std::log(fixed_sigma > 0.0 ? fixed_sigma : 0.7);
+      n_side >= 4.0 ? std::max(0.5, std::sqrt(std::max(0.0, side2 / n_side - (side / n_side) * (side / n_side)))) : 2.0;
   const auto evaluate = [&](const Vector& v, Matrix* H, Vector* g)
   {
-    const double sigma = std::exp(v[6]);
+    const double sigma = std::exp(v[kParams - 1]);
     double cost = 0.0;
     if (H)
     {
       H->setZero();
       g->setZero();
     }
-    for (const auto& p : samples)
+    for (int k = 0; k < 4; ++k)
     {
-      const double t0 = p.c * v[0] + p.cu * v[1];
-      const double z = polarity * (p.t - t0);
-      double Phi, phi;
-      pixelFootprintStep(z, sigma, p.wide, p.narrow, &Phi, &phi);
-      const double contrast = v[4] + v[5] * p.v;
-      const double mu = v[2] + v[3] * p.v + contrast * Phi;
-      // the expected grey of mu + noise clipped at 255
-      const double k = (mu - 255.0) / noise;
-      const double Pk = 0.5 * std::erfc(-k * M_SQRT1_2);
-      const double pk = std::exp(-0.5 * k * k) * (0.5 * M_2_SQRTPI * M_SQRT1_2);
-      const double r = p.grey - (mu - (mu - 255.0) * Pk - noise * pk);
-      const double dmu = 1.0 - Pk;
-      cost += r * r;
-      if (H)
+      const int o = kPerEdge * k;
+      if (!used[k])
       {
-        const double dz = -polarity * contrast * phi;  // d model / d t0
-        double Phi_hi, Phi_lo, unused;
-        pixelFootprintStep(z, sigma * std::exp(1e-4), p.wide, p.narrow, &Phi_hi, &unused);
-        pixelFootprintStep(z, sigma * std::exp(-1e-4), p.wide, p.narrow, &Phi_lo, &unused);
-        Vector J;
-        J << dz * p.c, dz * p.cu, 1.0, p.v, Phi, Phi * p.v, contrast * (Phi_hi - Phi_lo) / 2e-4;
-        J *= dmu;
-        if (fixed_sigma > 0.0)
+        if (H)
         {
-          J[6] = 0.0;
+          H->block<kPerEdge, kPerEdge>(o, o).setIdentity();
         }
-        *H += J * J.transpose();
-        *g += J * r;
+        continue;
+      }
+      for (const auto& p : edges[k].pixels)
+      {
+        const double t0 = p.c * v[o] + p.cu * v[o + 1];
+        const double z = polarity * (p.t - t0);
+        double F, f;
+        pixelFootprintStep(z, sigma, p.wide, p.narrow, &F, &f);
+        const double contrast = v[o + 4] + v[o + 5] * p.v;
+        const double mu = v[o + 2] + v[o + 3] * p.v + contrast * F;
+        // the expected grey of mu + noise clipped to 0 .. 255 (clip(X) = max(X, 0) - max(X - 255, 0)), and its
+        // derivative in mu
+        const double q0 = mu / noise, q1 = (mu - 255.0) / noise;
+        const double Q0 = 0.5 * std::erfc(-q0 * M_SQRT1_2), Q1 = 0.5 * std::erfc(-q1 * M_SQRT1_2);
+        const double pdf = 0.5 * M_2_SQRTPI * M_SQRT1_2;
+        const double expected = mu * Q0 + noise * pdf * std::exp(-0.5 * q0 * q0) -
+                                ((mu - 255.0) * Q1 + noise * pdf * std::exp(-0.5 * q1 * q1));
+        const double r = p.grey - expected;
+        cost += p.weight * r * r;
+        if (H)
+        {
+          const double dmu = Q0 - Q1;
+          const double dt0 = -polarity * contrast * f;
+          double F_hi, F_lo, unused;
+          pixelFootprintStep(z, sigma * std::exp(1e-4), p.wide, p.narrow, &F_hi, &unused);
+          pixelFootprintStep(z, sigma * std::exp(-1e-4), p.wide, p.narrow, &F_lo, &unused);
+          Eigen::Matrix<double, kPerEdge, 1> J;
+          J << dt0 * p.c, dt0 * p.cu, 1.0, p.v, F, F * p.v;
+          J *= dmu;
+          const double Js = dmu * contrast * (F_hi - F_lo) / 2e-4;
+          H->block<kPerEdge, kPerEdge>(o, o) += p.weight * J * J.transpose();
+          H->block<kPerEdge, 1>(o, kParams - 1) += p.weight * J * Js;
+          (*H)(kParams - 1, kParams - 1) += p.weight * Js * Js;
+          g->segment<kPerEdge>(o) += p.weight * J * r;
+          (*g)[kParams - 1] += p.weight * Js * r;
+        }
       }
     }
-    if (H && fixed_sigma > 0.0)
+    if (H)
     {
-      (*H)(6, 6) = 1.0;
+      H->block<1, kParams - 1>(kParams - 1, 0) = H->block<kParams - 1, 1>(0, kParams - 1).transpose();
     }
     return cost;
   };
@@ -506,10 +566,24 @@ bool fitSaturatedEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::V
   double cost = evaluate(x, &H, &g);
   double lambda = 1e-3;
   bool converged = false;
-  for (int iteration = 0; iteration < 50 && !converged; ++iteration)
+  // converged when the undamped (Gauss-Newton) step would move no line and the blur by more than 1e-8
+  const auto settled = [&]()
+  {
+    Matrix A = H;
+    A.diagonal().array() += 1e-12;
+    const Vector step = A.ldlt().solve(g);
+    double moved = std::abs(step[kParams - 1]);
+    for (int k = 0; k < 4; ++k)
+    {
+      moved = std::max(moved, std::abs(step[kPerEdge * k]) + std::abs(step[kPerEdge * k + 1]));
+    }
+    return step.allFinite() && moved < 1e-8;
+  };
+  for (int iteration = 0; iteration < kMaxClippedFitIterations && !converged; ++iteration)
   {
     Matrix A = H;
     A.diagonal() *= 1.0 + lambda;
+    A.diagonal().array() += 1e-12;
     const Vector step = A.ldlt().solve(g);
     if (!step.allFinite())
     {
@@ -519,7 +593,6 @@ bool fitSaturatedEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::V
     const double next_cost = evaluate(next, nullptr, nullptr);
     if (next_cost <= cost)
     {
-      converged = std::abs(step[0]) * std::abs(samples[0].c) < 1e-7 && std::abs(step[6]) < 1e-6;
       x = next;
       cost = evaluate(x, &H, &g);
       lambda = std::max(1e-9, 0.1 * lambda);
@@ -527,36 +600,51 @@ bool fitSaturatedEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::V
     else
     {
       lambda *= 10.0;
-      converged = lambda > 1e8;
     }
+    converged = settled();
   }
-  const double sigma = std::exp(x[6]);
-  *sigma_out = sigma;
-  *saturated_fraction = static_cast<double>(saturated) / (saturated + count);
-  const double max_c =
-      std::max_element(samples.begin(), samples.end(),
-                       [](const PixelSample& p, const PixelSample& q) { return std::abs(p.c) < std::abs(q.c); })
-          ->c;
-  if (!converged || !(sigma >= 0.2 && sigma <= 3.0) || !(std::abs(x[5]) < x[4]) || !(std::abs(x[0] * max_c) <= 1.0))
+  const double sigma = std::exp(x[kParams - 1]);
+  if (!converged || !(sigma >= 0.2 && sigma <= 3.0))
   {
     return false;
   }
-  // Only a white above full scale or a black below 0 (beyond twice the noise) is corrected: one at full scale has
-  // only its noise clipped, and the centroid is as good there and steadier.
-  if (!(x[2] + x[4] + std::abs(x[5]) > 255.0 + 2.0 * noise || x[2] - std::abs(x[3]) < -2.0 * noise))
+  const Matrix C = H.ldlt().solve(Matrix::Identity()) * (cost / std::max(1.0, mass - kParams));
+  std::array<Line2, 4> out = *lines;
+  bool any = false;
+  for (int k = 0; k < 4; ++k)
   {
-    return false;
+    const int o = kPerEdge * k;
+    if (!used[k])
+    {
+      continue;
+    }
+    double max_c = 0.0;
+    for (const auto& p : edges[k].pixels)
+    {
+      max_c = std::max(max_c, std::abs(p.c));
+    }
+    if (!(std::abs(x[o + 5]) < x[o + 4]) || !(std::abs(x[o] * max_c) <= 1.0))
+    {
+      return false;
+    }
+    const double margin = 2.0 * noise + kClipMargin * x[o + 4];
+    const bool clipped =
+        x[o + 2] + x[o + 4] + std::abs(x[o + 5]) > 255.0 + margin || x[o + 2] - std::abs(x[o + 3]) < -margin;
+    if (edges[k].saturated_low + edges[k].saturated_high == 0 || !clipped)
+    {
+      continue;
+    }
+    out[k].point += x[o] * edges[k].normal;
+    out[k].direction = (out[k].direction + x[o + 1] * edges[k].normal).normalized();
+    out[k].var_offset = C(o, o) * edges[k].shared;
+    out[k].var_angle = C(o + 1, o + 1) * edges[k].shared;
+    any = true;
   }
-  const Matrix C = H.ldlt().solve(Matrix::Identity()) * (cost / (count - kParams));
-  const double spacing_px =
-      (1.0 - 2.0 * kEdgeEndFraction) * (plane.toPixel(b) - plane.toPixel(a)).norm() / kEdgeSamples;
-  const double shared = std::max(1.0, 1.0 / std::max(spacing_px, 1e-3));
-  line->point += x[0] * nf;
-  const Eigen::Vector2d direction = (line->direction + x[1] * nf).normalized();
-  line->direction = direction;
-  line->var_offset = C(0, 0) * shared;
-  line->var_angle = C(1, 1) * shared;
-  return true;
+  if (any)
+  {
+    *lines = out;
+  }
+  return any;
 }
 
 /// libapriltag 3.3 puts pixel centres at +0.5 (its corner of pixel (0,0) is (0,0)); OpenCV and tagloc put them at
@@ -1098,43 +1186,19 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
     }
     if (moved < kConvergedPx)
     {
-      // Edges that read saturated pixels: fitted again to their unsaturated pixels, from the converged corners.
+      // Edges that read saturated pixels: the tag's edges fitted again to their pixels, from the converged corners.
       bool refitted = false;
-      std::array<Line2, 4> refit = lines;
-      std::array<double, 4> sigma{}, fraction{};
-      std::array<bool, 4> ok{};
-      int least = -1;
-      for (int k = 0; k < 4; ++k)
+      if (std::any_of(saturated.begin(), saturated.end(), [](bool v) { return v; }))
       {
-        const Eigen::Vector2d& a = c[k];
-        const Eigen::Vector2d& b = c[(k + 1) % 4];
-        ok[k] = saturated[k] && fitSaturatedEdge(gray, plane, a, b, outwardNormal(a, b, centre), steps, polarity, 0.0,
-                                                 &refit[k], &sigma[k], &fraction[k]);
-        if (ok[k] && (least < 0 || fraction[k] < fraction[least]))
-        {
-          least = k;
-        }
-      }
-      for (int k = 0; k < 4; ++k)
-      {
-        if (!ok[k])
-        {
-          continue;
-        }
-        if (k != least && fraction[k] > fraction[least])
+        std::array<EdgePixels, 4> edges;
+        bool read = true;
+        for (int k = 0; k < 4 && read; ++k)
         {
           const Eigen::Vector2d& a = c[k];
           const Eigen::Vector2d& b = c[(k + 1) % 4];
-          double unused_sigma, unused_fraction;
-          refit[k] = lines[k];
-          if (!fitSaturatedEdge(gray, plane, a, b, outwardNormal(a, b, centre), steps, polarity, sigma[least],
-                                &refit[k], &unused_sigma, &unused_fraction))
-          {
-            continue;
-          }
+          read = gatherEdgePixels(gray, plane, a, b, outwardNormal(a, b, centre), steps, lines[k], &edges[k]);
         }
-        lines[k] = refit[k];
-        refitted = true;
+        refitted = read && fitClippedEdges(edges, polarity, &lines);
       }
       if (refitted)
       {
