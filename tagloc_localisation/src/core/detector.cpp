@@ -138,6 +138,7 @@ constexpr double kConvergedPx = 1e-6;                // stop when no corner move
 constexpr int kMaxIterations = 60;
 constexpr double kMaxCornerMotionPx = 2.0;     // farther from libapriltag's corner: refinement rejected
 constexpr double kClipMargin = 0.05;           // fitClippedEdges(): clipped by less than this part of the step: kept
+constexpr double kStripHalfWidth = 0.75;       // fitClippedEdges(): pixels this close to a profile line take part (px)
 constexpr double kMinClippedFitMass = 48.0;    // fitClippedEdges(): the least summed pixel weight of a fit
 constexpr int kMaxClippedFitIterations = 100;  // fitClippedEdges(): Levenberg-Marquardt steps at most
 
@@ -318,28 +319,95 @@ bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& 
 }
 
 /**
- * The grey of a pixel at distance t (px) from a straight step edge, as a fraction of the step (*F), and its derivative
- * in t (*f): the step blurred by a Gaussian of `sigma` px and averaged over the pixel's square, whose widths along the
- * edge's normal are `wide` and `narrow` (|n_x| and |n_y|, the larger first): the distribution of a Gaussian plus two
- * uniform variables, from the first and second integrals of the normal distribution function.
+ * The standard normal distribution function *P and density *p at x: cubic Hermite interpolation of a table of both
+ * (and of their derivatives, the density and -x times it) every 1/256 over [-8, 8] (error below 1e-12); outside, 0 or
+ * 1 and 0. The clipped-edge fit evaluates them millions of times a second.
  */
-void pixelFootprintStep(double t, double sigma, double wide, double narrow, double* F, double* f)
+inline void normalTerms(double x, double* P, double* p)
 {
-  const auto Phi = [](double x) { return 0.5 * std::erfc(-x * M_SQRT1_2); };
-  const auto phi = [](double x) { return std::exp(-0.5 * x * x) * (0.5 * M_2_SQRTPI * M_SQRT1_2); };
-  const auto Phi1 = [&](double x) { return x * Phi(x) + phi(x); };                          // integral of Phi
-  const auto Phi2 = [&](double x) { return 0.5 * ((x * x + 1.0) * Phi(x) + x * phi(x)); };  // integral of Phi1
-  if (narrow < 0.05)
+  constexpr int kPerUnit = 256;
+  constexpr double kRange = 8.0;
+  constexpr int kSize = static_cast<int>(2 * kRange * kPerUnit) + 1;
+  struct Table
   {
-    const double h = 0.5 * wide;
-    *F = sigma / wide * (Phi1((t + h) / sigma) - Phi1((t - h) / sigma));
-    *f = (Phi((t + h) / sigma) - Phi((t - h) / sigma)) / wide;
+    std::vector<double> P, p;
+    Table() : P(kSize), p(kSize)
+    {
+      for (int i = 0; i < kSize; ++i)
+      {
+        const double x = -kRange + static_cast<double>(i) / kPerUnit;
+        P[i] = 0.5 * std::erfc(-x * M_SQRT1_2);
+        p[i] = std::exp(-0.5 * x * x) * (0.5 * M_2_SQRTPI * M_SQRT1_2);
+      }
+    }
+  };
+  static const Table table;
+  if (!(x > -kRange))
+  {
+    *P = 0.0;
+    *p = 0.0;
     return;
   }
+  if (!(x < kRange))
+  {
+    *P = 1.0;
+    *p = 0.0;
+    return;
+  }
+  const double u = (x + kRange) * kPerUnit;
+  const int i = std::min(static_cast<int>(u), kSize - 2);
+  const double s = u - i, h = 1.0 / kPerUnit;
+  const double x0 = -kRange + static_cast<double>(i) / kPerUnit, x1 = x0 + h;
+  // Hermite basis on [0, 1]
+  const double s2 = s * s, s3 = s2 * s;
+  const double h00 = 2.0 * s3 - 3.0 * s2 + 1.0, h10 = s3 - 2.0 * s2 + s, h01 = -2.0 * s3 + 3.0 * s2, h11 = s3 - s2;
+  const double p0 = table.p[i], p1 = table.p[i + 1];
+  *P = h00 * table.P[i] + h10 * h * p0 + h01 * table.P[i + 1] + h11 * h * p1;
+  *p = h00 * p0 + h10 * h * (-x0 * p0) + h01 * p1 + h11 * h * (-x1 * p1);
+}
+
+/**
+ * The grey of a pixel at distance t (px) from a straight step edge, as a fraction of the step (*F), its derivative in
+ * t (*f) and in log sigma (*g): the step blurred by a Gaussian of `sigma` px and averaged over the pixel's square,
+ * whose widths along the edge's normal are `wide` and `narrow` (|n_x| and |n_y|, the larger first): the
+ * distribution of a Gaussian plus two uniform variables, from the first and second integrals of the normal
+ * distribution function (Phi1 = x Phi + phi, Phi2 = ((x^2 + 1) Phi + x phi) / 2).
+ */
+void pixelFootprintStep(double t, double sigma, double wide, double narrow, double* F, double* f, double* g)
+{
+  if (narrow < 0.05)
+  {
+    // one box: F = sigma / wide [Phi1((t + h) / sigma) - Phi1((t - h) / sigma)]
+    const double h = 0.5 * wide;
+    double P[2], p[2];
+    const double x[2] = {(t + h) / sigma, (t - h) / sigma};
+    normalTerms(x[0], &P[0], &p[0]);
+    normalTerms(x[1], &P[1], &p[1]);
+    *F = sigma / wide * ((x[0] * P[0] + p[0]) - (x[1] * P[1] + p[1]));
+    *f = (P[0] - P[1]) / wide;
+    *g = sigma / wide * (p[0] - p[1]);  // d [sigma Phi1(u / sigma)] / d sigma = phi(u / sigma)
+    return;
+  }
+  // two boxes: F = sigma^2 / (wide narrow) sum_i s_i Phi2((t + d_i) / sigma)
   const double h1 = 0.5 * (wide + narrow), h2 = 0.5 * (wide - narrow);
-  const double k = sigma / (wide * narrow);
-  *F = sigma * k * (Phi2((t + h1) / sigma) - Phi2((t + h2) / sigma) - Phi2((t - h2) / sigma) + Phi2((t - h1) / sigma));
-  *f = k * (Phi1((t + h1) / sigma) - Phi1((t + h2) / sigma) - Phi1((t - h2) / sigma) + Phi1((t - h1) / sigma));
+  const double d[4] = {h1, h2, -h2, -h1};
+  const double sign[4] = {1.0, -1.0, -1.0, 1.0};
+  double sum2 = 0.0, sum1 = 0.0, sum_g = 0.0;
+  for (int i = 0; i < 4; ++i)
+  {
+    const double u = t + d[i], x = u / sigma;
+    double P, p;
+    normalTerms(x, &P, &p);
+    const double phi1 = x * P + p;
+    const double phi2 = 0.5 * ((x * x + 1.0) * P + x * p);
+    sum2 += sign[i] * phi2;
+    sum1 += sign[i] * phi1;
+    sum_g += sign[i] * (2.0 * sigma * phi2 - u * phi1);  // d [sigma^2 Phi2(u / sigma)] / d sigma
+  }
+  const double k = 1.0 / (wide * narrow);
+  *F = sigma * sigma * k * sum2;
+  *f = sigma * k * sum1;
+  *g = sigma * k * sum_g;
 }
 
 /// One pixel read by fitClippedEdges(): its distance along the profile's normal from the edge's current line (px),
@@ -348,7 +416,7 @@ void pixelFootprintStep(double t, double sigma, double wide, double narrow, doub
 struct EdgePixel
 {
   double t, c, cu, v, grey, wide, narrow;
-  double weight;  // 1 - the distance from the profile line (px), tapered over the last half pixel of the reach
+  double weight;  // 1 - the distance from the profile line / kStripHalfWidth, tapered over the reach's last half pixel
 };
 
 /// The pixels of one edge for fitClippedEdges(), and what they say about it.
@@ -361,10 +429,10 @@ struct EdgePixels
 };
 
 /**
- * The pixels within a pixel of each of the kEdgeSamples profile lines across the edge a -> b of the fit plane
- * (outward normal n; *line its fitEdge() line, through a and b) and within the profile's reach of it (steps h +
- * 0.5 px), weighted 1 - their distance from the profile line and tapered to 0 over the reach's last half pixel (so
- * that the fit changes continuously with the corners). False when a strip leaves the image.
+ * The pixels within kStripHalfWidth of each of the kEdgeSamples profile lines across the edge a -> b of the fit
+ * plane (outward normal n; *line its fitEdge() line, through a and b) and within the profile's reach of it (steps h +
+ * 0.5 px), weighted 1 - their distance from the profile line / kStripHalfWidth and tapered to 0 over the reach's
+ * last half pixel (so that the fit changes continuously with the corners). False when a strip leaves the image.
  */
 bool gatherEdgePixels(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
                       const Eigen::Vector2d& n, int steps, const Line2& line, EdgePixels* out)
@@ -404,7 +472,7 @@ bool gatherEdgePixels(const cv::Mat& gray, const FitPlane& plane, const Eigen::V
         const Eigen::Vector2d d(x - at.p.x(), y - at.p.y());
         const double t = d.dot(at.normal);
         // weights that go to 0 at the strip's borders: the fit is a continuous function of the corners
-        const double weight = std::min(1.0 - std::abs(d.dot(tangent)), 2.0 * (reach - std::abs(t)));
+        const double weight = std::min(1.0 - std::abs(d.dot(tangent)) / kStripHalfWidth, 2.0 * (reach - std::abs(t)));
         if (!(weight > 0.0))
         {
           continue;
@@ -430,20 +498,23 @@ bool gatherEdgePixels(const cv::Mat& gray, const FitPlane& plane, const Eigen::V
  * square (pixelFootprintStep()), t0 the edge's line moved by (offset, angle) in the fit plane as seen along the
  * pixel's profile normal, dark and contrast each varying linearly along the edge, each pixel weighted as gathered;
  * the noise is the spread of the grey on the dark sides, weights rising from 1 to 2 px from the edges. One sigma for
- * the whole tag: the lower part of a step alone does not tell its blur from its height, and the edges that are not
- * saturated (all the edges given take part) measure it; an edge saturated on both sides (its black at 0 and its white
- * at 255) is left out, as nothing tells its step's height. Levenberg-Marquardt from the lines, the grey levels either
- * side and sigma 0.7 px. A line is replaced (variances: the fit's residual variance times the inverse normal matrix,
- * times EdgePixels::shared) when its edge read a saturated pixel and its white is above full scale (or its black below
- * 0) by more than twice the noise and kClipMargin of its contrast: a step clipped in its top 5 % moves the centroid by
- * a few hundredths of a pixel, and there the centroid is steadier. False (lines unchanged) when the pixels' weights sum
- * to less than kMinClippedFitMass, or the fit does not converge to a sigma of 0.2-3 px, positive contrasts and edges
- * within a pixel of their lines.
+ * each pair of opposite edges: the lower part of a step alone does not tell its blur from its height, and the less
+ * saturated edge of the pair measures it (opposite edges are nearly parallel, so a motion blur widens both alike);
+ * all four edges take part; an edge saturated on both sides (its black at 0 and its white at 255) is left out, as
+ * nothing tells its step's height. Levenberg-Marquardt from the lines, the grey levels either side and sigma 0.7 px,
+ * until the Gauss-Newton step moves no line and no blur by more than 1e-6 or no damped step lowers the cost (at most
+ * kMaxClippedFitIterations). A line is replaced (variances: the fit's residual variance times the inverse normal
+ * matrix, times EdgePixels::shared) when its edge read a saturated pixel and its white is above full scale (or its
+ * black below 0) by more than twice the noise and kClipMargin of its contrast: a step clipped in its top 5 % moves the
+ * centroid by a few hundredths of a pixel, and there the centroid is steadier. False (lines unchanged) when the pixels'
+ * weights sum to less than kMinClippedFitMass, or the fit does not converge to a sigma of 0.2-3 px, positive contrasts
+ * and edges within a pixel of their lines.
  */
 bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::array<Line2, 4>* lines)
 {
-  constexpr int kPerEdge = 6;                // offset, angle, dark and its slope along the edge, contrast and its slope
-  constexpr int kParams = 4 * kPerEdge + 1;  // and the tag's log sigma
+  constexpr int kPerEdge = 6;           // offset, angle, dark and its slope along the edge, contrast and its slope
+  constexpr int kSigma = 4 * kPerEdge;  // then log sigma of edges 0 and 2, of edges 1 and 3
+  constexpr int kParams = kSigma + 2;
   using Vector = Eigen::Matrix<double, kParams, 1>;
   using Matrix = Eigen::Matrix<double, kParams, kParams>;
   Vector x = Vector::Zero();
@@ -492,7 +563,7 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
       mass += p.weight;
     }
   }
-  x[kParams - 1] = std::log(0.7);
+  x[kSigma] = x[kSigma + 1] = std::log(0.7);
   if (mass < kMinClippedFitMass)
   {
     return false;
@@ -501,7 +572,7 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
       n_side >= 4.0 ? std::max(0.5, std::sqrt(std::max(0.0, side2 / n_side - (side / n_side) * (side / n_side)))) : 2.0;
   const auto evaluate = [&](const Vector& v, Matrix* H, Vector* g)
   {
-    const double sigma = std::exp(v[kParams - 1]);
+    const double sigmas[2] = {std::exp(v[kSigma]), std::exp(v[kSigma + 1])};
     double cost = 0.0;
     if (H)
     {
@@ -510,7 +581,8 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
     }
     for (int k = 0; k < 4; ++k)
     {
-      const int o = kPerEdge * k;
+      const int o = kPerEdge * k, os = kSigma + k % 2;
+      const double sigma = sigmas[k % 2];
       if (!used[k])
       {
         if (H)
@@ -523,41 +595,49 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
       {
         const double t0 = p.c * v[o] + p.cu * v[o + 1];
         const double z = polarity * (p.t - t0);
-        double F, f;
-        pixelFootprintStep(z, sigma, p.wide, p.narrow, &F, &f);
+        double F, f, dF;
+        pixelFootprintStep(z, sigma, p.wide, p.narrow, &F, &f, &dF);
         const double contrast = v[o + 4] + v[o + 5] * p.v;
         const double mu = v[o + 2] + v[o + 3] * p.v + contrast * F;
         // the expected grey of mu + noise clipped to 0 .. 255 (clip(X) = max(X, 0) - max(X - 255, 0)), and its
-        // derivative in mu
+        // derivative in mu (mu itself more than 8 noise sigmas inside)
+        double expected = mu, dmu = 1.0;
         const double q0 = mu / noise, q1 = (mu - 255.0) / noise;
-        const double Q0 = 0.5 * std::erfc(-q0 * M_SQRT1_2), Q1 = 0.5 * std::erfc(-q1 * M_SQRT1_2);
-        const double pdf = 0.5 * M_2_SQRTPI * M_SQRT1_2;
-        const double expected = mu * Q0 + noise * pdf * std::exp(-0.5 * q0 * q0) -
-                                ((mu - 255.0) * Q1 + noise * pdf * std::exp(-0.5 * q1 * q1));
+        if (q0 < 8.0 || q1 > -8.0)
+        {
+          double Q0, p0, Q1, p1;
+          normalTerms(q0, &Q0, &p0);
+          normalTerms(q1, &Q1, &p1);
+          expected = mu * Q0 + noise * p0 - ((mu - 255.0) * Q1 + noise * p1);
+          dmu = Q0 - Q1;
+        }
         const double r = p.grey - expected;
         cost += p.weight * r * r;
         if (H)
         {
-          const double dmu = Q0 - Q1;
           const double dt0 = -polarity * contrast * f;
-          double F_hi, F_lo, unused;
-          pixelFootprintStep(z, sigma * std::exp(1e-4), p.wide, p.narrow, &F_hi, &unused);
-          pixelFootprintStep(z, sigma * std::exp(-1e-4), p.wide, p.narrow, &F_lo, &unused);
           Eigen::Matrix<double, kPerEdge, 1> J;
           J << dt0 * p.c, dt0 * p.cu, 1.0, p.v, F, F * p.v;
           J *= dmu;
-          const double Js = dmu * contrast * (F_hi - F_lo) / 2e-4;
+          const double Js = dmu * contrast * dF;
           H->block<kPerEdge, kPerEdge>(o, o) += p.weight * J * J.transpose();
-          H->block<kPerEdge, 1>(o, kParams - 1) += p.weight * J * Js;
-          (*H)(kParams - 1, kParams - 1) += p.weight * Js * Js;
+          H->block<kPerEdge, 1>(o, os) += p.weight * J * Js;
+          (*H)(os, os) += p.weight * Js * Js;
           g->segment<kPerEdge>(o) += p.weight * J * r;
-          (*g)[kParams - 1] += p.weight * Js * r;
+          (*g)[os] += p.weight * Js * r;
         }
       }
     }
     if (H)
     {
-      H->block<1, kParams - 1>(kParams - 1, 0) = H->block<kParams - 1, 1>(0, kParams - 1).transpose();
+      H->block<2, kSigma>(kSigma, 0) = H->block<kSigma, 2>(0, kSigma).transpose();
+      for (int i = kSigma; i < kParams; ++i)
+      {
+        if (!((*H)(i, i) > 0.0))
+        {
+          (*H)(i, i) = 1.0;  // no edge of that direction in the fit
+        }
+      }
     }
     return cost;
   };
@@ -566,18 +646,18 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
   double cost = evaluate(x, &H, &g);
   double lambda = 1e-3;
   bool converged = false;
-  // converged when the undamped (Gauss-Newton) step would move no line and the blur by more than 1e-8
+  // converged when the undamped (Gauss-Newton) step would move no line and the blur by more than 1e-6
   const auto settled = [&]()
   {
     Matrix A = H;
     A.diagonal().array() += 1e-12;
     const Vector step = A.ldlt().solve(g);
-    double moved = std::abs(step[kParams - 1]);
+    double moved = std::max(std::abs(step[kSigma]), std::abs(step[kSigma + 1]));
     for (int k = 0; k < 4; ++k)
     {
       moved = std::max(moved, std::abs(step[kPerEdge * k]) + std::abs(step[kPerEdge * k + 1]));
     }
-    return step.allFinite() && moved < 1e-8;
+    return step.allFinite() && moved < 1e-6;
   };
   for (int iteration = 0; iteration < kMaxClippedFitIterations && !converged; ++iteration)
   {
@@ -590,23 +670,32 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
       return false;
     }
     const Vector next = x + step;
-    const double next_cost = evaluate(next, nullptr, nullptr);
+    Matrix H_next;
+    Vector g_next;
+    const double next_cost = evaluate(next, &H_next, &g_next);
     if (next_cost <= cost)
     {
       x = next;
-      cost = evaluate(x, &H, &g);
+      cost = next_cost;
+      H = H_next;
+      g = g_next;
       lambda = std::max(1e-9, 0.1 * lambda);
     }
     else
     {
       lambda *= 10.0;
     }
-    converged = settled();
+    // settled, or at a minimum that no damped step improves (the cost's resolution; a flat direction there shows in
+    // the covariance)
+    converged = settled() || lambda > 1e8;
   }
-  const double sigma = std::exp(x[kParams - 1]);
-  if (!converged || !(sigma >= 0.2 && sigma <= 3.0))
+  for (int k = 0; k < 4; ++k)
   {
-    return false;
+    const double sigma = std::exp(x[kSigma + k % 2]);
+    if (!converged || (used[k] && !(sigma >= 0.2 && sigma <= 3.0)))
+    {
+      return false;
+    }
   }
   const Matrix C = H.ldlt().solve(Matrix::Identity()) * (cost / std::max(1.0, mass - kParams));
   std::array<Line2, 4> out = *lines;
