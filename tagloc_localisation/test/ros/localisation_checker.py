@@ -112,6 +112,7 @@ class LocalisationChecker(unittest.TestCase):
 
         self.frame_times = []
         self.attitude_used = 0.0  # estimates with the IMU's attitude prior in them (the diagnostics' running count)
+        self.attitude_used_stamp = 0.0  # stamp of the diagnostics that said it (they lag the poses by up to 2 s)
         rospy.Subscriber('/diagnostics', DiagnosticArray, self.on_diagnostics, queue_size=100)
 
     def on_diagnostics(self, msg):
@@ -119,9 +120,10 @@ class LocalisationChecker(unittest.TestCase):
             if st.name.endswith('localisation'):
                 values = {kv.key: kv.value for kv in st.values}
                 with self.lock:
-                    if not self.frozen:
-                        self.attitude_used = max(self.attitude_used,
-                                                 float(values.get('estimates with the IMU attitude prior', 0)))
+                    count = float(values.get('estimates with the IMU attitude prior', 0))
+                    if not self.frozen and count >= self.attitude_used:
+                        self.attitude_used = count
+                        self.attitude_used_stamp = msg.header.stamp.to_sec()
                 if 'per-frame time mean (ms)' in values and float(values.get('frames in', 0)) > 0:
                     with self.lock:
                         if not self.frozen:
@@ -361,8 +363,14 @@ class LocalisationChecker(unittest.TestCase):
             self.assertLessEqual(all_stats['nees_mean'], nees_max)
         min_aided = rospy.get_param('~min_attitude_fraction', -1.0)
         if min_aided >= 0:
-            self.assertGreaterEqual(self.attitude_used, min_aided * n_ok,
-                                    'the IMU attitude prior was in %d estimates, %d poses' % (self.attitude_used, n_ok))
+            # against the poses published up to the diagnostics that gave the count: the diagnostics are published
+            # once a second of ROS time, which stops with the bag, so the last count can miss its last 1-2 s
+            poses_then = sum(1 for m, _ in self.poses.values() if m.header.stamp.to_sec() <= self.attitude_used_stamp)
+            self.assertGreater(poses_then, 0.9 * len(self.poses), 'diagnostics stopped early: %d of %d poses' %
+                               (poses_then, len(self.poses)))
+            self.assertGreaterEqual(self.attitude_used, min_aided * poses_then,
+                                    'the IMU attitude prior was in %d estimates, %d poses by then'
+                                    % (self.attitude_used, poses_then))
         max_lockins = rospy.get_param('~max_lockins', -1)
         if max_lockins >= 0:
             self.assertLessEqual(lock['count'], max_lockins, 'lock-ins at t = %s' % lock['at'][:10])
