@@ -369,45 +369,23 @@ inline void normalTerms(double x, double* P, double* p)
 /**
  * The grey of a pixel at distance t (px) from a straight step edge, as a fraction of the step (*F), its derivative in
  * t (*f) and in log sigma (*g): the step blurred by a Gaussian of `sigma` px and averaged over the pixel's square,
- * whose widths along the edge's normal are `wide` and `narrow` (|n_x| and |n_y|, the larger first): the
- * distribution of a Gaussian plus two uniform variables, from the first and second integrals of the normal
- * distribution function (Phi1 = x Phi + phi, Phi2 = ((x^2 + 1) Phi + x phi) / 2).
+ * whose widths along the edge's normal are `wide` and `narrow` (|n_x| and |n_y|, the larger first). The square's
+ * narrow width is folded into the Gaussian (variance narrow^2 / 12; it is at most 0.71 px, where the two differ by
+ * under 1 % of the step), the wide one kept as a box: F = s / wide (Phi1((t + wide / 2) / s) - Phi1((t - wide / 2) /
+ * s)), s^2 = sigma^2 + narrow^2 / 12, Phi1 = x Phi + phi the integral of the normal distribution function.
  */
 void pixelFootprintStep(double t, double sigma, double wide, double narrow, double* F, double* f, double* g)
 {
-  if (narrow < 0.05)
-  {
-    // one box: F = sigma / wide [Phi1((t + h) / sigma) - Phi1((t - h) / sigma)]
-    const double h = 0.5 * wide;
-    double P[2], p[2];
-    const double x[2] = {(t + h) / sigma, (t - h) / sigma};
-    normalTerms(x[0], &P[0], &p[0]);
-    normalTerms(x[1], &P[1], &p[1]);
-    *F = sigma / wide * ((x[0] * P[0] + p[0]) - (x[1] * P[1] + p[1]));
-    *f = (P[0] - P[1]) / wide;
-    *g = sigma / wide * (p[0] - p[1]);  // d [sigma Phi1(u / sigma)] / d sigma = phi(u / sigma)
-    return;
-  }
-  // two boxes: F = sigma^2 / (wide narrow) sum_i s_i Phi2((t + d_i) / sigma)
-  const double h1 = 0.5 * (wide + narrow), h2 = 0.5 * (wide - narrow);
-  const double d[4] = {h1, h2, -h2, -h1};
-  const double sign[4] = {1.0, -1.0, -1.0, 1.0};
-  double sum2 = 0.0, sum1 = 0.0, sum_g = 0.0;
-  for (int i = 0; i < 4; ++i)
-  {
-    const double u = t + d[i], x = u / sigma;
-    double P, p;
-    normalTerms(x, &P, &p);
-    const double phi1 = x * P + p;
-    const double phi2 = 0.5 * ((x * x + 1.0) * P + x * p);
-    sum2 += sign[i] * phi2;
-    sum1 += sign[i] * phi1;
-    sum_g += sign[i] * (2.0 * sigma * phi2 - u * phi1);  // d [sigma^2 Phi2(u / sigma)] / d sigma
-  }
-  const double k = 1.0 / (wide * narrow);
-  *F = sigma * sigma * k * sum2;
-  *f = sigma * k * sum1;
-  *g = sigma * k * sum_g;
+  const double s = std::sqrt(sigma * sigma + narrow * narrow / 12.0);
+  const double h = 0.5 * wide;
+  const double x0 = (t + h) / s, x1 = (t - h) / s;
+  double P0, p0, P1, p1;
+  normalTerms(x0, &P0, &p0);
+  normalTerms(x1, &P1, &p1);
+  *F = s / wide * ((x0 * P0 + p0) - (x1 * P1 + p1));
+  *f = (P0 - P1) / wide;
+  // d [s Phi1(u / s)] / d s = phi(u / s); d s / d log sigma = sigma^2 / s
+  *g = (p0 - p1) / wide * sigma * sigma / s;
 }
 
 /// One pixel read by fitClippedEdges(): its distance along the profile's normal from the edge's current line (px),
@@ -523,7 +501,7 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
   std::array<bool, 4> used{};
   for (int k = 0; k < 4; ++k)
   {
-    used[k] = edges[k].saturated_low == 0 || edges[k].saturated_high == 0;
+    used[k] = !edges[k].pixels.empty() && (edges[k].saturated_low == 0 || edges[k].saturated_high == 0);
   }
   for (int k = 0; k < 4; ++k)
   {
@@ -1283,9 +1261,11 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
         bool read = true;
         for (int k = 0; k < 4 && read; ++k)
         {
+          // only the pairs of opposite edges with a saturated one take part (the other pair's blur is not needed)
           const Eigen::Vector2d& a = c[k];
           const Eigen::Vector2d& b = c[(k + 1) % 4];
-          read = gatherEdgePixels(gray, plane, a, b, outwardNormal(a, b, centre), steps, lines[k], &edges[k]);
+          read = !(saturated[k] || saturated[(k + 2) % 4]) ||
+                 gatherEdgePixels(gray, plane, a, b, outwardNormal(a, b, centre), steps, lines[k], &edges[k]);
         }
         refitted = read && fitClippedEdges(edges, polarity, &lines);
       }
