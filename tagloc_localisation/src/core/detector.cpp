@@ -531,15 +531,12 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
         outer += p.grey;
         ++n_outer;
       }
+      mass += p.weight;
     }
     const double dark0 = n_inner ? inner / n_inner : 0.0;
     const double bright0 = n_outer ? outer / n_outer : 255.0;
     x[kPerEdge * k + 2] = dark0;
     x[kPerEdge * k + 4] = std::max(1.0, bright0 - dark0);
-    for (const auto& p : edges[k].pixels)
-    {
-      mass += p.weight;
-    }
   }
   x[kSigma] = x[kSigma + 1] = std::log(0.7);
   if (mass < kMinClippedFitMass)
@@ -1228,28 +1225,36 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
     {
       const Eigen::Vector2d& a = c[k];
       const Eigen::Vector2d& b = c[(k + 1) % 4];
-      bool touched = false;
-      if (!fitEdge(gray, plane, a, b, outwardNormal(a, b, centre), steps, polarity, &lines[k], nullptr, &touched))
+      if (!fitEdge(gray, plane, a, b, outwardNormal(a, b, centre), steps, polarity, &lines[k], nullptr, &saturated[k]))
       {
         return false;
       }
-      saturated[k] = touched;
     }
-    double moved = 0.0;
-    for (int k = 0; k < 4; ++k)
+    // The corners from the lines (corner k starts edge k and ends edge k - 1); false when two lines do not meet or a
+    // corner leaves kMaxCornerMotionPx of the start; *moved: the largest move.
+    const auto placeCorners = [&](double* moved)
     {
-      // corner k starts edge k and ends edge k - 1
-      if (!intersect(lines[(k + 3) % 4], lines[k], &c[k]))
+      *moved = 0.0;
+      for (int k = 0; k < 4; ++k)
       {
-        return false;
+        if (!intersect(lines[(k + 3) % 4], lines[k], &c[k]))
+        {
+          return false;
+        }
+        const Eigen::Vector2d px = plane.toPixel(c[k]);
+        if (!((px - start[k]).norm() <= kMaxCornerMotionPx))
+        {
+          return false;
+        }
+        *moved = std::max(*moved, (px - pixels[k]).norm());
+        pixels[k] = px;
       }
-      const Eigen::Vector2d px = plane.toPixel(c[k]);
-      if (!((px - start[k]).norm() <= kMaxCornerMotionPx))
-      {
-        return false;
-      }
-      moved = std::max(moved, (px - pixels[k]).norm());
-      pixels[k] = px;
+      return true;
+    };
+    double moved = 0.0;
+    if (!placeCorners(&moved))
+    {
+      return false;
     }
     if (moved < kConvergedPx)
     {
@@ -1269,20 +1274,9 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
         }
         refitted = read && fitClippedEdges(edges, polarity, &lines);
       }
-      if (refitted)
+      if (refitted && !placeCorners(&moved))
       {
-        for (int k = 0; k < 4; ++k)
-        {
-          if (!intersect(lines[(k + 3) % 4], lines[k], &c[k]))
-          {
-            return false;
-          }
-          pixels[k] = plane.toPixel(c[k]);
-          if (!((pixels[k] - start[k]).norm() <= kMaxCornerMotionPx))
-          {
-            return false;
-          }
-        }
+        return false;
       }
       *corners_io = pixels;
       if (fit_covariance)
