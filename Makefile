@@ -127,17 +127,20 @@ fuzz:
 	@$(MAKE) --no-print-directory fuzz-run FUZZ_SECONDS=$(FUZZ_SECONDS)
 
 # ---- the gtests under AddressSanitizer + UBSan (docs/ROBUSTNESS.md) ------------------------------------------------
-# A second catkin workspace build in build-sanitize/ (gcc, RelWithDebInfo); only the gtests and what they link are
-# built. Any sanitizer report fails the run.
+# A second catkin workspace build in build-sanitize/ (gcc, -O1 -g1: line tables for the reports; -O2 -g compiled
+# too slowly for CI); only the gtests and what they link are built; then each gtest in JOBS shards at a time
+# (.ci/sanitize_tests.sh). Any sanitizer report fails the run.
 SANITIZE_DIR := $(ROOT)/build-sanitize
 SANITIZE_FLAGS := -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer
-SANITIZE_GTESTS := tagloc_core-test tagloc_fused_pose-test tagloc_registration_core-test tagloc_sim-test \
+# the slowest first (the shards of the renderer's tests take longest)
+SANITIZE_GTESTS := tagloc_sim-test tagloc_fused_pose-test tagloc_core-test tagloc_registration_core-test \
   tagloc_tracking-test tagloc_localisation_pipeline-test tagloc_localisation_defaults-test
-# gcc 12 with ASan at -O2 warns "may be used uninitialized" inside <regex>'s std::function (a false positive), which the
+# gcc 12 with ASan warns "may be used uninitialized" inside <regex>'s std::function (a false positive), which the
 # packages' -Werror makes an error: that warning is off in this build only.
 SANITIZE_CXX_FLAGS := $(SANITIZE_FLAGS) -Wno-maybe-uninitialized
 SANITIZE_CATKIN := catkin_make --source $(ROOT) --build $(SANITIZE_DIR)/build -DCATKIN_DEVEL_PREFIX=$(SANITIZE_DIR)/devel \
-  -DCMAKE_BUILD_TYPE=RelWithDebInfo "-DCMAKE_CXX_FLAGS=$(SANITIZE_CXX_FLAGS)" "-DCMAKE_C_FLAGS=$(SANITIZE_FLAGS)" \
+  -DCMAKE_BUILD_TYPE=Sanitize "-DCMAKE_CXX_FLAGS_SANITIZE=-O1 -g1" "-DCMAKE_C_FLAGS_SANITIZE=-O1 -g1" \
+  "-DCMAKE_CXX_FLAGS=$(SANITIZE_CXX_FLAGS)" "-DCMAKE_C_FLAGS=$(SANITIZE_FLAGS)" \
   "-DCMAKE_EXE_LINKER_FLAGS=$(SANITIZE_FLAGS)" "-DCMAKE_SHARED_LINKER_FLAGS=$(SANITIZE_FLAGS)" -j$(JOBS)
 SANITIZE_ENV := ASAN_OPTIONS=detect_leaks=1:strict_string_checks=1:detect_stack_use_after_return=1:check_initialization_order=1 \
   UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
@@ -145,18 +148,9 @@ SANITIZE_ENV := ASAN_OPTIONS=detect_leaks=1:strict_string_checks=1:detect_stack_
 test-sanitize: setup
 	@mkdir -p $(SANITIZE_DIR) && touch $(SANITIZE_DIR)/CATKIN_IGNORE
 	$(SANITIZE_CATKIN) $(SANITIZE_GTESTS)
-	@rm -rf $(SANITIZE_DIR)/test_results && mkdir -p $(SANITIZE_DIR)/test_results
-	@source $(SANITIZE_DIR)/devel/setup.bash && failed=""; \
-	for t in $(SANITIZE_GTESTS); do \
-	  bin=$$(find $(SANITIZE_DIR)/devel/lib -name $$t -type f | head -n 1); \
-	  echo "test-sanitize: $$t"; \
-	  if [ -z "$$bin" ]; then echo "$$t was not built"; failed="$$failed $$t"; continue; fi; \
-	  if ! $(SANITIZE_ENV) $$bin --gtest_output=xml:$(SANITIZE_DIR)/test_results/$$t.xml > $(SANITIZE_DIR)/test_results/$$t.log 2>&1; then \
-	    tail -n 80 $(SANITIZE_DIR)/test_results/$$t.log; failed="$$failed $$t"; \
-	  fi; \
-	  grep -E '^\[  (PASSED|FAILED)  \]' $(SANITIZE_DIR)/test_results/$$t.log | head -n 1; \
-	done; \
-	if [ -n "$$failed" ]; then echo "test-sanitize FAILED:$$failed (logs: $(SANITIZE_DIR)/test_results/)"; exit 1; fi
+	@rm -rf $(SANITIZE_DIR)/test_results
+	@source $(SANITIZE_DIR)/devel/setup.bash && export $(SANITIZE_ENV) && \
+	  .ci/sanitize_tests.sh $(SANITIZE_DIR)/devel $(SANITIZE_DIR)/test_results $(JOBS) $(SANITIZE_GTESTS)
 	@/usr/bin/python3 .ci/test_summary.py $(SANITIZE_DIR)/test_results
 
 FORMAT_FILES = $(shell git ls-files '*.cpp' '*.h' '*.hpp')
