@@ -95,17 +95,15 @@ if(CATKIN_ENABLE_TESTING)
     add_rostest(test/registration_gravity_bag.test DEPENDENCIES tagloc_fixtures tagloc_registration_nodelet
       ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures
       map_path:=${CMAKE_BINARY_DIR}/tagloc_registration_gravity_bag_test_map.yaml)
-    # Nodelets loaded and unloaded 30 times into one manager while images flow: services, output, manager RSS. Only
-    # the registration nodelet here: with kinds:="localisation registration" the localisation nodelet is cycled too,
-    # and one of its instances sometimes answers no ~reload_map call although the service is advertised (a known
-    # defect, docs/ROBUSTNESS.md).
+    # Both nodelets loaded and unloaded 30 times each into one manager while images flow: services, output, manager
+    # RSS (docs/ROBUSTNESS.md).
     catkin_add_executable_with_gtest(tagloc_nodelet_cycles-test test/test_nodelet_cycles.cpp EXCLUDE_FROM_ALL)
     target_link_libraries(tagloc_nodelet_cycles-test ${catkin_LIBRARIES})
     add_dependencies(tagloc_nodelet_cycles-test ${catkin_EXPORTED_TARGETS})
     target_compile_options(tagloc_nodelet_cycles-test PRIVATE ${TAGLOC_WARNINGS})
     add_rostest(test/nodelet_cycles.test DEPENDENCIES tagloc_nodelet_cycles-test tagloc_fixtures
       tagloc_registration_nodelet tagloc_localisation_nodelet
-      ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures kinds:=registration
+      ARGS fixtures:=${CMAKE_BINARY_DIR}/tagloc_fixtures
       map_path:=${CMAKE_BINARY_DIR}/tagloc_nodelet_cycles_test_map.yaml)
   else()
     message(STATUS "tagloc_registration: no tagloc_fixtures: the services and lab rostests are skipped")

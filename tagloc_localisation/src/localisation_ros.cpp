@@ -63,6 +63,9 @@ LocalisationRos::LocalisationRos(ros::NodeHandle nh, ros::NodeHandle pnh, const 
   camera_sub_ = it_->subscribeCamera("image", static_cast<uint32_t>(params_.queue_size),
                                      &LocalisationRos::imageCallback, this, hints);
   ok_ = true;
+  // The service last: the manager's threads serve it while this constructor still runs, so a client that finds
+  // ~reload_map must find the nodelet whole (a reload racing the first map's load and its static tf broke the call).
+  reload_srv_ = pnh_.advertiseService("reload_map", &LocalisationRos::reloadMap, this);
   NODELET_INFO("tagloc localisation: estimator %s, images on %s, %s -> %s", params_.estimator.c_str(),
                camera_sub_.getTopic().c_str(), params_.world_frame.c_str(),
                (params_.odom_frame.empty() ? params_.base_frame : params_.odom_frame).c_str());
@@ -106,7 +109,6 @@ void LocalisationRos::advertise()
   pose_pub_ = pnh_.advertise<geometry_msgs::PoseWithCovarianceStamped>("pose", 100);
   path_pub_ = pnh_.advertise<nav_msgs::Path>("path", 1, true);
   detections_pub_ = pnh_.advertise<tagloc_msgs::TagDetectionArray>("detections", 100);
-  reload_srv_ = pnh_.advertiseService("reload_map", &LocalisationRos::reloadMap, this);
   path_timer_ =
       nh_.createSteadyTimer(ros::WallDuration(1.0 / params_.path_publish_rate), &LocalisationRos::publishPath, this);
 }
@@ -668,6 +670,12 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   stat.add("windows at full resolution (small tags)", c.full_res_windows);
   stat.add("windows from search seeds", c.seeded_windows);
   stat.add("tracking losses (windows found no map tag)", c.lost_frames);
+  diagnoseAiding(stat, c);
+  stat.add("last problem", pipeline_->lastProblem());
+}
+
+void LocalisationRos::diagnoseAiding(diagnostic_updater::DiagnosticStatusWrapper& stat, const PipelineCounters& c)
+{
   if (imu_sub_)
   {
     std::lock_guard<std::mutex> lock(imu_mutex_);
@@ -703,7 +711,6 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
                                std::to_string(pressure_refused_) + " not used");
     }
   }
-  stat.add("last problem", pipeline_->lastProblem());
 }
 
 }  // namespace tagloc

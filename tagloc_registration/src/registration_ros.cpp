@@ -225,17 +225,6 @@ bool RegistrationRos::start()
   markers_pub_ = pnh_.advertise<visualization_msgs::MarkerArray>("markers", 1, true);
   report_pub_ = pnh_.advertise<std_msgs::String>("report", 1, true);
   detections_pub_ = pnh_.advertise<tagloc_msgs::TagDetectionArray>("detections", 10);
-  ros::NodeHandle register_nh(pnh_), map_nh(pnh_);
-  register_nh.setCallbackQueue(&register_queue_);
-  map_nh.setCallbackQueue(&map_queue_);
-  register_srv_ = register_nh.advertiseService("register_pair", &RegistrationRos::registerPairCallback, this);
-  save_srv_ = map_nh.advertiseService("save_map", &RegistrationRos::saveMapCallback, this);
-  reset_srv_ = map_nh.advertiseService("reset", &RegistrationRos::resetCallback, this);
-  register_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &register_queue_);
-  map_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &map_queue_);
-  register_spinner_->start();
-  map_spinner_->start();
-
   attitudes_ = AttitudeBuffer(2.0, params_.imu_max_gap);
   depths_ = ScalarBuffer(5.0, params_.pressure_max_gap);
   if (!params_.imu_topic.empty())
@@ -266,10 +255,26 @@ bool RegistrationRos::start()
   diagnostics_.setHardwareID("camera " + image_topic_);
   diagnostics_.add("registration", this, &RegistrationRos::diagnose);
   diagnostics_timer_ = pnh_.createTimer(ros::Duration(1.0), [this](const ros::TimerEvent&) { diagnostics_.update(); });
+  startServices();  // last: a client that finds them finds the nodelet whole
   NODELET_INFO_STREAM("registering " << params_.tag_family << " tags of " << params_.tag_size << " m from "
                                      << image_topic_ << " (reference tag " << params_.reference_tag << ", world frame "
                                      << params_.world_frame << "); call " << pnh_.resolveName("register_pair"));
   return true;
+}
+
+void RegistrationRos::startServices()
+{
+  // register_pair on a thread of its own (a long call blocks nothing else), save_map and reset on another
+  ros::NodeHandle register_nh(pnh_), map_nh(pnh_);
+  register_nh.setCallbackQueue(&register_queue_);
+  map_nh.setCallbackQueue(&map_queue_);
+  register_srv_ = register_nh.advertiseService("register_pair", &RegistrationRos::registerPairCallback, this);
+  save_srv_ = map_nh.advertiseService("save_map", &RegistrationRos::saveMapCallback, this);
+  reset_srv_ = map_nh.advertiseService("reset", &RegistrationRos::resetCallback, this);
+  register_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &register_queue_);
+  map_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &map_queue_);
+  register_spinner_->start();
+  map_spinner_->start();
 }
 
 void RegistrationRos::checkCameraFrame(const std::string& frame_id)
@@ -544,35 +549,40 @@ void RegistrationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   status.add("camera frame", frame_mismatch.empty() ? params_.camera_frame : frame_mismatch);
   if (imu_sub_)
   {
-    GravityEstimate gravity;
-    {
-      std::lock_guard<std::mutex> lock(map_mutex_);
-      gravity = registrar_->gravity();
-    }
-    std::lock_guard<std::mutex> lock(sensor_mutex_);
-    status.add("imu", imu_sub_.getTopic() + ": " + std::to_string(imu_messages_) + " messages (" +
-                          std::to_string(imu_without_orientation_) + " without orientation, ignored)");
-    if (pressure_sub_)
-    {
-      status.add("pressure", pressure_sub_.getTopic() + ": " + std::to_string(pressure_messages_) + " messages");
-    }
-    status.add("images with gravity", aided_images_);
-    status.add("images without gravity", unaided_images_);
-    status.add("last problem of the sensors", aiding_problem_.empty() ? "none" : aiding_problem_);
-    if (gravity.ok)
-    {
-      status.add("gravity samples used", gravity.records);
-      status.add("gravity", "from " + std::to_string(gravity.frames) + " images (" + std::to_string(gravity.rejected) +
-                                " gated out), sigma " + text::fixed(gravity.sigma * 180.0 / M_PI, 3) + " deg");
-      status.add("reference depth", gravity.has_depth ? text::fixed(gravity.depth, 3) + " m, sigma " +
-                                                            text::fixed(gravity.depth_sigma, 3) + " m"
-                                                      : std::string("none (no pressure at the images)"));
-    }
-    else
-    {
-      status.add("gravity samples used", 0);
-      status.add("gravity", "none: " + gravity.error);
-    }
+    diagnoseSensors(status);
+  }
+}
+
+void RegistrationRos::diagnoseSensors(diagnostic_updater::DiagnosticStatusWrapper& status)
+{
+  GravityEstimate gravity;
+  {
+    std::lock_guard<std::mutex> lock(map_mutex_);
+    gravity = registrar_->gravity();
+  }
+  std::lock_guard<std::mutex> lock(sensor_mutex_);
+  status.add("imu", imu_sub_.getTopic() + ": " + std::to_string(imu_messages_) + " messages (" +
+                        std::to_string(imu_without_orientation_) + " without orientation, ignored)");
+  if (pressure_sub_)
+  {
+    status.add("pressure", pressure_sub_.getTopic() + ": " + std::to_string(pressure_messages_) + " messages");
+  }
+  status.add("images with gravity", aided_images_);
+  status.add("images without gravity", unaided_images_);
+  status.add("last problem of the sensors", aiding_problem_.empty() ? "none" : aiding_problem_);
+  if (gravity.ok)
+  {
+    status.add("gravity samples used", gravity.records);
+    status.add("gravity", "from " + std::to_string(gravity.frames) + " images (" + std::to_string(gravity.rejected) +
+                              " gated out), sigma " + text::fixed(gravity.sigma * 180.0 / M_PI, 3) + " deg");
+    status.add("reference depth", gravity.has_depth ? text::fixed(gravity.depth, 3) + " m, sigma " +
+                                                          text::fixed(gravity.depth_sigma, 3) + " m"
+                                                    : std::string("none (no pressure at the images)"));
+  }
+  else
+  {
+    status.add("gravity samples used", 0);
+    status.add("gravity", "none: " + gravity.error);
   }
 }
 
@@ -643,49 +653,52 @@ std::optional<Eigen::Isometry3d> RegistrationRos::mount(const std::string& targe
   }
 }
 
-FrameAiding RegistrationRos::aidingAt(const std_msgs::Header& image)
+std::optional<GravityMeasurement> RegistrationRos::gravityAt(const std_msgs::Header& image, std::string* problem)
 {
-  FrameAiding aiding;
   const double stamp = image.stamp.toSec();
   std::optional<Eigen::Vector3d> down_imu;
-  std::optional<double> base_depth;
   std::string imu_frame;
-  std::string problem;
   {
     std::lock_guard<std::mutex> lock(sensor_mutex_);
     down_imu = attitudes_.downAt(stamp);
     imu_frame = imu_frame_;
-    if (pressure_sub_)
-    {
-      base_depth = depths_.valueAt(stamp);
-    }
     if (!down_imu)
     {
       const auto newest = attitudes_.newestStamp();
-      problem = "no IMU attitude on " + imu_sub_.getTopic() + " within ~imu_max_gap of the image at " +
-                text::fixed(stamp, 3) + " s (" +
-                (newest ? "newest at " + text::fixed(*newest, 3) + " s" : std::string("none received yet")) + ")";
+      *problem = "no IMU attitude on " + imu_sub_.getTopic() + " within ~imu_max_gap of the image at " +
+                 text::fixed(stamp, 3) + " s (" +
+                 (newest ? "newest at " + text::fixed(*newest, 3) + " s" : std::string("none received yet")) + ")";
+      return std::nullopt;
     }
   }
-  if (down_imu)
+  const auto T_cam_imu = mount(image.frame_id, imu_frame, problem);
+  if (!T_cam_imu)
   {
-    const auto T_cam_imu = mount(image.frame_id, imu_frame, &problem);
-    if (T_cam_imu)
-    {
-      GravityMeasurement g{(T_cam_imu->linear() * *down_imu).normalized(), params_.imu_attitude_sigma};
-      const std::string bad = checkGravityMeasurement(g);
-      if (bad.empty())
-      {
-        aiding.gravity = g;
-      }
-      else
-      {
-        problem = "IMU gravity at the image unusable: " + bad;
-      }
-    }
+    return std::nullopt;
   }
+  GravityMeasurement g{(T_cam_imu->linear() * *down_imu).normalized(), params_.imu_attitude_sigma};
+  const std::string bad = checkGravityMeasurement(g);
+  if (!bad.empty())
+  {
+    *problem = "IMU gravity at the image unusable: " + bad;
+    return std::nullopt;
+  }
+  return g;
+}
+
+FrameAiding RegistrationRos::aidingAt(const std_msgs::Header& image)
+{
+  FrameAiding aiding;
+  const double stamp = image.stamp.toSec();
+  std::string problem;
+  aiding.gravity = gravityAt(image, &problem);
   if (aiding.gravity && pressure_sub_)
   {
+    std::optional<double> base_depth;
+    {
+      std::lock_guard<std::mutex> lock(sensor_mutex_);
+      base_depth = depths_.valueAt(stamp);
+    }
     if (!base_depth)
     {
       problem = "no pressure on " + pressure_sub_.getTopic() + " within ~pressure_max_gap of the image at " +

@@ -103,6 +103,8 @@ private:
   void publishPath(const ros::SteadyTimerEvent&);
   bool reloadMap(std_srvs::Trigger::Request& req, std_srvs::Trigger::Response& res);
   void diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat);
+  /// The IMU's, the pressure sensor's and the odometry's part of diagnose().
+  void diagnoseAiding(diagnostic_updater::DiagnosticStatusWrapper& stat, const PipelineCounters& c);
 
   ros::NodeHandle nh_, pnh_;
   std::string name_;

@@ -69,6 +69,8 @@ public:
   /// Reads the parameters and, when they are all valid, subscribes and advertises. False (and nothing started,
   /// the reason logged with NODELET_FATAL) on a bad parameter.
   bool start();
+  /// register_pair, save_map and reset, each queue with its spinner.
+  void startServices();
 
   /// Logger name for the NODELET_* macros.
   const std::string& getName() const
@@ -103,6 +105,8 @@ private:
   void setLastCall(const std::string& message, bool ok);
   /// Diagnostics: the map (tags, edges, unconnected tags), the last call, the camera.
   void diagnose(diagnostic_updater::DiagnosticStatusWrapper& status);
+  /// The IMU's and the pressure sensor's part of diagnose().
+  void diagnoseSensors(diagnostic_updater::DiagnosticStatusWrapper& status);
   /// tf world_frame -> tag_<id> (one static broadcaster, one vector), ~markers and ~report from the registrar.
   void publishMap();
   void imuCallback(const sensor_msgs::ImuConstPtr& msg);
@@ -110,6 +114,8 @@ private:
   /// The IMU's gravity and the camera's depth at an image (camera frame = its frame_id), what the sensors can give
   /// (image thread only; what they cannot is warned, throttled, and kept for the diagnostics).
   FrameAiding aidingAt(const std_msgs::Header& image);
+  /// The IMU's down at the image, in its camera frame; none (*problem says why) without a sample or a mount.
+  std::optional<GravityMeasurement> gravityAt(const std_msgs::Header& image, std::string* problem);
   /// Static tf target <- source, cached once found (the mounts are static); nothing (the reason in *why) otherwise.
   std::optional<Eigen::Isometry3d> mount(const std::string& target, const std::string& source, std::string* why);
 
