@@ -323,7 +323,7 @@ TEST(SimSelfCheck, CornersStayOnTheTruthWhereTheWhiteIsClipped)
 {
   // paper 0.88 of full scale (the default): gain 1.15 + 0.2 puts the white at 0.84-1.19 x 255 across the tag (as the
   // lab's tag 8), 1.3 + 0.3 at 0.88-1.41 x 255 (clipped over more than half of it). Measured corner RMS 0.039 and
-  // 0.083 px (the gradient centroid alone: 0.191 and 0.306 px; an unclipped tag: 0.018 px, CornerPixelBiasIsZero):
+  // 0.082 px (the gradient centroid alone: 0.191 and 0.306 px; an unclipped tag: 0.018 px, CornerPixelBiasIsZero):
   // where most of an edge's bright side is clipped the fit has only the lower part of the step to go by.
   for (const auto& [gain, gradient, bound] :
        std::vector<std::tuple<double, double, double>>{{1.15, 0.2, 0.06}, {1.3, 0.3, 0.09}})

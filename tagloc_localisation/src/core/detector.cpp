@@ -141,6 +141,8 @@ constexpr double kClipMargin = 0.05;           // fitClippedEdges(): clipped by 
 constexpr double kStripHalfWidth = 0.75;       // fitClippedEdges(): pixels this close to a profile line take part (px)
 constexpr double kMinClippedFitMass = 48.0;    // fitClippedEdges(): the least summed pixel weight of a fit
 constexpr int kMaxClippedFitIterations = 100;  // fitClippedEdges(): Levenberg-Marquardt steps at most
+constexpr double kClippedFitSettledPx = 1e-3;  // fitClippedEdges(): converged when no line would move more at its
+                                               // pixels, nor a blur by this fraction (20 times below corner noise)
 
 /**
  * The plane the edges are straight in, and its map to pixels: the undistorted normalised image plane of a camera
@@ -480,13 +482,13 @@ bool gatherEdgePixels(const cv::Mat& gray, const FitPlane& plane, const Eigen::V
  * saturated edge of the pair measures it (opposite edges are nearly parallel, so a motion blur widens both alike);
  * all four edges take part; an edge saturated on both sides (its black at 0 and its white at 255) is left out, as
  * nothing tells its step's height. Levenberg-Marquardt from the lines, the grey levels either side and sigma 0.7 px,
- * until the Gauss-Newton step moves no line and no blur by more than 1e-6 or no damped step lowers the cost (at most
- * kMaxClippedFitIterations). A line is replaced (variances: the fit's residual variance times the inverse normal
- * matrix, times EdgePixels::shared) when its edge read a saturated pixel and its white is above full scale (or its
- * black below 0) by more than twice the noise and kClipMargin of its contrast: a step clipped in its top 5 % moves the
- * centroid by a few hundredths of a pixel, and there the centroid is steadier. False (lines unchanged) when the pixels'
- * weights sum to less than kMinClippedFitMass, or the fit does not converge to a sigma of 0.2-3 px, positive contrasts
- * and edges within a pixel of their lines.
+ * until the Gauss-Newton step moves no line by more than kClippedFitSettledPx at its pixels and no blur by that
+ * fraction, or no damped step lowers the cost (at most kMaxClippedFitIterations). A line is replaced (variances: the
+ * fit's residual variance times the inverse normal matrix, times EdgePixels::shared) when its edge read a saturated
+ * pixel and its white is above full scale (or its black below 0) by more than twice the noise and kClipMargin of its
+ * contrast: a step clipped in its top 5 % moves the centroid by a few hundredths of a pixel, and there the centroid is
+ * steadier. False (lines unchanged) when the pixels' weights sum to less than kMinClippedFitMass, or the fit does not
+ * converge to a sigma of 0.2-3 px, positive contrasts and edges within a pixel of their lines.
  */
 bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::array<Line2, 4>* lines)
 {
@@ -621,7 +623,18 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
   double cost = evaluate(x, &H, &g);
   double lambda = 1e-3;
   bool converged = false;
-  // converged when the undamped (Gauss-Newton) step would move no line and the blur by more than 1e-6
+  // converged when the undamped (Gauss-Newton) step would move no line by more than kClippedFitSettledPx at its
+  // pixels (offset and angle are in the fit plane's units: d t / d offset = c, d t / d angle = c u) and no blur by
+  // that fraction
+  std::array<double, 4> reach_offset{}, reach_angle{};
+  for (int k = 0; k < 4; ++k)
+  {
+    for (const auto& p : edges[k].pixels)
+    {
+      reach_offset[k] = std::max(reach_offset[k], std::abs(p.c));
+      reach_angle[k] = std::max(reach_angle[k], std::abs(p.cu));
+    }
+  }
   const auto settled = [&]()
   {
     Matrix A = H;
@@ -630,9 +643,10 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
     double moved = std::max(std::abs(step[kSigma]), std::abs(step[kSigma + 1]));
     for (int k = 0; k < 4; ++k)
     {
-      moved = std::max(moved, std::abs(step[kPerEdge * k]) + std::abs(step[kPerEdge * k + 1]));
+      moved = std::max(
+          moved, reach_offset[k] * std::abs(step[kPerEdge * k]) + reach_angle[k] * std::abs(step[kPerEdge * k + 1]));
     }
-    return step.allFinite() && moved < 1e-6;
+    return step.allFinite() && moved < kClippedFitSettledPx;
   };
   for (int iteration = 0; iteration < kMaxClippedFitIterations && !converged; ++iteration)
   {
@@ -682,12 +696,7 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
     {
       continue;
     }
-    double max_c = 0.0;
-    for (const auto& p : edges[k].pixels)
-    {
-      max_c = std::max(max_c, std::abs(p.c));
-    }
-    if (!(std::abs(x[o + 5]) < x[o + 4]) || !(std::abs(x[o] * max_c) <= 1.0))
+    if (!(std::abs(x[o + 5]) < x[o + 4]) || !(std::abs(x[o] * reach_offset[k]) <= 1.0))
     {
       return false;
     }
