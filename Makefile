@@ -128,8 +128,8 @@ fuzz:
 
 # ---- the gtests under AddressSanitizer + UBSan (docs/ROBUSTNESS.md) ------------------------------------------------
 # A second catkin workspace build in build-sanitize/ (gcc, -O1 -g1: line tables for the reports; -O2 -g compiled
-# too slowly for CI); only the gtests and what they link are built; then each gtest in JOBS shards at a time
-# (.ci/sanitize_tests.sh). Any sanitizer report fails the run.
+# too slowly for CI); only the gtests and what they link are built; then each gtest in 2 x JOBS shards, JOBS at a
+# time (.ci/sanitize_tests.sh). Any sanitizer report fails the run.
 SANITIZE_DIR := $(ROOT)/build-sanitize
 SANITIZE_FLAGS := -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer
 # the slowest first (the shards of the renderer's tests take longest)

@@ -64,7 +64,8 @@ LocalisationRos::LocalisationRos(ros::NodeHandle nh, ros::NodeHandle pnh, const 
                                      &LocalisationRos::imageCallback, this, hints);
   ok_ = true;
   // The service last: the manager's threads serve it while this constructor still runs, so a client that finds
-  // ~reload_map must find the nodelet whole (a reload racing the first map's load and its static tf broke the call).
+  // ~reload_map must find the nodelet whole (a reload racing the first map's load could write the static tf
+  // broadcaster from two threads).
   reload_srv_ = pnh_.advertiseService("reload_map", &LocalisationRos::reloadMap, this);
   NODELET_INFO("tagloc localisation: estimator %s, images on %s, %s -> %s", params_.estimator.c_str(),
                camera_sub_.getTopic().c_str(), params_.world_frame.c_str(),

@@ -406,6 +406,7 @@ struct EdgePixels
   int saturated_low = 0, saturated_high = 0;  // pixels at 0, at 255
   Eigen::Vector2d normal;                     // the line's outward normal, fit plane
   double shared = 1.0;                        // profile strips per pixel along the edge (at least 1)
+  double max_c = 0.0, max_cu = 0.0;           // the largest |c| and |cu| of the pixels (px per unit offset, angle)
 };
 
 /**
@@ -427,6 +428,8 @@ bool gatherEdgePixels(const cv::Mat& gray, const FitPlane& plane, const Eigen::V
   out->pixels.reserve(kEdgeSamples * 12);
   out->saturated_low = 0;
   out->saturated_high = 0;
+  out->max_c = 0.0;
+  out->max_cu = 0.0;
   for (int j = 0; j < kEdgeSamples; ++j)
   {
     const ProfileSample at = profileSample(plane, a, b, n, j);
@@ -460,6 +463,8 @@ bool gatherEdgePixels(const cv::Mat& gray, const FitPlane& plane, const Eigen::V
         out->saturated_low += row[x] == 0;
         out->saturated_high += row[x] == 255;
         out->pixels.push_back({t, c, c * u, v, static_cast<double>(row[x]), wide, narrow, std::min(1.0, weight)});
+        out->max_c = std::max(out->max_c, std::abs(c));
+        out->max_cu = std::max(out->max_cu, std::abs(c * u));
       }
     }
   }
@@ -626,15 +631,6 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
   // converged when the undamped (Gauss-Newton) step would move no line by more than kClippedFitSettledPx at its
   // pixels (offset and angle are in the fit plane's units: d t / d offset = c, d t / d angle = c u) and no blur by
   // that fraction
-  std::array<double, 4> reach_offset{}, reach_angle{};
-  for (int k = 0; k < 4; ++k)
-  {
-    for (const auto& p : edges[k].pixels)
-    {
-      reach_offset[k] = std::max(reach_offset[k], std::abs(p.c));
-      reach_angle[k] = std::max(reach_angle[k], std::abs(p.cu));
-    }
-  }
   const auto settled = [&]()
   {
     Matrix A = H;
@@ -644,7 +640,7 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
     for (int k = 0; k < 4; ++k)
     {
       moved = std::max(
-          moved, reach_offset[k] * std::abs(step[kPerEdge * k]) + reach_angle[k] * std::abs(step[kPerEdge * k + 1]));
+          moved, edges[k].max_c * std::abs(step[kPerEdge * k]) + edges[k].max_cu * std::abs(step[kPerEdge * k + 1]));
     }
     return step.allFinite() && moved < kClippedFitSettledPx;
   };
@@ -696,7 +692,7 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
     {
       continue;
     }
-    if (!(std::abs(x[o + 5]) < x[o + 4]) || !(std::abs(x[o] * reach_offset[k]) <= 1.0))
+    if (!(std::abs(x[o + 5]) < x[o + 4]) || !(std::abs(x[o] * edges[k].max_c) <= 1.0))
     {
       return false;
     }

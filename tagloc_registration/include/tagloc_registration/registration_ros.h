@@ -69,8 +69,6 @@ public:
   /// Reads the parameters and, when they are all valid, subscribes and advertises. False (and nothing started,
   /// the reason logged with NODELET_FATAL) on a bad parameter.
   bool start();
-  /// register_pair, save_map and reset, each queue with its spinner.
-  void startServices();
 
   /// Logger name for the NODELET_* macros.
   const std::string& getName() const
@@ -103,6 +101,8 @@ private:
   void saveMap(const tagloc_msgs::SaveMap::Request& req, tagloc_msgs::SaveMap::Response& res);
   bool resetCallback(std_srvs::Trigger::Request& req, std_srvs::Trigger::Response& res);
   void setLastCall(const std::string& message, bool ok);
+  /// register_pair on a queue and thread of its own, save_map and reset on another (start(), last).
+  void startServices();
   /// Diagnostics: the map (tags, edges, unconnected tags), the last call, the camera.
   void diagnose(diagnostic_updater::DiagnosticStatusWrapper& status);
   /// The IMU's and the pressure sensor's part of diagnose().
