@@ -507,14 +507,21 @@ void LocalisationRos::publish(const PipelineResult& result)
     publishDetections(messages.image->header, result);
     if (result.estimate.valid)
     {
+      PoseEstimate published = result.estimate;
       if (odometry_pub_)
       {
         std::lock_guard<std::mutex> lock(odometry_mutex_);
         // the image's own pose: the odometry takes each image as independent of the others
+        std::optional<OdometryEstimate> at_image;
         odometry_.addPose(messages.image->header.stamp.toSec(), result.estimate.image_T_world_base,
-                          result.estimate.image_covariance);
+                          result.estimate.image_covariance, params_.pose_from_odometry ? &at_image : nullptr);
+        if (at_image)
+        {
+          published.T_world_base = at_image->T_world_base;
+          published.covariance = at_image->pose_covariance;
+        }
       }
-      publishPose(messages.image->header, result.estimate);
+      publishPose(messages.image->header, published);
     }
     else if (!result.estimate.message.empty())
     {

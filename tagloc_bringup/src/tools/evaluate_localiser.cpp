@@ -99,7 +99,8 @@ struct LockIns
   }
 };
 
-const char* kEstimators[] = {"fused", "best_tag", "fused+imu", "fused per image"};
+// fused+imu+odometry: what ~pose gives with the IMU (the odometry's estimate at the image after its pose)
+const char* kEstimators[] = {"fused", "best_tag", "fused+imu", "fused per image", "fused+imu+odometry"};
 const char* kClasses[] = {"one tag", "far frontal", "grazing beside near", "several good", "all with a tag"};
 }  // namespace
 
@@ -187,6 +188,7 @@ int main(int argc, char** argv)
   if (with_imu)
   {
     active.push_back(2);
+    active.push_back(4);
   }
   if (with_per_image)
   {
@@ -206,7 +208,7 @@ int main(int argc, char** argv)
   const char* kSince[] = {"poses coming (< 0.15 s)", "0.15-1 s without", "1-2 s without", "2-5 s without",
                           "> 5 s without"};
   Stats odo[5];
-  int odo_stopped = 0;
+  int odo_stopped = 0, odo_refused = 0;  // images whose pose the odometry refused (fused+imu+odometry: its prediction)
   // the nodelet's default pressure noise, in metres of this scene's water
   const double depth_sigma = LocalisationParams().pressure_sigma / (scene.water.density * kStandardGravity);
   AttitudeAiding aiding{AttitudeAidingParams()};
@@ -220,7 +222,7 @@ int main(int argc, char** argv)
       imu_buffer.add({s.stamp, s.q_G_imu});
     }
   }
-  int one_tag_over_1deg[4] = {0, 0, 0, 0};
+  int one_tag_over_1deg[5] = {0, 0, 0, 0, 0};
   int aided_with_prior = 0, aided_with_heading = 0, aided_refused_conflict = 0;
   std::ofstream csv;
   if (!frames_csv.empty())
@@ -228,11 +230,10 @@ int main(int argc, char** argv)
     csv.open(frames_csv);
     csv << "frame,t,class,visible,fused_ok,fused_err,fused_rot_deg,fused_nees,fused_ambiguous,best_ok,best_err,"
            "best_rot_deg,best_nees,image_err,image_rot_deg,image_nees,imu_ok,imu_err,imu_rot_deg,imu_nees,imu_image_"
-           "err,"
-           "imu_image_rot_deg\n";
+           "err,imu_image_rot_deg,odom_err,odom_rot_deg,odom_nees\n";
   }
-  Stats stats[5][4];
-  LockIns locks[4];
+  Stats stats[5][5];
+  LockIns locks[5];
   int frames_with_tag = 0;
   const unsigned n = static_cast<unsigned>(std::floor(path->duration() * fps + 1e-9)) + 1;
   for (unsigned k = 0; k < n; ++k)
@@ -291,8 +292,9 @@ int main(int argc, char** argv)
         obs.push_back(*o);
       }
     }
-    PoseEstimate e[4] = {fused.estimate(obs, map, camera, scene.T_base_cam, stamp),
-                         best.estimate(obs, map, camera, scene.T_base_cam, stamp), PoseEstimate(), PoseEstimate()};
+    PoseEstimate e[5] = {fused.estimate(obs, map, camera, scene.T_base_cam, stamp),
+                         best.estimate(obs, map, camera, scene.T_base_cam, stamp), PoseEstimate(), PoseEstimate(),
+                         PoseEstimate()};
     motion_restarts += e[0].motion == MotionUpdate::kRestarted;
     if (with_per_image)
     {
@@ -336,9 +338,17 @@ int main(int argc, char** argv)
                           depthFromPressure(p.fluid_pressure, scene.water.surface_pressure, scene.water.density),
                           depth_sigma);
       }
+      e[4] = e[2];
       if (e[2].valid)
       {
-        odometry.addPose(stamp, e[2].image_T_world_base, e[2].image_covariance);
+        std::optional<OdometryEstimate> after;
+        const OdometryUpdate u = odometry.addPose(stamp, e[2].image_T_world_base, e[2].image_covariance, &after);
+        odo_refused += u == OdometryUpdate::kRejected && after;
+        if (after)
+        {
+          e[4].T_world_base = after->T_world_base;
+          e[4].covariance = after->pose_covariance;
+        }
       }
       if (const std::optional<OdometryEstimate> o = odometry.estimate())
       {
@@ -357,7 +367,7 @@ int main(int argc, char** argv)
         ++odo_stopped;
       }
     }
-    double err[4] = {-1, -1, -1, -1}, rot[4] = {-1, -1, -1, -1}, ne[4] = {-1, -1, -1, -1};
+    double err[5] = {-1, -1, -1, -1, -1}, rot[5] = {-1, -1, -1, -1, -1}, ne[5] = {-1, -1, -1, -1, -1};
     for (int m : active)
     {
       if (e[m].valid)
@@ -439,7 +449,8 @@ int main(int argc, char** argv)
           << err[1] << "," << rot[1] << "," << ne[1] << "," << err[3] << "," << rot[3] << "," << ne[3] << ","
           << e[2].valid << "," << err[2] << "," << rot[2] << "," << ne[2] << ","
           << (e[2].valid ? positionError(e[2].image_T_world_base) : -1.0) << ","
-          << (e[2].valid ? rotationError(e[2].image_T_world_base) : -1.0) << "\n";
+          << (e[2].valid ? rotationError(e[2].image_T_world_base) : -1.0) << "," << err[4] << "," << rot[4] << ","
+          << ne[4] << "\n";
     }
   }
   std::printf("tagloc_evaluate_localiser: scene %s, %s, %u frames at %.0f Hz, %d with a map tag fully visible\n",
@@ -475,7 +486,7 @@ int main(int argc, char** argv)
   std::printf("lock-ins: fused %zu, best_tag %zu", locks[0].frames.size(), locks[1].frames.size());
   if (with_imu)
   {
-    std::printf(", fused+imu %zu", locks[2].frames.size());
+    std::printf(", fused+imu %zu, fused+imu+odometry %zu", locks[2].frames.size(), locks[4].frames.size());
   }
   if (with_per_image)
   {
@@ -489,7 +500,7 @@ int main(int argc, char** argv)
   }
   if (with_imu)
   {
-    std::printf(", fused+imu %d", one_tag_over_1deg[2]);
+    std::printf(", fused+imu %d, fused+imu+odometry %d", one_tag_over_1deg[2], one_tag_over_1deg[4]);
     std::printf(
         "\nfused+imu: %d estimates with the attitude prior (%d with a heading), %d refused as the corners and "
         "the IMU disagreed",
@@ -510,9 +521,10 @@ int main(int argc, char** argv)
     const OdometryCounters& c = odometry.counters();
     std::printf(
         "odometry: poses accepted %lu, refused %lu, restarts after refused poses %lu, starts %lu, depths %lu / "
-        "%lu refused, stops: IMU gap %lu, IMU out of range %lu, dead reckoning %lu, uncertain %lu",
+        "%lu refused, stops: IMU gap %lu, IMU out of range %lu, dead reckoning %lu, uncertain %lu; fused+imu+odometry "
+        "is its prediction at %d images whose pose it refused",
         c.poses_accepted, c.poses_rejected, c.restarts_rejected, c.starts, c.depths_accepted, c.depths_rejected,
-        c.stops_imu_gap, c.stops_imu_range, c.stops_dead_reckoning, c.stops_uncertain);
+        c.stops_imu_gap, c.stops_imu_range, c.stops_dead_reckoning, c.stops_uncertain, odo_refused);
   }
   std::printf("\n");
   return 0;

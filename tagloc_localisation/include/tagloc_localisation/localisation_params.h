@@ -43,10 +43,12 @@ struct LocalisationParams
   std::string imu_topic;
   /// sensor_msgs/FluidPressure topic: with imu_topic, its depth corrects ~odometry.
   std::string pressure_topic;
-  double imu_max_gap = 0.1;              ///< s: IMU samples further apart than this are not interpolated between
-  AttitudeAidingParams aiding;           ///< noise of the IMU's attitude, the heading tie
-  bool odometry = true;                  ///< with imu_topic: ~odometry (odometry_filter.h) at the IMU's rate
-  bool odometry_tf = false;              ///< with publish_tf: the tf from ~odometry (IMU rate) instead of from ~pose
+  double imu_max_gap = 0.1;     ///< s: IMU samples further apart than this are not interpolated between
+  AttitudeAidingParams aiding;  ///< noise of the IMU's attitude, the heading tie
+  bool odometry = true;         ///< with imu_topic: ~odometry (odometry_filter.h) at the IMU's rate
+  bool odometry_tf = false;     ///< with publish_tf: the tf from ~odometry (IMU rate) instead of from ~pose
+  /// while ~odometry runs: ~pose is its estimate at the image's stamp (false: the image's own estimate)
+  bool pose_from_odometry = true;
   double water_density = 1025.0;         ///< kg/m^3
   double surface_pressure = 101325.0;    ///< Pa
   double pressure_sigma = 150.0;         ///< Pa: the pressure sensor's noise (1.5 cm of sea water)
@@ -129,6 +131,7 @@ void visitParameters(LocalisationParams& p, Visitor&& visit)
   OdometryFilterParams& o = p.odometry_filter;
   visit("odometry", p.odometry);
   visit("odometry_tf", p.odometry_tf);
+  visit("pose_from_odometry", p.pose_from_odometry);
   visit("gyro_noise", o.gyro_noise);
   visit("accel_noise", o.accel_noise);
   visit("gyro_bias_random_walk", o.gyro_bias_random_walk);

@@ -132,8 +132,14 @@ public:
 
   /// An IMU reading; false (ignored) when not finite or not newer than the newest.
   bool addReading(const InertialReading& reading);
-  /// An image's pose of base in world with its covariance (fused_pose.h convention).
-  OdometryUpdate addPose(double stamp, const Eigen::Isometry3d& T_world_base, const Matrix6d& covariance);
+  /**
+   * @brief An image's pose of base in world with its covariance (fused_pose.h convention). With `at_stamp`: the
+   * filter's estimate at the pose's stamp right after it, while the filter runs: the image, the IMU and the depths
+   * before it together when the pose was accepted (or the pose itself when it started the filter), the prediction of
+   * the IMU and the depths alone when the gate refused it; nothing when the filter does not run.
+   */
+  OdometryUpdate addPose(double stamp, const Eigen::Isometry3d& T_world_base, const Matrix6d& covariance,
+                         std::optional<OdometryEstimate>* at_stamp = nullptr);
   /// The pressure sensor's depth (m, positive down) and its sigma (m).
   OdometryUpdate addDepth(double stamp, double depth, double sigma);
 
@@ -186,8 +192,10 @@ private:
     double depth = 0.0, depth_sigma = 0.0;
   };
 
-  /// Inserts an event in stamp order and brings current_ up to date; the outcome of the event on current_.
-  OdometryUpdate add(const Event& event);
+  /// Inserts an event in stamp order and brings current_ up to date; the outcome of the event on current_, and with
+  /// `after` the estimate right after it.
+  OdometryUpdate add(const Event& event, std::optional<OdometryEstimate>* after = nullptr);
+  std::optional<OdometryEstimate> estimateOf(const State& s) const;
   /// Applies one event to a state; counts only when `count`.
   OdometryUpdate apply(const Event& event, State* s, bool count);
   void propagate(State* s, double to) const;

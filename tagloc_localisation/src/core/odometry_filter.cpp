@@ -87,8 +87,13 @@ bool OdometryFilter::addReading(const InertialReading& reading)
   return true;
 }
 
-OdometryUpdate OdometryFilter::addPose(double stamp, const Eigen::Isometry3d& T_world_base, const Matrix6d& covariance)
+OdometryUpdate OdometryFilter::addPose(double stamp, const Eigen::Isometry3d& T_world_base, const Matrix6d& covariance,
+                                       std::optional<OdometryEstimate>* at_stamp)
 {
+  if (at_stamp)
+  {
+    at_stamp->reset();
+  }
   if (!std::isfinite(stamp) || !finite(T_world_base) || !covariance.allFinite())
   {
     return OdometryUpdate::kIgnored;
@@ -98,7 +103,7 @@ OdometryUpdate OdometryFilter::addPose(double stamp, const Eigen::Isometry3d& T_
   e.stamp = stamp;
   e.T_world_base = T_world_base;
   e.covariance = 0.5 * (covariance + covariance.transpose());
-  return add(e);
+  return add(e, at_stamp);
 }
 
 OdometryUpdate OdometryFilter::addDepth(double stamp, double depth, double sigma)
@@ -115,7 +120,7 @@ OdometryUpdate OdometryFilter::addDepth(double stamp, double depth, double sigma
   return add(e);
 }
 
-OdometryUpdate OdometryFilter::add(const Event& event)
+OdometryUpdate OdometryFilter::add(const Event& event, std::optional<OdometryEstimate>* after)
 {
   if (settled_.has_reading && event.stamp < settled_.stamp)
   {
@@ -128,9 +133,17 @@ OdometryUpdate OdometryFilter::add(const Event& event)
   const bool last = at == events_.end();
   const auto inserted = events_.insert(at, event);
   OdometryUpdate outcome = OdometryUpdate::kAccepted;
+  const auto keep = [&](OdometryUpdate o)
+  {
+    outcome = o;
+    if (after && current_.running)
+    {
+      *after = estimateOf(current_);
+    }
+  };
   if (last)
   {
-    outcome = apply(*inserted, &current_, false);
+    keep(apply(*inserted, &current_, false));
   }
   else
   {
@@ -140,7 +153,7 @@ OdometryUpdate OdometryFilter::add(const Event& event)
       const OdometryUpdate o = apply(*it, &current_, false);
       if (it == inserted)
       {
-        outcome = o;
+        keep(o);
       }
     }
   }
@@ -456,7 +469,11 @@ OdometryUpdate OdometryFilter::updateDepth(const Event& e, State* s, bool count)
 
 std::optional<OdometryEstimate> OdometryFilter::estimate() const
 {
-  const State& s = current_;
+  return estimateOf(current_);
+}
+
+std::optional<OdometryEstimate> OdometryFilter::estimateOf(const State& s) const
+{
   if (!s.running)
   {
     return std::nullopt;

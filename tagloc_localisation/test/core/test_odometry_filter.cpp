@@ -5,6 +5,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <optional>
 #include <random>
 #include <vector>
 
@@ -352,6 +354,85 @@ TEST(OdometryFilter, LateMeasurementsGiveTheSameEstimateAsTimelyOnes)
   EXPECT_EQ(late.counters().too_late, 0u);
 }
 
+// ~pose with the odometry (pose_from_odometry): the estimate at each pose's own stamp, right after it, is the same
+// whether the pose came on time or 0.15 s late (after the IMU ran past it), and better than the poses themselves.
+TEST(OdometryFilter, TheEstimateAtALatePosesStampIsTheTimelyOne)
+{
+  Scenario a(11, tankMount());
+  Scenario b(11, tankMount());
+  OdometryFilter late, timely;
+  for (OdometryFilter* f : {&late, &timely})
+  {
+    f->setImuMount(tankMount());
+    f->setGravity(a.motion().down());
+  }
+  struct Queued
+  {
+    double t;
+    Eigen::Isometry3d T;
+  };
+  std::vector<Queued> queued;
+  std::vector<std::optional<OdometryEstimate>> at_timely, at_late;
+  std::vector<double> pose_err, est_err;
+  Matrix6d C;
+  const auto deliver = [&](const Queued& q)
+  {
+    std::optional<OdometryEstimate> e;
+    late.addPose(q.t, q.T, C, &e);
+    at_late.push_back(e);
+  };
+  for (int k = 0; k <= 2000; ++k)
+  {
+    const double t = k * 0.01;
+    const InertialReading r = a.reading(t, 100.0);
+    b.reading(t, 100.0);
+    timely.addReading(r);
+    late.addReading(r);
+    if (k % 10 == 0)
+    {
+      const Eigen::Isometry3d T = a.pose(t, &C);
+      b.pose(t, &C);
+      std::optional<OdometryEstimate> e;
+      timely.addPose(t, T, C, &e);
+      at_timely.push_back(e);
+      queued.push_back({t, T});
+      if (e && t > 5.0)
+      {
+        const Eigen::Vector3d truth = a.motion().T_world_base(t).translation();
+        pose_err.push_back((T.translation() - truth).norm());
+        est_err.push_back((e->T_world_base.translation() - truth).norm());
+      }
+    }
+    while (!queued.empty() && queued.front().t + 0.15 <= t + 1e-9)
+    {
+      deliver(queued.front());
+      queued.erase(queued.begin());
+    }
+  }
+  for (const Queued& q : queued)
+  {
+    deliver(q);
+  }
+  ASSERT_EQ(at_late.size(), at_timely.size());
+  for (std::size_t i = 0; i < at_late.size(); ++i)
+  {
+    ASSERT_EQ(at_late[i].has_value(), at_timely[i].has_value()) << "pose " << i;
+    if (!at_late[i])
+    {
+      continue;
+    }
+    EXPECT_NEAR(at_late[i]->stamp, 0.1 * i, 1e-9);
+    EXPECT_NEAR(at_late[i]->stamp, at_timely[i]->stamp, 1e-12);
+    EXPECT_NEAR((at_late[i]->T_world_base.translation() - at_timely[i]->T_world_base.translation()).norm(), 0.0, 1e-9);
+    EXPECT_NEAR(rotationDistance(at_late[i]->T_world_base, at_timely[i]->T_world_base), 0.0, 1e-9);
+  }
+  ASSERT_GT(est_err.size(), 100u);
+  // the poses are 5 mm per axis (8.7 mm in 3-D); the IMU's motion between them carries the earlier ones forward
+  std::printf("estimate at the poses' stamps: RMS %.2f mm, the poses %.2f mm (%zu poses)\n", 1e3 * rms(est_err),
+              1e3 * rms(pose_err), est_err.size());
+  EXPECT_LT(rms(est_err), 0.6 * rms(pose_err));
+}
+
 TEST(OdometryFilter, AnOutlierPoseIsRefusedAndAMovedVehicleRestartsIt)
 {
   Scenario sc(3, tankMount());
@@ -375,8 +456,17 @@ TEST(OdometryFilter, AnOutlierPoseIsRefusedAndAMovedVehicleRestartsIt)
   {
     step(k, Eigen::Vector3d::Zero());
   }
-  const OdometryUpdate outlier = step(1000, Eigen::Vector3d(0.3, 0.0, 0.0));
-  EXPECT_EQ(outlier, OdometryUpdate::kRejected);
+  std::optional<OdometryEstimate> at_outlier;
+  {
+    f.addReading(sc.reading(10.0, 100.0));
+    Eigen::Isometry3d T = sc.pose(10.0, &C);
+    T.translation() += Eigen::Vector3d(0.3, 0.0, 0.0);
+    EXPECT_EQ(f.addPose(10.0, T, C, &at_outlier), OdometryUpdate::kRejected);
+  }
+  // refused: the estimate at its stamp is the IMU's prediction, not pulled towards it
+  ASSERT_TRUE(at_outlier);
+  EXPECT_NEAR(at_outlier->stamp, 10.0, 1e-12);
+  EXPECT_LT((at_outlier->T_world_base.translation() - sc.motion().T_world_base(10.0).translation()).norm(), 0.02);
   const std::optional<OdometryEstimate> e = f.estimate();
   ASSERT_TRUE(e);
   EXPECT_LT((e->T_world_base.translation() - sc.motion().T_world_base(10.0).translation()).norm(), 0.02);
