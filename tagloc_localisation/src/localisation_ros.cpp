@@ -514,7 +514,8 @@ void LocalisationRos::publish(const PipelineResult& result)
         // the image's own pose: the odometry takes each image as independent of the others
         std::optional<OdometryEstimate> at_image;
         odometry_.addPose(messages.image->header.stamp.toSec(), result.estimate.image_T_world_base,
-                          result.estimate.image_covariance, params_.pose_from_odometry ? &at_image : nullptr);
+                          result.estimate.image_covariance, params_.pose_from_odometry ? &at_image : nullptr,
+                          result.estimate.num_used);
         if (at_image)
         {
           published.T_world_base = at_image->T_world_base;

@@ -342,7 +342,8 @@ int main(int argc, char** argv)
       if (e[2].valid)
       {
         std::optional<OdometryEstimate> after;
-        const OdometryUpdate u = odometry.addPose(stamp, e[2].image_T_world_base, e[2].image_covariance, &after);
+        const OdometryUpdate u =
+            odometry.addPose(stamp, e[2].image_T_world_base, e[2].image_covariance, &after, e[2].num_used);
         odo_refused += u == OdometryUpdate::kRejected && after;
         if (after)
         {

@@ -141,6 +141,7 @@ void visitParameters(LocalisationParams& p, Visitor&& visit)
   visit("odometry_velocity_sigma", o.initial_velocity_sigma);
   visit("odometry_pose_gate", o.pose_gate_chi2);
   visit("odometry_max_rejections", o.max_rejections);
+  visit("odometry_restart_tags", o.restart_tags);
   visit("odometry_max_dead_reckoning", o.max_dead_reckoning);
   visit("odometry_max_position_sigma", o.max_position_sigma);
   visit("odometry_max_delay", o.max_delay);

@@ -25,7 +25,10 @@
  * full scale: saturated, or a glitch), when its position's standard deviation along any axis exceeds
  * max_position_sigma. After max_rejections poses in a row refused by the gate the last one restarts it where it is
  * (position and orientation; the velocity from the last two refused poses, with initial_velocity_sigma; the biases
- * kept when plausible).
+ * kept when plausible). A second pose in a row from restart_tags tags or more (an image of several tags has no
+ * mirrored twin) that the gate refuses restarts its position and orientation: the filter forgets them (and their
+ * correlations), keeps its velocity, biases and depth offset, and the pose updates it. The images decide; the
+ * filter's past does not outvote them.
  */
 #pragma once
 
@@ -63,6 +66,7 @@ struct OdometryFilterParams
   double pose_gate_chi2 = 22.5;            ///< 6 dof: a pose further from the prediction is refused (p = 0.001)
   double depth_gate_chi2 = 16.0;           ///< 1 dof: a depth further from the prediction is refused
   int max_rejections = 10;                 ///< poses refused in a row after which the last one restarts the filter
+  int restart_tags = 2;                    ///< two refused poses in a row from this many tags restart it (0: never)
   double max_dead_reckoning = 10.0;        ///< s without an accepted pose after which the filter stops
   double max_position_sigma = 0.5;         ///< m: a position less certain than this (any axis) stops the filter
   double max_imu_gap = 0.1;                ///< s: readings further apart than this stop the filter
@@ -136,10 +140,11 @@ public:
    * @brief An image's pose of base in world with its covariance (fused_pose.h convention). With `at_stamp`: the
    * filter's estimate at the pose's stamp right after it, while the filter runs: the image, the IMU and the depths
    * before it together when the pose was accepted (or the pose itself when it started the filter), the prediction of
-   * the IMU and the depths alone when the gate refused it; nothing when the filter does not run.
+   * the IMU and the depths alone when the gate refused it; nothing when the filter does not run. `tags`: how many tags
+   * the pose is from (restart_tags).
    */
   OdometryUpdate addPose(double stamp, const Eigen::Isometry3d& T_world_base, const Matrix6d& covariance,
-                         std::optional<OdometryEstimate>* at_stamp = nullptr);
+                         std::optional<OdometryEstimate>* at_stamp = nullptr, int tags = 1);
   /// The pressure sensor's depth (m, positive down) and its sigma (m).
   OdometryUpdate addDepth(double stamp, double depth, double sigma);
 
@@ -171,7 +176,8 @@ private:
     Matrix16d P = Matrix16d::Zero();
     double last_pose = 0.0;
     int rejections = 0;
-    bool has_refused = false;  ///< the last pose was refused: its stamp and position
+    int several_rejections = 0;  ///< refused poses of restart_tags tags or more since the last accepted one
+    bool has_refused = false;    ///< the last pose was refused: its stamp and position
     double refused_stamp = 0.0;
     Eigen::Vector3d refused_position = Eigen::Vector3d::Zero();
     std::optional<Eigen::Vector3d> down_world;  ///< the map's, or found at the start
@@ -189,6 +195,7 @@ private:
     InertialReading reading;
     Eigen::Isometry3d T_world_base = Eigen::Isometry3d::Identity();
     Matrix6d covariance = Matrix6d::Zero();
+    int tags = 1;
     double depth = 0.0, depth_sigma = 0.0;
   };
 

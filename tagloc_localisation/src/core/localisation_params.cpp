@@ -136,6 +136,7 @@ void checkLocaliser(const LocalisationParams& p, Checker* c)
   c->positive("odometry_velocity_sigma", o.initial_velocity_sigma);
   c->positive("odometry_pose_gate", o.pose_gate_chi2);
   c->require(o.max_rejections >= 1, "odometry_max_rejections", o.max_rejections, "must be >= 1");
+  c->require(o.restart_tags >= 0, "odometry_restart_tags", o.restart_tags, "must be >= 0");
   c->positive("odometry_max_dead_reckoning", o.max_dead_reckoning);
   c->positive("odometry_max_position_sigma", o.max_position_sigma);
   c->nonNegative("odometry_max_delay", o.max_delay);

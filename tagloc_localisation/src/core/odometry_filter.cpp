@@ -10,6 +10,11 @@ namespace
 {
 // Error-state layout.
 constexpr int kP = 0, kV = 3, kTh = 6, kBg = 9, kBa = 12, kD = 15;
+/// m^2 and rad^2: the variance of a position and orientation the filter forgot (far above any pose's)
+constexpr double kForgotten = 1.0;
+/// Poses of several tags (restart_tags) refused in a row that make the filter forget where it is: one can be an
+/// image whose tags are off together (turbid water), a second in a row is the filter that went wrong.
+constexpr int kSeveralRefusals = 2;
 
 /// Adds an error-state correction to the nominal state (the file comment's perturbations).
 template <class State>
@@ -88,7 +93,7 @@ bool OdometryFilter::addReading(const InertialReading& reading)
 }
 
 OdometryUpdate OdometryFilter::addPose(double stamp, const Eigen::Isometry3d& T_world_base, const Matrix6d& covariance,
-                                       std::optional<OdometryEstimate>* at_stamp)
+                                       std::optional<OdometryEstimate>* at_stamp, int tags)
 {
   if (at_stamp)
   {
@@ -103,6 +108,7 @@ OdometryUpdate OdometryFilter::addPose(double stamp, const Eigen::Isometry3d& T_
   e.stamp = stamp;
   e.T_world_base = T_world_base;
   e.covariance = 0.5 * (covariance + covariance.transpose());
+  e.tags = tags;
   return add(e, at_stamp);
 }
 
@@ -171,6 +177,7 @@ void OdometryFilter::stop(State* s, unsigned long* counter, bool count)
 {
   s->running = false;
   s->rejections = 0;
+  s->several_rejections = 0;
   if (count)
   {
     ++*counter;
@@ -300,6 +307,7 @@ void OdometryFilter::start(const Event& e, State* s, bool keep_motion) const
   s->b_g.setZero();
   s->b_a.setZero();
   s->rejections = 0;
+  s->several_rejections = 0;
   s->last_pose = e.stamp;
   s->P.setZero();
   // [dp_base, dtheta_world] -> [dp_imu, dtheta_imu]: p = p_base - R t_ib, R = Exp(dtheta_w) R^ -> dtheta = R^T dtheta_w
@@ -379,14 +387,32 @@ OdometryUpdate OdometryFilter::updatePose(const Event& e, State* s, bool count)
   H.block<3, 3>(0, kP).setIdentity();
   H.block<3, 3>(0, kTh) = -s->R * skew(t_ib);
   H.block<3, 3>(3, kTh) = s->R;
-  const Matrix6d S = H * s->P * H.transpose() + e.covariance;
-  const Eigen::LDLT<Matrix6d> ldlt(S);
+  Eigen::LDLT<Matrix6d> ldlt(H * s->P * H.transpose() + e.covariance);
   if (ldlt.info() != Eigen::Success)
   {
     return OdometryUpdate::kIgnored;
   }
   const double chi2 = r.dot(ldlt.solve(r));
-  if (!(chi2 <= params_.pose_gate_chi2))
+  OdometryUpdate outcome = OdometryUpdate::kAccepted;
+  const bool several = params_.restart_tags > 0 && e.tags >= params_.restart_tags;
+  if (!(chi2 <= params_.pose_gate_chi2) && several && ++s->several_rejections >= kSeveralRefusals)
+  {
+    // a pose of several tags: the filter forgets where it is (position, orientation and their correlations) and
+    // keeps how it moves (velocity, biases, depth offset), and the pose sets the rest
+    for (const int b : {kP, kTh})
+    {
+      s->P.middleRows<3>(b).setZero();
+      s->P.middleCols<3>(b).setZero();
+      s->P.block<3, 3>(b, b) = Eigen::Matrix3d::Identity() * kForgotten;
+    }
+    ldlt.compute(H * s->P * H.transpose() + e.covariance);
+    outcome = OdometryUpdate::kStarted;
+    if (count)
+    {
+      ++counters_.restarts_rejected;
+    }
+  }
+  else if (!(chi2 <= params_.pose_gate_chi2))
   {
     if (++s->rejections >= params_.max_rejections)
     {
@@ -413,13 +439,14 @@ OdometryUpdate OdometryFilter::updatePose(const Event& e, State* s, bool count)
   s->P = IKH * s->P * IKH.transpose() + K * e.covariance * K.transpose();
   s->P = 0.5 * (s->P + s->P.transpose());
   s->rejections = 0;
+  s->several_rejections = 0;
   s->has_refused = false;
   s->last_pose = e.stamp;
-  if (count)
+  if (count && outcome == OdometryUpdate::kAccepted)
   {
     ++counters_.poses_accepted;
   }
-  return OdometryUpdate::kAccepted;
+  return outcome;
 }
 
 OdometryUpdate OdometryFilter::updateDepth(const Event& e, State* s, bool count)

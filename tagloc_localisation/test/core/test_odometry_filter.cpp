@@ -495,6 +495,73 @@ TEST(OdometryFilter, AnOutlierPoseIsRefusedAndAMovedVehicleRestartsIt)
             0.03);
 }
 
+// Poses from several tags have no mirrored twin: when the gate refuses a second one in a row, the filter restarts its
+// position and orientation at it (restart_tags), keeping its own velocity; one alone, or one-tag poses, are refused.
+TEST(OdometryFilter, TwoRefusedPosesOfSeveralTagsInARowRestartIt)
+{
+  for (const int restart_tags : {2, 0})
+  {
+    Scenario sc(13, tankMount());
+    OdometryFilterParams params;
+    params.restart_tags = restart_tags;
+    OdometryFilter f(params);
+    f.setImuMount(tankMount());
+    f.setGravity(sc.motion().down());
+    Matrix6d C;
+    const Eigen::Vector3d offset(0.0, 0.05, 0.0);
+    std::optional<OdometryEstimate> at;
+    OdometryUpdate one = OdometryUpdate::kIgnored, first = OdometryUpdate::kIgnored, several = OdometryUpdate::kIgnored;
+    Eigen::Isometry3d moved = Eigen::Isometry3d::Identity();
+    for (int k = 0; k <= 1020; ++k)
+    {
+      const double t = k * 0.01;
+      f.addReading(sc.reading(t, 100.0));
+      if (k % 10 != 0)
+      {
+        continue;
+      }
+      Eigen::Isometry3d T = sc.pose(t, &C);
+      if (k < 1000)
+      {
+        f.addPose(t, T, C);
+        continue;
+      }
+      T.translation() += offset;
+      if (k == 1000)
+      {
+        one = f.addPose(t, T, C, nullptr, 1);
+      }
+      else if (k == 1010)
+      {
+        first = f.addPose(t, T, C, nullptr, 3);
+      }
+      else
+      {
+        moved = T;
+        several = f.addPose(t, T, C, &at, 3);
+      }
+    }
+    EXPECT_EQ(one, OdometryUpdate::kRejected);
+    EXPECT_EQ(first, OdometryUpdate::kRejected);
+    ASSERT_TRUE(at);
+    if (restart_tags == 0)
+    {
+      EXPECT_EQ(several, OdometryUpdate::kRejected);
+      EXPECT_GT((at->T_world_base.translation() - moved.translation()).norm(), 0.03);
+      continue;
+    }
+    EXPECT_EQ(several, OdometryUpdate::kStarted);
+    // the pose sets the position (the forgotten one weighs 1 m^2 against its 25 mm^2)
+    EXPECT_NEAR((at->T_world_base.translation() - moved.translation()).norm(), 0.0, 1e-5);
+    // the filter's own velocity, not zero (the vehicle moves at up to about 0.3 m/s)
+    const double h = 1e-3;
+    const Eigen::Isometry3d Ta = sc.motion().T_world_base(10.2 - h), Tb = sc.motion().T_world_base(10.2 + h);
+    const Eigen::Vector3d v_base = Tb.linear().transpose() * (Tb.translation() - Ta.translation()) / (2.0 * h);
+    EXPECT_GT(v_base.norm(), 0.05);
+    EXPECT_LT((at->linear_velocity - v_base).norm(), 0.02) << "velocity " << at->linear_velocity.transpose();
+  }
+}
+
 TEST(OdometryFilter, StopsWhenTheImuStopsOrNoPoseComesForTooLong)
 {
   Scenario sc(5, Eigen::Isometry3d::Identity());
