@@ -86,7 +86,7 @@ test: build
 
 # make demo [SCENE=lab|tank|netpen_frame] [rviz:=true]   (rviz needs a display)
 demo: build
-	source devel/setup.bash && tagloc_bringup/scripts/demo.sh $(SCENE) $(if $(rviz),rviz:=$(rviz))
+	source devel/setup.bash && TAGLOC_DEMO_IMU=$(IMU) tagloc_bringup/scripts/demo.sh $(SCENE) $(if $(rviz),rviz:=$(rviz))
 
 bench: build
 	source devel/setup.bash && $(CATKIN) tagloc_bench && tagloc_bringup/scripts/bench.sh

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # make demo: the whole tagloc pipeline on a bundled synthetic scene, unattended.
 #   tagloc_bringup/scripts/demo.sh [SCENE] [extra roslaunch args, e.g. rviz:=true]
+#   TAGLOC_DEMO_IMU=1 (make demo IMU=1): with the bags' simulated IMU (/imu/data, the scene's mount) and pressure
+#   sensor (/pressure) in registration and localisation: the map gets gravity, ~pose and ~odometry use them.
 # Renders the scene's bags, runs demo.launch (registration with an operator script, save_map, localisation with
 # that map), then prints the paper's Table 3, the per-tag errors, the trajectory error and writes plots.
 set -euo pipefail
@@ -33,13 +35,19 @@ mount = " ".join(str(v) for v in s.get("camera_mount", [0, 0, 0, -1.5708, 0, -1.
 print("tag_family:=%s tag_size:=%s reference_tag:=%s" % (s.get("family", "tag36h11"), s["tag_size"],
                                                           s.get("reference_tag", 0)))
 print("camera_mount:=%s" % mount)
+imu = " ".join(str(v) for v in (s.get("imu") or {}).get("mount", [0, 0, 0, 0, 0, 0]))
+print("imu_mount:=%s" % imu)
 PY
 )
 mapfile -t scene_lines <<< "$scene_args"
 read -r -a scene_argv <<< "${scene_lines[0]}"
-echo "   ${scene_lines[0]} ${scene_lines[1]}"
+imu_args=()
+if [ -n "${TAGLOC_DEMO_IMU:-}" ] && [ "${TAGLOC_DEMO_IMU}" != 0 ]; then
+  imu_args=(imu:=/imu/data pressure:=/pressure "${scene_lines[2]}")
+fi
+echo "   ${scene_lines[0]} ${scene_lines[1]} ${imu_args[*]}"
 roslaunch -p "${ROS_MASTER_URI##*:}" tagloc_bringup demo.launch fixtures:="$out" scene:="$scene" "${scene_argv[@]}" \
-  "${scene_lines[1]}" "$@" 2>&1 \
+  "${scene_lines[1]}" "${imu_args[@]}" "$@" 2>&1 \
   | grep --line-buffered -E "phase|register_pair|save_map|reload_map|localisation:|registration:|FATAL|ERROR" || true
 [ -f "$out/demo_$scene/tagloc_map.yaml" ] || { echo "demo: no map was saved; see $ROS_HOME/log" >&2; exit 1; }
 [ -f "$out/demo_$scene/trajectory.csv" ] || { echo "demo: localisation recorded nothing; see $ROS_HOME/log" >&2; exit 1; }
