@@ -199,8 +199,8 @@ private:
     double depth = 0.0, depth_sigma = 0.0;
   };
 
-  /// Inserts an event in stamp order and brings current_ up to date; the outcome of the event on current_, and with
-  /// `after` the estimate right after it.
+  /// Inserts an event in stamp order and brings current_ up to date, replaying the events after it from the state
+  /// before it; the outcome of the event, and with `after` the estimate right after it.
   OdometryUpdate add(const Event& event, std::optional<OdometryEstimate>* after = nullptr);
   std::optional<OdometryEstimate> estimateOf(const State& s) const;
   /// Applies one event to a state; counts only when `count`.
@@ -218,9 +218,14 @@ private:
   std::optional<double> reference_depth_;
   double reference_depth_sigma_ = 0.0;
 
-  State settled_;             ///< the state after every event older than the newest reading minus max_delay
-  std::deque<Event> events_;  ///< the events after settled_, in stamp order
-  State current_;             ///< settled_ with events_ applied
+  State settled_;  ///< the state after every event older than the newest reading minus max_delay
+  struct Pending
+  {
+    Event event;
+    State after;  ///< the state once this event and those before it are applied
+  };
+  std::deque<Pending> events_;  ///< the events after settled_, in stamp order
+  State current_;               ///< settled_ with events_ applied (the last one's `after`)
   double newest_reading_ = -1e300;
   double newest_event_ = -1e300;  ///< newest stamp of any event
   OdometryCounters counters_;

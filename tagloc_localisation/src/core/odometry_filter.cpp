@@ -135,39 +135,32 @@ OdometryUpdate OdometryFilter::add(const Event& event, std::optional<OdometryEst
   }
   // after the events of the same stamp (a reading before a measurement of its stamp keeps its order)
   const auto at = std::upper_bound(events_.begin(), events_.end(), event.stamp,
-                                   [](double s, const Event& e) { return s < e.stamp; });
+                                   [](double s, const Pending& p) { return s < p.event.stamp; });
   const bool last = at == events_.end();
-  const auto inserted = events_.insert(at, event);
+  const auto inserted = events_.insert(at, Pending{event, State()});
   OdometryUpdate outcome = OdometryUpdate::kAccepted;
-  const auto keep = [&](OdometryUpdate o)
+  if (!last)
   {
-    outcome = o;
-    if (after && current_.running)
-    {
-      *after = estimateOf(current_);
-    }
-  };
-  if (last)
-  {
-    keep(apply(*inserted, &current_, false));
+    current_ = inserted == events_.begin() ? settled_ : std::prev(inserted)->after;
   }
-  else
+  for (auto it = inserted; it != events_.end(); ++it)
   {
-    current_ = settled_;
-    for (auto it = events_.begin(); it != events_.end(); ++it)
+    const OdometryUpdate o = apply(it->event, &current_, false);
+    it->after = current_;
+    if (it == inserted)
     {
-      const OdometryUpdate o = apply(*it, &current_, false);
-      if (it == inserted)
+      outcome = o;
+      if (after && current_.running)
       {
-        keep(o);
+        *after = estimateOf(current_);
       }
     }
   }
   // settle what can no longer be overtaken (counted once, here)
   newest_event_ = std::max(newest_event_, event.stamp);
-  while (!events_.empty() && events_.front().stamp < newest_event_ - params_.max_delay)
+  while (!events_.empty() && events_.front().event.stamp < newest_event_ - params_.max_delay)
   {
-    apply(events_.front(), &settled_, true);
+    apply(events_.front().event, &settled_, true);
     events_.pop_front();
   }
   return outcome;
