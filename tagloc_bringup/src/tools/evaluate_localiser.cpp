@@ -344,11 +344,12 @@ int main(int argc, char** argv)
         std::optional<OdometryEstimate> after;
         const OdometryUpdate u =
             odometry.addPose(stamp, e[2].image_T_world_base, e[2].image_covariance, &after, e[2].num_used);
-        odo_refused += u == OdometryUpdate::kRejected && after;
-        if (after)
+        const std::optional<OdometryEstimate> as_pose = poseFromOdometry(u, after, e[2].image_covariance);
+        odo_refused += u == OdometryUpdate::kRejected && as_pose;
+        if (as_pose)
         {
-          e[4].T_world_base = after->T_world_base;
-          e[4].covariance = after->pose_covariance;
+          e[4].T_world_base = as_pose->T_world_base;
+          e[4].covariance = as_pose->pose_covariance;
         }
       }
       if (const std::optional<OdometryEstimate> o = odometry.estimate())

@@ -26,9 +26,9 @@
  * max_position_sigma. After max_rejections poses in a row refused by the gate the last one restarts it where it is
  * (position and orientation; the velocity from the last two refused poses, with initial_velocity_sigma; the biases
  * kept when plausible). A second pose in a row from restart_tags tags or more (an image of several tags has no
- * mirrored twin) that the gate refuses restarts its position and orientation: the filter forgets them (and their
- * correlations), keeps its velocity, biases and depth offset, and the pose updates it. The images decide; the
- * filter's past does not outvote them.
+ * mirrored twin) that the gate refuses restarts its position, orientation and velocity: the filter forgets them
+ * (and their correlations; the velocity keeps its value with initial_velocity_sigma), keeps the biases and the depth
+ * offset, and the pose updates it. The images decide; the filter's past does not outvote them.
  */
 #pragma once
 
@@ -107,6 +107,17 @@ struct OdometryCounters
                 too_late = 0, starts = 0, stops_imu_gap = 0, stops_imu_range = 0, stops_dead_reckoning = 0,
                 stops_uncertain = 0, restarts_rejected = 0;
 };
+
+/**
+ * @brief What ~pose gives for an image while the odometry runs (the nodelet's pose_from_odometry): the filter's
+ * estimate at the image's stamp (at_stamp of addPose) when it took the image's pose (accepted, or restarted at it);
+ * its prediction when the gate refused the pose and the prediction knows the position better than the image (the
+ * trace of the position covariance: a filter that just started, or that dead-reckoned through a fast move, does
+ * not); nothing otherwise (the image's own estimate).
+ */
+std::optional<OdometryEstimate> poseFromOdometry(OdometryUpdate outcome,
+                                                 const std::optional<OdometryEstimate>& at_stamp,
+                                                 const Matrix6d& image_covariance);
 
 /**
  * @brief The error-state Kalman filter of the file comment. Not thread-safe.

@@ -390,13 +390,15 @@ OdometryUpdate OdometryFilter::updatePose(const Event& e, State* s, bool count)
   const bool several = params_.restart_tags > 0 && e.tags >= params_.restart_tags;
   if (!(chi2 <= params_.pose_gate_chi2) && several && ++s->several_rejections >= kSeveralRefusals)
   {
-    // a pose of several tags: the filter forgets where it is (position, orientation and their correlations) and
-    // keeps how it moves (velocity, biases, depth offset), and the pose sets the rest
-    for (const int b : {kP, kTh})
+    // a pose of several tags: the filter forgets where it is and how fast it goes (position, orientation,
+    // velocity and their correlations; the velocity back to initial_velocity_sigma about its own value) and keeps
+    // the sensors' errors (biases, depth offset); the pose sets the rest, the next ones the velocity
+    for (const int b : {kP, kTh, kV})
     {
       s->P.middleRows<3>(b).setZero();
       s->P.middleCols<3>(b).setZero();
-      s->P.block<3, 3>(b, b) = Eigen::Matrix3d::Identity() * kForgotten;
+      s->P.block<3, 3>(b, b) =
+          Eigen::Matrix3d::Identity() * (b == kV ? std::pow(params_.initial_velocity_sigma, 2) : kForgotten);
     }
     ldlt.compute(H * s->P * H.transpose() + e.covariance);
     outcome = OdometryUpdate::kStarted;
@@ -485,6 +487,27 @@ OdometryUpdate OdometryFilter::updateDepth(const Event& e, State* s, bool count)
     ++counters_.depths_accepted;
   }
   return OdometryUpdate::kAccepted;
+}
+
+std::optional<OdometryEstimate> poseFromOdometry(OdometryUpdate outcome,
+                                                 const std::optional<OdometryEstimate>& at_stamp,
+                                                 const Matrix6d& image_covariance)
+{
+  if (!at_stamp)
+  {
+    return std::nullopt;
+  }
+  if (outcome == OdometryUpdate::kAccepted || outcome == OdometryUpdate::kStarted)
+  {
+    return at_stamp;
+  }
+  // refused: the prediction only when it knows the position better than the image does
+  if (outcome == OdometryUpdate::kRejected &&
+      at_stamp->pose_covariance.topLeftCorner<3, 3>().trace() < image_covariance.topLeftCorner<3, 3>().trace())
+  {
+    return at_stamp;
+  }
+  return std::nullopt;
 }
 
 std::optional<OdometryEstimate> OdometryFilter::estimate() const

@@ -562,6 +562,26 @@ TEST(OdometryFilter, TwoRefusedPosesOfSeveralTagsInARowRestartIt)
   }
 }
 
+// ~pose from the odometry: its estimate where it took the image's pose; its prediction where it refused the pose only
+// when the prediction knows the position better than the image; else the image's own.
+TEST(OdometryFilter, PoseFromOdometryTakesThePredictionOnlyWhenItIsTheSurerOne)
+{
+  OdometryEstimate e;
+  e.pose_covariance = Matrix6d::Identity() * 1e-6;  // 1 mm
+  const Matrix6d image_far = Matrix6d::Identity() * 1e-4, image_near = Matrix6d::Identity() * 1e-8;
+  for (const OdometryUpdate u : {OdometryUpdate::kAccepted, OdometryUpdate::kStarted})
+  {
+    EXPECT_TRUE(poseFromOdometry(u, e, image_near));
+  }
+  EXPECT_TRUE(poseFromOdometry(OdometryUpdate::kRejected, e, image_far));
+  EXPECT_FALSE(poseFromOdometry(OdometryUpdate::kRejected, e, image_near));
+  EXPECT_FALSE(poseFromOdometry(OdometryUpdate::kAccepted, std::nullopt, image_far));
+  for (const OdometryUpdate u : {OdometryUpdate::kIgnored, OdometryUpdate::kTooLate})
+  {
+    EXPECT_FALSE(poseFromOdometry(u, e, image_far));
+  }
+}
+
 TEST(OdometryFilter, StopsWhenTheImuStopsOrNoPoseComesForTooLong)
 {
   Scenario sc(5, Eigen::Isometry3d::Identity());
