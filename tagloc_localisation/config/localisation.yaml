@@ -59,7 +59,7 @@ accel_bias_sigma: 0.1         # double > 0, m/s^2: the accelerometer bias before
 odometry_velocity_sigma: 0.5  # double > 0, m/s: the velocity when the filter starts
 odometry_pose_gate: 22.5      # double > 0, chi-square (6 dof): a pose further from the prediction is refused
 odometry_max_rejections: 10   # int >= 1: poses refused in a row after which the filter restarts from the last
-odometry_restart_tags: 2      # int >= 0: two refused poses in a row from this many tags restart the filter's pose and velocity (0: never)
+odometry_restart_tags: 2      # int >= 0: two refused poses from this many tags, none accepted between, restart the filter's pose (0: never)
 odometry_max_dead_reckoning: 10.0  # double > 0, s: without an accepted pose for this long, ~odometry stops
 odometry_max_position_sigma: 0.5   # double > 0, m: a position less sure than this (any axis) stops ~odometry
 imu_max_angular_rate: 34.9    # double > 0, rad/s: a reading at the gyro's full scale (2000 deg/s) stops ~odometry (until the next pose)

@@ -25,10 +25,10 @@
  * full scale: saturated, or a glitch), when its position's standard deviation along any axis exceeds
  * max_position_sigma. After max_rejections poses in a row refused by the gate the last one restarts it where it is
  * (position and orientation; the velocity from the last two refused poses, with initial_velocity_sigma; the biases
- * kept when plausible). A second pose in a row from restart_tags tags or more (an image of several tags has no
- * mirrored twin) that the gate refuses restarts its position, orientation and velocity: the filter forgets them
- * (and their correlations; the velocity keeps its value with initial_velocity_sigma), keeps the biases and the depth
- * offset, and the pose updates it. The images decide; the filter's past does not outvote them.
+ * kept when plausible). A second pose from restart_tags tags or more (an image of several tags has no mirrored
+ * twin) that the gate refuses with no pose accepted since the first restarts its position, orientation and velocity:
+ * the filter forgets them (and their correlations; the velocity keeps its value with initial_velocity_sigma), keeps the
+ * biases and the depth offset, and the pose updates it. The images decide; the filter's past does not outvote them.
  */
 #pragma once
 
@@ -66,7 +66,7 @@ struct OdometryFilterParams
   double pose_gate_chi2 = 22.5;            ///< 6 dof: a pose further from the prediction is refused (p = 0.001)
   double depth_gate_chi2 = 16.0;           ///< 1 dof: a depth further from the prediction is refused
   int max_rejections = 10;                 ///< poses refused in a row after which the last one restarts the filter
-  int restart_tags = 2;                    ///< two refused poses in a row from this many tags restart it (0: never)
+  int restart_tags = 2;                    ///< two refused poses of this many tags, none accepted between, restart it
   double max_dead_reckoning = 10.0;        ///< s without an accepted pose after which the filter stops
   double max_position_sigma = 0.5;         ///< m: a position less certain than this (any axis) stops the filter
   double max_imu_gap = 0.1;                ///< s: readings further apart than this stop the filter

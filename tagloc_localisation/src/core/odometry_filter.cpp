@@ -12,8 +12,8 @@ namespace
 constexpr int kP = 0, kV = 3, kTh = 6, kBg = 9, kBa = 12, kD = 15;
 /// m^2 and rad^2: the variance of a position and orientation the filter forgot (far above any pose's)
 constexpr double kForgotten = 1.0;
-/// Poses of several tags (restart_tags) refused in a row that make the filter forget where it is: one can be an
-/// image whose tags are off together (turbid water), a second in a row is the filter that went wrong.
+/// Poses of several tags (restart_tags) refused with no pose accepted between that make the filter forget where it
+/// is: one can be an image whose tags are off together (turbid water), a second is the filter that went wrong.
 constexpr int kSeveralRefusals = 2;
 
 /// Adds an error-state correction to the nominal state (the file comment's perturbations).
