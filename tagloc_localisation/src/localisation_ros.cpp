@@ -513,11 +513,11 @@ void LocalisationRos::publish(const PipelineResult& result)
         std::lock_guard<std::mutex> lock(odometry_mutex_);
         // the image's own pose: the odometry takes each image as independent of the others
         std::optional<OdometryEstimate> at_image;
-        const OdometryUpdate u =
-            odometry_.addPose(messages.image->header.stamp.toSec(), result.estimate.image_T_world_base,
-                              result.estimate.image_covariance, &at_image, result.estimate.num_used);
-        const std::optional<OdometryEstimate> as_pose = poseFromOdometry(u, at_image, result.estimate.image_covariance);
-        if (as_pose && params_.pose_from_odometry)
+        const OdometryUpdate u = odometry_.addPose(
+            messages.image->header.stamp.toSec(), result.estimate.image_T_world_base, result.estimate.image_covariance,
+            params_.pose_from_odometry ? &at_image : nullptr, result.estimate.num_used);
+        if (const std::optional<OdometryEstimate> as_pose =
+                poseFromOdometry(u, at_image, result.estimate.image_covariance))
         {
           published.T_world_base = as_pose->T_world_base;
           published.covariance = as_pose->pose_covariance;

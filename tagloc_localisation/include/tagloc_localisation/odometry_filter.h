@@ -218,6 +218,8 @@ private:
   OdometryUpdate apply(const Event& event, State* s, bool count);
   void propagate(State* s, double to) const;
   OdometryUpdate updatePose(const Event& e, State* s, bool count);
+  /// A pose the gate refused: counted, and the max_rejections-th in a row restarts the filter at it.
+  OdometryUpdate refusePose(const Event& e, State* s, bool count);
   OdometryUpdate updateDepth(const Event& e, State* s, bool count);
   void start(const Event& e, State* s, bool keep_motion) const;
   void stop(State* s, unsigned long* counter, bool count);

@@ -387,10 +387,14 @@ OdometryUpdate OdometryFilter::updatePose(const Event& e, State* s, bool count)
   }
   const double chi2 = r.dot(ldlt.solve(r));
   OdometryUpdate outcome = OdometryUpdate::kAccepted;
-  const bool several = params_.restart_tags > 0 && e.tags >= params_.restart_tags;
-  if (!(chi2 <= params_.pose_gate_chi2) && several && ++s->several_rejections >= kSeveralRefusals)
+  if (!(chi2 <= params_.pose_gate_chi2))
   {
-    // a pose of several tags: the filter forgets where it is and how fast it goes (position, orientation,
+    const bool several = params_.restart_tags > 0 && e.tags >= params_.restart_tags;
+    if (!several || ++s->several_rejections < kSeveralRefusals)
+    {
+      return refusePose(e, s, count);
+    }
+    // the second pose of several tags: the filter forgets where it is and how fast it goes (position, orientation,
     // velocity and their correlations; the velocity back to initial_velocity_sigma about its own value) and keeps
     // the sensors' errors (biases, depth offset); the pose sets the rest, the next ones the velocity
     for (const int b : {kP, kTh, kV})
@@ -407,26 +411,6 @@ OdometryUpdate OdometryFilter::updatePose(const Event& e, State* s, bool count)
       ++counters_.restarts_rejected;
     }
   }
-  else if (!(chi2 <= params_.pose_gate_chi2))
-  {
-    if (++s->rejections >= params_.max_rejections)
-    {
-      start(e, s, true);
-      if (count)
-      {
-        ++counters_.restarts_rejected;
-      }
-      return OdometryUpdate::kStarted;
-    }
-    s->has_refused = true;
-    s->refused_stamp = e.stamp;
-    s->refused_position = e.T_world_base.translation();
-    if (count)
-    {
-      ++counters_.poses_rejected;
-    }
-    return OdometryUpdate::kRejected;
-  }
   const Eigen::Matrix<double, 16, 6> K = ldlt.solve(H * s->P).transpose();
   const Vector16d dx = K * r;
   inject(dx, s);
@@ -442,6 +426,27 @@ OdometryUpdate OdometryFilter::updatePose(const Event& e, State* s, bool count)
     ++counters_.poses_accepted;
   }
   return outcome;
+}
+
+OdometryUpdate OdometryFilter::refusePose(const Event& e, State* s, bool count)
+{
+  if (++s->rejections >= params_.max_rejections)
+  {
+    start(e, s, true);
+    if (count)
+    {
+      ++counters_.restarts_rejected;
+    }
+    return OdometryUpdate::kStarted;
+  }
+  s->has_refused = true;
+  s->refused_stamp = e.stamp;
+  s->refused_position = e.T_world_base.translation();
+  if (count)
+  {
+    ++counters_.poses_rejected;
+  }
+  return OdometryUpdate::kRejected;
 }
 
 OdometryUpdate OdometryFilter::updateDepth(const Event& e, State* s, bool count)

@@ -306,7 +306,6 @@ TEST(OdometryFilter, DeadReckonsThroughTenSecondsWithoutPosesWithinItsCovariance
 TEST(OdometryFilter, LateMeasurementsGiveTheSameEstimateAsTimelyOnes)
 {
   Scenario a(7, tankMount());
-  Scenario b(7, tankMount());
   OdometryFilter late, timely;
   for (OdometryFilter* f : {&late, &timely})
   {
@@ -319,11 +318,9 @@ TEST(OdometryFilter, LateMeasurementsGiveTheSameEstimateAsTimelyOnes)
   {
     const double t = k * 0.01;
     const InertialReading r = a.reading(t, 100.0);
-    b.reading(t, 100.0);  // keep the two generators in step
     if (k % 10 == 0)
     {
       const Eigen::Isometry3d T = a.pose(t, &C);
-      b.pose(t, &C);
       timely.addReading(r);
       timely.addPose(t, T, C);
       late.addReading(r);
@@ -359,7 +356,6 @@ TEST(OdometryFilter, LateMeasurementsGiveTheSameEstimateAsTimelyOnes)
 TEST(OdometryFilter, TheEstimateAtALatePosesStampIsTheTimelyOne)
 {
   Scenario a(11, tankMount());
-  Scenario b(11, tankMount());
   OdometryFilter late, timely;
   for (OdometryFilter* f : {&late, &timely})
   {
@@ -385,13 +381,11 @@ TEST(OdometryFilter, TheEstimateAtALatePosesStampIsTheTimelyOne)
   {
     const double t = k * 0.01;
     const InertialReading r = a.reading(t, 100.0);
-    b.reading(t, 100.0);
     timely.addReading(r);
     late.addReading(r);
     if (k % 10 == 0)
     {
       const Eigen::Isometry3d T = a.pose(t, &C);
-      b.pose(t, &C);
       std::optional<OdometryEstimate> e;
       timely.addPose(t, T, C, &e);
       at_timely.push_back(e);
@@ -497,7 +491,7 @@ TEST(OdometryFilter, AnOutlierPoseIsRefusedAndAMovedVehicleRestartsIt)
 
 // Poses from several tags have no mirrored twin: when the gate refuses a second one in a row, the filter restarts its
 // position and orientation at it (restart_tags), keeping its own velocity; one alone, or one-tag poses, are refused.
-TEST(OdometryFilter, TwoRefusedPosesOfSeveralTagsInARowRestartIt)
+TEST(OdometryFilter, TwoRefusedPosesOfSeveralTagsWithNoneAcceptedBetweenRestartIt)
 {
   for (const int restart_tags : {2, 0})
   {
