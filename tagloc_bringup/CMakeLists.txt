@@ -71,12 +71,22 @@ add_custom_command(
   DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/tank.yaml
   COMMENT "tagloc_fixtures: writing the tank localisation bag into ${TAGLOC_FIXTURES_DIR}"
   VERBATIM)
-add_custom_target(tagloc_fixtures DEPENDS ${TAGLOC_FIXTURE_FILES} ${TAGLOC_TANK_FIXTURE_FILES})
+# the net pen frame's own localisation path (10 s to render, 250 MB): its rostest with the IMU and pressure sensor
+set(TAGLOC_NETPEN_FIXTURE_FILES ${TAGLOC_FIXTURES_DIR}/netpen_frame_localisation.bag
+    ${TAGLOC_FIXTURES_DIR}/netpen_frame_truth_map.yaml)
+add_custom_command(
+  OUTPUT ${TAGLOC_NETPEN_FIXTURE_FILES}
+  COMMAND $<TARGET_FILE:tagloc_make_bags> --scene ${CMAKE_CURRENT_SOURCE_DIR}/scenes/netpen_frame.yaml
+          --out ${TAGLOC_FIXTURES_DIR} --only localisation
+  DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/netpen_frame.yaml
+  COMMENT "tagloc_fixtures: writing the netpen_frame localisation bag into ${TAGLOC_FIXTURES_DIR}"
+  VERBATIM)
+add_custom_target(tagloc_fixtures DEPENDS ${TAGLOC_FIXTURE_FILES} ${TAGLOC_TANK_FIXTURE_FILES}
+                  ${TAGLOC_NETPEN_FIXTURE_FILES})
 
-# The estimator's adversarial sequences of every bundled scene (20 seeded episodes each, tagloc_bringup/adversarial.h)
-# and netpen_frame's own localisation path (the tank's is in tagloc_fixtures): target tagloc_adversarial_fixtures (about 5.5 GB, 7000
-# frames), played by the rostests localisation_adversarial_<scene> and localisation_bag_<scene> that
-# docs/accuracy/localisation.md runs by hand (not part of make test yet: see there).
+# The estimator's adversarial sequences of every bundled scene (20 seeded episodes each, tagloc_bringup/adversarial.h):
+# target tagloc_adversarial_fixtures (about 5.3 GB, 7000 frames), played by the rostests localisation_adversarial_<scene>
+# that docs/accuracy/localisation.md runs by hand (not part of make test: see there).
 set(TAGLOC_ADVERSARIAL_SEEDS 20)
 set(TAGLOC_ADVERSARIAL_FILES)
 foreach(scene lab tank netpen_frame)
@@ -87,17 +97,6 @@ foreach(scene lab tank netpen_frame)
             --out ${TAGLOC_FIXTURES_DIR} --adversarial ${TAGLOC_ADVERSARIAL_SEEDS}
     DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/${scene}.yaml
     COMMENT "tagloc_adversarial_fixtures: writing the ${scene} adversarial bag into ${TAGLOC_FIXTURES_DIR}"
-    VERBATIM)
-  list(APPEND TAGLOC_ADVERSARIAL_FILES ${files})
-endforeach()
-foreach(scene netpen_frame)
-  set(files ${TAGLOC_FIXTURES_DIR}/${scene}_localisation.bag ${TAGLOC_FIXTURES_DIR}/${scene}_truth_map.yaml)
-  add_custom_command(
-    OUTPUT ${files}
-    COMMAND $<TARGET_FILE:tagloc_make_bags> --scene ${CMAKE_CURRENT_SOURCE_DIR}/scenes/${scene}.yaml
-            --out ${TAGLOC_FIXTURES_DIR} --only localisation
-    DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/${scene}.yaml
-    COMMENT "tagloc_adversarial_fixtures: writing the ${scene} localisation bag into ${TAGLOC_FIXTURES_DIR}"
     VERBATIM)
   list(APPEND TAGLOC_ADVERSARIAL_FILES ${files})
 endforeach()

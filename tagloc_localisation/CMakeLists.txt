@@ -66,6 +66,7 @@ if(CATKIN_ENABLE_TESTING)
     test/core/test_attitude.cpp
     test/core/test_odometry_filter.cpp
     test/core/test_motion_filter.cpp
+    test/core/test_tag_tracker.cpp
   )
   target_link_libraries(tagloc_core-test tagloc_core ${TAGLOC_APRILTAG_LIBRARIES})
   target_include_directories(tagloc_core-test PRIVATE ${TAGLOC_APRILTAG_INCLUDE_DIRS})
@@ -123,12 +124,13 @@ if(CATKIN_ENABLE_TESTING)
     TAGLOC_LOCALISATION_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
   target_compile_options(tagloc_localisation_defaults-test PRIVATE ${TAGLOC_WARNINGS})
 
-  # rostests on the synthetic lab bags, written into the build folder by the target tagloc_fixtures (tagloc_bringup,
+  # rostests on the synthetic lab (and net pen) bags, written into the build folder by the target tagloc_fixtures (tagloc_bringup,
   # configured after this package: target dependencies are resolved when the build system is generated, so naming it
   # here works; cmake_language(DEFER) would need CMake 3.19, newer than Noetic's 3.16).
   find_package(rostest REQUIRED)
   set(TAGLOC_FIXTURES_DIR ${CMAKE_BINARY_DIR}/tagloc_fixtures)
-  foreach(t localisation_bag_fused localisation_bag_imu localisation_bag_best_tag localisation_reload localisation_inputs)
+  foreach(t localisation_bag_fused localisation_bag_imu localisation_bag_imu_netpen_frame localisation_bag_best_tag
+      localisation_reload localisation_inputs)
     add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet tagloc_fixtures
       ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
   endforeach()

@@ -50,6 +50,7 @@ refuse_attitude_conflict: true  # bool: ... and then no pose for that image (fal
 odometry: true                # bool: with imu_topic, publish ~odometry at the IMU's rate
 odometry_tf: false            # bool: with publish_tf, the tf comes from ~odometry (IMU rate) instead of ~pose
 pose_from_odometry: true      # bool: while ~odometry runs, ~pose is its estimate at the image's stamp (false: the image's own)
+predicted_pose_max_sigma: 0.01  # double >= 0, m: an image without a pose whose map tags the odometry puts in view gets its prediction as ~pose when its position sigma is at most this (0 = never)
 gyro_noise: 0.0002            # double > 0, rad/s/sqrt(Hz): the gyro's white noise density
 accel_noise: 0.003            # double > 0, m/s^2/sqrt(Hz): the accelerometer's (300 ug/sqrt(Hz))
 gyro_bias_random_walk: 0.00005  # double >= 0, rad/s/sqrt(s)

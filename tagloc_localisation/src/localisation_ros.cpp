@@ -155,6 +155,7 @@ bool LocalisationRos::loadMap(const std::string& path, std::string* message)
     static_broadcaster_.sendTransform(tagTransforms(*map, params_.world_frame, ros::Time::now()));
     // a new map is a new world frame: the odometry starts again from its first pose
     std::lock_guard<std::mutex> lock(odometry_mutex_);
+    odometry_map_ = map;
     odometry_.setGravity(map->gravity ? std::optional<Eigen::Vector3d>(map->gravity->down) : std::nullopt);
     odometry_.setReferenceDepth(
         map->reference_depth ? std::optional<double>(map->reference_depth->depth) : std::nullopt,
@@ -525,9 +526,16 @@ void LocalisationRos::publish(const PipelineResult& result)
       }
       publishPose(messages.image->header, published);
     }
-    else if (!result.estimate.message.empty())
+    else
     {
-      NODELET_WARN_THROTTLE(5.0, "no pose: %s", result.estimate.message.c_str());
+      if (!result.estimate.message.empty())
+      {
+        NODELET_WARN_THROTTLE(5.0, "no pose: %s", result.estimate.message.c_str());
+      }
+      if (const std::optional<PoseEstimate> predicted = predictedPose(*result.frame))
+      {
+        publishPose(messages.image->header, *predicted);
+      }
     }
   }
   catch (const std::exception& e)
@@ -535,6 +543,40 @@ void LocalisationRos::publish(const PipelineResult& result)
     NODELET_ERROR_THROTTLE(5.0, "result not published: %s (image %s)", e.what(),
                            describeImage(*messages.image).c_str());
   }
+}
+
+std::optional<PoseEstimate> LocalisationRos::predictedPose(const PipelineFrame& frame)
+{
+  if (!odometry_pub_ || !params_.pose_from_odometry || !(params_.predicted_pose_max_sigma > 0.0) || !frame.camera)
+  {
+    return std::nullopt;
+  }
+  Eigen::Isometry3d T_base_cam;
+  std::string error;
+  if (!mountOf(frame, &T_base_cam, &error))
+  {
+    return std::nullopt;
+  }
+  std::lock_guard<std::mutex> lock(odometry_mutex_);
+  const std::optional<OdometryEstimate> prediction = odometry_.estimateAt(frame.stamp);
+  if (!prediction || !odometry_map_)
+  {
+    return std::nullopt;
+  }
+  const int in_view =
+      mapTagsInView(*odometry_map_, *frame.camera, prediction->T_world_base * T_base_cam, params_.tracker.min_tag_px);
+  const std::optional<OdometryEstimate> as_pose =
+      poseWithoutImagePose(prediction, in_view, params_.predicted_pose_max_sigma);
+  if (!as_pose)
+  {
+    return std::nullopt;
+  }
+  PoseEstimate e;
+  e.valid = true;
+  e.T_world_base = as_pose->T_world_base;
+  e.covariance = as_pose->pose_covariance;
+  ++predicted_poses_;
+  return e;
 }
 
 void LocalisationRos::publishDetections(const std_msgs::Header& header, const PipelineResult& result)
@@ -714,6 +756,7 @@ void LocalisationRos::diagnoseAiding(diagnostic_updater::DiagnosticStatusWrapper
         "position too uncertain)",
         std::to_string(o.stops_imu_gap) + " / " + std::to_string(o.stops_imu_range) + " / " +
             std::to_string(o.stops_dead_reckoning) + " / " + std::to_string(o.stops_uncertain));
+    stat.add("~pose from the odometry's prediction (images without a pose of their own)", predicted_poses_);
     stat.add("IMU messages without rates", imu_without_rates_);
     if (pressure_sub_)
     {

@@ -49,6 +49,7 @@
 #include "tagloc_localisation/odometry_filter.h"
 #include "tagloc_localisation/se3.h"
 #include "tagloc_localisation/tag_pose.h"
+#include "tagloc_localisation/tag_tracker.h"
 
 using namespace tagloc;
 using namespace tagloc::sim;
@@ -209,6 +210,8 @@ int main(int argc, char** argv)
                           "> 5 s without"};
   Stats odo[5];
   int odo_stopped = 0, odo_refused = 0;  // images whose pose the odometry refused (fused+imu+odometry: its prediction)
+  int odo_predicted = 0;  // images without a pose of their own that got the prediction (the nodelet's rule)
+  const LocalisationParams nodelet_defaults;
   // the nodelet's default pressure noise, in metres of this scene's water
   const double depth_sigma = LocalisationParams().pressure_sigma / (scene.water.density * kStandardGravity);
   AttitudeAiding aiding{AttitudeAidingParams()};
@@ -350,6 +353,20 @@ int main(int argc, char** argv)
         {
           e[4].T_world_base = as_pose->T_world_base;
           e[4].covariance = as_pose->pose_covariance;
+        }
+      }
+      else if (const std::optional<OdometryEstimate> prediction = odometry.estimateAt(stamp))
+      {
+        // as the nodelet: the prediction when it puts a map tag wholly in the image and is sure enough
+        const int in_view = mapTagsInView(map, camera, prediction->T_world_base * scene.T_base_cam,
+                                          nodelet_defaults.tracker.min_tag_px);
+        if (const std::optional<OdometryEstimate> as_pose =
+                poseWithoutImagePose(prediction, in_view, nodelet_defaults.predicted_pose_max_sigma))
+        {
+          e[4].valid = true;
+          e[4].T_world_base = as_pose->T_world_base;
+          e[4].covariance = as_pose->pose_covariance;
+          ++odo_predicted;
         }
       }
       if (const std::optional<OdometryEstimate> o = odometry.estimate())
@@ -524,9 +541,9 @@ int main(int argc, char** argv)
     std::printf(
         "odometry: poses accepted %lu, refused %lu, restarts after refused poses %lu, starts %lu, depths %lu / "
         "%lu refused, stops: IMU gap %lu, IMU out of range %lu, dead reckoning %lu, uncertain %lu; fused+imu+odometry "
-        "is its prediction at %d images whose pose it refused",
+        "is its prediction at %d images whose pose it refused and at %d without a pose of their own",
         c.poses_accepted, c.poses_rejected, c.restarts_rejected, c.starts, c.depths_accepted, c.depths_rejected,
-        c.stops_imu_gap, c.stops_imu_range, c.stops_dead_reckoning, c.stops_uncertain, odo_refused);
+        c.stops_imu_gap, c.stops_imu_range, c.stops_dead_reckoning, c.stops_uncertain, odo_refused, odo_predicted);
   }
   std::printf("\n");
   return 0;

@@ -49,6 +49,9 @@ struct LocalisationParams
   bool odometry_tf = false;     ///< with publish_tf: the tf from ~odometry (IMU rate) instead of from ~pose
   /// while ~odometry runs: ~pose is its estimate at the image's stamp (false: the image's own estimate)
   bool pose_from_odometry = true;
+  /// m: with pose_from_odometry, an image that gave no pose although the odometry's prediction puts a map tag wholly
+  /// in it gets the prediction as ~pose when its position sigma (largest, any direction) is at most this (0 = never)
+  double predicted_pose_max_sigma = 0.01;
   double water_density = 1025.0;         ///< kg/m^3
   double surface_pressure = 101325.0;    ///< Pa
   double pressure_sigma = 150.0;         ///< Pa: the pressure sensor's noise (1.5 cm of sea water)
@@ -132,6 +135,7 @@ void visitParameters(LocalisationParams& p, Visitor&& visit)
   visit("odometry", p.odometry);
   visit("odometry_tf", p.odometry_tf);
   visit("pose_from_odometry", p.pose_from_odometry);
+  visit("predicted_pose_max_sigma", p.predicted_pose_max_sigma);
   visit("gyro_noise", o.gyro_noise);
   visit("accel_noise", o.accel_noise);
   visit("gyro_bias_random_walk", o.gyro_bias_random_walk);

@@ -83,6 +83,9 @@ private:
                                                  const sensor_msgs::CameraInfoConstPtr& info);
   /// The pipeline's sink: ~detections, ~pose, tf, the path (called with the pipeline's lock held).
   void publish(const PipelineResult& result);
+  /// For an image without a pose of its own: the odometry's prediction at its stamp when poseWithoutImagePose
+  /// (odometry_filter.h) takes it (~predicted_pose_max_sigma), else nothing.
+  std::optional<PoseEstimate> predictedPose(const PipelineFrame& frame);
   bool mountOf(const PipelineFrame& frame, Eigen::Isometry3d* T_base_cam, std::string* error);
   /// ~imu_topic's messages into imu_buffer_ (refused ones reported, throttled) and, with ~odometry, into the
   /// odometry filter, publishing ~odometry.
@@ -131,6 +134,8 @@ private:
   double odometry_stamp_ = -1e300;  ///< stamp of the last ~odometry message
   unsigned long imu_without_rates_ = 0, pressure_messages_ = 0, pressure_refused_ = 0;
   std::map<std::string, Eigen::Isometry3d> sensor_mounts_;  ///< base <- frame (guarded by odometry_mutex_)
+  std::optional<TagMap> odometry_map_;                      ///< the map in use, for the tags a prediction puts in view
+  unsigned long predicted_poses_ = 0;  ///< ~pose messages that are the odometry's prediction (no pose of their own)
   ros::Subscriber pressure_sub_;
   ros::Publisher odometry_pub_;
 

@@ -120,6 +120,17 @@ std::optional<OdometryEstimate> poseFromOdometry(OdometryUpdate outcome,
                                                  const Matrix6d& image_covariance);
 
 /**
+ * @brief What ~pose gives for an image that has no pose of its own while the odometry runs (its map tags were missed,
+ * e.g. blurred by a fast turn, or its pose was refused as ambiguous): the filter's prediction at the image's stamp
+ * (OdometryFilter::estimateAt) when that prediction puts at least one map tag wholly in the image (`tags_in_view`,
+ * mapTagsInView of tag_tracker.h: the image should have given a pose) and knows the position to `max_sigma` (m: the
+ * largest standard deviation of its position, along any direction); nothing otherwise, and nothing when max_sigma is
+ * not positive.
+ */
+std::optional<OdometryEstimate> poseWithoutImagePose(const std::optional<OdometryEstimate>& prediction,
+                                                     int tags_in_view, double max_sigma);
+
+/**
  * @brief The error-state Kalman filter of the file comment. Not thread-safe.
  */
 class OdometryFilter
@@ -161,6 +172,13 @@ public:
 
   /// The estimate at the newest event, when the filter runs.
   std::optional<OdometryEstimate> estimate() const;
+  /**
+   * @brief The filter's prediction at `stamp` without changing it (an image that gave no pose): the state after the
+   * last event at or before the stamp, carried to it by that event's reading; nothing when the filter does not run
+   * there, when the stamp is older than the settled state (max_delay behind the newest event) or more than
+   * max_imu_gap after the last reading before it.
+   */
+  std::optional<OdometryEstimate> estimateAt(double stamp) const;
   bool running() const
   {
     return current_.running;

@@ -262,4 +262,13 @@ private:
   std::thread thread_;
 };
 
+/**
+ * @brief How many map tags a camera at T_world_cam sees wholly: the tag facing the camera, its four corners in front
+ * of it and inside the image (through the lens model), its box side at least min_side_px pixels. For an image that
+ * gave no pose: with a predicted camera pose, whether its tags were missed (odometry_filter.h,
+ * poseWithoutImagePose). Costs four projections per map tag in front of the camera.
+ */
+int mapTagsInView(const TagMap& map, const CameraModel& camera, const Eigen::Isometry3d& T_world_cam,
+                  double min_side_px);
+
 }  // namespace tagloc

@@ -127,6 +127,7 @@ void checkLocaliser(const LocalisationParams& p, Checker* c)
   c->nonNegative("heading_max_sigma", p.aiding.heading_max_sigma);
   c->positive("attitude_gate", l.attitude_gate_chi2);
   const OdometryFilterParams& o = p.odometry_filter;
+  c->nonNegative("predicted_pose_max_sigma", p.predicted_pose_max_sigma);
   c->positive("gyro_noise", o.gyro_noise);
   c->positive("accel_noise", o.accel_noise);
   c->nonNegative("gyro_bias_random_walk", o.gyro_bias_random_walk);

@@ -1,6 +1,7 @@
 #include "tagloc_localisation/odometry_filter.h"
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 
@@ -518,6 +519,39 @@ std::optional<OdometryEstimate> poseFromOdometry(OdometryUpdate outcome,
 std::optional<OdometryEstimate> OdometryFilter::estimate() const
 {
   return estimateOf(current_);
+}
+
+std::optional<OdometryEstimate> OdometryFilter::estimateAt(double stamp) const
+{
+  if (!std::isfinite(stamp) || (settled_.has_reading && stamp < settled_.stamp))
+  {
+    return std::nullopt;
+  }
+  const auto at = std::upper_bound(events_.begin(), events_.end(), stamp,
+                                   [](double t, const Pending& p) { return t < p.event.stamp; });
+  State s = at == events_.begin() ? settled_ : std::prev(at)->after;
+  if (!s.running || !s.has_reading || stamp - s.stamp > params_.max_imu_gap)
+  {
+    return std::nullopt;
+  }
+  propagate(&s, stamp);
+  return estimateOf(s);
+}
+
+std::optional<OdometryEstimate> poseWithoutImagePose(const std::optional<OdometryEstimate>& prediction,
+                                                     int tags_in_view, double max_sigma)
+{
+  if (!prediction || tags_in_view < 1 || !(max_sigma > 0.0))
+  {
+    return std::nullopt;
+  }
+  const Eigen::Matrix3d P = prediction->pose_covariance.topLeftCorner<3, 3>();
+  const double largest = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(P, Eigen::EigenvaluesOnly).eigenvalues()(2);
+  if (!(largest <= max_sigma * max_sigma))
+  {
+    return std::nullopt;
+  }
+  return prediction;
 }
 
 std::optional<OdometryEstimate> OdometryFilter::estimateOf(const State& s) const

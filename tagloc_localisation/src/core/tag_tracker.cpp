@@ -247,6 +247,49 @@ TagTracker::Window TagTracker::windowAround(double umin, double vmin, double uma
   return w;
 }
 
+int mapTagsInView(const TagMap& map, const CameraModel& camera, const Eigen::Isometry3d& T_world_cam,
+                  double min_side_px)
+{
+  const Eigen::Isometry3d T_cam_world = invert(T_world_cam);
+  // rays beyond the image's pinhole cone (grown for the distortion) are not projected: a lens model far outside its
+  // field of view can fold them back into the image
+  const double tan_x = 1.2 * std::max(camera.cx(), camera.width() - camera.cx()) / camera.fx();
+  const double tan_y = 1.2 * std::max(camera.cy(), camera.height() - camera.cy()) / camera.fy();
+  int n = 0;
+  for (const auto& kv : map.tags)
+  {
+    const MapTag& tag = kv.second;
+    if (tag.T_world_tag.linear().col(2).dot(T_world_cam.translation() - tag.T_world_tag.translation()) <= 0.0)
+    {
+      continue;  // seen from behind
+    }
+    const auto corners = tagCornersInTagFrame(tag.size);
+    double umin = 1e18, vmin = 1e18, umax = -1e18, vmax = -1e18;
+    bool inside = true;
+    for (int k = 0; k < 4 && inside; ++k)
+    {
+      const Eigen::Vector3d p = T_cam_world * (tag.T_world_tag * corners[k]);
+      if (!(p.z() > 0.05) || std::abs(p.x()) > tan_x * p.z() || std::abs(p.y()) > tan_y * p.z())
+      {
+        inside = false;
+        break;
+      }
+      const Eigen::Vector2d uv = camera.project(p);
+      inside = uv.allFinite() && uv.x() >= 0.0 && uv.y() >= 0.0 && uv.x() <= camera.width() - 1.0 &&
+               uv.y() <= camera.height() - 1.0;
+      umin = std::min(umin, uv.x());
+      umax = std::max(umax, uv.x());
+      vmin = std::min(vmin, uv.y());
+      vmax = std::max(vmax, uv.y());
+    }
+    if (inside && std::max(umax - umin, vmax - vmin) >= min_side_px)
+    {
+      ++n;
+    }
+  }
+  return n;
+}
+
 std::vector<TagTracker::Window> TagTracker::predict(const CameraModel& camera, const Eigen::Isometry3d& T_world_cam,
                                                     int* predicted, int* candidates, std::vector<int>* ids) const
 {

@@ -576,6 +576,104 @@ TEST(OdometryFilter, PoseFromOdometryTakesThePredictionOnlyWhenItIsTheSurerOne)
   }
 }
 
+// An image without a pose of its own: the prediction at its stamp is the state a twin filter had right after the
+// reading of that stamp, given every event up to it in stamp order (the filter's later events do not reach back);
+// nothing older than the settled state, nothing before the filter runs.
+TEST(OdometryFilter, TheEstimateAtAPastStampIsTheStateThenWithoutLaterEvents)
+{
+  Scenario sc(11, tankMount());
+  std::vector<InertialReading> readings;
+  for (int k = 0; k <= 400; ++k)
+  {
+    readings.push_back(sc.reading(k * 0.01, 100.0));
+  }
+  std::vector<std::pair<double, std::pair<Eigen::Isometry3d, Matrix6d>>> poses;
+  for (int i = 0; i * 0.1 <= 3.9; ++i)
+  {
+    Matrix6d C;
+    const Eigen::Isometry3d T = sc.pose(i * 0.1, &C);
+    poses.push_back({i * 0.1, {T, C}});
+  }
+  OdometryFilter f;
+  f.setImuMount(tankMount());
+  f.setGravity(sc.motion().down());
+  EXPECT_FALSE(f.estimateAt(0.0)) << "nothing before the first pose";
+  std::size_t next_pose = 0;
+  for (const InertialReading& r : readings)
+  {
+    f.addReading(r);
+    // each pose 60 ms late: when the query below comes, two poses after its stamp are in
+    while (next_pose < poses.size() && poses[next_pose].first + 0.06 <= r.stamp + 1e-9)
+    {
+      f.addPose(poses[next_pose].first, poses[next_pose].second.first, poses[next_pose].second.second);
+      ++next_pose;
+    }
+  }
+  // a reading's stamp, a pose's (the reading's before it), a reading's after a pose
+  for (const double query : {readings[373].stamp, poses[38].first, readings[387].stamp})
+  {
+    OdometryFilter twin;
+    twin.setImuMount(tankMount());
+    twin.setGravity(sc.motion().down());
+    std::size_t p = 0;
+    for (const InertialReading& r : readings)
+    {
+      if (r.stamp > query + 1e-9)
+      {
+        break;
+      }
+      while (p < poses.size() && poses[p].first <= r.stamp + 1e-9)
+      {
+        // a reading before a pose of its stamp, as the filter orders them
+        if (std::abs(poses[p].first - r.stamp) < 1e-9)
+        {
+          break;
+        }
+        twin.addPose(poses[p].first, poses[p].second.first, poses[p].second.second);
+        ++p;
+      }
+      twin.addReading(r);
+      if (p < poses.size() && std::abs(poses[p].first - r.stamp) < 1e-9)
+      {
+        twin.addPose(poses[p].first, poses[p].second.first, poses[p].second.second);
+        ++p;
+      }
+    }
+    const std::optional<OdometryEstimate> at = f.estimateAt(query), then = twin.estimate();
+    ASSERT_TRUE(at && then) << query;
+    EXPECT_NEAR(at->stamp, query, 1e-9);
+    EXPECT_LT((at->T_world_base.translation() - then->T_world_base.translation()).norm(), 1e-9) << query;
+    EXPECT_LT(rotationDistance(at->T_world_base, then->T_world_base), 1e-9) << query;
+    EXPECT_LT((at->pose_covariance - then->pose_covariance).norm(), 1e-12) << query;
+    // the filter's newest estimate is not the one at the query
+    EXPECT_GT((f.estimate()->T_world_base.translation() - at->T_world_base.translation()).norm(), 1e-4) << query;
+  }
+  // between two readings: carried from the one before
+  const std::optional<OdometryEstimate> between = f.estimateAt(3.855);
+  ASSERT_TRUE(between);
+  EXPECT_NEAR(between->stamp, 3.855, 1e-9);
+  EXPECT_FALSE(f.estimateAt(3.0)) << "older than the settled state (max_delay 0.5 s behind)";
+  EXPECT_FALSE(f.estimateAt(std::nan("")));
+}
+
+// The prediction as ~pose for an image without a pose of its own: only with a map tag in view and a position known
+// to max_sigma along every direction.
+TEST(OdometryFilter, PoseWithoutImagePoseNeedsATagInViewAndASurePrediction)
+{
+  OdometryEstimate e;
+  e.pose_covariance = Matrix6d::Identity() * 1e-6;  // 1 mm
+  EXPECT_TRUE(poseWithoutImagePose(e, 1, 0.01));
+  EXPECT_FALSE(poseWithoutImagePose(e, 0, 0.01));
+  EXPECT_FALSE(poseWithoutImagePose(std::nullopt, 2, 0.01));
+  EXPECT_FALSE(poseWithoutImagePose(e, 1, 0.0)) << "0 = never";
+  // 12 mm along one diagonal direction only: the largest sigma, not the axes', decides
+  const Eigen::Vector3d d = Eigen::Vector3d(1.0, 1.0, 0.0).normalized();
+  e.pose_covariance.topLeftCorner<3, 3>() += (0.012 * 0.012 - 1e-6) * d * d.transpose();
+  EXPECT_LT(std::sqrt(e.pose_covariance(0, 0)), 0.01);
+  EXPECT_FALSE(poseWithoutImagePose(e, 1, 0.01));
+  EXPECT_TRUE(poseWithoutImagePose(e, 1, 0.013));
+}
+
 TEST(OdometryFilter, StopsWhenTheImuStopsOrNoPoseComesForTooLong)
 {
   Scenario sc(5, Eigen::Isometry3d::Identity());
