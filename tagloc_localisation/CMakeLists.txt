@@ -135,9 +135,9 @@ if(CATKIN_ENABLE_TESTING)
       ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
   endforeach()
   # ~odometry: an image gap (ros/topic_gap_relay.py), ~pose beside it, sensors that stop, the tank's IMU turned and
-  # off the origin, and the checker's own evaluation on odometry made from the truth.
+  # off the origin, the net pen's 5 s looking away, and the checker's own evaluation on odometry made from the truth.
   foreach(t localisation_bag_odometry localisation_odometry_sensor_cut
-      localisation_bag_odometry_tank odometry_checker_selftest)
+      localisation_bag_odometry_tank localisation_bag_odometry_netpen_frame odometry_checker_selftest)
     add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet tagloc_fixtures
       ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
   endforeach()

@@ -233,7 +233,7 @@ int main(int argc, char** argv)
     csv.open(frames_csv);
     csv << "frame,t,class,visible,fused_ok,fused_err,fused_rot_deg,fused_nees,fused_ambiguous,best_ok,best_err,"
            "best_rot_deg,best_nees,image_err,image_rot_deg,image_nees,imu_ok,imu_err,imu_rot_deg,imu_nees,imu_image_"
-           "err,imu_image_rot_deg,odom_err,odom_rot_deg,odom_nees\n";
+           "err,imu_image_rot_deg,odom_err,odom_rot_deg,odom_nees,odom_position_nees,odom_rotation_nees\n";
   }
   Stats stats[5][5];
   LockIns locks[5];
@@ -469,7 +469,12 @@ int main(int argc, char** argv)
           << e[2].valid << "," << err[2] << "," << rot[2] << "," << ne[2] << ","
           << (e[2].valid ? positionError(e[2].image_T_world_base) : -1.0) << ","
           << (e[2].valid ? rotationError(e[2].image_T_world_base) : -1.0) << "," << err[4] << "," << rot[4] << ","
-          << ne[4] << "\n";
+          << ne[4];
+      // ~pose with the odometry: its position's and its rotation's NEES apart (3 dof each)
+      const Vector6d d = e[4].valid ? poseError(truth, e[4].T_world_base) : Vector6d::Zero();
+      const auto nees3 = [](const Eigen::Vector3d& x, const Eigen::Matrix3d& P) { return x.dot(P.ldlt().solve(x)); };
+      csv << "," << (e[4].valid ? nees3(d.head<3>(), e[4].covariance.topLeftCorner<3, 3>()) : -1.0) << ","
+          << (e[4].valid ? nees3(d.tail<3>(), e[4].covariance.bottomRightCorner<3, 3>()) : -1.0) << "\n";
     }
   }
   std::printf("tagloc_evaluate_localiser: scene %s, %s, %u frames at %.0f Hz, %d with a map tag fully visible\n",

@@ -48,9 +48,9 @@ TEST(MapTagsInView, CountsTheTagsWhollyInTheImageFacingTheCamera)
   EXPECT_EQ(mapTagsInView(oneTag(facing({0.0, 0.0, 2.0})), cam, origin, 8.0), 1);
   // half out at the right edge (1.13-1.33 m across at 1 m: the image ends at 1.21)
   EXPECT_EQ(mapTagsInView(oneTag(facing({1.23, 0.0, 1.0})), cam, origin, 8.0), 0);
-  EXPECT_EQ(mapTagsInView(oneTag(facing({0.0, 0.0, -2.0})), cam, origin, 8.0), 0);           // behind the camera
-  EXPECT_EQ(mapTagsInView(oneTag(facing({0.0, 0.0, 2.0}, M_PI)), cam, origin, 8.0), 0);      // its back
-  EXPECT_EQ(mapTagsInView(oneTag(facing({0.0, 0.0, 2.0}), 0.01), cam, origin, 8.0), 0);     // 2.6 px at 2 m
+  EXPECT_EQ(mapTagsInView(oneTag(facing({0.0, 0.0, -2.0})), cam, origin, 8.0), 0);       // behind the camera
+  EXPECT_EQ(mapTagsInView(oneTag(facing({0.0, 0.0, 2.0}, M_PI)), cam, origin, 8.0), 0);  // its back
+  EXPECT_EQ(mapTagsInView(oneTag(facing({0.0, 0.0, 2.0}), 0.01), cam, origin, 8.0), 0);  // 2.6 px at 2 m
   EXPECT_EQ(mapTagsInView(oneTag(facing({0.0, 0.0, 2.0}), 0.01), cam, origin, 2.0), 1);
   // the camera moved: the world's tag is seen from the camera's pose
   Eigen::Isometry3d moved = Eigen::Isometry3d::Identity();

@@ -9,7 +9,10 @@ fast turns that 10 Hz slerp cannot; and decides per image from the truth alone w
 (localisation_checker's rule). An image "with a tag" is one with a fully visible map tag that the nodelet receives
 (not left out by an image gap relay). A blind stretch is the time between two consecutive images with a tag more than
 ~blind_min apart (no pose to correct the filter): a stretch of the bag without tags, or the relay's gap. Messages
-inside a blind stretch are "in the gap"; the others, after the first image with a tag, are "with tags".
+inside a blind stretch are "in the gap"; the others, after the first image with a tag, are "with tags". With
+~blind_until_pose, an image with a tag counts only when a ~pose of its stamp arrived, and a stretch ends when that
+pose arrived (the clock when the checker received it; the odometry published before it could not have it): images
+whose tags no estimator can detect (blurred by a turn into or out of a stretch without tags) do not end the stretch.
 
 Errors in the convention of ~pose: dp = p_true - p_est (world axes, m), dtheta = Log(R_true R_est^T) (about the
 world's fixed axes, rad); position NEES = dp^T P_pp^-1 dp (3 dof, mean 3 when consistent); the rotation NEES (3 dof)
@@ -28,6 +31,7 @@ Parameters (private), tolerances with a negative value skip their check:
   ~max_rms, ~max_error (m), ~max_rotation_rms (deg): position RMS, max and rotation RMS with tags, leaving out the
       first ~settle_time s (default 0) of each run of messages (the filter starts from one pose, whose error it
       carries until the next poses are in; reported as "with tags, from the starts")
+  ~blind_until_pose (bool, default false): see above
   ~probe_after (s, default 2.0), ~max_gap_error (m): in every blind stretch at least probe_after long, the position
       error of the message nearest to (last image with a tag + probe_after) (within ~max_pause), and
   ~min_gap_coverage (s, default probe_after): how long odometry kept publishing into each such stretch
@@ -68,7 +72,7 @@ DEFAULTS = {
     'imu_bag_topic': '/imu/data', 'imu_mount': '', 'pressure_bag_topic': '/pressure',
     'image_bag_topic': '/camera/image_raw',
     'gap_start': 0.0, 'gap_length': 0.0, 'imu_cut': -1.0, 'pressure_cut': -1.0,
-    'blind_min': 0.25, 'max_pause': 0.25, 'min_rate_fraction': 0.95, 'max_rms': -1.0, 'max_error': -1.0,
+    'blind_min': 0.25, 'blind_until_pose': False, 'max_pause': 0.25, 'min_rate_fraction': 0.95, 'max_rms': -1.0, 'max_error': -1.0,
     'max_rotation_rms': -1.0, 'probe_after': 2.0, 'max_gap_error': -1.0, 'min_gap_coverage': None,
     'nees_min': -1.0, 'nees_max': -1.0, 'max_step': -1.0, 'step_sigmas': 3.0, 'max_velocity_rms': -1.0,
     'max_angular_velocity_rms': -1.0, 'min_poses_after_cut': 5, 'min_pressure_cut_coverage': 2.0,
@@ -140,10 +144,8 @@ class BagTruth(object):
             left_out = p['gap_length'] > 0 and in_window(t, self.image_origin, p['gap_start'], p['gap_length'])
             if full and not left_out:
                 tagged.append(t)
-        self.first_tagged = tagged[0] if tagged else None
-        self.blind = [(a, b) for a, b in zip(tagged, tagged[1:]) if b - a > p['blind_min']]
-        if tagged and self.stamps[-1] - tagged[-1] > p['blind_min']:
-            self.blind.append((tagged[-1], float(self.stamps[-1])))
+        self.tagged = tagged
+        self.set_blind(tagged, p['blind_min'])
         # Truth velocities for the twist: world linear velocity at the samples (central differences), body angular
         # velocity between samples.
         P = np.array([T[:3, 3] for T in self.T])
@@ -205,6 +207,13 @@ class BagTruth(object):
         v_base = T[:3, :3].T @ ((1 - a) * self.v_world[i] + a * self.v_world[i + 1])
         return T, v_base, w_base
 
+    def set_blind(self, tagged, blind_min):
+        """The blind stretches between the images with a tag `tagged` (sorted stamps, s)."""
+        self.first_tagged = tagged[0] if tagged else None
+        self.blind = [(a, b) for a, b in zip(tagged, tagged[1:]) if b - a > blind_min]
+        if tagged and self.stamps[-1] - tagged[-1] > blind_min:
+            self.blind.append((tagged[-1], float(self.stamps[-1])))
+
     def in_blind(self, t):
         return any(a < t < b for a, b in self.blind)
 
@@ -234,8 +243,9 @@ def runs(times, max_pause):
     return out
 
 
-def evaluate(records, pose_stamps, truth, p):
-    """(report dict, [failure messages]) of the odometry records (odometry_record) and the ~pose stamps (s)."""
+def evaluate(records, pose_stamps, truth, p, pose_arrivals=None):
+    """(report dict, [failure messages]) of the odometry records (odometry_record) and the ~pose stamps (s);
+    pose_arrivals: {stamp rounded to 1e-6: clock when that ~pose arrived (s)}, for ~blind_until_pose."""
     fails = []
 
     def check(ok, text):
@@ -247,6 +257,11 @@ def evaluate(records, pose_stamps, truth, p):
         return None if value is None or value < 0 else value
 
     recs = sorted(records, key=lambda r: r['t'])
+    if p['blind_until_pose']:
+        arrivals = pose_arrivals or {}
+        posed = {round(t, 6) for t in pose_stamps}
+        truth.set_blind([t for t in truth.tagged if round(float(t), 6) in posed], p['blind_min'])
+        truth.blind = [(a, max(b, arrivals.get(round(float(b), 6), b))) for a, b in truth.blind]
     report = {'label': p['label'], 'messages': len(recs), 'imu_rate_hz': truth.imu_rate,
               'truth_rotation': 'ground_truth/imu' if truth.imu_truth is not None else 'slerp of the image-rate poses',
               'truth_imu_tie_spread_deg': truth.imu_alignment_spread_deg,
@@ -430,7 +445,7 @@ class OdometryChecker(unittest.TestCase):
     def setUp(self):
         self.p = read_params()
         self.lock = threading.Lock()  # subscriber threads vs the test thread
-        self.records, self.pose_stamps = [], []
+        self.records, self.pose_stamps, self.pose_arrivals = [], [], {}
         self.last_wall = 0.0
         self.frozen = False
         rospy.Subscriber(self.p['odometry_topic'], Odometry, self.on_odometry, queue_size=100000)
@@ -447,6 +462,7 @@ class OdometryChecker(unittest.TestCase):
         with self.lock:
             if not self.frozen:
                 self.pose_stamps.append(msg.header.stamp.to_sec())
+                self.pose_arrivals.setdefault(round(msg.header.stamp.to_sec(), 6), rospy.Time.now().to_sec())
                 self.last_wall = time.time()
 
     def test_odometry(self):
@@ -463,7 +479,7 @@ class OdometryChecker(unittest.TestCase):
         with self.lock:  # from here on the callbacks drop their messages: the test thread reads alone
             self.frozen = True
         self.assertGreaterEqual(rospy.Time.now().to_sec(), last_stamp, 'the bag did not play to its end in time')
-        report, fails = evaluate(self.records, self.pose_stamps, truth, self.p)
+        report, fails = evaluate(self.records, self.pose_stamps, truth, self.p, self.pose_arrivals)
         text = json.dumps(report, indent=1)
         print('%s figures:\n%s' % (self.p['label'], text))
         if self.p['report']:

@@ -2,7 +2,8 @@
 """rostest of odometry_checker's evaluation itself (no nodelet, no playback): odometry made from the lab bag's ground
 truth at its IMU stamps, with a seeded error process of known covariance, must pass; the same with an offset beyond
 tolerance, a jump, a wrong frame, an overconfident covariance, half the messages, foreign stamps, or messages after
-an IMU cut must fail, each for its own reason.
+an IMU cut must fail, each for its own reason; odometry that dead-reckons on past the stretch's end because the images
+after it gave no pose fails, and passes with ~blind_until_pose.
 
 Parameters (private): ~bag, ~truth_map (the lab bag and its truth map), ~imu_mount, ~gap_start, ~gap_length (s, the
 image gap the evaluation assumes, as odometry_checker), ~max_rms, ~max_error, ~max_rotation_rms, ~max_gap_error,
@@ -10,6 +11,7 @@ image gap the evaluation assumes, as odometry_checker), ~max_rms, ~max_error, ~m
 stand-in's position error standard deviation per axis where tags are in view, default 0.004), ~sigma_growth (m/s^2,
 its growth in a blind stretch: sigma + sigma_growth * s^2 after s seconds, default 0.002), ~seed.
 """
+import copy
 import math
 import sys
 import unittest
@@ -144,6 +146,26 @@ class OdometryCheckerSelfTest(unittest.TestCase):
                 self.assertFailsWith(fails, 'after the IMU cut')
         _, fails = evaluate(records, [t for t in truth.stamps if t <= at], truth, p)
         self.assertFailsWith(fails, '~pose after the IMU cut')
+
+    def test_blind_until_pose(self):
+        # the images of the first 0.5 s after the gap give no ~pose (tags blurred): the stand-in dead-reckons on until
+        # the first pose arrives, 50 ms after its image
+        i = max(range(len(self.truth.blind)), key=lambda k: self.truth.blind[k][1] - self.truth.blind[k][0])
+        a, b = self.truth.blind[i]  # the image gap's: the stand-in's error there grows to 0.2 m
+        late, latency = 0.5, 0.05
+        longer = copy.copy(self.truth)
+        longer.blind = list(self.truth.blind)
+        longer.blind[i] = (a, b + late + latency)
+        rng = np.random.default_rng(self.p['seed'])
+        records = [odometry_record(m) for m in make_messages(longer, self.p, rng)]
+        poses = [float(t) for t in self.truth.stamps if not (b - 1e-6 <= t < b + late - 1e-6)]
+        arrivals = {round(t, 6): t + latency for t in poses}
+        _, fails = evaluate(records, poses, copy.copy(self.truth), dict(self.p, label='posed late'), arrivals)
+        self.assertFailsWith(fails, 'with tags: max_m')
+        truth = copy.copy(self.truth)
+        _, fails = evaluate(records, poses, truth, dict(self.p, label='posed late', blind_until_pose=True), arrivals)
+        self.assertEqual(fails, [])
+        self.assertAlmostEqual(truth.blind[i][1], b + late + latency, places=6)
 
 
 if __name__ == '__main__':
