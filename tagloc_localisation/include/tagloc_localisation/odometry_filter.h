@@ -196,6 +196,9 @@ private:
     double stamp = 0.0;
     double reading_dt = 0.01;  ///< s between the last two readings
     Eigen::Vector3d omega = Eigen::Vector3d::Zero(), accel = Eigen::Vector3d::Zero();  ///< the last reading
+    /// the reading before the last (with it, each step's second difference: the integration's own error)
+    bool has_before = false;
+    Eigen::Vector3d omega_before = Eigen::Vector3d::Zero(), accel_before = Eigen::Vector3d::Zero();
     std::optional<Eigen::Vector3d> down_imu;
     Eigen::Vector3d p = Eigen::Vector3d::Zero(), v = Eigen::Vector3d::Zero();
     Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
@@ -234,7 +237,10 @@ private:
   std::optional<OdometryEstimate> estimateOf(const State& s) const;
   /// Applies one event to a state; counts only when `count`.
   OdometryUpdate apply(const Event& event, State* s, bool count);
-  void propagate(State* s, double to) const;
+  /// Carries s to `to` on its reading; `d2_omega`, `d2_accel`: the readings' second difference over the step (imu
+  /// axes), whose dt/12 is the step's own integration error, added to the covariance.
+  void propagate(State* s, double to, const Eigen::Vector3d& d2_omega = Eigen::Vector3d::Zero(),
+                 const Eigen::Vector3d& d2_accel = Eigen::Vector3d::Zero()) const;
   OdometryUpdate updatePose(const Event& e, State* s, bool count);
   /// A pose the gate refused: counted, and the max_rejections-th in a row restarts the filter at it.
   OdometryUpdate refusePose(const Event& e, State* s, bool count);

@@ -189,6 +189,9 @@ OdometryUpdate OdometryFilter::apply(const Event& e, State* s, bool count)
       {
         ++counters_.readings;
       }
+      const Eigen::Vector3d last_omega = s->omega, last_accel = s->accel;
+      const bool had_reading = s->has_reading;
+      const double last_stamp = s->stamp;
       if (s->running)
       {
         if (r.stamp - s->stamp > params_.max_imu_gap)
@@ -202,17 +205,28 @@ OdometryUpdate OdometryFilter::apply(const Event& e, State* s, bool count)
         }
         else
         {
-          // the mean of the last and this reading over the interval
-          const Eigen::Vector3d omega = s->omega, accel = s->accel;
-          s->omega = 0.5 * (omega + r.angular_velocity);
-          s->accel = 0.5 * (accel + r.linear_acceleration);
-          propagate(s, r.stamp);
+          // the mean of the last and this reading over the interval; the trapezoid is exact for a rate that changes
+          // linearly over it: its error, dt^3/12 times the rate's second derivative, is taken from the readings'
+          // second difference (noise-sized for a vehicle's smooth motion, large where the rate turns within a few
+          // samples, as in a spin) and added as uncertainty
+          const Eigen::Vector3d d2_omega =
+              s->has_before ? Eigen::Vector3d(r.angular_velocity - 2.0 * last_omega + s->omega_before)
+                            : Eigen::Vector3d::Zero();
+          const Eigen::Vector3d d2_accel =
+              s->has_before ? Eigen::Vector3d(r.linear_acceleration - 2.0 * last_accel + s->accel_before)
+                            : Eigen::Vector3d::Zero();
+          s->omega = 0.5 * (last_omega + r.angular_velocity);
+          s->accel = 0.5 * (last_accel + r.linear_acceleration);
+          propagate(s, r.stamp, d2_omega, d2_accel);
         }
       }
-      if (s->has_reading && r.stamp > s->stamp)
+      if (had_reading && r.stamp > last_stamp)
       {
-        s->reading_dt = r.stamp - s->stamp;
+        s->reading_dt = r.stamp - last_stamp;  // (propagate moved s->stamp already)
       }
+      s->has_before = had_reading;
+      s->omega_before = last_omega;
+      s->accel_before = last_accel;
       s->has_reading = true;
       s->stamp = r.stamp;
       s->omega = r.angular_velocity;
@@ -240,7 +254,8 @@ OdometryUpdate OdometryFilter::apply(const Event& e, State* s, bool count)
   return OdometryUpdate::kIgnored;
 }
 
-void OdometryFilter::propagate(State* s, double to) const
+void OdometryFilter::propagate(State* s, double to, const Eigen::Vector3d& d2_omega,
+                               const Eigen::Vector3d& d2_accel) const
 {
   const double dt = to - s->stamp;
   if (!(dt > 0.0))
@@ -273,6 +288,10 @@ void OdometryFilter::propagate(State* s, double to) const
   q(kD) = params_.depth_offset_random_walk * params_.depth_offset_random_walk * dt;
   s->P = F * s->P * F.transpose();
   s->P.diagonal() += q;
+  // the step's integration error (rank one each: along the second differences)
+  const Eigen::Vector3d e_theta = dt / 12.0 * d2_omega, e_v = dt / 12.0 * (R * d2_accel);
+  s->P.block<3, 3>(kTh, kTh) += e_theta * e_theta.transpose();
+  s->P.block<3, 3>(kV, kV) += e_v * e_v.transpose();
 }
 
 void OdometryFilter::start(const Event& e, State* s, bool keep_motion) const
