@@ -62,27 +62,21 @@ add_custom_command(
   DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/lab.yaml
   COMMENT "tagloc_fixtures: writing the lab bags into ${TAGLOC_FIXTURES_DIR}"
   VERBATIM)
-# the tank's own localisation path (17 s to render, 340 MB): the odometry rostests with its 200 Hz IMU turned 90 deg
-set(TAGLOC_TANK_FIXTURE_FILES ${TAGLOC_FIXTURES_DIR}/tank_localisation.bag ${TAGLOC_FIXTURES_DIR}/tank_truth_map.yaml)
-add_custom_command(
-  OUTPUT ${TAGLOC_TANK_FIXTURE_FILES}
-  COMMAND $<TARGET_FILE:tagloc_make_bags> --scene ${CMAKE_CURRENT_SOURCE_DIR}/scenes/tank.yaml
-          --out ${TAGLOC_FIXTURES_DIR} --only localisation
-  DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/tank.yaml
-  COMMENT "tagloc_fixtures: writing the tank localisation bag into ${TAGLOC_FIXTURES_DIR}"
-  VERBATIM)
-# the net pen frame's own localisation path (10 s to render, 250 MB): its rostest with the IMU and pressure sensor
-set(TAGLOC_NETPEN_FIXTURE_FILES ${TAGLOC_FIXTURES_DIR}/netpen_frame_localisation.bag
-    ${TAGLOC_FIXTURES_DIR}/netpen_frame_truth_map.yaml)
-add_custom_command(
-  OUTPUT ${TAGLOC_NETPEN_FIXTURE_FILES}
-  COMMAND $<TARGET_FILE:tagloc_make_bags> --scene ${CMAKE_CURRENT_SOURCE_DIR}/scenes/netpen_frame.yaml
-          --out ${TAGLOC_FIXTURES_DIR} --only localisation
-  DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/netpen_frame.yaml
-  COMMENT "tagloc_fixtures: writing the netpen_frame localisation bag into ${TAGLOC_FIXTURES_DIR}"
-  VERBATIM)
-add_custom_target(tagloc_fixtures DEPENDS ${TAGLOC_FIXTURE_FILES} ${TAGLOC_TANK_FIXTURE_FILES}
-                  ${TAGLOC_NETPEN_FIXTURE_FILES})
+# the tank's and the net pen frame's own localisation paths (17 and 10 s to render, 340 and 260 MB): the odometry
+# rostests with the tank's 200 Hz IMU turned 90 deg, and the net pen's rostests with its IMU and pressure sensor
+set(TAGLOC_PATH_FIXTURE_FILES)
+foreach(scene tank netpen_frame)
+  set(files ${TAGLOC_FIXTURES_DIR}/${scene}_localisation.bag ${TAGLOC_FIXTURES_DIR}/${scene}_truth_map.yaml)
+  add_custom_command(
+    OUTPUT ${files}
+    COMMAND $<TARGET_FILE:tagloc_make_bags> --scene ${CMAKE_CURRENT_SOURCE_DIR}/scenes/${scene}.yaml
+            --out ${TAGLOC_FIXTURES_DIR} --only localisation
+    DEPENDS tagloc_make_bags ${CMAKE_CURRENT_SOURCE_DIR}/scenes/${scene}.yaml
+    COMMENT "tagloc_fixtures: writing the ${scene} localisation bag into ${TAGLOC_FIXTURES_DIR}"
+    VERBATIM)
+  list(APPEND TAGLOC_PATH_FIXTURE_FILES ${files})
+endforeach()
+add_custom_target(tagloc_fixtures DEPENDS ${TAGLOC_FIXTURE_FILES} ${TAGLOC_PATH_FIXTURE_FILES})
 
 # The estimator's adversarial sequences of every bundled scene (20 seeded episodes each, tagloc_bringup/adversarial.h):
 # target tagloc_adversarial_fixtures (about 5.3 GB, 7000 frames), played by the rostests localisation_adversarial_<scene>

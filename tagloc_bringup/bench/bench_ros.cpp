@@ -43,6 +43,7 @@
 #include <vector>
 
 #include "bench_scenes.h"
+#include "proc_cpu.h"
 #include "sim_messages.h"
 #include "tagloc_bringup/renderer.h"
 #include "tagloc_localisation/fused_pose.h"
@@ -51,6 +52,7 @@
 #include "tagloc_localisation/tag_tracker.h"
 
 using namespace tagloc;
+using tagloc::bench::treeCpuSeconds;
 using Clock = std::chrono::steady_clock;
 
 namespace
@@ -77,67 +79,6 @@ std::vector<int> parseList(const std::string& s)
   return out;
 }
 
-/// CPU seconds (user + system, all threads) of `root` and every descendant, from /proc.
-double treeCpuSeconds(int root)
-{
-  std::map<int, int> parent;
-  std::map<int, double> cpu;
-  DIR* dir = opendir("/proc");
-  if (!dir)
-  {
-    return 0.0;
-  }
-  const double tick = static_cast<double>(sysconf(_SC_CLK_TCK));
-  while (dirent* e = readdir(dir))
-  {
-    const int pid = std::atoi(e->d_name);
-    if (pid <= 0)
-    {
-      continue;
-    }
-    std::ifstream f("/proc/" + std::to_string(pid) + "/stat");
-    std::string line;
-    if (!std::getline(f, line))
-    {
-      continue;
-    }
-    // comm may hold spaces: fields after the last ')'
-    const std::size_t close = line.rfind(')');
-    if (close == std::string::npos)
-    {
-      continue;
-    }
-    std::istringstream rest(line.substr(close + 2));
-    std::string state;
-    int ppid = 0;
-    rest >> state >> ppid;
-    std::string skip;
-    for (int i = 0; i < 9; ++i)
-    {
-      rest >> skip;  // pgrp session tty_nr tpgid flags minflt cminflt majflt cmajflt
-    }
-    double utime = 0, stime = 0;
-    rest >> utime >> stime;
-    parent[pid] = ppid;
-    cpu[pid] = (utime + stime) / tick;
-  }
-  closedir(dir);
-  double total = 0.0;
-  for (const auto& [pid, c] : cpu)
-  {
-    for (int p = pid, depth = 0; p > 0 && depth < 64; ++depth)
-    {
-      if (p == root)
-      {
-        total += c;
-        break;
-      }
-      const auto it = parent.find(p);
-      p = it == parent.end() ? 0 : it->second;
-    }
-  }
-  return total;
-}
 
 struct Probe
 {

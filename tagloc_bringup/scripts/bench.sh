@@ -43,6 +43,10 @@ for tracking in false true; do
   timeout 180 roslaunch --screen tagloc_bringup latency.launch bag:="$OUT/bag60/lab_localisation.bag" \
     map_path:="$MAP" tracking:=$tracking out:="$OUT/latency.txt" >"$OUT/latency_$tracking.log" 2>&1
 done
+# the same with the bag's IMU (100 Hz) and pressure sensor: the attitude prior, ~odometry, ~pose from it
+timeout 180 roslaunch --screen tagloc_bringup latency.launch bag:="$OUT/bag60/lab_localisation.bag" \
+  map_path:="$MAP" tracking:=true imu:=/imu/data pressure:=/pressure out:="$OUT/latency.txt" \
+  >"$OUT/latency_imu.log" 2>&1
 cat "$OUT/latency.txt" 2>/dev/null || echo "latency: no result (see $OUT/latency_*.log)"
 echo
 echo "== over ROS: roslaunch tagloc_bringup localisation.launch rviz:=false, 1280x720 mono8 frames published by"

@@ -194,7 +194,8 @@ private:
     bool running = false;
     bool has_reading = false;
     double stamp = 0.0;
-    double reading_dt = 0.01;  ///< s between the last two readings
+    double reading_dt = 0.01;    ///< s between the last two readings
+    double reading_stamp = 0.0;  ///< s, the last reading's stamp (stamp may be a later measurement's)
     Eigen::Vector3d omega = Eigen::Vector3d::Zero(), accel = Eigen::Vector3d::Zero();  ///< the last reading
     /// the reading before the last (with it, each step's second difference: the integration's own error)
     bool has_before = false;
@@ -237,9 +238,12 @@ private:
   std::optional<OdometryEstimate> estimateOf(const State& s) const;
   /// Applies one event to a state; counts only when `count`.
   OdometryUpdate apply(const Event& event, State* s, bool count);
-  /// Carries s to `to` on its reading; `d2_omega`, `d2_accel`: the readings' second difference over the step (imu
-  /// axes), whose dt/12 is the step's own integration error, added to the covariance.
-  void propagate(State* s, double to, const Eigen::Vector3d& d2_omega = Eigen::Vector3d::Zero(),
+  /// Carries s to `to` on its reading (the mean of the step's two readings); `coning`: the rotation vector's
+  /// second-order term of the step, dt^2/12 (w_a x w_b) for its readings w_a, w_b (imu axes, biases removed);
+  /// `d2_omega`, `d2_accel`: the readings' second difference (imu axes), whose dt/12 is the step's own integration
+  /// error, added to the covariance. All zero for a part of a step (a measurement between two readings).
+  void propagate(State* s, double to, const Eigen::Vector3d& coning = Eigen::Vector3d::Zero(),
+                 const Eigen::Vector3d& d2_omega = Eigen::Vector3d::Zero(),
                  const Eigen::Vector3d& d2_accel = Eigen::Vector3d::Zero()) const;
   OdometryUpdate updatePose(const Event& e, State* s, bool count);
   /// A pose the gate refused: counted, and the max_rejections-th in a row restarts the filter at it.

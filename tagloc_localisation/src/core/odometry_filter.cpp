@@ -74,6 +74,7 @@ void OdometryFilter::reset()
     settled_.omega = current_.omega = last.omega;
     settled_.accel = current_.accel = last.accel;
     settled_.down_imu = current_.down_imu = last.down_imu;
+    settled_.reading_stamp = current_.reading_stamp = last.reading_stamp;
   }
 }
 
@@ -215,15 +216,22 @@ OdometryUpdate OdometryFilter::apply(const Event& e, State* s, bool count)
           const Eigen::Vector3d d2_accel =
               s->has_before ? Eigen::Vector3d(r.linear_acceleration - 2.0 * last_accel + s->accel_before)
                             : Eigen::Vector3d::Zero();
+          // a rate whose axis turns within the step (coning) turns the vehicle by more than its mean: the rotation
+          // vector of a rate linear over the step is the mean's plus dt^2/12 (w_a x w_b), exact to third order (at 30
+          // rad/s about axes 60 deg apart, 0.3 deg a step)
+          const double dt = r.stamp - last_stamp;
+          const Eigen::Vector3d coning =
+              dt * dt / 12.0 * (last_omega - s->b_g).cross(r.angular_velocity - s->b_g);
           s->omega = 0.5 * (last_omega + r.angular_velocity);
           s->accel = 0.5 * (last_accel + r.linear_acceleration);
-          propagate(s, r.stamp, d2_omega, d2_accel);
+          propagate(s, r.stamp, coning, d2_omega, d2_accel);
         }
       }
-      if (had_reading && r.stamp > last_stamp)
+      if (had_reading && r.stamp > s->reading_stamp)
       {
-        s->reading_dt = r.stamp - last_stamp;  // (propagate moved s->stamp already)
+        s->reading_dt = r.stamp - s->reading_stamp;
       }
+      s->reading_stamp = r.stamp;
       s->has_before = had_reading;
       s->omega_before = last_omega;
       s->accel_before = last_accel;
@@ -254,7 +262,7 @@ OdometryUpdate OdometryFilter::apply(const Event& e, State* s, bool count)
   return OdometryUpdate::kIgnored;
 }
 
-void OdometryFilter::propagate(State* s, double to, const Eigen::Vector3d& d2_omega,
+void OdometryFilter::propagate(State* s, double to, const Eigen::Vector3d& coning, const Eigen::Vector3d& d2_omega,
                                const Eigen::Vector3d& d2_accel) const
 {
   const double dt = to - s->stamp;
@@ -271,7 +279,7 @@ void OdometryFilter::propagate(State* s, double to, const Eigen::Vector3d& d2_om
   const Eigen::Vector3d a_world = R * accel + g;
   s->p += s->v * dt + 0.5 * a_world * dt * dt;
   s->v += a_world * dt;
-  s->R = s->R * expRotation(omega * dt);
+  s->R = s->R * expRotation(omega * dt + coning);
   s->stamp = to;
 
   Matrix16d F = Matrix16d::Identity();
