@@ -7,10 +7,10 @@
  * through the same ROS transport from the bag player, so the figure is the nodelet's queueing + callback + publish +
  * the pose's transport; the image's own transport and deserialisation, the same in both, cancel out).
  * With `~cpu_of` (a node's name, e.g. /tagloc_manager) also the CPU time (user + system, every thread, /proc) of
- * that node's process (a nodelet manager: every nodelet in it) per image, from the first image to the last (the node's pid from its getPid call).
- * Ends `~idle` s (wall) after the last message once one was seen, or after `~timeout` s, printing
- * "latency_ms <label> images=.. poses=.. p50=.. p95=.. max=.. [cpu_ms_per_image=..]" (and appending it to `~out`
- * when set). Reports only.
+ * that node's process (a nodelet manager: every nodelet in it) per image, from the first image to the last (the node's
+ * pid from its getPid call). Ends `~idle` s (wall) after the last message once one was seen, or after `~timeout` s,
+ * printing "latency_ms <label> images=.. poses=.. p50=.. p95=.. max=.. [cpu_ms_per_image=..]" (and appending it to
+ * `~out` when set). Reports only.
  */
 #include <geometry_msgs/PoseWithCovarianceStamped.h>
 #include <ros/network.h>
@@ -34,8 +34,8 @@ std::map<ros::Time, double> image_arrival;
 std::vector<double> latencies;
 double last_message = 0.0;
 unsigned long images = 0;
-int cpu_pid = 0;                                    // the process whose CPU time is measured (0: none)
-double cpu_first = -1.0, cpu_last = 0.0;            // its CPU seconds at the first and the last image
+int cpu_pid = 0;                          // the process whose CPU time is measured (0: none)
+double cpu_first = -1.0, cpu_last = 0.0;  // its CPU seconds at the first and the last image
 unsigned long images_at_first = 0, images_at_last = 0;
 
 /// The pid of a running node (its URI from the master, then its getPid), 0 when it cannot be had.
@@ -165,8 +165,8 @@ int main(int argc, char** argv)
                   1000.0 * (cpu_last - cpu_first) / static_cast<double>(images_at_last - images_at_first));
   }
   char line[320];
-  std::snprintf(line, sizeof(line), "latency_ms %s images=%lu poses=%zu p50=%.2f p95=%.2f max=%.2f%s\n",
-                label.c_str(), images, latencies.size(), percentile(latencies, 0.5), percentile(latencies, 0.95),
+  std::snprintf(line, sizeof(line), "latency_ms %s images=%lu poses=%zu p50=%.2f p95=%.2f max=%.2f%s\n", label.c_str(),
+                images, latencies.size(), percentile(latencies, 0.5), percentile(latencies, 0.95),
                 latencies.empty() ? 0.0 : *std::max_element(latencies.begin(), latencies.end()), cpu_text);
   std::fputs(line, stdout);
   if (!out.empty())

@@ -79,7 +79,6 @@ std::vector<int> parseList(const std::string& s)
   return out;
 }
 
-
 struct Probe
 {
   std::mutex mutex;

@@ -220,8 +220,7 @@ OdometryUpdate OdometryFilter::apply(const Event& e, State* s, bool count)
           // vector of a rate linear over the step is the mean's plus dt^2/12 (w_a x w_b), exact to third order (at 30
           // rad/s about axes 60 deg apart, 0.3 deg a step)
           const double dt = r.stamp - last_stamp;
-          const Eigen::Vector3d coning =
-              dt * dt / 12.0 * (last_omega - s->b_g).cross(r.angular_velocity - s->b_g);
+          const Eigen::Vector3d coning = dt * dt / 12.0 * (last_omega - s->b_g).cross(r.angular_velocity - s->b_g);
           s->omega = 0.5 * (last_omega + r.angular_velocity);
           s->accel = 0.5 * (last_accel + r.linear_acceleration);
           propagate(s, r.stamp, coning, d2_omega, d2_accel);
