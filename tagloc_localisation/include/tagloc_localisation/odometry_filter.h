@@ -238,7 +238,8 @@ private:
   std::optional<OdometryEstimate> estimateOf(const State& s) const;
   /// Applies one event to a state; counts only when `count`.
   OdometryUpdate apply(const Event& event, State* s, bool count);
-  /// Carries s to `to` on its reading (the mean of the step's two readings); `coning`: the rotation vector's
+  /// Carries s to `to` on its reading (for a whole step: the integral of the parabola through the last three readings,
+  /// over the step, divided by dt); `coning`: the rotation vector's
   /// second-order term of the step, dt^2/12 (w_a x w_b) for its readings w_a, w_b (imu axes, biases removed);
   /// `d2_omega`, `d2_accel`: the readings' second difference (imu axes), whose dt/12 is the step's own integration
   /// error, added to the covariance. All zero for a part of a step (a measurement between two readings).

@@ -206,10 +206,11 @@ OdometryUpdate OdometryFilter::apply(const Event& e, State* s, bool count)
         }
         else
         {
-          // the mean of the last and this reading over the interval; the trapezoid is exact for a rate that changes
-          // linearly over it: its error, dt^3/12 times the rate's second derivative, is taken from the readings'
-          // second difference (noise-sized for a vehicle's smooth motion, large where the rate turns within a few
-          // samples, as in a spin) and added as uncertainty
+          // the mean of the last and this reading over the interval, less a twelfth of the readings' second
+          // difference: the integral of the parabola through the last three readings (the trapezoid is exact only
+          // for a rate that changes linearly; its error, dt^3/12 times the rate's second derivative). What that
+          // leaves is not known: the correction's own size is added as uncertainty (noise-sized for a vehicle's
+          // smooth motion, large where the rate turns within a few samples, as in a spin)
           const Eigen::Vector3d d2_omega =
               s->has_before ? Eigen::Vector3d(r.angular_velocity - 2.0 * last_omega + s->omega_before)
                             : Eigen::Vector3d::Zero();
@@ -221,8 +222,8 @@ OdometryUpdate OdometryFilter::apply(const Event& e, State* s, bool count)
           // rad/s about axes 60 deg apart, 0.3 deg a step)
           const double dt = r.stamp - last_stamp;
           const Eigen::Vector3d coning = dt * dt / 12.0 * (last_omega - s->b_g).cross(r.angular_velocity - s->b_g);
-          s->omega = 0.5 * (last_omega + r.angular_velocity);
-          s->accel = 0.5 * (last_accel + r.linear_acceleration);
+          s->omega = 0.5 * (last_omega + r.angular_velocity) - d2_omega / 12.0;
+          s->accel = 0.5 * (last_accel + r.linear_acceleration) - d2_accel / 12.0;
           propagate(s, r.stamp, coning, d2_omega, d2_accel);
         }
       }

@@ -18,6 +18,7 @@ namespace tagloc
 namespace
 {
 constexpr double kG = 9.80665;
+constexpr double kDeg = M_PI / 180.0;
 
 /// A smooth seeded motion of base in a world frame whose down is not -z (the reference tag's frame is arbitrary).
 struct Motion
@@ -672,6 +673,54 @@ TEST(OdometryFilter, PoseWithoutImagePoseNeedsATagInViewAndASurePrediction)
   EXPECT_LT(std::sqrt(e.pose_covariance(0, 0)), 0.01);
   EXPECT_FALSE(poseWithoutImagePose(e, 1, 0.01));
   EXPECT_TRUE(poseWithoutImagePose(e, 1, 0.013));
+}
+
+// A fast wobble whose rate turns its axis (coning: 5.6 rad/s about an axis that turns at 3 Hz), the vehicle otherwise
+// at rest: exact rates at 100 Hz, no pose after the first. Each step's mean rate drifts the orientation by 0.56 deg in
+// the second, with the coning term by 0.28; with the parabola through the last three readings as well by 0.01 (a
+// fine integration of the same motion); the covariance (gyro noise and each step's integration error) covers it.
+TEST(OdometryFilter, FollowsAFastConingMotionOnTheGyroAlone)
+{
+  const double f = 2.0 * M_PI * 3.0, a = 0.3;
+  const auto R_world_imu = [&](double t)
+  { return expRotation(Eigen::Vector3d(a * std::sin(f * t), a * std::cos(f * t), 0.0)); };
+  const Eigen::Vector3d down(0.0, 0.0, -1.0);
+  OdometryFilterParams params;
+  params.initial_velocity_sigma = 0.01;  // at rest, and the biases known: the covariance is the integration's
+  params.gyro_bias_sigma = 1e-5;
+  params.accel_bias_sigma = 1e-3;
+  OdometryFilter filter(params);
+  filter.setGravity(down);
+  const double h = 1e-5;
+  const auto reading = [&](double t)
+  {
+    InertialReading r;
+    r.stamp = t;
+    r.angular_velocity = logRotation(R_world_imu(t - h).transpose() * R_world_imu(t + h)) / (2.0 * h);
+    r.linear_acceleration = R_world_imu(t).transpose() * (-kG * down);  // at rest: the specific force
+    return r;
+  };
+  Matrix6d C = Matrix6d::Zero();
+  C.diagonal() << 1e-6, 1e-6, 1e-6, 1e-8, 1e-8, 1e-8;
+  filter.addReading(reading(0.0));
+  Eigen::Isometry3d T0 = Eigen::Isometry3d::Identity();
+  T0.linear() = R_world_imu(0.0);
+  ASSERT_EQ(filter.addPose(0.0, T0, C), OdometryUpdate::kStarted);
+  double worst = 0.0, worst_nees = 0.0;
+  for (int k = 1; k <= 100; ++k)
+  {
+    const double t = 0.01 * k;
+    filter.addReading(reading(t));
+    const std::optional<OdometryEstimate> e = filter.estimate();
+    ASSERT_TRUE(e) << t;
+    const Eigen::Vector3d d = logRotation(R_world_imu(t) * e->T_world_base.linear().transpose());  // world axes
+    worst = std::max(worst, d.norm());
+    worst_nees = std::max(worst_nees, d.dot(e->pose_covariance.bottomRightCorner<3, 3>().ldlt().solve(d)));
+  }
+  EXPECT_LT(worst / kDeg, 0.05);
+  EXPECT_LT(worst_nees, 11.34);  // chi-square 3 dof, 99 %
+  std::printf("coning at 3 Hz, 5.6 rad/s: worst orientation error over 1 s %.4f deg, worst rotation NEES %.2f\n",
+              worst / kDeg, worst_nees);
 }
 
 TEST(OdometryFilter, StopsWhenTheImuStopsOrNoPoseComesForTooLong)
