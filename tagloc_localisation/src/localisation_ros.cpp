@@ -532,7 +532,9 @@ void LocalisationRos::publish(const PipelineResult& result)
       {
         NODELET_WARN_THROTTLE(5.0, "no pose: %s", result.estimate.message.c_str());
       }
-      if (const std::optional<PoseEstimate> predicted = predictedPose(*result.frame))
+      // (not for a background search's late result: a newer image may have had its pose)
+      const std::optional<PoseEstimate> predicted = result.late ? std::nullopt : predictedPose(*result.frame);
+      if (predicted)
       {
         publishPose(messages.image->header, *predicted);
       }
