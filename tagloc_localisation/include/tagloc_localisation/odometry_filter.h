@@ -25,12 +25,10 @@
  * full scale: saturated, or a glitch), when its position's standard deviation along any axis exceeds
  * max_position_sigma. After max_rejections poses in a row refused by the gate the last one restarts it where it is
  * (position and orientation; the velocity from the last two refused poses, with initial_velocity_sigma; the biases
- * kept when plausible). A start after a stop keeps the biases the filter had estimated, when plausible, their
- * covariance grown by their random walks since its last accepted pose: they are the sensor's, not the motion's. A
- * second pose from restart_tags tags or more (an image of several tags has no mirrored twin) that the gate refuses with
- * no pose accepted since the first restarts its position, orientation and velocity: the filter forgets them (and their
- * correlations; the velocity keeps its value with initial_velocity_sigma), keeps the biases and the depth offset, and
- * the pose updates it. The images decide; the filter's past does not outvote them.
+ * kept when plausible). A second pose from restart_tags tags or more (an image of several tags has no mirrored
+ * twin) that the gate refuses with no pose accepted since the first restarts its position, orientation and velocity:
+ * the filter forgets them (and their correlations; the velocity keeps its value with initial_velocity_sigma), keeps the
+ * biases and the depth offset, and the pose updates it. The images decide; the filter's past does not outvote them.
  */
 #pragma once
 
@@ -210,7 +208,6 @@ private:
     bool has_depth_offset = false;
     Matrix16d P = Matrix16d::Zero();
     double last_pose = 0.0;
-    bool biases_estimated = false;  ///< a pose was accepted since the first start: b_g, b_a and their P are the IMU's
     int rejections = 0;
     int several_rejections = 0;  ///< refused poses of restart_tags tags or more since the last accepted one
     bool has_refused = false;    ///< the last pose was refused: its stamp and position
