@@ -267,7 +267,9 @@ private:
     State after;  ///< the state once this event and those before it are applied
   };
   std::deque<Pending> events_;  ///< the events after settled_, in stamp order
-  State current_;               ///< settled_ with events_ applied (the last one's `after`)
+  /// The first pending event stamped after `stamp` (events of that stamp come before it).
+  std::deque<Pending>::const_iterator firstAfter(double stamp) const;
+  State current_;  ///< settled_ with events_ applied (the last one's `after`)
   double newest_reading_ = -1e300;
   double newest_event_ = -1e300;  ///< newest stamp of any event
   OdometryCounters counters_;

@@ -136,8 +136,7 @@ OdometryUpdate OdometryFilter::add(const Event& event, std::optional<OdometryEst
     return OdometryUpdate::kTooLate;
   }
   // after the events of the same stamp (a reading before a measurement of its stamp keeps its order)
-  const auto at = std::upper_bound(events_.begin(), events_.end(), event.stamp,
-                                   [](double s, const Pending& p) { return s < p.event.stamp; });
+  const auto at = firstAfter(event.stamp);
   const bool last = at == events_.end();
   const auto inserted = events_.insert(at, Pending{event, State()});
   OdometryUpdate outcome = OdometryUpdate::kAccepted;
@@ -548,14 +547,19 @@ std::optional<OdometryEstimate> OdometryFilter::estimate() const
   return estimateOf(current_);
 }
 
+std::deque<OdometryFilter::Pending>::const_iterator OdometryFilter::firstAfter(double stamp) const
+{
+  return std::upper_bound(events_.begin(), events_.end(), stamp,
+                          [](double t, const Pending& p) { return t < p.event.stamp; });
+}
+
 std::optional<OdometryEstimate> OdometryFilter::estimateAt(double stamp) const
 {
   if (!std::isfinite(stamp) || (settled_.has_reading && stamp < settled_.stamp))
   {
     return std::nullopt;
   }
-  const auto at = std::upper_bound(events_.begin(), events_.end(), stamp,
-                                   [](double t, const Pending& p) { return t < p.event.stamp; });
+  const auto at = firstAfter(stamp);
   State s = at == events_.begin() ? settled_ : std::prev(at)->after;
   if (!s.running || !s.has_reading || stamp - s.stamp > params_.max_imu_gap)
   {
