@@ -28,6 +28,7 @@
   <arg name="rate" default="1.0" doc="bag play rate"/>
   <arg name="estimator" default="fused"/>
   <arg name="output" default="log"/>
+  <arg name="water_density" default="1025.0" doc="kg/m^3 of the scene's water (pressure to depth; 1000 fresh, 1025 sea)"/>
 
   <param name="/use_sim_time" value="true"/>
 
@@ -50,6 +51,7 @@
     <param name="reference_tag" value="$(arg reference_tag)"/>
     <param if="$(eval arg('imu') != '')" name="imu_topic" type="str" value="$(arg imu)"/>
     <param if="$(eval arg('pressure') != '')" name="pressure_topic" type="str" value="$(arg pressure)"/>
+    <param name="water_density" value="$(arg water_density)"/>
     <remap from="camera/image_raw" to="$(arg camera_ns)/$(arg image)"/>
   </node>
 
@@ -66,6 +68,7 @@
     <param name="estimator" value="$(arg estimator)"/>
     <param if="$(eval arg('imu') != '')" name="imu_topic" type="str" value="$(arg imu)"/>
     <param if="$(eval arg('pressure') != '')" name="pressure_topic" type="str" value="$(arg pressure)"/>
+    <param name="water_density" value="$(arg water_density)"/>
     <remap from="image" to="$(arg camera_ns)/$(arg image)"/>
   </node>
 

@@ -37,13 +37,14 @@ print("tag_family:=%s tag_size:=%s reference_tag:=%s" % (s.get("family", "tag36h
 print("camera_mount:=%s" % mount)
 imu = " ".join(str(v) for v in (s.get("imu") or {}).get("mount", [0, 0, 0, 0, 0, 0]))
 print("imu_mount:=%s" % imu)
+print("water_density:=%s" % float((s.get("water") or {}).get("density", 1025.0)))
 PY
 )
 mapfile -t scene_lines <<< "$scene_args"
 read -r -a scene_argv <<< "${scene_lines[0]}"
 imu_args=()
 if [ -n "${TAGLOC_DEMO_IMU:-}" ] && [ "${TAGLOC_DEMO_IMU}" != 0 ]; then
-  imu_args=(imu:=/imu/data pressure:=/pressure "${scene_lines[2]}")
+  imu_args=(imu:=/imu/data pressure:=/pressure "${scene_lines[2]}" "${scene_lines[3]}")
 fi
 echo "   ${scene_lines[0]} ${scene_lines[1]} ${imu_args[*]}"
 roslaunch -p "${ROS_MASTER_URI##*:}" tagloc_bringup demo.launch fixtures:="$out" scene:="$scene" "${scene_argv[@]}" \

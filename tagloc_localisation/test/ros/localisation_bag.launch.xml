@@ -15,6 +15,8 @@
   <arg name="imu_mount" default="0 0 0 0 0 0"/>
   <!-- the bag's simulated pressure sensor (e.g. /pressure) as the filter's depth; "" = not used -->
   <arg name="pressure" default=""/>
+  <!-- kg/m^3: the scene's water (its scene YAML's water.density: lab and netpen_frame 1025, tank 1000) -->
+  <arg name="water_density" default="1025.0"/>
   <!-- the bag's image topic (its camera_info is the one beside it) -->
   <arg name="image_topic" default="/camera/image_raw"/>
   <!-- gap_length > 0: a topic_gap_relay leaves out the images (and camera_info) stamped in [first image + gap_start,
@@ -65,6 +67,7 @@
                                       else arg('imu'))"/>
     <param name="pressure_topic" value="$(eval '/tagloc_test/cut/pressure' if arg('pressure') != ''
                                            and float(arg('pressure_cut')) >= 0 else arg('pressure'))"/>
+    <param name="water_density" value="$(arg water_density)"/>
     <param name="world_frame" value="map"/>
     <param name="base_frame" value="base_link"/>
     <param name="camera_frame" value="camera_optical_frame"/>

@@ -252,6 +252,7 @@ class LocalisationChecker(unittest.TestCase):
         lock = {'run': 0, 'run_second': 0, 'counted': False, 'count': 0, 'at': []}
         unexpected = []
         worst = []
+        per_frame = []  # for ~frames_csv
         unmatched = [k for k in self.poses if k not in frames]
         for k, f in sorted(frames.items()):
             n_full = len(f['full'])
@@ -296,6 +297,9 @@ class LocalisationChecker(unittest.TestCase):
                 lock.update(run=0, run_second=0, counted=False)
             worst.append((float(np.degrees(np.linalg.norm(dth))), float(np.linalg.norm(dp)), f['t'], f['full'], nees,
                           self.corner_errors(k)))
+            per_frame.append((f['t'], n_full, ' '.join(str(i) for i in sorted(f['full'])), float(np.linalg.norm(dp)),
+                              float(np.degrees(np.linalg.norm(dth))), nees, math.sqrt(np.trace(C[:3, :3])),
+                              msg.header.stamp.to_sec()) + tuple(float(x) for x in f['T'][:3, 3]))
 
         def stats(rows):
             if not rows:
@@ -339,6 +343,12 @@ class LocalisationChecker(unittest.TestCase):
         text = json.dumps(report, indent=1)
         rospy.loginfo('%s figures:\n%s', label, text)
         print('%s figures:\n%s' % (label, text))
+        frames_csv = rospy.get_param('~frames_csv', '')
+        if frames_csv:  # one row per localised frame, for a look at where the error is
+            with open(frames_csv, 'w') as f:
+                f.write('t,tags_full,tag_ids,error_m,rotation_error_deg,nees,position_sigma_m,stamp,true_x,true_y,true_z\n')
+                for row in per_frame:
+                    f.write('%.3f,%d,%s,%.6f,%.5f,%.3f,%.6f,%.3f,%.5f,%.5f,%.5f\n' % row)
         report_path = rospy.get_param('~report', '')
         if report_path:
             with open(report_path, 'w') as f:
