@@ -69,6 +69,7 @@ odometry_max_delay: 0.5       # double >= 0, s: how late a pose or depth may arr
 water_density: 1025.0         # double > 0, kg/m^3
 surface_pressure: 101325.0    # double >= 0, Pa: the pressure at the water surface
 pressure_sigma: 150.0         # double > 0, Pa: the pressure sensor's noise (1.5 cm of sea water)
+pressure_offset_sigma: 500.0  # double >= 0, Pa: the sensor's offset against the map's reference_depth at the first start (its bias, the weather since the registration; 5 cm of water): the poses refine it
 pressure_gate: 16.0           # double > 0, chi-square (1 dof): a depth further from the prediction is refused
 depth_offset_random_walk: 0.001  # double >= 0, m/sqrt(s): drift of the depth reading's offset (weather, tide)
                                   # (no pose) instead of published with the mixture covariance; 1 = never refused

@@ -199,7 +199,11 @@ int main(int argc, char** argv)
   AttitudeBuffer imu_buffer(1e9, 0.1);
   InertialSequence inertial;
   std::size_t next_reading = 0, next_pressure = 0;
-  OdometryFilter odometry{OdometryFilterParams()};
+  // the nodelet's defaults, with the scene's water
+  LocalisationParams odometry_params;
+  odometry_params.water_density = scene.water.density;
+  finalise(&odometry_params);
+  OdometryFilter odometry{odometry_params.odometry_filter};
   odometry.setImuMount(scene.imu.T_base_imu);
   odometry.setGravity(map.gravity ? std::optional<Eigen::Vector3d>(map.gravity->down) : std::nullopt);
   odometry.setReferenceDepth(map.reference_depth ? std::optional<double>(map.reference_depth->depth) : std::nullopt,

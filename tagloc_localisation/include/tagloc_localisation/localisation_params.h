@@ -52,9 +52,12 @@ struct LocalisationParams
   /// m: with pose_from_odometry, an image that gave no pose although the odometry's prediction puts a map tag wholly
   /// in it gets the prediction as ~pose when its position sigma (largest, any direction) is at most this (0 = never)
   double predicted_pose_max_sigma = 0.01;
-  double water_density = 1025.0;         ///< kg/m^3
-  double surface_pressure = 101325.0;    ///< Pa
-  double pressure_sigma = 150.0;         ///< Pa: the pressure sensor's noise (1.5 cm of sea water)
+  double water_density = 1025.0;       ///< kg/m^3
+  double surface_pressure = 101325.0;  ///< Pa
+  double pressure_sigma = 150.0;       ///< Pa: the pressure sensor's noise (1.5 cm of sea water)
+  /// Pa: the pressure sensor's offset against the map's reference depth when the odometry first starts (its bias,
+  /// the surface pressure's change since the registration), on top of the map's sigma; the poses refine it
+  double pressure_offset_sigma = 500.0;
   OdometryFilterParams odometry_filter;  ///< max_imu_gap and gravity are set by finalise()
 };
 
@@ -154,6 +157,7 @@ void visitParameters(LocalisationParams& p, Visitor&& visit)
   visit("water_density", p.water_density);
   visit("surface_pressure", p.surface_pressure);
   visit("pressure_sigma", p.pressure_sigma);
+  visit("pressure_offset_sigma", p.pressure_offset_sigma);
   visit("pressure_gate", o.depth_gate_chi2);
   visit("depth_offset_random_walk", o.depth_offset_random_walk);
   visit("diagnostics_min_rate", p.diagnostics_min_rate);
@@ -163,7 +167,8 @@ void visitParameters(LocalisationParams& p, Visitor&& visit)
 std::vector<ParameterError> checkParameters(const LocalisationParams& p);
 
 /// Sets the values derived from others: localiser.estimator from estimator, odometry_filter.max_imu_gap from
-/// imu_max_gap (call after checkParameters() passed).
+/// imu_max_gap, odometry_filter.depth_offset_sigma from pressure_offset_sigma and water_density (call after
+/// checkParameters() passed).
 void finalise(LocalisationParams* p);
 
 }  // namespace tagloc

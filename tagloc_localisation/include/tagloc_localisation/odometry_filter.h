@@ -29,6 +29,10 @@
  * twin) that the gate refuses with no pose accepted since the first restarts its position, orientation and velocity:
  * the filter forgets them (and their correlations; the velocity keeps its value with initial_velocity_sigma), keeps the
  * biases and the depth offset, and the pose updates it. The images decide; the filter's past does not outvote them.
+ * Every start takes zero biases (their priors gyro_bias_sigma, accel_bias_sigma) but keeps the depth offset it has
+ * estimated (a property of the sensor and the weather, not of the motion), its variance grown by its random walk
+ * while stopped, unless it is more than 3 sigma from the map's reference depth; the first start takes the map's
+ * reference depth with its sigma and depth_offset_sigma, or without one the first depth.
  */
 #pragma once
 
@@ -62,14 +66,17 @@ struct OdometryFilterParams
   double accel_bias_sigma = 0.1;           ///< m/s^2: the accelerometer bias before any pose (per axis)
   double initial_velocity_sigma = 0.5;     ///< m/s: the velocity when the filter starts (per axis)
   double depth_offset_random_walk = 1e-3;  ///< m/sqrt(s): drift of the pressure sensor's offset (weather, tide)
-  double gravity = 9.80665;                ///< m/s^2: the magnitude of gravity
-  double pose_gate_chi2 = 22.5;            ///< 6 dof: a pose further from the prediction is refused (p = 0.001)
-  double depth_gate_chi2 = 16.0;           ///< 1 dof: a depth further from the prediction is refused
-  int max_rejections = 10;                 ///< poses refused in a row after which the last one restarts the filter
-  int restart_tags = 2;                    ///< two refused poses of this many tags, none accepted between, restart it
-  double max_dead_reckoning = 10.0;        ///< s without an accepted pose after which the filter stops
-  double max_position_sigma = 0.5;         ///< m: a position less certain than this (any axis) stops the filter
-  double max_imu_gap = 0.1;                ///< s: readings further apart than this stop the filter
+  /// m: the depth reading's offset against the map's reference depth when the filter first starts, on top of the
+  /// map's own sigma (the sensor's bias, the surface pressure's change since the registration); the poses refine it
+  double depth_offset_sigma = 0.05;
+  double gravity = 9.80665;          ///< m/s^2: the magnitude of gravity
+  double pose_gate_chi2 = 22.5;      ///< 6 dof: a pose further from the prediction is refused (p = 0.001)
+  double depth_gate_chi2 = 16.0;     ///< 1 dof: a depth further from the prediction is refused
+  int max_rejections = 10;           ///< poses refused in a row after which the last one restarts the filter
+  int restart_tags = 2;              ///< two refused poses of this many tags, none accepted between, restart it
+  double max_dead_reckoning = 10.0;  ///< s without an accepted pose after which the filter stops
+  double max_position_sigma = 0.5;   ///< m: a position less certain than this (any axis) stops the filter
+  double max_imu_gap = 0.1;          ///< s: readings further apart than this stop the filter
   /// rad/s and m/s^2: a reading at either is at a consumer MEMS IMU's full scale (2000 deg/s, 16 g): saturated, or a
   /// glitch; the prediction cannot follow it, and the filter stops (until the next pose)
   double max_angular_rate = 34.9;
@@ -88,6 +95,9 @@ struct OdometryEstimate
   Eigen::Vector3d angular_velocity = Eigen::Vector3d::Zero();  ///< rad/s, base axes
   Matrix6d twist_covariance = Matrix6d::Zero();                ///< [linear, angular], base axes
   double since_pose = 0.0;  ///< s since the last accepted pose (dead reckoning when > an image period)
+  /// m: the depth offset (what the pressure sensor would read at the world's origin) and its sigma; sigma -1 while
+  /// the filter has none (no reference depth and no depth yet)
+  double depth_offset = 0.0, depth_offset_sigma = -1.0;
 };
 
 /// What became of a measurement.
@@ -206,6 +216,7 @@ private:
     Eigen::Vector3d b_g = Eigen::Vector3d::Zero(), b_a = Eigen::Vector3d::Zero();
     double d0 = 0.0;
     bool has_depth_offset = false;
+    double stopped_stamp = 0.0;  ///< when the filter last stopped
     Matrix16d P = Matrix16d::Zero();
     double last_pose = 0.0;
     int rejections = 0;

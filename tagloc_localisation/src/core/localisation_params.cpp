@@ -1,5 +1,7 @@
 #include "tagloc_localisation/localisation_params.h"
 
+#include "tagloc_localisation/attitude.h"
+
 namespace tagloc
 {
 namespace
@@ -146,6 +148,7 @@ void checkLocaliser(const LocalisationParams& p, Checker* c)
   c->positive("water_density", p.water_density);
   c->nonNegative("surface_pressure", p.surface_pressure);
   c->positive("pressure_sigma", p.pressure_sigma);
+  c->nonNegative("pressure_offset_sigma", p.pressure_offset_sigma);
   c->positive("pressure_gate", o.depth_gate_chi2);
   c->nonNegative("depth_offset_random_walk", o.depth_offset_random_walk);
   c->require(p.diagnostics_min_rate >= 0.0, "diagnostics_min_rate", p.diagnostics_min_rate, "must be >= 0 (Hz)");
@@ -167,6 +170,7 @@ void finalise(LocalisationParams* p)
 {
   parseEstimator(p->estimator, &p->localiser.estimator);
   p->odometry_filter.max_imu_gap = p->imu_max_gap;
+  p->odometry_filter.depth_offset_sigma = p->pressure_offset_sigma / (p->water_density * kStandardGravity);
 }
 
 }  // namespace tagloc

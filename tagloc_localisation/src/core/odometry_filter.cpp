@@ -170,6 +170,7 @@ OdometryUpdate OdometryFilter::add(const Event& event, std::optional<OdometryEst
 void OdometryFilter::stop(State* s, unsigned long* counter, bool count)
 {
   s->running = false;
+  s->stopped_stamp = s->stamp;
   s->rejections = 0;
   s->several_rejections = 0;
   if (count)
@@ -319,6 +320,13 @@ void OdometryFilter::start(const Event& e, State* s, bool keep_motion) const
   const Eigen::Isometry3d T_world_imu = e.T_world_base * T_base_imu_;
   const Eigen::Vector3d t_ib = invert(T_base_imu_).translation();  // base's origin in imu
   const double depth_var = s->P(kD, kD);
+  // the depth offset is the sensor's (and the weather's), not the motion's: kept across a stop, its variance grown
+  // by its random walk while the filter was stopped
+  const double stopped_for = s->running ? 0.0 : std::max(0.0, e.stamp - s->stopped_stamp);
+  const double offset_prior_var =
+      reference_depth_sigma_ * reference_depth_sigma_ + params_.depth_offset_sigma * params_.depth_offset_sigma;
+  const bool keep_offset = s->has_depth_offset && (!reference_depth_ || std::abs(s->d0 - *reference_depth_) <=
+                                                                            3.0 * std::sqrt(offset_prior_var));
   s->running = true;
   s->stamp = e.stamp;
   s->p = T_world_imu.translation();
@@ -359,19 +367,22 @@ void OdometryFilter::start(const Event& e, State* s, bool keep_motion) const
   {
     s->down_world = (s->R * *s->down_imu).normalized();
   }
-  if (reference_depth_)
+  if (keep_offset)
   {
+    // its marginal variance (the correlations with the motion are gone with it)
+    s->P(kD, kD) = depth_var + params_.depth_offset_random_walk * params_.depth_offset_random_walk * stopped_for;
+  }
+  else if (reference_depth_)
+  {
+    // the map's reference depth, as sure as the map says and the sensor's offset since (depth_offset_sigma)
     s->d0 = *reference_depth_;
     s->has_depth_offset = true;
-    s->P(kD, kD) = std::max(reference_depth_sigma_ * reference_depth_sigma_, 1e-8);
-  }
-  else if (!s->has_depth_offset)
-  {
-    s->P(kD, kD) = 0.0;  // set by the first depth
+    s->P(kD, kD) = std::max(offset_prior_var, 1e-8);
   }
   else
   {
-    s->P(kD, kD) = depth_var + 1e-4;  // a restart keeps the offset found (its correlations are gone: 1 cm more)
+    s->has_depth_offset = false;
+    s->P(kD, kD) = 0.0;  // set by the first depth
   }
 }
 
@@ -616,6 +627,11 @@ std::optional<OdometryEstimate> OdometryFilter::estimateOf(const State& s) const
                         Eigen::Matrix3d::Identity() * params_.gyro_noise * params_.gyro_noise / s.reading_dt;
   out.twist_covariance = T;
   out.since_pose = s.stamp - s.last_pose;
+  if (s.has_depth_offset)
+  {
+    out.depth_offset = s.d0;
+    out.depth_offset_sigma = std::sqrt(std::max(s.P(kD, kD), 0.0));
+  }
   return out;
 }
 

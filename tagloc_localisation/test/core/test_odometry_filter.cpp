@@ -723,6 +723,76 @@ TEST(OdometryFilter, FollowsAFastConingMotionOnTheGyroAlone)
               worst / kDeg, worst_nees);
 }
 
+TEST(OdometryFilter, FindsTheDepthOffsetAndKeepsItThroughAStop)
+{
+  // the map's reference depth (2.0 m, 2 mm) leaves out the sensor's own 4 cm offset (Sensors::depth_offset), as a
+  // map of the scene's truth does, or the weather since the registration: the poses find it
+  Scenario sc(11, tankMount());
+  const Eigen::Vector3d pressure_in_base(0.0, 0.0, 0.05);
+  OdometryFilter f;
+  f.setImuMount(tankMount());
+  f.setPressureSensor(pressure_in_base);
+  f.setGravity(sc.motion().down());
+  f.setReferenceDepth(2.0, 0.002);
+  const double truth = 2.0 + sc.sensors_.depth_offset;
+  Matrix6d C;
+  const auto step = [&](int k, bool with_pose)
+  {
+    const double t = k * 0.01;
+    f.addReading(sc.reading(t, 100.0));
+    if (with_pose && k % 10 == 0)
+    {
+      f.addPose(t, sc.pose(t, &C), C);
+    }
+    if (k % 5 == 0)
+    {
+      f.addDepth(t, sc.depth(t, pressure_in_base), sc.sensors_.depth_sigma);
+    }
+  };
+  for (int k = 0; k <= 2000; ++k)
+  {
+    step(k, true);
+  }
+  const std::optional<OdometryEstimate> before = f.estimate();
+  ASSERT_TRUE(before);
+  EXPECT_NEAR(before->depth_offset, truth, 3.0 * before->depth_offset_sigma);
+  EXPECT_LT(before->depth_offset_sigma, 0.005);
+  EXPECT_NEAR(before->depth_offset, truth, 0.006);
+  // the IMU falls silent for 0.5 s (the filter stops), then a pose starts it again
+  for (int k = 2051; k <= 2059; ++k)
+  {
+    f.addReading(sc.reading(k * 0.01, 100.0));
+  }
+  EXPECT_FALSE(f.estimate());
+  ASSERT_EQ(f.addPose(20.6, sc.pose(20.6, &C), C), OdometryUpdate::kStarted);
+  const std::optional<OdometryEstimate> after = f.estimate();
+  ASSERT_TRUE(after);
+  EXPECT_NEAR(after->depth_offset, before->depth_offset, 1e-12) << "a start keeps the offset it found";
+  EXPECT_GE(after->depth_offset_sigma, before->depth_offset_sigma);
+  EXPECT_LT(after->depth_offset_sigma, before->depth_offset_sigma + 0.002);
+  // then 1 s of poses (the velocity: the start does not know it) and 1 s without: the depths keep the vertical at
+  // the sensor's true offset, not 4 cm off at the map's
+  std::vector<double> vertical;
+  for (int k = 2061; k <= 2260; ++k)
+  {
+    step(k, k <= 2160);
+    const std::optional<OdometryEstimate> e = f.estimate();
+    ASSERT_TRUE(e);
+    if (k > 2160)
+    {
+      vertical.push_back(
+          sc.motion().down().dot(sc.motion().T_world_base(e->stamp).translation() - e->T_world_base.translation()));
+    }
+  }
+  EXPECT_LT(std::abs(mean(vertical)), 0.01);
+  EXPECT_LT(rms(vertical), 0.015);
+  std::printf(
+      "depth offset %.4f m (sigma %.4f, truth %.4f; the map's 2.0); after a stop %.4f (sigma %.4f); vertical "
+      "in 1 s without poses 1 s after the start: mean %.1f mm, RMS %.1f mm\n",
+      before->depth_offset, before->depth_offset_sigma, truth, after->depth_offset, after->depth_offset_sigma,
+      1e3 * mean(vertical), 1e3 * rms(vertical));
+}
+
 TEST(OdometryFilter, StopsWhenTheImuStopsOrNoPoseComesForTooLong)
 {
   Scenario sc(5, Eigen::Isometry3d::Identity());
