@@ -25,14 +25,15 @@
  * full scale: saturated, or a glitch), when its position's standard deviation along any axis exceeds
  * max_position_sigma. After max_rejections poses in a row refused by the gate the last one restarts it where it is
  * (position and orientation; the velocity from the last two refused poses, with initial_velocity_sigma; the biases
- * kept when plausible). A second pose from restart_tags tags or more (an image of several tags has no mirrored
- * twin) that the gate refuses with no pose accepted since the first restarts its position, orientation and velocity:
- * the filter forgets them (and their correlations; the velocity keeps its value with initial_velocity_sigma), keeps the
+ * kept when plausible). A start after a stop keeps what the filter had estimated of its sensors: the biases, when
+ * plausible, their covariance grown by their random walks since its last accepted pose, and the depth offset, its
+ * variance grown by its random walk while stopped, unless it is more than 3 sigma from the map's reference depth (a
+ * property of the sensor and the weather, not of the motion). The first start takes zero biases (their priors
+ * gyro_bias_sigma, accel_bias_sigma) and the map's reference depth with its sigma and depth_offset_sigma, or without
+ * one the first depth. A second pose from restart_tags tags or more (an image of several tags has no mirrored twin)
+ * that the gate refuses with no pose accepted since the first restarts its position, orientation and velocity: the
+ * filter forgets them (and their correlations; the velocity keeps its value with initial_velocity_sigma), keeps the
  * biases and the depth offset, and the pose updates it. The images decide; the filter's past does not outvote them.
- * Every start takes zero biases (their priors gyro_bias_sigma, accel_bias_sigma) but keeps the depth offset it has
- * estimated (a property of the sensor and the weather, not of the motion), its variance grown by its random walk
- * while stopped, unless it is more than 3 sigma from the map's reference depth; the first start takes the map's
- * reference depth with its sigma and depth_offset_sigma, or without one the first depth.
  */
 #pragma once
 
@@ -219,6 +220,7 @@ private:
     double stopped_stamp = 0.0;  ///< when the filter last stopped
     Matrix16d P = Matrix16d::Zero();
     double last_pose = 0.0;
+    bool biases_estimated = false;  ///< a pose was accepted since the first start: b_g, b_a and their P are the IMU's
     int rejections = 0;
     int several_rejections = 0;  ///< refused poses of restart_tags tags or more since the last accepted one
     bool has_refused = false;    ///< the last pose was refused: its stamp and position

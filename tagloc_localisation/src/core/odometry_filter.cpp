@@ -314,8 +314,17 @@ void OdometryFilter::start(const Event& e, State* s, bool keep_motion) const
   const bool plausible = (s->b_g.cwiseAbs().array() < 3.0 * params_.gyro_bias_sigma).all() &&
                          (s->b_a.cwiseAbs().array() < 3.0 * params_.accel_bias_sigma).all();
   keep_motion = keep_motion && plausible;
+  // a start after a stop (the IMU saturated or fell silent, no pose for too long) keeps the biases it had estimated:
+  // they are the sensor's; their covariance grows by the random walks since the last accepted pose
+  const bool keep_biases = plausible && (keep_motion || s->biases_estimated);
   const Eigen::Vector3d b_g = s->b_g, b_a = s->b_a;
-  const Eigen::Matrix3d P_bg = s->P.block<3, 3>(kBg, kBg), P_ba = s->P.block<3, 3>(kBa, kBa);
+  const double since = std::max(0.0, e.stamp - s->last_pose);
+  const Eigen::Matrix3d P_bg = s->P.block<3, 3>(kBg, kBg) + Eigen::Matrix3d::Identity() *
+                                                                params_.gyro_bias_random_walk *
+                                                                params_.gyro_bias_random_walk * since;
+  const Eigen::Matrix3d P_ba = s->P.block<3, 3>(kBa, kBa) + Eigen::Matrix3d::Identity() *
+                                                                params_.accel_bias_random_walk *
+                                                                params_.accel_bias_random_walk * since;
   s->has_refused = false;
   const Eigen::Isometry3d T_world_imu = e.T_world_base * T_base_imu_;
   const Eigen::Vector3d t_ib = invert(T_base_imu_).translation();  // base's origin in imu
@@ -352,7 +361,7 @@ void OdometryFilter::start(const Event& e, State* s, bool keep_motion) const
   s->P.block<3, 3>(kBg, kBg) = Eigen::Matrix3d::Identity() * std::pow(params_.gyro_bias_sigma, 2);
   s->P.block<3, 3>(kBa, kBa) = Eigen::Matrix3d::Identity() * std::pow(params_.accel_bias_sigma, 2);
   s->v = v;  // imu's and base's velocity differ by the turn's lever arm: within initial_velocity_sigma
-  if (keep_motion)
+  if (keep_biases)
   {
     s->b_g = b_g;
     s->b_a = b_a;
@@ -459,6 +468,7 @@ OdometryUpdate OdometryFilter::updatePose(const Event& e, State* s, bool count)
   s->several_rejections = 0;
   s->has_refused = false;
   s->last_pose = e.stamp;
+  s->biases_estimated = true;
   if (count && outcome == OdometryUpdate::kAccepted)
   {
     ++counters_.poses_accepted;

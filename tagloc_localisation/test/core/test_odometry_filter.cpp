@@ -793,6 +793,51 @@ TEST(OdometryFilter, FindsTheDepthOffsetAndKeepsItThroughAStop)
       1e3 * mean(vertical), 1e3 * rms(vertical));
 }
 
+// A reading at the IMU's full scale stops the filter; the next pose starts it again with the biases it had estimated
+// (the sensor's: 0.2 deg/s and 0.05 m/s^2 per axis here). After 2 s of poses it dead-reckons 2 s within 5 cm RMS over
+// 10 seeds (37.8 mm; biases started from zero again: 112 mm, worst 167 mm).
+TEST(OdometryFilter, AStartAfterAStopKeepsTheEstimatedBiases)
+{
+  std::vector<double> errors;
+  for (unsigned seed = 1; seed <= 10; ++seed)
+  {
+    Scenario sc(seed, tankMount());
+    OdometryFilter f;
+    f.setImuMount(tankMount());
+    f.setGravity(sc.motion().down());
+    Matrix6d C;
+    double error = -1.0;
+    for (int k = 0; k <= 2400; ++k)
+    {
+      const double t = k * 0.01;
+      InertialReading r = sc.reading(t, 100.0);
+      if (k == 2000)
+      {
+        r.angular_velocity = Eigen::Vector3d(40.0, 0.0, 0.0);  // saturated: the filter stops
+      }
+      f.addReading(r);
+      if (k == 2000)
+      {
+        EXPECT_FALSE(f.estimate()) << "seed " << seed;
+      }
+      // poses at 10 Hz, none in the last 2 s (from 22 s)
+      if (k % 10 == 0 && t < 22.0 - 1e-9)
+      {
+        f.addPose(t, sc.pose(t, &C), C);
+      }
+      if (k == 2400)
+      {
+        ASSERT_TRUE(f.estimate()) << "seed " << seed;
+        error = (f.estimate()->T_world_base.translation() - sc.motion().T_world_base(t).translation()).norm();
+      }
+    }
+    errors.push_back(error);
+  }
+  EXPECT_LT(rms(errors), 0.05);
+  std::printf("2 s without poses, 2 s after a restart: RMS %.1f mm, worst %.1f mm\n", 1e3 * rms(errors),
+              1e3 * *std::max_element(errors.begin(), errors.end()));
+}
+
 TEST(OdometryFilter, StopsWhenTheImuStopsOrNoPoseComesForTooLong)
 {
   Scenario sc(5, Eigen::Isometry3d::Identity());
