@@ -6,6 +6,7 @@
 #include <nodelet/nodelet.h>  // NODELET_* logging macros (named after getName())
 #include <tagloc_msgs/TagDetectionArray.h>
 #include <tf2_eigen/tf2_eigen.h>
+#include <cstdio>
 
 #include <algorithm>
 #include <boost/make_shared.hpp>
@@ -750,6 +751,12 @@ void LocalisationRos::diagnoseAiding(diagnostic_updater::DiagnosticStatusWrapper
              std::to_string(o.poses_accepted) + " / " + std::to_string(o.poses_rejected));
     stat.add("odometry: depths accepted / refused",
              std::to_string(o.depths_accepted) + " / " + std::to_string(o.depths_rejected));
+    if (const std::optional<OdometryEstimate> e = odometry_.estimate(); e && e->depth_offset_sigma >= 0.0)
+    {
+      char text[64];
+      std::snprintf(text, sizeof(text), "%.3f m (sigma %.3f m)", e->depth_offset, e->depth_offset_sigma);
+      stat.add("odometry: depth offset (the pressure sensor's depth at the world's origin)", text);
+    }
     stat.add("odometry: measurements too late (odometry_max_delay)", o.too_late);
     stat.add("odometry: starts / restarts after refused poses",
              std::to_string(o.starts) + " / " + std::to_string(o.restarts_rejected));
