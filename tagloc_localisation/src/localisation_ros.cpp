@@ -6,11 +6,11 @@
 #include <nodelet/nodelet.h>  // NODELET_* logging macros (named after getName())
 #include <tagloc_msgs/TagDetectionArray.h>
 #include <tf2_eigen/tf2_eigen.h>
-#include <cstdio>
 
 #include <algorithm>
 #include <boost/make_shared.hpp>
 #include <chrono>
+#include <cstdio>
 
 #include "tagloc_localisation/ros_common.h"
 
@@ -392,7 +392,6 @@ void LocalisationRos::pressureCallback(const sensor_msgs::FluidPressureConstPtr&
   const bool mounted = sensorMount(msg->header.frame_id, &T_base_sensor);
   std::lock_guard<std::mutex> lock(odometry_mutex_);
   ++pressure_messages_;
-  const double scale = params_.water_density * kStandardGravity;
   if (!mounted || !std::isfinite(msg->fluid_pressure))
   {
     ++pressure_refused_;
@@ -402,7 +401,7 @@ void LocalisationRos::pressureCallback(const sensor_msgs::FluidPressureConstPtr&
   const OdometryUpdate u =
       odometry_.addDepth(msg->header.stamp.toSec(),
                          depthFromPressure(msg->fluid_pressure, params_.surface_pressure, params_.water_density),
-                         params_.pressure_sigma / scale);
+                         waterColumn(params_.pressure_sigma, params_.water_density));
   if (u == OdometryUpdate::kTooLate || u == OdometryUpdate::kIgnored)
   {
     ++pressure_refused_;

@@ -707,7 +707,7 @@ FrameAiding RegistrationRos::aidingAt(const std_msgs::Header& image)
     else if (const auto T_cam_base = mount(image.frame_id, params_.base_frame, &problem))
     {
       aiding.depth = cameraDepth(*base_depth, aiding.gravity->down, *T_cam_base);
-      aiding.depth_sigma = params_.pressure_sigma / (params_.water_density * kStandardGravity);
+      aiding.depth_sigma = waterColumn(params_.pressure_sigma, params_.water_density);
     }
   }
   {

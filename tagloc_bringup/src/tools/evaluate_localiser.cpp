@@ -200,10 +200,10 @@ int main(int argc, char** argv)
   InertialSequence inertial;
   std::size_t next_reading = 0, next_pressure = 0;
   // the nodelet's defaults, with the scene's water
-  LocalisationParams odometry_params;
-  odometry_params.water_density = scene.water.density;
-  finalise(&odometry_params);
-  OdometryFilter odometry{odometry_params.odometry_filter};
+  LocalisationParams nodelet_params;
+  nodelet_params.water_density = scene.water.density;
+  finalise(&nodelet_params);
+  OdometryFilter odometry{nodelet_params.odometry_filter};
   odometry.setImuMount(scene.imu.T_base_imu);
   odometry.setGravity(map.gravity ? std::optional<Eigen::Vector3d>(map.gravity->down) : std::nullopt);
   odometry.setReferenceDepth(map.reference_depth ? std::optional<double>(map.reference_depth->depth) : std::nullopt,
@@ -215,9 +215,8 @@ int main(int argc, char** argv)
   Stats odo[5];
   int odo_stopped = 0, odo_refused = 0;  // images whose pose the odometry refused (fused+imu+odometry: its prediction)
   int odo_predicted = 0;  // images without a pose of their own that got the prediction (the nodelet's rule)
-  const LocalisationParams nodelet_defaults;
   // the nodelet's default pressure noise, in metres of this scene's water
-  const double depth_sigma = LocalisationParams().pressure_sigma / (scene.water.density * kStandardGravity);
+  const double depth_sigma = waterColumn(nodelet_params.pressure_sigma, scene.water.density);
   AttitudeAiding aiding{AttitudeAidingParams()};
   const Eigen::Vector3d down_world = T_map_scene.linear() * -Eigen::Vector3d::UnitZ();
   const Eigen::Matrix3d R_cam_imu = (invert(scene.T_base_cam) * scene.imu.T_base_imu).linear();
@@ -362,10 +361,10 @@ int main(int argc, char** argv)
       else if (const std::optional<OdometryEstimate> prediction = odometry.estimateAt(stamp))
       {
         // as the nodelet: the prediction when it puts a map tag wholly in the image and is sure enough
-        const int in_view = mapTagsInView(map, camera, prediction->T_world_base * scene.T_base_cam,
-                                          nodelet_defaults.tracker.min_tag_px);
+        const int in_view =
+            mapTagsInView(map, camera, prediction->T_world_base * scene.T_base_cam, nodelet_params.tracker.min_tag_px);
         if (const std::optional<OdometryEstimate> as_pose =
-                poseWithoutImagePose(prediction, in_view, nodelet_defaults.predicted_pose_max_sigma))
+                poseWithoutImagePose(prediction, in_view, nodelet_params.predicted_pose_max_sigma))
         {
           e[4].valid = true;
           e[4].T_world_base = as_pose->T_world_base;

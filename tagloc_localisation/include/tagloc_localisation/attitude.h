@@ -239,13 +239,20 @@ private:
 /// Standard gravity, m/s^2 (the pressure-to-depth conversion).
 constexpr double kStandardGravity = 9.80665;
 
+/// The height of a water column of `pascal` Pa (a pressure difference, or a pressure's sigma): pascal / (density * g),
+/// metres; density in kg/m^3 (> 0).
+inline double waterColumn(double pascal, double density)
+{
+  return pascal / (density * kStandardGravity);
+}
+
 /**
  * @brief Depth below the water surface of a pressure sensor: (pressure - surface_pressure) / (density * g), metres
  * (positive down). pressure and surface_pressure in Pa, density in kg/m^3 (> 0).
  */
 inline double depthFromPressure(double pressure, double surface_pressure, double density)
 {
-  return (pressure - surface_pressure) / (density * kStandardGravity);
+  return waterColumn(pressure - surface_pressure, density);
 }
 
 /**

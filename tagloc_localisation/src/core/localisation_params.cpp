@@ -170,7 +170,7 @@ void finalise(LocalisationParams* p)
 {
   parseEstimator(p->estimator, &p->localiser.estimator);
   p->odometry_filter.max_imu_gap = p->imu_max_gap;
-  p->odometry_filter.depth_offset_sigma = p->pressure_offset_sigma / (p->water_density * kStandardGravity);
+  p->odometry_filter.depth_offset_sigma = waterColumn(p->pressure_offset_sigma, p->water_density);
 }
 
 }  // namespace tagloc

@@ -313,7 +313,6 @@ void OdometryFilter::start(const Event& e, State* s, bool keep_motion) const
   }
   const bool plausible = (s->b_g.cwiseAbs().array() < 3.0 * params_.gyro_bias_sigma).all() &&
                          (s->b_a.cwiseAbs().array() < 3.0 * params_.accel_bias_sigma).all();
-  keep_motion = keep_motion && plausible;
   // a start after a stop (the IMU saturated or fell silent, no pose for too long) keeps the biases it had estimated:
   // they are the sensor's; their covariance grows by the random walks since the last accepted pose
   const bool keep_biases = plausible && (keep_motion || s->biases_estimated);
@@ -390,8 +389,7 @@ void OdometryFilter::start(const Event& e, State* s, bool keep_motion) const
   }
   else
   {
-    s->has_depth_offset = false;
-    s->P(kD, kD) = 0.0;  // set by the first depth
+    s->P(kD, kD) = 0.0;  // no offset yet: set by the first depth
   }
 }
 
