@@ -3,7 +3,10 @@
 // flow. Every instance must come up whole: its services advertised and answering, its output published from the
 // images; after each unload its services are gone; the manager never logs "already advertised"; and the manager's
 // resident memory (VmRSS of /proc/<pid>/status) may not grow by more than ~rss_growth_kb between the end of cycle
-// ~rss_from (default 5) and the end of the last cycle. The RSS after every cycle is printed.
+// ~rss_from (default 5) and the end of the last cycle. The RSS after every cycle is printed. Every service call has
+// ~timeout: a call that does not return fails the test by name, with the state of the manager's threads, and ends it
+// (instead of the whole test running into rostest's time limit). The output is subscribed afresh after each load, so
+// that the subscription starts from the master's list of publishers of that moment.
 #include <geometry_msgs/PoseWithCovarianceStamped.h>
 #include <gtest/gtest.h>
 #include <nodelet/NodeletLoad.h>
@@ -15,10 +18,14 @@
 #include <xmlrpcpp/XmlRpc.h>
 #include <boost/function.hpp>
 
+#include <dirent.h>
+
 #include <atomic>
 #include <chrono>
 #include <fstream>
 #include <functional>
+#include <future>
+#include <memory>
 #include <mutex>
 #include <sstream>
 #include <string>
@@ -83,6 +90,54 @@ bool waitFor(const std::function<bool()>& predicate, double timeout)
   return true;
 }
 
+/// The threads of a process: "tid name state wchan" a line each (what a hung process waits on).
+std::string threadStates(int pid)
+{
+  std::ostringstream out;
+  const std::string dir = "/proc/" + std::to_string(pid) + "/task/";
+  DIR* tasks = opendir(dir.c_str());
+  if (!tasks)
+  {
+    return "  (no " + dir + ")\n";
+  }
+  while (const dirent* entry = readdir(tasks))
+  {
+    const std::string tid = entry->d_name;
+    std::string line, wchan;
+    if (tid[0] == '.' || !std::getline(std::ifstream(dir + tid + "/stat"), line))
+    {
+      continue;
+    }
+    std::ifstream(dir + tid + "/wchan") >> wchan;
+    const std::size_t open = line.find('('), close = line.rfind(')');
+    if (open != std::string::npos && close != std::string::npos && close + 2 < line.size())
+    {
+      out << "  " << tid << " " << line.substr(open + 1, close - open - 1) << " " << line[close + 2] << " " << wchan
+          << "\n";
+    }
+  }
+  closedir(tasks);
+  return out.str();
+}
+
+/// ros::service::call within timeout (s, wall). A call that does not return in time is left running on a thread of
+/// its own and false is returned with *hung set.
+template <class Service>
+bool callWithin(const std::string& name, Service* service, double timeout, bool* hung)
+{
+  auto shared = std::make_shared<Service>(*service);
+  auto done = std::make_shared<std::promise<bool>>();
+  std::future<bool> result = done->get_future();
+  std::thread([name, shared, done] { done->set_value(ros::service::call(name, *shared)); }).detach();
+  if (result.wait_for(std::chrono::duration<double>(timeout)) != std::future_status::ready)
+  {
+    *hung = true;
+    return false;
+  }
+  *service = *shared;
+  return result.get();
+}
+
 /// One kind of nodelet cycled.
 struct Kind
 {
@@ -124,16 +179,24 @@ protected:
   {
     std::atomic<int> outputs{0};
     const std::string topic = kind.name + "/" + kind.output;
-    ros::Subscriber output_sub =
-        kind.output == "pose"
-            ? nh_.subscribe<geometry_msgs::PoseWithCovarianceStamped>(
-                  topic, 10,
-                  boost::function<void(const geometry_msgs::PoseWithCovarianceStamped::ConstPtr&)>(
-                      [&outputs](const geometry_msgs::PoseWithCovarianceStamped::ConstPtr&) { ++outputs; }))
-            : nh_.subscribe<tagloc_msgs::TagDetectionArray>(
-                  topic, 10,
-                  boost::function<void(const tagloc_msgs::TagDetectionArray::ConstPtr&)>(
-                      [&outputs](const tagloc_msgs::TagDetectionArray::ConstPtr&) { ++outputs; }));
+    const auto subscribeOutput = [&]
+    {
+      return kind.output == "pose"
+                 ? nh_.subscribe<geometry_msgs::PoseWithCovarianceStamped>(
+                       topic, 10,
+                       boost::function<void(const geometry_msgs::PoseWithCovarianceStamped::ConstPtr&)>(
+                           [&outputs](const geometry_msgs::PoseWithCovarianceStamped::ConstPtr&) { ++outputs; }))
+                 : nh_.subscribe<tagloc_msgs::TagDetectionArray>(
+                       topic, 10,
+                       boost::function<void(const tagloc_msgs::TagDetectionArray::ConstPtr&)>(
+                           [&outputs](const tagloc_msgs::TagDetectionArray::ConstPtr&) { ++outputs; }));
+    };
+    const auto hang = [&](const std::string& call)
+    {
+      ADD_FAILURE() << call << " did not return within " << timeout_ << " s; the manager's threads (tid name state "
+                    << "wchan):\n"
+                    << threadStates(pid);
+    };
     std::vector<long> rss;
     const int failures_before = ::testing::UnitTest::GetInstance()->current_test_info()->result()->total_part_count();
     for (int i = 1; i <= cycles_; ++i)
@@ -144,23 +207,38 @@ protected:
       load.request.type = kind.type;
       load.request.remap_source_args = kind.remap_from;
       load.request.remap_target_args = kind.remap_to;
-      EXPECT_TRUE(ros::service::call(manager_ + "/load_nodelet", load));
+      bool hung = false;
+      EXPECT_TRUE(callWithin(manager_ + "/load_nodelet", &load, timeout_, &hung));
+      if (hung)
+      {
+        hang("load_nodelet " + kind.name);
+        hung_ = true;
+        break;
+      }
       EXPECT_TRUE(load.response.success);
       for (const std::string& s : kind.services)
       {
         EXPECT_TRUE(ros::service::waitForService(kind.name + "/" + s, ros::Duration(timeout_)))
             << kind.name + "/" + s << " not advertised";
       }
+      // after the load: the subscription starts from the publisher of this instance
+      ros::Subscriber output_sub = subscribeOutput();
       std_srvs::Trigger trigger;
       const std::string trigger_name = kind.name + "/" + kind.trigger;
-      if (!ros::service::call(trigger_name, trigger))
+      if (!callWithin(trigger_name, &trigger, timeout_, &hung))
       {
+        if (hung)
+        {
+          hang(trigger_name);
+          hung_ = true;
+          break;
+        }
         // Says whether the instance has no service or the call failed on the way: the master's view and a second
         // call a second later.
         const bool listed = ros::service::exists(trigger_name, false);
         ros::WallDuration(1.0).sleep();
         std_srvs::Trigger again;
-        const bool answered = ros::service::call(trigger_name, again);
+        const bool answered = callWithin(trigger_name, &again, timeout_, &hung);
         ADD_FAILURE() << trigger_name << " did not answer (then: listed by the master " << listed
                       << ", a second call 1 s later " << (answered ? "answered" : "did not answer either") << ")";
         trigger = again;
@@ -169,9 +247,17 @@ protected:
       const int before = outputs;
       EXPECT_TRUE(waitFor([&] { return outputs > before; }, timeout_)) << "no " << kind.output << " from the images";
 
+      output_sub.shutdown();
+
       nodelet::NodeletUnload unload;
       unload.request.name = kind.name;
-      EXPECT_TRUE(ros::service::call(manager_ + "/unload_nodelet", unload));
+      EXPECT_TRUE(callWithin(manager_ + "/unload_nodelet", &unload, timeout_, &hung));
+      if (hung)
+      {
+        hang("unload_nodelet " + kind.name);
+        hung_ = true;
+        break;
+      }
       EXPECT_TRUE(unload.response.success);
       for (const std::string& s : kind.services)
       {
@@ -215,7 +301,12 @@ protected:
   int cycles_ = 30, rss_from_ = 5, rss_growth_kb_ = 8192;
   double timeout_ = 30.0;
   std::string kinds_;
+
+public:
+  static bool hung_;  ///< a call never returned: main exits without waiting for it
 };
+
+bool NodeletCycles::hung_ = false;
 
 TEST_F(NodeletCycles, LocalisationThenRegistration)
 {
@@ -233,7 +324,9 @@ TEST_F(NodeletCycles, LocalisationThenRegistration)
                           {"/camera/image_raw", "/camera/camera_info"}};
   if (kinds_.find("localisation") != std::string::npos)
   {
-    checkRss("localisation", cycle(localisation, pid));
+    const std::vector<long> rss = cycle(localisation, pid);
+    ASSERT_FALSE(hung_);
+    checkRss("localisation", rss);
   }
 
   const Kind registration{"tagloc_registration/RegistrationNodelet",
@@ -245,7 +338,9 @@ TEST_F(NodeletCycles, LocalisationThenRegistration)
                           {}};
   if (kinds_.find("registration") != std::string::npos)
   {
-    checkRss("registration", cycle(registration, pid));
+    const std::vector<long> rss = cycle(registration, pid);
+    ASSERT_FALSE(hung_);
+    checkRss("registration", rss);
   }
 
   EXPECT_EQ(pidOfNode(manager_), pid) << "the manager was restarted";
@@ -261,5 +356,10 @@ int main(int argc, char** argv)
 {
   testing::InitGoogleTest(&argc, argv);
   ros::init(argc, argv, "nodelet_cycles");
-  return RUN_ALL_TESTS();
+  const int result = RUN_ALL_TESTS();  // writes the results file
+  if (NodeletCycles::hung_)
+  {
+    std::_Exit(result);  // a thread is still inside the call that hung
+  }
+  return result;
 }
