@@ -29,6 +29,81 @@ Eigen::Isometry3d fromRvecTvec(const cv::Mat& rvec, const cv::Mat& tvec)
   }
   return T;
 }
+
+constexpr int kMaxRefineIterations = 20;  // refinePlanarPose(): Gauss-Newton steps (2-4 from IPPE's solutions)
+constexpr double kRefineSettled = 1e-12;  // refinePlanarPose(): stop when no step component (m, rad) is above this
+
+/**
+ * T_cam_tag refined to the least squares of the corners' normalised undistorted coordinates (the objective and the
+ * start of OpenCV's solvePnPRefineLM, which this replaces: through OpenCV's generic matrices each of its iterations
+ * cost 20-30 us, and two calls were most of a tag's pose). Levenberg-Marquardt with tagCornerJacobian on a unit
+ * camera: Gauss-Newton steps while they lower the cost (2-4 from IPPE's solutions), damped (Marquardt's scaling) when
+ * one does not, until no step component moves by kRefineSettled (m, rad) or no damped step lowers the cost. False
+ * (T unchanged) when a corner is not in front of the camera.
+ */
+bool refinePlanarPose(const std::array<Eigen::Vector2d, 4>& normalised, double size, Eigen::Isometry3d* T)
+{
+  static const CameraModel unit = CameraModel::pinhole(1, 1, 1.0, 1.0, 0.0, 0.0);
+  const auto corners = tagCornersInTagFrame(size);
+  const auto residuals = [&](const Eigen::Isometry3d& pose, Eigen::Matrix<double, 8, 1>* r)
+  {
+    for (int k = 0; k < 4; ++k)
+    {
+      const Eigen::Vector3d p = pose * corners[k];
+      if (!(p.z() > 1e-9))
+      {
+        return false;
+      }
+      r->segment<2>(2 * k) = normalised[k] - p.head<2>() / p.z();
+    }
+    return r->allFinite();
+  };
+  Eigen::Isometry3d pose = *T;
+  Eigen::Matrix<double, 8, 1> r;
+  if (!residuals(pose, &r))
+  {
+    return false;
+  }
+  double cost = r.squaredNorm(), lambda = 0.0;
+  for (int iteration = 0; iteration < kMaxRefineIterations; ++iteration)
+  {
+    const auto J = tagCornerJacobian(pose, size, unit, nullptr);
+    if (!J)
+    {
+      break;
+    }
+    const Matrix6d H = J->transpose() * *J;
+    const Vector6d g = J->transpose() * r;
+    bool lowered = false;
+    Vector6d step = Vector6d::Zero();
+    for (int attempt = 0; attempt < 12 && !lowered; ++attempt)
+    {
+      Matrix6d A = H;
+      A.diagonal() *= 1.0 + lambda;
+      step = A.ldlt().solve(g);
+      Eigen::Matrix<double, 8, 1> r_next;
+      const Eigen::Isometry3d next = pose * fromVector(step);
+      if (step.allFinite() && residuals(next, &r_next) && r_next.squaredNorm() <= cost)
+      {
+        pose = next;
+        r = r_next;
+        cost = r_next.squaredNorm();
+        lowered = true;
+        lambda = lambda > 1e-6 ? 0.1 * lambda : 0.0;
+      }
+      else
+      {
+        lambda = lambda > 0.0 ? 10.0 * lambda : 1e-4;
+      }
+    }
+    if (!lowered || step.cwiseAbs().maxCoeff() < kRefineSettled)
+    {
+      break;
+    }
+  }
+  *T = pose;
+  return true;
+}
 }  // namespace
 
 std::optional<Eigen::Matrix<double, 8, 6>> tagCornerJacobian(const Eigen::Isometry3d& T_cam_tag, double size,
@@ -241,18 +316,15 @@ std::optional<TagObservation> estimateTagPose(const Detection& detection, double
   std::vector<Candidate> candidates;
   for (int i = 0; i < n; ++i)
   {
-    cv::Mat rvec = rvecs[i].clone(), tvec = tvecs[i].clone();
-    rvec.convertTo(rvec, CV_64F);
-    tvec.convertTo(tvec, CV_64F);
-    try
+    cv::Mat rvec, tvec;
+    rvecs[i].convertTo(rvec, CV_64F);
+    tvecs[i].convertTo(tvec, CV_64F);
+    Eigen::Isometry3d T = fromRvecTvec(rvec, tvec);
+    if (!T.matrix().allFinite())
     {
-      cv::solvePnPRefineLM(object, image, K, cv::noArray(), rvec, tvec);
+      continue;
     }
-    catch (const cv::Exception&)
-    {
-      // keep the unrefined IPPE solution
-    }
-    const Eigen::Isometry3d T = fromRvecTvec(rvec, tvec);
+    refinePlanarPose(obs.normalised, size, &T);  // when it cannot: the unrefined IPPE solution
     if (!(T.translation().z() > 0.0) || !T.matrix().allFinite())
     {
       continue;

@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <opencv2/calib3d.hpp>
 #include <random>
 
 #include "tagloc_localisation/numeric.h"
@@ -130,6 +131,108 @@ TEST(TagPose, NoisyCornersGiveSmallErrorsThatGrowWithDistance)
     EXPECT_GT(rms, previous);
     previous = rms;
   }
+}
+
+TEST(TagPose, BothSolutionsAreTheLeastSquaresOfTheNormalisedCorners)
+{
+  // The refinement's objective: the squared distances of the undistorted corners (normalised image plane) to the
+  // pose's projections. Against OpenCV's solvePnPRefineLM run to convergence from the same IPPE solutions, on seeded
+  // views (0.3-4.8 m, 0-75 deg off the tag's normal, corner noise 0.05-0.55 px, the distorted camera): the best
+  // solution reaches the same least squares (cost within 1e-5 of each other) at the same pose (0.2 mm, 0.1 deg: the
+  // far frontal views' valley is that flat).
+  const CameraModel cam = distorted();
+  const double size = 0.224, h = 0.5 * size;
+  const auto corners = tagloc::tagCornersInTagFrame(size);
+  std::mt19937 rng(31);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const std::vector<cv::Point3d> object{{-h, h, 0}, {h, h, 0}, {h, -h, 0}, {-h, -h, 0}};  // corners 3, 2, 1, 0
+  int views = 0;
+  for (int i = 0; i < 2000; ++i)
+  {
+    const double z = 0.3 + 4.5 * std::abs(u(rng)), angle = 1.3 * std::abs(u(rng));
+    Eigen::Isometry3d truth = facing(0.35 * z * u(rng), 0.2 * z * u(rng), z, 0.0, 0.0);
+    truth.linear() =
+        truth.linear() * Eigen::AngleAxisd(angle, Eigen::Vector3d(u(rng), u(rng), 0.0).normalized()).toRotationMatrix();
+    std::normal_distribution<double> noise(0.0, 0.05 + 0.5 * std::abs(u(rng)));
+    tagloc::Detection d = project(truth, size, cam);
+    // views more than 75 deg off the tag's normal, or with a corner out of the image, are not views
+    bool inside = tagloc::viewingAngle(truth) < 75.0 * M_PI / 180.0;
+    for (int k = 0; k < 4; ++k)
+    {
+      const Eigen::Vector3d p = truth * corners[k];
+      inside = inside && p.z() > 0.1 && std::abs(p.x() / p.z()) < 0.8 && std::abs(p.y() / p.z()) < 0.5 &&
+               d.corners[k].x() > 0.0 && d.corners[k].x() < cam.width() - 1.0 && d.corners[k].y() > 0.0 &&
+               d.corners[k].y() < cam.height() - 1.0;
+    }
+    if (!inside)
+    {
+      continue;
+    }
+    for (auto& c : d.corners)
+    {
+      c += Eigen::Vector2d(noise(rng), noise(rng));
+    }
+    const auto obs = tagloc::estimateTagPose(d, size, cam);
+    ASSERT_TRUE(obs) << "view " << i << " z " << z << " angle " << angle << " t " << truth.translation().transpose()
+                     << " normal " << truth.linear().col(2).transpose();
+    std::array<Eigen::Vector2d, 4> n;
+    std::vector<cv::Point2d> image;
+    for (int k = 0; k < 4; ++k)
+    {
+      n[k] = cam.undistortToNormalised(d.corners[k]);
+    }
+    for (int k : {3, 2, 1, 0})
+    {
+      image.emplace_back(n[k].x(), n[k].y());
+    }
+    const auto cost = [&](const Eigen::Isometry3d& T)
+    {
+      double sum = 0.0;
+      for (int k = 0; k < 4; ++k)
+      {
+        const Eigen::Vector3d p = T * corners[k];
+        sum += (n[k] - p.head<2>() / p.z()).squaredNorm();
+      }
+      return sum;
+    };
+    // OpenCV's refinement of both IPPE solutions, to convergence; the better by the pixel reprojection error
+    std::vector<cv::Mat> rvecs, tvecs;
+    const int m = cv::solvePnPGeneric(object, image, cv::Matx33d::eye(), cv::noArray(), rvecs, tvecs, false,
+                                      cv::SOLVEPNP_IPPE_SQUARE);
+    double best_err = std::numeric_limits<double>::infinity();
+    Eigen::Isometry3d reference = Eigen::Isometry3d::Identity();
+    for (int b = 0; b < m; ++b)
+    {
+      cv::Mat rvec = rvecs[b].clone(), tvec = tvecs[b].clone();
+      cv::solvePnPRefineLM(object, image, cv::Matx33d::eye(), cv::noArray(), rvec, tvec,
+                           cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 100, 1e-15));
+      cv::Matx33d R;
+      cv::Rodrigues(rvec, R);
+      Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+      for (int r = 0; r < 3; ++r)
+      {
+        for (int c = 0; c < 3; ++c)
+        {
+          T.linear()(r, c) = R(r, c);
+        }
+        T.translation()(r) = tvec.at<double>(r);
+      }
+      const double err = tagloc::reprojectionError(T, size, cam, d.corners);
+      if (T.translation().z() > 0.0 && err < best_err)
+      {
+        best_err = err;
+        reference = T;
+      }
+    }
+    ASSERT_TRUE(std::isfinite(best_err)) << "view " << i;
+    ++views;
+    const double c_best = cost(obs->T_cam_tag), c_reference = cost(reference);
+    EXPECT_LE(std::abs(c_best - c_reference), 1e-5 * std::max(c_best, c_reference) + 1e-20)
+        << "view " << i << ": cost " << c_best << " against OpenCV's " << c_reference;
+    EXPECT_LT((obs->T_cam_tag.translation() - reference.translation()).norm(), 2e-4) << "view " << i;
+    EXPECT_LT(tagloc::rotationDistance(obs->T_cam_tag, reference), 0.1 * M_PI / 180.0) << "view " << i;
+  }
+  EXPECT_GT(views, 1500);
 }
 
 TEST(TagPose, RejectsDegenerateInput)
