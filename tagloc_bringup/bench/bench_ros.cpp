@@ -312,11 +312,31 @@ int main(int argc, char** argv)
     return 1;
   }
   ros::WallDuration(2.0).sleep();
+  const std::vector<int> tree = tagloc::bench::treePids(pid);
+  std::map<int, tagloc::bench::RunAccount> before;
+  for (int p : tree)
+  {
+    before[p] = tagloc::bench::processRunAccount(p);
+  }
   const double c0 = treeCpuSeconds(pid);
   ros::WallDuration(idle).sleep();
   const double idle_ms_per_s = 1000.0 * (treeCpuSeconds(pid) - c0) / idle;
-  std::printf("idle (no images, map loaded): %.2f CPU-ms/s over %.0f s (process tree of pid %d)\n\n", idle_ms_per_s,
-              idle, pid);
+  std::printf("idle (no images, map loaded): %.2f CPU-ms/s over %.0f s (process tree of pid %d)\n", idle_ms_per_s, idle,
+              pid);
+  // the same by process, from the scheduler's run time (exact, where the figure above counts 10 ms ticks)
+  double run_total = 0.0;
+  std::string by_process;
+  for (int p : tree)
+  {
+    const tagloc::bench::RunAccount after = tagloc::bench::processRunAccount(p);
+    const double ms_per_s = 1000.0 * (after.run_seconds - before[p].run_seconds) / idle;
+    run_total += ms_per_s;
+    char line[160];
+    std::snprintf(line, sizeof line, "  %s: %.2f CPU-ms/s, %.0f wakeups/s\n", tagloc::bench::processName(p).c_str(),
+                  ms_per_s, static_cast<double>(after.wakeups - before[p].wakeups) / idle);
+    by_process += line;
+  }
+  std::printf("idle by process (scheduler run time): %.2f CPU-ms/s in all\n%s\n", run_total, by_process.c_str());
   unsigned seq = 0;
 
   if (far)

@@ -101,8 +101,7 @@ void LocalisationRos::startTf()
   ros::NodeHandle tf_nh(nh_);
   tf_nh.setCallbackQueue(&tf_queue_);
   tf_listener_ = std::make_unique<tf2_ros::TransformListener>(tf_buffer_, tf_nh, false);
-  tf_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &tf_queue_);
-  tf_spinner_->start();
+  tf_thread_ = std::make_unique<QueueThread>(&tf_queue_);
 }
 
 void LocalisationRos::advertise()
@@ -111,8 +110,19 @@ void LocalisationRos::advertise()
   pose_pub_ = pnh_.advertise<geometry_msgs::PoseWithCovarianceStamped>("pose", 100);
   path_pub_ = pnh_.advertise<nav_msgs::Path>("path", 1, true);
   detections_pub_ = pnh_.advertise<tagloc_msgs::TagDetectionArray>("detections", 100);
-  path_timer_ =
-      nh_.createSteadyTimer(ros::WallDuration(1.0 / params_.path_publish_rate), &LocalisationRos::publishPath, this);
+  // the last poses of a run: started when a pose could not be published at once, stopped once they are (an idle
+  // nodelet has no timer running)
+  path_tail_timer_ = nh_.createSteadyTimer(
+      ros::WallDuration(1.0 / params_.path_publish_rate),
+      [this](const ros::SteadyTimerEvent&)
+      {
+        {
+          std::lock_guard<std::mutex> lock(path_mutex_);  // start() may come from the search thread's late result
+          path_tail_timer_.stop();
+        }
+        publishPathIfDue();
+      },
+      false, false);
 }
 
 void LocalisationRos::loadFirstMap()
@@ -627,12 +637,16 @@ void LocalisationRos::publishPose(const std_msgs::Header& header, const PoseEsti
   {
     publishTf(estimate.T_world_base, header.stamp);
   }
-  // ~path: appended here, published by publishPath() at most path_publish_rate times a second.
+  // ~path: appended here, published at most path_publish_rate times a second: here when due, else by the tail timer
+  // (no timer runs while no pose comes: an idle nodelet pays for every thread that wakes).
   geometry_msgs::PoseStamped ps;
   ps.header = pose->header;
   ps.pose = pose->pose.pose;
-  std::lock_guard<std::mutex> lock(path_mutex_);
-  path_.add(ps);
+  {
+    std::lock_guard<std::mutex> lock(path_mutex_);
+    path_.add(ps);
+  }
+  publishPathIfDue();
 }
 
 void LocalisationRos::publishTf(const Eigen::Isometry3d& T_world_base, const ros::Time& stamp)
@@ -657,15 +671,22 @@ void LocalisationRos::publishTf(const Eigen::Isometry3d& T_world_base, const ros
   }
 }
 
-void LocalisationRos::publishPath(const ros::SteadyTimerEvent&)
+void LocalisationRos::publishPathIfDue()
 {
   const nav_msgs::PathPtr path = boost::make_shared<nav_msgs::Path>();
   {
     std::lock_guard<std::mutex> lock(path_mutex_);
+    const auto now = std::chrono::steady_clock::now();
+    if (now - path_published_ < std::chrono::duration<double>(1.0 / params_.path_publish_rate))
+    {
+      path_tail_timer_.start();  // no-op when started
+      return;
+    }
     if (!path_.takeIfChanged(&path->poses))
     {
       return;
     }
+    path_published_ = now;
   }
   path->header.frame_id = params_.world_frame;
   path->header.stamp = path->poses.back().header.stamp;

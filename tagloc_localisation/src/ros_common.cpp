@@ -10,6 +10,26 @@
 
 namespace tagloc
 {
+QueueThread::QueueThread(ros::CallbackQueue* queue)
+    : queue_(queue),
+      thread_(
+          [this]
+          {
+            while (!stop_)
+            {
+              queue_->callAvailable(ros::WallDuration(1.0));  // returns at once when a callback comes, or disabled
+            }
+          })
+{
+}
+
+QueueThread::~QueueThread()
+{
+  stop_ = true;
+  queue_->disable();  // wakes the wait
+  thread_.join();
+}
+
 namespace
 {
 namespace enc = sensor_msgs::image_encodings;

@@ -167,13 +167,8 @@ RegistrationRos::~RegistrationRos()
   register_srv_.shutdown();
   save_srv_.shutdown();
   reset_srv_.shutdown();
-  for (auto* spinner : {register_spinner_.get(), map_spinner_.get()})
-  {
-    if (spinner)
-    {
-      spinner->stop();
-    }
-  }
+  register_thread_.reset();  // after the call in progress (aborted above)
+  map_thread_.reset();
 }
 
 bool RegistrationRos::readParameters()
@@ -271,10 +266,8 @@ void RegistrationRos::startServices()
   register_srv_ = register_nh.advertiseService("register_pair", &RegistrationRos::registerPairCallback, this);
   save_srv_ = map_nh.advertiseService("save_map", &RegistrationRos::saveMapCallback, this);
   reset_srv_ = map_nh.advertiseService("reset", &RegistrationRos::resetCallback, this);
-  register_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &register_queue_);
-  map_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &map_queue_);
-  register_spinner_->start();
-  map_spinner_->start();
+  register_thread_ = std::make_unique<QueueThread>(&register_queue_);
+  map_thread_ = std::make_unique<QueueThread>(&map_queue_);
 }
 
 void RegistrationRos::checkCameraFrame(const std::string& frame_id)

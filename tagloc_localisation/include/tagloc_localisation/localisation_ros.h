@@ -23,6 +23,7 @@
 
 #include <cv_bridge/cv_bridge.h>
 #include <nav_msgs/Path.h>
+#include <chrono>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -103,7 +104,9 @@ private:
   void publishDetections(const std_msgs::Header& header, const PipelineResult& result);
   void publishPose(const std_msgs::Header& header, const PoseEstimate& estimate);
   void publishTf(const Eigen::Isometry3d& T_world_base, const ros::Time& stamp);
-  void publishPath(const ros::SteadyTimerEvent&);
+  /// ~path when it changed and the last one is 1 / ~path_publish_rate old; when not yet due, path_tail_timer_ is
+  /// started (from the pose sink, and that timer).
+  void publishPathIfDue();
   bool reloadMap(std_srvs::Trigger::Request& req, std_srvs::Trigger::Response& res);
   void diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat);
   /// The IMU's, the pressure sensor's and the odometry's part of diagnose().
@@ -139,18 +142,19 @@ private:
   ros::Subscriber pressure_sub_;
   ros::Publisher odometry_pub_;
 
-  std::mutex path_mutex_;  ///< guards path_ (the sink adds, the timer takes)
+  std::mutex path_mutex_;  ///< guards path_, path_published_ and path_tail_timer_'s start and stop
   PoseHistory<geometry_msgs::PoseStamped> path_;
-  ros::SteadyTimer path_timer_;
+  std::chrono::steady_clock::time_point path_published_{};
+  ros::SteadyTimer path_tail_timer_;
 
   tf2_ros::Buffer tf_buffer_;
-  // tf messages on a queue of their own, spun by one thread that waits for them (waking at most 10 times a second when
-  // idle): on the nodelet's queue, the Noetic generation's roscpp (1.15) delivers the /tf_static of another node only
+  // tf messages on a queue of their own, served by one thread that waits for them (QueueThread): on the nodelet's
+  // queue, the Noetic generation's roscpp (1.15) delivers the /tf_static of another node only
   // partly to a manager that also publishes /tf_static (the camera mount never arrived). Declared in the order that
   // stops the thread first.
   ros::CallbackQueue tf_queue_;
   std::unique_ptr<tf2_ros::TransformListener> tf_listener_;
-  std::unique_ptr<ros::AsyncSpinner> tf_spinner_;
+  std::unique_ptr<QueueThread> tf_thread_;
   tf2_ros::TransformBroadcaster tf_broadcaster_;
   tf2_ros::StaticTransformBroadcaster static_broadcaster_;
 

@@ -2,7 +2,7 @@
  * @file ros_common.h
  * @brief The ROS conversions both tagloc nodelets share (library tagloc_ros_common): image checks and the one
  * image -> mono8 policy, camera_info -> CameraModel (cached), TagDetection filling, pose and transform messages, the
- * static tag tf and typed parameter reading.
+ * static tag tf, typed parameter reading and the thread that serves a callback queue of the nodelet's own.
  *
  * Naming: T_a_b is the pose of frame b in frame a (H_b^a); lengths in metres, pixels in the OpenCV convention.
  */
@@ -11,6 +11,7 @@
 #include <cv_bridge/cv_bridge.h>
 #include <geometry_msgs/Pose.h>
 #include <geometry_msgs/TransformStamped.h>
+#include <ros/callback_queue.h>
 #include <ros/node_handle.h>
 #include <sensor_msgs/CameraInfo.h>
 #include <sensor_msgs/Image.h>
@@ -18,10 +19,12 @@
 #include <tagloc_msgs/TagDetection.h>
 
 #include <Eigen/Geometry>
+#include <atomic>
 #include <cstdint>
 #include <optional>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "tagloc_localisation/attitude.h"
@@ -32,6 +35,26 @@
 
 namespace tagloc
 {
+/**
+ * @brief One thread serving a callback queue, woken by its callbacks (and once a second): a ros::AsyncSpinner polls
+ * its queue ten times a second, which an idle nodelet pays for (about 0.4 CPU-ms a second per thread here). Declare it
+ * after the queue and after what its callbacks use: the destructor stops the thread (after the callback in progress)
+ * and disables the queue.
+ */
+class QueueThread
+{
+public:
+  explicit QueueThread(ros::CallbackQueue* queue);
+  ~QueueThread();
+  QueueThread(const QueueThread&) = delete;
+  QueueThread& operator=(const QueueThread&) = delete;
+
+private:
+  ros::CallbackQueue* queue_;
+  std::atomic<bool> stop_{false};
+  std::thread thread_;
+};
+
 /// Largest image side accepted, pixels (larger images are refused with a clear error before any copy).
 constexpr std::uint32_t kMaxImageSide = 16384;
 

@@ -14,6 +14,9 @@ ground truth by stamp (exactly), and asserts against tolerances given as private
   ~max_lockins (lock-ins allowed; negative skips the check): a lock-in is a run of frames with a rotation error
   above 2 deg longer than 3 frames while a second usable map tag (<= 60 deg off its normal, >= 25 px) is fully
   visible, or longer than 10 frames at all (a frame without a pose ends no run: it is not a correct pose).
+With ~path_topic set (the nodelet's ~path), also asserts that the last ~path received holds every ~pose, in order
+and unchanged, in ~world_frame (default map), and that ~path came at most ~path_max_rate (Hz, default 2) times a
+second (counted over the run, plus two).
 Also asserts that no pose is published for frames in which no map tag is visible at all. The report gives the
 figures per frame class, from the truth alone: one tag (and among them far frontal: >= 2.5 m, <= 10 deg off the
 normal), several tags with one grazing (>= 55 deg off its normal), several good tags.
@@ -32,6 +35,7 @@ import rospy
 import rostest
 import yaml
 from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import Path
 from diagnostic_msgs.msg import DiagnosticArray
 from tagloc_msgs.msg import TagDetectionArray
 
@@ -114,6 +118,36 @@ class LocalisationChecker(unittest.TestCase):
         self.attitude_used = 0.0  # estimates with the IMU's attitude prior in them (the diagnostics' running count)
         self.attitude_used_stamp = 0.0  # stamp of the diagnostics that said it (they lag the poses by up to 2 s)
         rospy.Subscriber('/diagnostics', DiagnosticArray, self.on_diagnostics, queue_size=100)
+        self.path = None
+        self.path_arrivals = []
+        if rospy.get_param('~path_topic', ''):
+            rospy.Subscriber(rospy.get_param('~path_topic'), Path, self.on_path, queue_size=100)
+
+    def on_path(self, msg):
+        with self.lock:
+            if not self.frozen:
+                self.path = msg
+                self.path_arrivals.append(time.time())
+
+    def check_path(self):
+        """The last ~path holds every ~pose in order, in the world frame, and came at most ~path_max_rate."""
+        self.assertIsNotNone(self.path, 'no ~path on %s' % rospy.get_param('~path_topic'))
+        self.assertEqual(self.path.header.frame_id, rospy.get_param('~world_frame', 'map'))
+        stamps = sorted(self.poses)
+        got = [key(p.header.stamp) for p in self.path.poses]
+        self.assertEqual(len(got), len(stamps), 'the last ~path holds %d poses, ~pose gave %d' %
+                         (len(got), len(stamps)))
+        self.assertEqual(got, stamps, 'the last ~path is not the ~pose stamps in order')
+        for p in self.path.poses:
+            q = self.poses[key(p.header.stamp)][0].pose.pose
+            self.assertAlmostEqual(p.pose.position.x, q.position.x, places=9)
+            self.assertAlmostEqual(p.pose.position.y, q.position.y, places=9)
+            self.assertAlmostEqual(p.pose.position.z, q.position.z, places=9)
+            self.assertAlmostEqual(p.pose.orientation.w, q.orientation.w, places=9)
+        span = self.path_arrivals[-1] - self.path_arrivals[0]
+        rate = rospy.get_param('~path_max_rate', 2.0)
+        self.assertLessEqual(len(self.path_arrivals), rate * span + 2,
+                             '%d ~path messages in %.1f s' % (len(self.path_arrivals), span))
 
     def on_diagnostics(self, msg):
         for st in msg.status:
@@ -381,6 +415,8 @@ class LocalisationChecker(unittest.TestCase):
             self.assertGreaterEqual(self.attitude_used, min_aided * poses_then,
                                     'the IMU attitude prior was in %d estimates, %d poses by then'
                                     % (self.attitude_used, poses_then))
+        if rospy.get_param('~path_topic', ''):
+            self.check_path()
         max_lockins = rospy.get_param('~max_lockins', -1)
         if max_lockins >= 0:
             self.assertLessEqual(lock['count'], max_lockins, 'lock-ins at t = %s' % lock['at'][:10])

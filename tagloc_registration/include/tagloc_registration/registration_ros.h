@@ -5,7 +5,7 @@
  * (ROS-free).
  *
  * Threads: images arrive on the node handle's callback queue (the nodelet manager's); register_pair runs on its own
- * queue with one AsyncSpinner thread, so a call can wait (bounded, in ROS time) for frames while the image callback
+ * queue with one thread (QueueThread), so a call can wait (bounded, in ROS time) for frames while the image callback
  * keeps running; save_map and reset run on a third queue and thread, so a running call never delays them. The
  * call's logic (which frames count, when it ends, the failure message) is tagloc::PairCollector (ROS-free). While a
  * call collects frames every image is processed; otherwise images are processed for the ~detections preview only, at
@@ -150,7 +150,7 @@ private:
   image_transport::CameraSubscriber camera_sub_;
   /// register_pair waits on its own queue and thread, save_map and reset on another: a long call blocks neither.
   ros::CallbackQueue register_queue_, map_queue_;
-  std::unique_ptr<ros::AsyncSpinner> register_spinner_, map_spinner_;
+  std::unique_ptr<QueueThread> register_thread_, map_thread_;
   ros::ServiceServer register_srv_, save_srv_, reset_srv_;
   ros::Publisher markers_pub_;
   ros::Publisher report_pub_;
