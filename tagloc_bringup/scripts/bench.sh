@@ -65,7 +65,7 @@ for mode in rows far; do
   else
     echo
     timeout 300 "$BIN/tagloc_bench_ros" --pid "$LAUNCH" --far --rates 30 --idle 2 --map-dir "$OUT" \
-      2>"$OUT/bench_ros_far.err" | grep -v '^idle' || echo "tagloc_bench_ros --far failed (see $OUT/bench_ros_far.err)"
+      2>"$OUT/bench_ros_far.err" | grep -v -e '^idle' -e 'wakeups/s$' || echo "tagloc_bench_ros --far failed (see $OUT/bench_ros_far.err)"
   fi
   kill -INT "$LAUNCH"; wait "$LAUNCH" 2>/dev/null
 done

@@ -206,17 +206,14 @@ TEST(TagPose, BothSolutionsAreTheLeastSquaresOfTheNormalisedCorners)
       cv::Mat rvec = rvecs[b].clone(), tvec = tvecs[b].clone();
       cv::solvePnPRefineLM(object, image, cv::Matx33d::eye(), cv::noArray(), rvec, tvec,
                            cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 100, 1e-15));
-      cv::Matx33d R;
-      cv::Rodrigues(rvec, R);
+      // the rotation vector read independently of tag_pose.cpp's conversion
+      const Eigen::Vector3d w(rvec.at<double>(0), rvec.at<double>(1), rvec.at<double>(2));
       Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-      for (int r = 0; r < 3; ++r)
+      if (w.norm() > 0.0)
       {
-        for (int c = 0; c < 3; ++c)
-        {
-          T.linear()(r, c) = R(r, c);
-        }
-        T.translation()(r) = tvec.at<double>(r);
+        T.linear() = Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix();
       }
+      T.translation() = Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
       const double err = tagloc::reprojectionError(T, size, cam, d.corners);
       if (T.translation().z() > 0.0 && err < best_err)
       {
