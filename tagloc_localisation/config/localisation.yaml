@@ -20,6 +20,9 @@ outlier_threshold: 3.0        # double, pixels: fused drops a tag whose corners 
 hypothesis_gate: 15.0         # double, pixels: a tag counts as consistent with a single-tag start below this RMS
 hypothesis_chi2: 26.1         # double, chi-square(8): ... or when its corners are where that start, with its own
                               # covariance, predicts them (99.9 %)
+tag_noise_test: 0.99          # double, probability 0..1 (0 = off): with two or more tags in a pose, a tag whose
+                              # corners disagree with it beyond this quantile of chi-square (its redundancy) has its
+                              # corner noise scaled up to match (a smeared or small far tag the model under-predicts)
 max_hypotheses: 4             # int: best distinct single-tag starts refined per image (fused)
 max_iterations: 20            # int: Ceres iterations per solve
 decisive_chi2: 9.2            # double, chi-square: a candidate pose the image makes this much less likely than the

@@ -737,6 +737,7 @@ void LocalisationRos::diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat
   stat.add("acquisitions at quad_decimate after the coarse one found no map tag", c.acquisition_fallbacks);
   stat.add("images refused: the stamp of the last pose again", c.repeated_stamps);
   stat.add("poses refused as ambiguous (max_alternative_probability)", c.refused_ambiguous);
+  stat.add("used tags noisier than their corner model, scaled (tag_noise_test)", c.noise_scaled);
   stat.add("poses from an acquisition (late)", c.late_poses);
   stat.add("search results dropped (older than a pose, or of a previous map)", c.stale_results);
   stat.add("full-frame search time mean (ms)", mean(c.search_sum_ms, c.search_count));

@@ -872,12 +872,17 @@ TEST(FusedPose, AttitudePriorThatContradictsTheTagsIsGatedNotAbsorbed)
   EXPECT_LT(rot_aided, 0.8 * rot_plain);
 }
 
-TEST(FusedPose, GrazingFarTagDoesNotSpoilANearOne)
+/// Views of a near tag (1.5-2 m, 15-30 deg off its normal) beside a far grazing one (2.7-3.6 m, 55-70 deg), seeded:
+/// refined corners whose noise is what the corner-noise model says for each (the far tag's larger than the near
+/// one's: an edge-fit part of 0.02 px on an 80 px tag, its variance growing as 1 / size, plus the model's isotropic
+/// terms), the far tag's times `far_noise` (1 = the model is right).
+struct GrazingView
 {
-  // A near tag (1.5-2 m, 15-30 deg off its normal) beside a far grazing one (2.7-3.6 m, 55-70 deg): refined corners
-  // whose noise is what the corner-noise model says for each (the far tag's larger than the near one's). With
-  // each corner weighted by its model covariance the fused pose is on average better than the near tag alone
-  // (Eq. 6 picks it), never more than 3 sigma worse, and better than the same corners weighted equally.
+  std::vector<TagObservation> obs;
+  Eigen::Isometry3d truth;  ///< T_world_base
+};
+TagMap grazingMap()
+{
   TagMap map;
   MapTag near_tag, far_tag;
   near_tag.id = 0;
@@ -886,19 +891,23 @@ TEST(FusedPose, GrazingFarTagDoesNotSpoilANearOne)
   far_tag.T_world_tag.translation() = Eigen::Vector3d(2.8, 0.3, 0.0);  // the same wall, far to the side
   map.tags[0] = near_tag;
   map.tags[1] = far_tag;
+  return map;
+}
+std::vector<GrazingView> grazingBesideNear(unsigned seed, double far_noise, int count)
+{
+  const TagMap map = grazingMap();
   const CameraModel camera = labCamera();
   const CornerNoiseModel model;
-  std::mt19937 rng(41);
+  std::mt19937 rng(seed);
   std::normal_distribution<double> n01(0.0, 1.0);
-  double sum_fused = 0.0, sum_best = 0.0, sum_equal = 0.0;
-  int n = 0, worse3 = 0;
-  for (int trial = 0; trial < 2000 && n < 150; ++trial)
+  std::vector<GrazingView> views;
+  for (int trial = 0; trial < 20 * count && static_cast<int>(views.size()) < count; ++trial)
   {
     std::uniform_real_distribution<double> u(-1.0, 1.0), angle(15.0 * kPi / 180.0, 30.0 * kPi / 180.0), dist(1.5, 2.0);
     const double a = angle(rng), az = kPi * u(rng), d = dist(rng);
     const Eigen::Vector3d eye =
         d * Eigen::Vector3d(std::sin(a) * std::cos(az), std::sin(a) * std::sin(az), std::cos(a));
-    const Eigen::Isometry3d T_world_cam = lookAt(eye, 0.6 * far_tag.T_world_tag.translation(), kUp);
+    const Eigen::Isometry3d T_world_cam = lookAt(eye, 0.6 * map.tags.at(1).T_world_tag.translation(), kUp);
     std::mt19937 none(0);
     auto obs = observe(map, {0, 1}, T_world_cam, camera, 0.0, &none);
     if (obs.size() != 2)
@@ -910,49 +919,125 @@ TEST(FusedPose, GrazingFarTagDoesNotSpoilANearOne)
     {
       continue;
     }
-    // Corners with the model's noise: an edge-fit part of 0.02 px on an 80 px tag, its variance growing as
-    // 1 / size (fewer edge pixels), plus the model's isotropic terms.
     for (TagObservation& o : obs)
     {
       o.detection.refined = true;
       const double size_px = quadSizePx(o.detection.corners);
       o.detection.fit_covariance.fill(0.02 * 0.02 * (80.0 / size_px) * Eigen::Matrix2d::Identity());
       const auto cov = model.cornerCovariances(o.detection, &o);
+      const double factor = o.detection.id == 1 ? far_noise : 1.0;
       for (int k = 0; k < 4; ++k)
       {
         const Eigen::Matrix2d L = cov[k].llt().matrixL();
-        o.detection.corners[k] += L * Eigen::Vector2d(n01(rng), n01(rng));
+        o.detection.corners[k] += factor * (L * Eigen::Vector2d(n01(rng), n01(rng)));
       }
       const Detection det = o.detection;
       o = *estimateTagPose(det, kSize, camera);
     }
+    views.push_back({obs, T_world_cam * invert(mount())});
+  }
+  return views;
+}
+
+double largestPositionSigma(const PoseEstimate& e)
+{
+  return std::sqrt(
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(e.covariance.topLeftCorner<3, 3>()).eigenvalues().maxCoeff());
+}
+
+TEST(FusedPose, GrazingFarTagDoesNotSpoilANearOne)
+{
+  // With each corner weighted by its model covariance the fused pose is on average better than the near tag alone
+  // (Eq. 6 picks it), never more than 3 sigma worse, and better than the same corners weighted equally. The model
+  // is right here, so tag_noise_test scales few tags (a 1 % test) and costs nothing on average.
+  const TagMap map = grazingMap();
+  const CameraModel camera = labCamera();
+  const CornerNoiseModel model;
+  double sum_fused = 0.0, sum_best = 0.0, sum_equal = 0.0, sum_unscaled = 0.0;
+  int n = 0, worse3 = 0, scaled = 0;
+  for (const GrazingView& v : grazingBesideNear(41, 1.0, 150))
+  {
     ++n;
-    const Eigen::Isometry3d truth = T_world_cam * invert(mount());
     LocaliserParams pf;  // the model
+    LocaliserParams pu;  // the model, no tag_noise_test
+    pu.tag_noise_test = 0.0;
     LocaliserParams pe;  // one sigma for every corner: the near tag's
-    pe.corner_sigma_px = std::sqrt(model.cornerCovariances(obs[0].detection, &obs[0])[0](0, 0));
+    pe.corner_sigma_px = std::sqrt(model.cornerCovariances(v.obs[0].detection, &v.obs[0])[0](0, 0));
     LocaliserParams pb;
     pb.estimator = Estimator::kBestTag;
-    const PoseEstimate ef = Localiser(pf).estimate(obs, map, camera, mount(), 0.0);
-    const PoseEstimate ee = Localiser(pe).estimate(obs, map, camera, mount(), 0.0);
-    const PoseEstimate eb = Localiser(pb).estimate(obs, map, camera, mount(), 0.0);
-    ASSERT_TRUE(ef.valid && ee.valid && eb.valid);
+    const PoseEstimate ef = Localiser(pf).estimate(v.obs, map, camera, mount(), 0.0);
+    const PoseEstimate eu = Localiser(pu).estimate(v.obs, map, camera, mount(), 0.0);
+    const PoseEstimate ee = Localiser(pe).estimate(v.obs, map, camera, mount(), 0.0);
+    const PoseEstimate eb = Localiser(pb).estimate(v.obs, map, camera, mount(), 0.0);
+    ASSERT_TRUE(ef.valid && eu.valid && ee.valid && eb.valid);
     EXPECT_EQ(eb.tags[0].status, TagStatus::kUsed) << "Eq. 6 takes the near tag";
-    const double e_f = translationError(ef.T_world_base, truth), e_b = translationError(eb.T_world_base, truth);
+    const double e_f = translationError(ef.T_world_base, v.truth), e_b = translationError(eb.T_world_base, v.truth);
     sum_fused += e_f;
     sum_best += e_b;
-    sum_equal += translationError(ee.T_world_base, truth);
-    const double sigma = std::sqrt(
-        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(ef.covariance.topLeftCorner<3, 3>()).eigenvalues().maxCoeff());
-    worse3 += e_f - e_b > 3.0 * sigma;
+    sum_equal += translationError(ee.T_world_base, v.truth);
+    sum_unscaled += translationError(eu.T_world_base, v.truth);
+    worse3 += e_f - e_b > 3.0 * largestPositionSigma(ef);
+    scaled += (ef.tags[0].noise_scale > 1.0) + (ef.tags[1].noise_scale > 1.0);
   }
   ASSERT_GT(n, 100);
   std::cout << "grazing beside near: " << n << " views, mean error fused " << 1e3 * sum_fused / n
-            << " mm, near tag alone " << 1e3 * sum_best / n << " mm, equal weights " << 1e3 * sum_equal / n
-            << " mm; fused > 3 sigma worse " << worse3 << std::endl;
+            << " mm (without tag_noise_test " << 1e3 * sum_unscaled / n << "), near tag alone " << 1e3 * sum_best / n
+            << " mm, equal weights " << 1e3 * sum_equal / n << " mm; fused > 3 sigma worse " << worse3
+            << "; tags scaled " << scaled << " of " << 2 * n << std::endl;
   EXPECT_LE(sum_fused, sum_best);
   EXPECT_LT(sum_fused, sum_equal);
+  EXPECT_LE(sum_fused, 1.02 * sum_unscaled);
+  EXPECT_LE(scaled, 2 * n / 25);  // a 1 % test on each of 2 tags: a few percent at most
   EXPECT_EQ(worse3, 0);
+}
+
+TEST(FusedPose, FarTagNoisierThanItsModelIsScaledNotBelieved)
+{
+  // The same views with the far grazing tag's corners 4 times noisier than its model says (a smear or bias that the
+  // model under-predicts, as in the fast moves of the rendered episodes). Without tag_noise_test the far tag pulls
+  // the pose and the covariance believes it; with it the far tag's noise is scaled from its residual: the error is
+  // lower on average, the covariance covers it (mean NEES of the 6-dof pose near 6, not far above) and fewer
+  // frames are more than 3 sigma worse than the near tag alone.
+  const TagMap map = grazingMap();
+  const CameraModel camera = labCamera();
+  double sum_scaled = 0.0, sum_unscaled = 0.0, sum_best = 0.0, nees_scaled = 0.0, nees_unscaled = 0.0;
+  int n = 0, worse3_scaled = 0, worse3_unscaled = 0, far_scaled = 0, near_scaled = 0;
+  for (const GrazingView& v : grazingBesideNear(43, 4.0, 150))
+  {
+    ++n;
+    LocaliserParams ps;
+    LocaliserParams pu;
+    pu.tag_noise_test = 0.0;
+    LocaliserParams pb;
+    pb.estimator = Estimator::kBestTag;
+    const PoseEstimate es = Localiser(ps).estimate(v.obs, map, camera, mount(), 0.0);
+    const PoseEstimate eu = Localiser(pu).estimate(v.obs, map, camera, mount(), 0.0);
+    const PoseEstimate eb = Localiser(pb).estimate(v.obs, map, camera, mount(), 0.0);
+    ASSERT_TRUE(es.valid && eu.valid && eb.valid);
+    const double e_s = translationError(es.T_world_base, v.truth), e_u = translationError(eu.T_world_base, v.truth);
+    const double e_b = translationError(eb.T_world_base, v.truth);
+    sum_scaled += e_s;
+    sum_unscaled += e_u;
+    sum_best += e_b;
+    nees_scaled += nees(poseError(v.truth, es.T_world_base), es.covariance);
+    nees_unscaled += nees(poseError(v.truth, eu.T_world_base), eu.covariance);
+    worse3_scaled += e_s - e_b > 3.0 * largestPositionSigma(es);
+    worse3_unscaled += e_u - e_b > 3.0 * largestPositionSigma(eu);
+    far_scaled += es.tags[1].noise_scale > 1.0;
+    near_scaled += es.tags[0].noise_scale > 1.0;
+  }
+  ASSERT_GT(n, 100);
+  std::cout << "far tag 4x noisier than its model: " << n << " views, mean error " << 1e3 * sum_scaled / n
+            << " mm with tag_noise_test, " << 1e3 * sum_unscaled / n << " mm without, near tag alone "
+            << 1e3 * sum_best / n << " mm; mean NEES " << nees_scaled / n << " / " << nees_unscaled / n
+            << "; > 3 sigma worse than the near tag " << worse3_scaled << " / " << worse3_unscaled
+            << "; far tag scaled in " << far_scaled << ", near tag in " << near_scaled << std::endl;
+  EXPECT_LT(sum_scaled, 0.9 * sum_unscaled);
+  EXPECT_LT(nees_scaled / n, 8.0);
+  EXPECT_LT(nees_scaled, 0.5 * nees_unscaled);
+  EXPECT_LT(worse3_scaled, worse3_unscaled);
+  EXPECT_GT(far_scaled, n / 2);
+  EXPECT_LE(near_scaled, n / 25);  // the near tag agrees with its model: a 1 % test, a few percent at most
 }
 
 TEST(FusedPose, TrackHistoryNeverOverridesADecisiveImage)

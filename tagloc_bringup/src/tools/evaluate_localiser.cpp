@@ -4,7 +4,7 @@
  * Localiser; no ROS master).
  *
  *   tagloc_evaluate_localiser --scene NAME|FILE.yaml [--adversarial N [--first-seed S]] [--fps F] [--decimate D]
- *                             [--frames-csv FILE] [--explain-mm E] [--imu] [--per-image]
+ *                             [--frames-csv FILE] [--explain-mm E] [--imu] [--per-image] [--tag-noise-test P]
  *
  * Without --adversarial the scene's own localisation path is played (the bags' frames); with it, the seeded
  * adversarial episodes of tagloc_bringup/adversarial.h. Frames are rendered as tagloc_make_bags renders them (motion
@@ -25,6 +25,8 @@
  * accepted pose.
  * --per-image adds "fused per image": the fused estimator without its motion filter (LocaliserParams::motion_filter
  * false), each image's pose alone, as the fused one was before the filter; the CSV's image_* columns are its.
+ * --tag-noise-test P sets LocaliserParams::tag_noise_test of the fused estimators (the nodelet's ~tag_noise_test; 0 =
+ * every tag keeps its corner model), for A/B runs against the default.
  * --explain-mm E prints, for every frame whose fused position error exceeds E mm, each detection against the truth:
  * distance, viewing angle, size, corner error (pixels, largest of the four), the refinement's corner sigma, and what
  * the fused estimator did with it.
@@ -76,6 +78,13 @@ struct Stats
   }
 };
 
+/// The square root of a 3x3 covariance's largest eigenvalue: its sigma along its weakest direction.
+double largestSigma(const Eigen::Matrix3d& P)
+{
+  return std::sqrt(
+      std::max(0.0, Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(P, Eigen::EigenvaluesOnly).eigenvalues()(2)));
+}
+
 /// Lock-in counter over one estimator's frames.
 struct LockIns
 {
@@ -112,6 +121,7 @@ int main(int argc, char** argv)
   adv.count = 0;
   double fps = 10.0, decimate = 2.0, explain_mm = -1.0;
   bool with_imu = false, with_per_image = false;
+  double tag_noise_test = LocaliserParams().tag_noise_test;
   for (int i = 1; i < argc; ++i)
   {
     const std::string a = argv[i];
@@ -134,10 +144,13 @@ int main(int argc, char** argv)
       with_imu = true;
     else if (a == "--per-image")
       with_per_image = true;
+    else if (a == "--tag-noise-test" && has)
+      tag_noise_test = std::atof(argv[++i]);
     else
     {
       std::cerr << "usage: tagloc_evaluate_localiser --scene NAME|FILE.yaml [--adversarial N [--first-seed S]] "
-                   "[--fps F] [--decimate D] [--frames-csv FILE] [--explain-mm E] [--imu] [--per-image]\n";
+                   "[--fps F] [--decimate D] [--frames-csv FILE] [--explain-mm E] [--imu] [--per-image] "
+                   "[--tag-noise-test P]\n";
       return 2;
     }
   }
@@ -180,6 +193,7 @@ int main(int argc, char** argv)
   const TagMap map = scene.truthMap();
   const Eigen::Isometry3d T_map_scene = invert(scene.T_scene_map());
   LocaliserParams fp, bp;
+  fp.tag_noise_test = tag_noise_test;
   bp.estimator = Estimator::kBestTag;
   LocaliserParams ip = fp;
   ip.motion_filter = false;
@@ -240,6 +254,7 @@ int main(int argc, char** argv)
   }
   Stats stats[5][5];
   LockIns locks[5];
+  std::vector<unsigned> worse_frames[5];  // frames more than 3 sigma worse than best_tag, per estimator
   int frames_with_tag = 0;
   const unsigned n = static_cast<unsigned>(std::floor(path->duration() * fps + 1e-9)) + 1;
   for (unsigned k = 0; k < n; ++k)
@@ -413,12 +428,10 @@ int main(int argc, char** argv)
     {
       if (m != 1 && e[m].valid && e[1].valid)
       {
-        const double sigma =
-            std::sqrt(Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(e[m].covariance.topLeftCorner<3, 3>())
-                          .eigenvalues()
-                          .maxCoeff());
+        const double sigma = largestSigma(e[m].covariance.topLeftCorner<3, 3>());
         if (err[m] - err[1] > 3.0 * sigma)
         {
+          worse_frames[m].push_back(k);
           for (int c : classes)
           {
             ++stats[c][m].worse3;
@@ -431,10 +444,12 @@ int main(int argc, char** argv)
       // the camera's motion at the frame (central difference over 10 ms of the path)
       const Eigen::Isometry3d A = path->cameraPose(t - 0.005), B = path->cameraPose(t + 0.005);
       std::printf(
-          "frame %u t %.1f: fused %.1f mm %.2f deg (NEES %.1f, %d used, start tag %d%s), best_tag %.1f mm; "
-          "camera %.2f m/s %.1f deg/s\n",
-          k, t, 1e3 * err[0], rot[0], ne[0], e[0].num_used, e[0].initial_tag, e[0].initial_alt ? " alt" : "",
-          1e3 * err[1], (B.translation() - A.translation()).norm() / 0.01, rotationDistance(A, B) / 0.01 / kDeg);
+          "frame %u t %.1f: fused %.1f mm %.2f deg (sigma %.1f mm %.2f deg, NEES %.1f, %d used, start tag %d%s), "
+          "best_tag %.1f mm; camera %.2f m/s %.1f deg/s\n",
+          k, t, 1e3 * err[0], rot[0], 1e3 * largestSigma(e[0].covariance.topLeftCorner<3, 3>()),
+          largestSigma(e[0].covariance.bottomRightCorner<3, 3>()) / kDeg, ne[0], e[0].num_used, e[0].initial_tag,
+          e[0].initial_alt ? " alt" : "", 1e3 * err[1], (B.translation() - A.translation()).norm() / 0.01,
+          rotationDistance(A, B) / 0.01 / kDeg);
       for (const Detection& d : detections)
       {
         const TagView* v = nullptr;
@@ -508,6 +523,10 @@ int main(int argc, char** argv)
     for (unsigned f : locks[m].frames)
     {
       std::printf("lock-in of %s counted at frame %u (t %.1f s)\n", kEstimators[m], f, f / fps);
+    }
+    for (unsigned f : worse_frames[m])
+    {
+      std::printf("%s more than 3 sigma worse than best_tag at frame %u (t %.1f s)\n", kEstimators[m], f, f / fps);
     }
   }
   std::printf("lock-ins: fused %zu, best_tag %zu", locks[0].frames.size(), locks[1].frames.size());

@@ -72,6 +72,12 @@ struct LocaliserParams
   /// Fused: ... or when its corners' chi-square against where the single-tag pose predicts them, with that pose's
   /// own covariance, is below this (8 degrees of freedom; 26.1 = 99.9 %).
   double hypothesis_chi2 = 26.1;
+  /// Fused, with two or more tags in a candidate pose: a tag whose corners' chi-square under that pose exceeds this
+  /// quantile of the chi-square with its own redundancy (its 8 coordinates less its share of the pose's 6 degrees of
+  /// freedom) has more noise than its corner model says (motion blur, a bias of a small, far or grazing tag): its
+  /// corner covariances are scaled by chi-square / redundancy and the pose solved again, until every tag passes;
+  /// the pose's covariance takes the scales. Probability in [0, 1); 0 = off (every tag keeps its model).
+  double tag_noise_test = 0.99;
   /// Fused, "the image decides": a candidate pose whose corner chi-square (all usable tags, each capped at its
   /// outlier level) exceeds the best candidate's by more than this is rejected by the image, whatever the past says
   /// (9.2 = odds of 100:1). Only candidates within it are ties that the history of the hypothesis tracks breaks.
@@ -127,7 +133,9 @@ struct TagReport
   int id = -1;
   TagStatus status = TagStatus::kNotInMap;
   double rms_px = -1.0;  ///< RMS corner error under the final pose, pixels (-1 when there is no pose)
-  std::string reason;    ///< human-readable detail for kGated / kOutlier
+  /// Fused, kUsed: the factor its corner covariances were scaled by (LocaliserParams::tag_noise_test; 1 = its model)
+  double noise_scale = 1.0;
+  std::string reason;  ///< human-readable detail for kGated / kOutlier, and for a kUsed tag whose noise was scaled
 };
 
 struct PoseEstimate

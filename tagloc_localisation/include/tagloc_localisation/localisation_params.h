@@ -109,6 +109,7 @@ void visitParameters(LocalisationParams& p, Visitor&& visit)
   visit("outlier_threshold", l.outlier_threshold_px);
   visit("hypothesis_gate", l.hypothesis_gate_px);
   visit("hypothesis_chi2", l.hypothesis_chi2);
+  visit("tag_noise_test", l.tag_noise_test);
   visit("prior_max_age", l.prior_max_age);
   visit("prior_translation_sigma", l.prior_translation_sigma);
   visit("prior_rotation_sigma", l.prior_rotation_sigma);

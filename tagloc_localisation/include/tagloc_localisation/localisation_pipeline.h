@@ -97,6 +97,7 @@ struct PipelineCounters
   unsigned long acquisition_fallbacks = 0;  ///< acquisitions whose coarse full frame found no map tag
   unsigned long repeated_stamps = 0;        ///< images refused: the stamp of the last pose again
   unsigned long refused_ambiguous = 0;      ///< poses refused: alternatives above max_alternative_probability
+  unsigned long noise_scaled = 0;           ///< used tags whose corner noise tag_noise_test scaled up
   unsigned long attitude_used = 0;          ///< estimates with the IMU's attitude prior in them
   unsigned long heading_used = 0;           ///< ... with its heading too (the IMU's yaw tied to the world's)
   unsigned long attitude_rejected = 0;      ///< estimates whose prior no candidate agreed with (left out)

@@ -3,6 +3,8 @@
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
 
+#include <boost/math/distributions/chi_squared.hpp>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -84,6 +86,37 @@ Matrix6d tagPerturbationOfBase(const Eigen::Isometry3d& T_world_base, const Eige
   Matrix6d M = Matrix6d::Identity();
   M.topRightCorner<3, 3>() = skew(T_world_base.translation());
   return -adjoint(invert(T_world_tag)) * M;
+}
+
+/// The tag's 8 whitened corner residuals' Jacobian (each corner's rows by its L_inv) with respect to the perturbation
+/// of T_world_cam (tagPerturbationOfBase()); nullopt when a corner is not in front of the camera.
+std::optional<Eigen::Matrix<double, 8, 6>> whitenedTagJacobian(const TagCorners& c, const MapTag& tag,
+                                                               const Detection& detection, const CameraModel& camera,
+                                                               const Eigen::Isometry3d& T_world_cam)
+{
+  const auto Jc = tagCornerJacobian(invert(T_world_cam) * tag.T_world_tag, tag.size, camera, &detection.corners);
+  if (!Jc)
+  {
+    return std::nullopt;
+  }
+  Eigen::Matrix<double, 8, 6> J = *Jc * tagPerturbationOfBase(T_world_cam, tag.T_world_tag);
+  for (int k = 0; k < 4; ++k)
+  {
+    J.block<2, 6>(2 * k, 0) = c.L_inv[k] * J.block<2, 6>(2 * k, 0);
+  }
+  return J;
+}
+
+/// c with its corner covariances scaled by `scale` (its whitening by 1 / sqrt(scale)).
+TagCorners scaledCorners(TagCorners c, double scale)
+{
+  const double w = 1.0 / std::sqrt(scale);
+  for (int k = 0; k < 4; ++k)
+  {
+    c.W[k] *= w;
+    c.L_inv[k] *= w;
+  }
+  return c;
 }
 
 /// Chi-square of the tag's corners for the camera pose T_cam_world (infinity when a corner is behind the camera).
@@ -646,12 +679,13 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
     }
     return cost;
   };
-  const auto cornersOf = [&](const std::vector<int>& ids)
+  // The corners of the tags `ids`, each with its covariance scaled by scale[j] when given (tag_noise_test).
+  const auto cornersOf = [&](const std::vector<int>& ids, const std::vector<double>* scale = nullptr)
   {
     std::vector<TagCorners> out;
     for (int j : ids)
     {
-      out.push_back(corners[j]);
+      out.push_back(scale && (*scale)[j] != 1.0 ? scaledCorners(corners[j], (*scale)[j]) : corners[j]);
     }
     return out;
   };
@@ -695,19 +729,12 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
           continue;
         }
         // Tag j's whitened residuals under this pose and their Jacobian with respect to the pose's perturbation.
-        const MapTag& tag_j = map.tags.at(observations[j].detection.id);
-        const Eigen::Isometry3d T_cam_world = invert(h.T_world_cam);
         Eigen::Matrix<double, 8, 1> r;
-        const auto Jc =
-            tagCornerJacobian(T_cam_world * tag_j.T_world_tag, tag_j.size, camera, &observations[j].detection.corners);
-        if (Jc && whitenedResiduals(corners[j], camera, T_cam_world, &r))
+        const auto J = whitenedTagJacobian(corners[j], map.tags.at(observations[j].detection.id),
+                                           observations[j].detection, camera, h.T_world_cam);
+        if (J && whitenedResiduals(corners[j], camera, invert(h.T_world_cam), &r))
         {
-          Eigen::Matrix<double, 8, 6> J = *Jc * tagPerturbationOfBase(h.T_world_cam, tag_j.T_world_tag);
-          for (int k = 0; k < 4; ++k)
-          {
-            J.block<2, 6>(2 * k, 0) = corners[j].L_inv[k] * J.block<2, 6>(2 * k, 0);
-          }
-          const Eigen::Matrix<double, 8, 8> S = Eigen::Matrix<double, 8, 8>::Identity() + J * *cov_i * J.transpose();
+          const Eigen::Matrix<double, 8, 8> S = Eigen::Matrix<double, 8, 8>::Identity() + *J * *cov_i * J->transpose();
           if (r.dot(S.ldlt().solve(r)) <= params_.hypothesis_chi2)
           {
             h.consistent.push_back(j);
@@ -772,6 +799,74 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
     double cost = 0.0;
     double score = 0.0;           ///< cost excess over the best candidate plus its track's history
     double attitude_chi2 = -1.0;  ///< the attitude prior's chi-square against this pose (-1: none)
+    std::vector<double> scale;    ///< per observation: its corner covariances' scale (tag_noise_test), 1 = the model
+  };
+  // tag_noise_test: among the inliers of a pose (two or more), the tag whose corners' chi-square exceeds the test's
+  // quantile of its redundancy (8 less the tag's leverage, the trace of its share of the pose's information) by the
+  // widest margin gets its covariances scaled by chi-square / redundancy (never below what it had), and the pose is
+  // solved again, until every tag passes or kMaxNoiseRounds (Foerstner's variance components, one a tag, upwards
+  // only).
+  constexpr int kMaxNoiseRounds = 6;
+  const auto scaleInconsistentTags =
+      [&](Eigen::Isometry3d* T_world_cam, const std::vector<int>& inliers, std::vector<double>* scale)
+  {
+    scale->assign(observations.size(), 1.0);
+    if (!(params_.tag_noise_test > 0.0) || inliers.size() < 2)
+    {
+      return;
+    }
+    for (int round = 0; round < kMaxNoiseRounds; ++round)
+    {
+      const Eigen::Isometry3d T_cam_world = invert(*T_world_cam);
+      std::vector<Matrix6d> H_of;
+      std::vector<double> chi2_of;
+      Matrix6d H = Matrix6d::Zero();
+      for (int j : inliers)
+      {
+        const auto J = whitenedTagJacobian(corners[j], map.tags.at(observations[j].detection.id),
+                                           observations[j].detection, camera, *T_world_cam);
+        const double chi2 = tagChi2(corners[j], camera, T_cam_world);
+        if (!J || !std::isfinite(chi2))
+        {
+          return;
+        }
+        H_of.push_back(J->transpose() * *J);
+        chi2_of.push_back(chi2);
+        H += H_of.back() / (*scale)[j];
+      }
+      const auto C = symmetricInverse(H, SmallEigenvalues::kFail);
+      if (!C)
+      {
+        return;
+      }
+      // the tag that fails the test by the widest margin (a noisy tag raises the others' residuals too: one a round)
+      double worst_excess = 1.0, worst_scale = 1.0;
+      int worst = -1;
+      for (std::size_t k = 0; k < inliers.size(); ++k)
+      {
+        const double s = (*scale)[inliers[k]];
+        const double redundancy = std::clamp(8.0 - (*C * H_of[k]).trace() / s, 0.5, 8.0);
+        const double q =
+            boost::math::quantile(boost::math::chi_squared_distribution<double>(redundancy), params_.tag_noise_test);
+        if (chi2_of[k] / s / q > worst_excess)
+        {
+          worst_excess = chi2_of[k] / s / q;
+          worst_scale = chi2_of[k] / redundancy;
+          worst = inliers[k];
+        }
+      }
+      if (worst < 0)
+      {
+        return;
+      }
+      (*scale)[worst] = std::max((*scale)[worst], worst_scale);
+      Eigen::Isometry3d T = T_cam_world;
+      if (!solvePose(cornersOf(inliers, scale), camera, params_.max_iterations, false, &T))
+      {
+        return;
+      }
+      *T_world_cam = invert(T);
+    }
   };
   const auto refine = [&](const Start& h, Candidate* r)
   {
@@ -842,6 +937,7 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
       }
     }
     std::sort(r->inliers.begin(), r->inliers.end());
+    scaleInconsistentTags(&T_world_cam, r->inliers, &r->scale);
     r->T_world_cam = T_world_cam;
     r->cost = cappedCost(T_world_cam, thr, nullptr);
     return true;
@@ -880,7 +976,7 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
   // The covariance of a candidate's pose from its inliers' corners (and the attitude prior's, once it is in use).
   std::optional<AttitudeTerms> g = attitude ? attitudeTerms(*attitude) : std::nullopt;
   const auto covarianceOf = [&](const Eigen::Isometry3d& T_world_cam, const std::vector<int>& inliers,
-                                bool with_attitude) -> std::optional<Matrix6d>
+                                const std::vector<double>& scale, bool with_attitude) -> std::optional<Matrix6d>
   {
     std::vector<MapTag> tags;
     std::vector<Detection> dets;
@@ -890,6 +986,10 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
       tags.push_back(map.tags.at(observations[j].detection.id));
       dets.push_back(observations[j].detection);
       covs.push_back(covariances[j]);
+      for (Eigen::Matrix2d& C : covs.back())
+      {
+        C *= scale[j];
+      }
     }
     const Eigen::Isometry3d T_world_base = vehiclePoseFromCamera(T_world_cam, T_base_cam);
     const auto cov = poseCovariance(T_world_base, T_base_cam, camera, tags, dets, covs);
@@ -952,7 +1052,7 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
       const Candidate& c = *cp;
       Candidate j = c;
       Eigen::Isometry3d T = invert(start);
-      if (solvePose(cornersOf(c.inliers), camera, params_.max_iterations, false, &T, &*g))
+      if (solvePose(cornersOf(c.inliers, &c.scale), camera, params_.max_iterations, false, &T, &*g))
       {
         j.T_world_cam = invert(T);
       }
@@ -961,7 +1061,7 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
       lowest = std::min(lowest, j.cost - image_best);
       // With the prior the branches that survive are often a degree or less apart (a tag seen nearly face-on):
       // minima closer than their own uncertainty (chi-square 6 over the 6 dof) are one candidate.
-      const auto cov_j = covarianceOf(j.T_world_cam, j.inliers, true);
+      const auto cov_j = covarianceOf(j.T_world_cam, j.inliers, j.scale, true);
       const Eigen::Isometry3d T_world_base_j = vehiclePoseFromCamera(j.T_world_cam, T_base_cam);
       auto same = std::find_if(joint.begin(), joint.end(),
                                [&](const Candidate& o)
@@ -1149,6 +1249,12 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
     if (std::find(inliers.begin(), inliers.end(), j) != inliers.end())
     {
       r.status = TagStatus::kUsed;
+      r.noise_scale = pick.scale[j];
+      if (r.noise_scale != 1.0)
+      {
+        r.reason = "corner noise scaled by " + text::fixed(r.noise_scale, 2) + " (tag_noise_test): its corners are " +
+                   text::fixed(r.rms_px, 2) + " px RMS from the pose of the tags in view";
+      }
       sum_sq += r.rms_px * r.rms_px;
     }
     else
@@ -1163,7 +1269,7 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
   result.T_world_base = vehiclePoseFromCamera(T_world_cam, T_base_cam);
   result.num_used = static_cast<int>(inliers.size());
   result.rms_px = std::sqrt(sum_sq / result.num_used);
-  const auto cov = covarianceOf(T_world_cam, inliers, true);
+  const auto cov = covarianceOf(T_world_cam, inliers, pick.scale, true);
   if (!cov)
   {
     result.message = "singular covariance";
@@ -1187,7 +1293,7 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
       }
       const double w = std::exp(-0.5 * (possible[c].score - pick.score)) / total;
       const Eigen::Isometry3d T_world_base_c = vehiclePoseFromCamera(possible[c].T_world_cam, T_base_cam);
-      const auto cov_c = covarianceOf(possible[c].T_world_cam, possible[c].inliers, true);
+      const auto cov_c = covarianceOf(possible[c].T_world_cam, possible[c].inliers, possible[c].scale, true);
       const Vector6d d = poseError(T_world_base_c, result.T_world_base);
       mixture += w * ((cov_c ? *cov_c : result.covariance) + d * d.transpose());
     }

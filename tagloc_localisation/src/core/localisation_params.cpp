@@ -106,6 +106,8 @@ void checkLocaliser(const LocalisationParams& p, Checker* c)
   c->positive("outlier_threshold", l.outlier_threshold_px);
   c->positive("hypothesis_gate", l.hypothesis_gate_px);
   c->positive("hypothesis_chi2", l.hypothesis_chi2);
+  c->require(l.tag_noise_test >= 0.0 && l.tag_noise_test < 1.0, "tag_noise_test", l.tag_noise_test,
+             "must be 0 (off) or a probability below 1");
   c->nonNegative("prior_max_age", l.prior_max_age);
   c->positive("prior_translation_sigma", l.prior_translation_sigma);
   c->positive("prior_rotation_sigma", l.prior_rotation_sigma);

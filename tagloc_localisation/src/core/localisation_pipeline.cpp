@@ -374,6 +374,7 @@ bool LocalisationPipeline::localise(const std::shared_ptr<const PipelineFrame>& 
       result.tags[i].reason = r.reason;
       result.tags[i].used = r.status == TagStatus::kUsed;
       counters_.outliers += r.status == TagStatus::kOutlier;
+      counters_.noise_scaled += r.status == TagStatus::kUsed && r.noise_scale > 1.0;
     }
   }
   counters_.estimate_sum_ms += msSince(t0);
