@@ -93,7 +93,8 @@ refine_edges: true            # bool: libapriltag snaps its edges to the full-re
 refine_corners: true          # bool: then tagloc re-fits the edges until the corners converge (3x smaller corner
                               # error on the synthetic scenes, and windows give the full frame's corners exactly)
 decode_sharpening: 0.25       # double
-nthreads: 1                   # int >= 1 (2 threads measured no faster on this 2-core machine: docs/PERFORMANCE.md)
+nthreads: 1                   # int >= 1 (2 threads measured no faster on this 2-core machine: docs/PERFORMANCE.md;
+                              # > 1 risks a random crash: Debian's libapriltag 3.3.0 has a race in its worker pool)
 max_hamming: 0                # int 0..3: corrected bits accepted
 
 # Tracking detector (tag_tracker.h, docs/PERFORMANCE.md): map tags are searched in windows around where they are

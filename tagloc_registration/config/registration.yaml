@@ -60,5 +60,6 @@ quad_sigma: 0.0               # px, Gaussian blur before quad finding
 refine_edges: true
 refine_corners: true          # tagloc's converged edge fit after libapriltag (docs/CORE.md, detector)
 decode_sharpening: 0.25
-nthreads: 1                   # >= 1, detector threads (the name the localisation nodelet uses)
+nthreads: 1                   # >= 1, detector threads (the name the localisation nodelet uses; > 1 risks a random
+                              # crash: Debian's libapriltag 3.3.0 has a race in its worker pool)
 # image_transport: raw        # transport of camera/image_raw (TransportHints read from this private namespace)
