@@ -6,6 +6,7 @@
 #include <random>
 
 #include "tagloc_localisation/fused_pose.h"
+#include "tagloc_localisation/numeric.h"
 #include "tagloc_localisation/se3.h"
 
 namespace tagloc
@@ -941,8 +942,7 @@ std::vector<GrazingView> grazingBesideNear(unsigned seed, double far_noise, int 
 
 double largestPositionSigma(const PoseEstimate& e)
 {
-  return std::sqrt(
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(e.covariance.topLeftCorner<3, 3>()).eigenvalues().maxCoeff());
+  return largestSigma(e.covariance.topLeftCorner<3, 3>());
 }
 
 TEST(FusedPose, GrazingFarTagDoesNotSpoilANearOne)

@@ -48,6 +48,7 @@
 #include "tagloc_localisation/detector.h"
 #include "tagloc_localisation/fused_pose.h"
 #include "tagloc_localisation/localisation_params.h"
+#include "tagloc_localisation/numeric.h"
 #include "tagloc_localisation/odometry_filter.h"
 #include "tagloc_localisation/se3.h"
 #include "tagloc_localisation/tag_pose.h"
@@ -77,13 +78,6 @@ struct Stats
     nees += std::isfinite(ne) ? ne : 1e6;
   }
 };
-
-/// The square root of a 3x3 covariance's largest eigenvalue: its sigma along its weakest direction.
-double largestSigma(const Eigen::Matrix3d& P)
-{
-  return std::sqrt(
-      std::max(0.0, Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(P, Eigen::EigenvaluesOnly).eigenvalues()(2)));
-}
 
 /// Lock-in counter over one estimator's frames.
 struct LockIns

@@ -278,6 +278,7 @@ private:
   };
 
   LocaliserParams params_;
+  double tag_noise_z_ = 0.0;  ///< the standard normal quantile of params_.tag_noise_test (0 when the test is off)
   CornerNoiseModel noise_;
   MotionFilter motion_;
   std::vector<Track> tracks_;

@@ -2,7 +2,8 @@
  * @file numeric.h
  * @brief The numerical primitives every tagloc estimator shares: the inverse of a symmetric positive semi-definite
  * 6x6 matrix (information <-> covariance) with its treatment of near-zero eigenvalues, and the one central-difference
- * Jacobian for the derivatives that have no closed form here (lens distortion and projection through it).
+ * Jacobian for the derivatives that have no closed form here (lens distortion and projection through it), and the
+ * standard deviation of a 3x3 covariance along its weakest direction.
  * ROS-free (symmetricInverse is in se3.cpp).
  */
 #pragma once
@@ -52,6 +53,13 @@ Eigen::Matrix<double, M, N> centralDifference(const F& f, const Eigen::Matrix<do
     J.col(k) = (f(x + d) - f(x - d)) / (2.0 * h);
   }
   return J;
+}
+
+/// The standard deviation of the 3x3 covariance P along its weakest direction: the square root of its largest
+/// eigenvalue (not a number when that is negative).
+inline double largestSigma(const Eigen::Matrix3d& P)
+{
+  return std::sqrt(Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(P, Eigen::EigenvaluesOnly).eigenvalues()(2));
 }
 
 }  // namespace tagloc

@@ -471,6 +471,10 @@ double nees(const Vector6d& error, const Matrix6d& covariance)
 Localiser::Localiser(const LocaliserParams& params)
     : params_(params), noise_(noiseParams(params)), motion_(params.motion)
 {
+  if (params_.tag_noise_test > 0.0 && params_.tag_noise_test < 1.0)
+  {
+    tag_noise_z_ = boost::math::quantile(boost::math::normal_distribution<double>(), params_.tag_noise_test);
+  }
 }
 
 CornerNoiseParams Localiser::noiseParams(const LocaliserParams& params)
@@ -809,13 +813,10 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
   constexpr int kMaxNoiseRounds = 6;
   // The test's quantile of chi-square with r degrees of freedom by Wilson and Hilferty's cube-root normal
   // approximation (within 0.2 % of the exact one for r of 2-8 at p = 0.99, a tenth of the time of an exact inverse).
-  const double noise_z = params_.tag_noise_test > 0.0
-                             ? boost::math::quantile(boost::math::normal_distribution<double>(), params_.tag_noise_test)
-                             : 0.0;
   const auto chi2Quantile = [&](double r)
   {
     const double a = 2.0 / (9.0 * r);
-    const double c = std::max(0.0, 1.0 - a + noise_z * std::sqrt(a));
+    const double c = std::max(0.0, 1.0 - a + tag_noise_z_ * std::sqrt(a));
     return r * c * c * c;
   };
   const auto scaleInconsistentTags =
