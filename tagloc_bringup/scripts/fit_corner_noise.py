@@ -8,7 +8,8 @@ Maximum likelihood of the 2-d Gaussian model C = fit_scale^2 F + b^2 I,
 b^2 = floor^2 + (small * 50 / size_px)^2 + (oblique * tan^2(min(angle, 75 deg)) * 50 / size_px)^2
       + (blur * max(0, edge_width - blur_width0)^3 * (50 / size_px)^2)^2
 over every corner of every file, then the table of the fitted model per bin of size and angle, and per bin of the
-motion blur the views were rendered with: RMS error per axis, the RMS the model predicts, mean e'C^-1e
+motion blur the views were rendered with and of the corners' saturation (Detection::saturation: the share of
+their edge profiles that read a pixel at 0 or 255): RMS error per axis, the RMS the model predicts, mean e'C^-1e
 (2 = consistent).
 """
 import csv
@@ -27,7 +28,7 @@ def load(paths):
                 if r['refined'] != '1':
                     continue
                 rows.append([float(r[k]) for k in ('ex', 'ey', 'fxx', 'fxy', 'fyy', 'size_px', 'angle_deg',
-                                                   'blur_px', 'edge_width')] + [r['scene']])
+                                                   'blur_px', 'edge_width', 'saturation')] + [r['scene']])
     return rows
 
 
@@ -52,9 +53,9 @@ def nll(x, d):
 
 def main():
     rows = load(sys.argv[1:])
-    a = np.array([r[:9] for r in rows])
+    a = np.array([r[:10] for r in rows])
     d = {'ex': a[:, 0], 'ey': a[:, 1], 'fxx': a[:, 2], 'fxy': a[:, 3], 'fyy': a[:, 4], 'size': a[:, 5],
-         'angle': a[:, 6], 'blur': a[:, 7], 'width': a[:, 8]}
+         'angle': a[:, 6], 'blur': a[:, 7], 'width': a[:, 8], 'sat': a[:, 9]}
     x0 = [1.0, 0.02, 0.02, 0.01, 0.3, 0.8]
     res = minimize(lambda x: nll([abs(v) for v in x], d), x0, method='Nelder-Mead',
                    options={'maxiter': 8000, 'xatol': 1e-5, 'fatol': 1e-3})
@@ -66,8 +67,8 @@ def main():
     q = (E * d['ex'] ** 2 - 2 * C * d['ex'] * d['ey'] + A * d['ey'] ** 2) / det
     sizes = [(0, 30), (30, 45), (45, 70), (70, 110), (110, 1e9)]
     angles = [(0, 20), (20, 40), (40, 55), (55, 65), (65, 90)]
-    scenes = sorted(set(r[9] for r in rows))
-    sc = np.array([r[9] for r in rows])
+    scenes = sorted(set(r[10] for r in rows))
+    sc = np.array([r[10] for r in rows])
     print('| motion blur px | corners | RMS error px | model RMS px | mean e\'C^-1e |')
     print('|---|---|---|---|---|')
     for lo, hi in [(0, 1e-9), (1e-9, 3), (3, 6), (6, 9), (9, 1e9)]:
@@ -76,6 +77,16 @@ def main():
             continue
         print('| %s | %d | %.3f | %.3f | %.2f |' % (
             'still' if hi < 1e-6 else ('%g-%g' % (lo if lo > 1e-6 else 0, hi) if hi < 1e9 else '>= %g' % lo), m.sum(),
+            math.sqrt(np.mean(d['ex'][m] ** 2 + d['ey'][m] ** 2) / 2), math.sqrt(np.mean(A[m] + E[m]) / 2),
+            np.mean(q[m])))
+    print('| saturation | corners | RMS error px | model RMS px | mean e\'C^-1e |')
+    print('|---|---|---|---|---|')
+    for lo, hi in [(0, 1e-9), (1e-9, 0.25), (0.25, 0.5), (0.5, 0.75), (0.75, 2)]:
+        m = (d['sat'] >= lo) & (d['sat'] < hi)
+        if m.sum() < 8:
+            continue
+        print('| %s | %d | %.3f | %.3f | %.2f |' % (
+            'none' if hi < 1e-6 else '%g-%g' % (lo if lo > 1e-6 else 0, min(hi, 1)), m.sum(),
             math.sqrt(np.mean(d['ex'][m] ** 2 + d['ey'][m] ** 2) / 2), math.sqrt(np.mean(A[m] + E[m]) / 2),
             np.mean(q[m])))
     print('| scene | size px | angle deg | corners | RMS error px | model RMS px | mean e\'C^-1e |')

@@ -221,6 +221,7 @@ struct CornerStats
   Eigen::Vector2d sum = Eigen::Vector2d::Zero();
   double sum_sq = 0.0;
   int missed = 0;
+  int saturated = 0;  // corners whose edge profiles read a saturated pixel
   void add(const Eigen::Vector2d& e)
   {
     ++n;
@@ -281,6 +282,7 @@ CornerStats cornerErrors(Renderer& renderer, const Scene& scene, const std::vect
     for (int c = 0; c < 4; ++c)
     {
       st.add(d->corners[c] - truth[0].corners[c]);
+      st.saturated += d->saturation[c] > 0.0;
     }
   }
   return st;
@@ -307,6 +309,7 @@ TEST(SimSelfCheck, CornerPixelBiasIsZero)
           st.missed);
       ASSERT_GE(st.n, 100);  // 30 views, 4 corners each
       EXPECT_EQ(st.missed, 0);
+      EXPECT_EQ(st.saturated, 0);  // the white paper at 0.88 of full scale
       EXPECT_LT(std::abs(st.mean().x()), 0.05);
       EXPECT_LT(std::abs(st.mean().y()), 0.05);
       // refine_corners (the default): measured 0.015 px noise-free, 0.018 px with noise and blur (libapriltag's
@@ -322,30 +325,35 @@ TEST(SimSelfCheck, CornerPixelBiasIsZero)
 TEST(SimSelfCheck, CornersStayOnTheTruthWhereTheWhiteIsClipped)
 {
   // paper 0.88 of full scale (the default): gain 1.15 + 0.2 puts the white at 0.84-1.19 x 255 across the tag (as the
-  // lab's tag 8), 1.3 + 0.3 at 0.88-1.41 x 255 (clipped over more than half of it). Measured corner RMS 0.039 and
-  // 0.082 px (the gradient centroid alone: 0.191 and 0.306 px; an unclipped tag: 0.018 px, CornerPixelBiasIsZero):
-  // where most of an edge's bright side is clipped the fit has only the lower part of the step to go by.
-  for (const auto& [gain, gradient, bound] :
-       std::vector<std::tuple<double, double, double>>{{1.15, 0.2, 0.06}, {1.3, 0.3, 0.09}})
+  // lab's tag 8), 1.3 + 0.3 at 0.88-1.41 x 255 (clipped over more than half of it), 1.15 + 0.1 at 0.91-1.11 x 255 (as
+  // the lab's tag 2: its edges clipped by a few per cent of their step over much of their length). Measured corner
+  // RMS 0.039, 0.082 and RMS_MEASURED px (the gradient centroid alone: 0.191, 0.306 and RMS_CENTROID px; an unclipped
+  // tag: 0.018 px, CornerPixelBiasIsZero): where most of an edge's bright side is clipped the fit has only the lower
+  // part of the step to go by.
+  for (const auto& [gain, gradient, blur, max_angle, bound] :
+       std::vector<std::tuple<double, double, double, double, double>>{
+           {1.15, 0.2, 0.5, 0.9, 0.06}, {1.3, 0.3, 0.5, 0.9, 0.09}, {1.15, 0.1, 0.7, 0.3, 0.05}})
   {
-    std::string yaml = oneTagScene(2.0, 0.5);
+    std::string yaml = oneTagScene(2.0, blur);
     char illumination[128];
     std::snprintf(illumination, sizeof(illumination), "rpy: [0, 0, 0], illumination: {gain: %g, gradient: %g}}", gain,
                   gradient);
     yaml.replace(yaml.find("rpy: [0, 0, 0]}"), 15, illumination);
     const Scene scene = parse(yaml);
     Renderer renderer(scene);
-    const auto views = randomViews(30, 0.7, 3.0, 0.9, 43);
+    const auto views = randomViews(30, 0.7, 3.0, max_angle, 43);
     const CornerStats st = cornerErrors(renderer, scene, views, 1.0);
     std::printf(
-        "clipped white (gain %.2f, gradient %.2f): corner error mean (%+.4f, %+.4f) px, rms %.3f px over %d "
-        "corners, %d views missed\n",
-        gain, gradient, st.mean().x(), st.mean().y(), st.rms(), st.n, st.missed);
+        "clipped white (gain %.2f, gradient %.2f, blur %.1f, up to %.1f rad off the normal): corner error mean "
+        "(%+.4f, %+.4f) px, rms %.3f px over %d corners, %d views missed\n",
+        gain, gradient, blur, max_angle, st.mean().x(), st.mean().y(), st.rms(), st.n, st.missed);
     ASSERT_GE(st.n, 100);
     EXPECT_EQ(st.missed, 0);
     EXPECT_LT(std::abs(st.mean().x()), 0.05);
     EXPECT_LT(std::abs(st.mean().y()), 0.05);
     EXPECT_LT(st.rms(), bound);
+    // the detections say that their edges read saturated pixels (Detection::saturation)
+    EXPECT_GT(st.saturated, st.n / 4) << "corners with saturated edge profiles";
   }
 }
 

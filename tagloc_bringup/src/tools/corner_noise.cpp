@@ -8,7 +8,8 @@
  * Prints, per bin of tag size in the image and of viewing angle, the corners measured, their RMS error per axis, the
  * RMS the model predicts and the mean normalised squared error e^T C^-1 e (2 for a consistent 2-d model). --csv
  * writes one line per corner (scene, view, id, distance m, viewing angle deg, size px, refined, error x y px, edge-fit
- * covariance xx xy yy px^2, model covariance xx xy yy px^2, motion blur px, edge width of the corner). Still frames
+ * covariance xx xy yy px^2, model covariance xx xy yy px^2, motion blur px, edge width of the corner, its saturation
+ * share). Still frames
  * by default; with --blur-px B, half of the views are taken while the camera turns so that the image moves by up to
  * B px during the exposure (uniform; about a random axis across the view, the exact corners those of mid-exposure),
  * rendered as the bags render motion blur (one sub-frame per 1.5 px, at most 8). No ROS master needed.
@@ -113,7 +114,8 @@ int main(int argc, char** argv)
   if (!csv.empty())
   {
     out.open(csv);
-    out << "scene,view,id,distance,angle_deg,size_px,refined,ex,ey,fxx,fxy,fyy,mxx,mxy,myy,blur_px,edge_width\n";
+    out << "scene,view,id,distance,angle_deg,size_px,refined,ex,ey,fxx,fxy,fyy,mxx,mxy,myy,blur_px,edge_width,"
+           "saturation\n";
   }
   std::mt19937 rng(seed);
   const auto U = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
@@ -202,7 +204,7 @@ int main(int argc, char** argv)
           out << scene.name << "," << v << "," << det.id << "," << truth->distance << ","
               << truth->viewing_angle * 180.0 / kPi << "," << truth->size_px << "," << det.refined << "," << e.x()
               << "," << e.y() << "," << F(0, 0) << "," << F(0, 1) << "," << F(1, 1) << "," << M(0, 0) << "," << M(0, 1)
-              << "," << M(1, 1) << "," << blur << "," << det.edge_width[k] << "\n";
+              << "," << M(1, 1) << "," << blur << "," << det.edge_width[k] << "," << det.saturation[k] << "\n";
         }
       }
     }

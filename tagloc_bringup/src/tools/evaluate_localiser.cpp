@@ -451,12 +451,13 @@ int main(int argc, char** argv)
         {
           v = w.id == d.id ? &w : v;
         }
-        double corner_err = -1.0, sigma = 0.0, edge = 0.0;
+        double corner_err = -1.0, sigma = 0.0, edge = 0.0, saturation = 0.0;
         for (int c = 0; c < 4; ++c)
         {
           corner_err = v ? std::max(corner_err, (d.corners[c] - v->corners[c]).norm()) : -1.0;
           sigma = std::max(sigma, std::sqrt(d.fit_covariance[c].trace() / 2.0));
           edge = std::max(edge, d.edge_width[c]);
+          saturation = std::max(saturation, d.saturation[c]);
         }
         std::string status = "not observed";
         for (const TagReport& r : e[0].tags)
@@ -467,10 +468,10 @@ int main(int argc, char** argv)
           }
         }
         std::printf(
-            "  tag %d: %.2f m %.0f deg %.0f px, corner error %.3f px, fit sigma %.3f px, edge width %.2f px, margin "
-            "%.0f: %s\n",
+            "  tag %d: %.2f m %.0f deg %.0f px, corner error %.3f px, fit sigma %.3f px, edge width %.2f px, "
+            "saturated %.2f, margin %.0f: %s\n",
             d.id, v ? v->distance : -1.0, v ? v->viewing_angle / kDeg : -1.0, v ? v->size_px : -1.0, corner_err, sigma,
-            edge, d.decision_margin, status.c_str());
+            edge, saturation, d.decision_margin, status.c_str());
       }
     }
     if (csv)

@@ -57,6 +57,12 @@ struct Detection
   /// pixels (the wider of its two edges; see refineCorners()): about 0.7 for a sharp rendered edge, more with defocus,
   /// turbid water and above all motion blur (1.5-1.9 for a smear of 6-12 px). The corner-noise model grows with it.
   std::array<double, 4> edge_width{0.0, 0.0, 0.0, 0.0};
+  /// With `refined`: per corner, the share (0-1) of the profiles across the more saturated of its two edges that read
+  /// a pixel at 0 or 255 (a tag lit above the sensor's full scale). Where the white is clipped the edge's place rests
+  /// on a model of the blurred step (refineCorners()), which a lens whose blur is not that model's shifts by
+  /// hundredths of a pixel. Reported by the evaluation tools (tagloc_corner_noise, tagloc_evaluate_localiser); the
+  /// corner-noise model does not use it (its calibration found such corners within its figures).
+  std::array<double, 4> saturation{0.0, 0.0, 0.0, 0.0};
 };
 
 /// Names of the families the detector knows.
@@ -135,12 +141,14 @@ std::array<Eigen::Vector3d, 4> tagCornersInTagFrame(double size);
  * centroid of the grey gradient across the edge (of the border's polarity) in the profile averaged along the edge,
  * read over up to a bit (at most 4 px) each side; 4 px when an edge cannot be read. Measured about the starting
  * corners, and written whenever the border's polarity can be read, even when the refinement then fails
+ * @param saturation optional: per refined corner, the share of the profiles across the more saturated of its two
+ * edges that touched a pixel at 0 or 255 (Detection::saturation); written only when the refinement succeeds
  * @return false (corners unchanged) when the quad is too small (edges under 8 px), an edge runs out of the image,
  * has no contrast of one sign, or the corners do not converge or move by more than 2 px
  */
 bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners, int bits_across = 8,
                    const CameraModel* camera = nullptr, std::array<Eigen::Matrix2d, 4>* fit_covariance = nullptr,
-                   std::array<double, 4>* edge_width = nullptr);
+                   std::array<double, 4>* edge_width = nullptr, std::array<double, 4>* saturation = nullptr);
 
 }  // namespace tagloc
 

@@ -137,7 +137,6 @@ constexpr int kMaxProfile = 2 * kMaxWidthSteps + 3;  // profile samples for the 
 constexpr double kConvergedPx = 1e-6;                // stop when no corner moves more than this
 constexpr int kMaxIterations = 60;
 constexpr double kMaxCornerMotionPx = 2.0;     // farther from libapriltag's corner: refinement rejected
-constexpr double kClipMargin = 0.05;           // fitClippedEdges(): clipped by less than this part of the step: kept
 constexpr double kStripHalfWidth = 0.75;       // fitClippedEdges(): pixels this close to a profile line take part (px)
 constexpr double kMinClippedFitMass = 48.0;    // fitClippedEdges(): the least summed pixel weight of a fit
 constexpr int kMaxClippedFitIterations = 100;  // fitClippedEdges(): Levenberg-Marquardt steps at most
@@ -237,11 +236,11 @@ bool readProfile(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector
  * the edge, in pixels (t in [-steps h, steps h] along the edge's pixel normal), gives the centroid of the gradient
  * of sign `polarity` (+1: brighter outside); the points, mapped back to the fit plane, get a line weighted by each
  * one's gradient mass. With polarity 0, only measures the contrast: *contrast_out = the summed grey difference
- * outside - inside. *saturated (optional) is set when a profile read touched a saturated pixel.
+ * outside - inside. *saturated (optional): the share of the profiles read that touched a saturated pixel (0-1).
  */
 bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
              const Eigen::Vector2d& n, int steps, int polarity, Line2* line, double* contrast_out = nullptr,
-             bool* saturated = nullptr)
+             double* saturated = nullptr)
 {
   const double h = kProfileStepPx;
   const int np = 2 * steps + 3;  // profile at t_i = (i - steps - 1) h, i = 0 .. np - 1
@@ -249,14 +248,17 @@ bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& 
   double sw = 0.0, contrast = 0.0;
   Eigen::Vector2d sp = Eigen::Vector2d::Zero();
   Eigen::Matrix2d spp = Eigen::Matrix2d::Zero();
-  int used = 0;
+  int used = 0, read = 0, touched = 0;
   for (int j = 0; j < kEdgeSamples; ++j)
   {
     ProfileSample at;
-    if (!readProfile(gray, plane, a, b, n, j, steps, profile, &at, saturated))
+    bool clipped = false;
+    if (!readProfile(gray, plane, a, b, n, j, steps, profile, &at, saturated ? &clipped : nullptr))
     {
       continue;
     }
+    ++read;
+    touched += clipped;
     contrast += profile[np - 1] - profile[0];
     if (polarity == 0)
     {
@@ -284,6 +286,10 @@ bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& 
   if (contrast_out)
   {
     *contrast_out = contrast;
+  }
+  if (saturated)
+  {
+    *saturated = read > 0 ? static_cast<double>(touched) / read : 0.0;
   }
   if (polarity == 0)
   {
@@ -490,9 +496,10 @@ bool gatherEdgePixels(const cv::Mat& gray, const FitPlane& plane, const Eigen::V
  * until the Gauss-Newton step moves no line by more than kClippedFitSettledPx at its pixels and no blur by that
  * fraction, or no damped step lowers the cost (at most kMaxClippedFitIterations). A line is replaced (variances: the
  * fit's residual variance times the inverse normal matrix, times EdgePixels::shared) when its edge read a saturated
- * pixel and its white is above full scale (or its black below 0) by more than twice the noise and kClipMargin of its
- * contrast: a step clipped in its top 5 % moves the centroid by a few hundredths of a pixel, and there the centroid is
- * steadier. False (lines unchanged) when the pixels' weights sum to less than kMinClippedFitMass, or the fit does not
+ * pixel and its white is above full scale (or its black below 0) by more than twice the noise: even a step clipped in
+ * its top few per cent moves the centroid toward the dark side by 0.03-0.05 px, by more where the light on the tag is
+ * brighter, which skews a small tag's outline as a tilt of degrees does. False (lines unchanged) when the pixels'
+ * weights sum to less than kMinClippedFitMass, or the fit does not
  * converge to a sigma of 0.2-3 px, positive contrasts and edges within a pixel of their lines.
  */
 bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::array<Line2, 4>* lines)
@@ -696,7 +703,7 @@ bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::
     {
       return false;
     }
-    const double margin = 2.0 * noise + kClipMargin * x[o + 4];
+    const double margin = 2.0 * noise;
     const bool clipped =
         x[o + 2] + x[o + 4] + std::abs(x[o + 5]) > 255.0 + margin || x[o + 2] - std::abs(x[o + 3]) < -margin;
     if (edges[k].saturated_low + edges[k].saturated_high == 0 || !clipped)
@@ -1077,7 +1084,7 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
     }
     // On the whole image, not the window: the refinement must read the same pixels whatever the crop.
     if (params_.refine_corners && refineCorners(gray, &d.corners, impl_->family.family->width_at_border, camera,
-                                                &d.fit_covariance, &d.edge_width))
+                                                &d.fit_covariance, &d.edge_width, &d.saturation))
     {
       d.refined = true;
       // the centre follows the corners: intersection of the diagonals
@@ -1147,7 +1154,7 @@ double edgeSpread2(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vect
 
 bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_io, int bits_across,
                    const CameraModel* camera, std::array<Eigen::Matrix2d, 4>* fit_covariance,
-                   std::array<double, 4>* edge_width)
+                   std::array<double, 4>* edge_width, std::array<double, 4>* saturation)
 {
   if (gray.empty() || gray.type() != CV_8UC1 || bits_across < 1)
   {
@@ -1225,7 +1232,7 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
   {
     centre = 0.25 * (c[0] + c[1] + c[2] + c[3]);
     std::array<Line2, 4> lines;
-    std::array<bool, 4> saturated{};
+    std::array<double, 4> saturated{};
     for (int k = 0; k < 4; ++k)
     {
       const Eigen::Vector2d& a = c[k];
@@ -1265,7 +1272,7 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
     {
       // Edges that read saturated pixels: the tag's edges fitted again to their pixels, from the converged corners.
       bool refitted = false;
-      if (std::any_of(saturated.begin(), saturated.end(), [](bool v) { return v; }))
+      if (std::any_of(saturated.begin(), saturated.end(), [](double v) { return v > 0.0; }))
       {
         std::array<EdgePixels, 4> edges;
         bool read = true;
@@ -1274,7 +1281,7 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
           // only the pairs of opposite edges with a saturated one take part (the other pair's blur is not needed)
           const Eigen::Vector2d& a = c[k];
           const Eigen::Vector2d& b = c[(k + 1) % 4];
-          read = !(saturated[k] || saturated[(k + 2) % 4]) ||
+          read = !(saturated[k] > 0.0 || saturated[(k + 2) % 4] > 0.0) ||
                  gatherEdgePixels(gray, plane, a, b, outwardNormal(a, b, centre), steps, lines[k], &edges[k]);
         }
         refitted = read && fitClippedEdges(edges, polarity, &lines);
@@ -1284,6 +1291,14 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
         return false;
       }
       *corners_io = pixels;
+      if (saturation)
+      {
+        for (int k = 0; k < 4; ++k)
+        {
+          // corner k: the more saturated of its edges (k + 3) % 4 and k
+          (*saturation)[k] = std::max(saturated[(k + 3) % 4], saturated[k]);
+        }
+      }
       if (fit_covariance)
       {
         for (int k = 0; k < 4; ++k)
