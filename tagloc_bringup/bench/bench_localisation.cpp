@@ -2,16 +2,17 @@
  * @file bench_localisation.cpp
  * @brief tagloc_bench_localisation: per-frame cost of the localiser on rendered 1280x720 frames (ROS-free).
  *
- *   tagloc_bench_localisation [--frames F] [--repeat R] [--map-out FILE]
+ *   tagloc_bench_localisation [--frames F] [--repeat R] [--map-out FILE] [--threads LIST]
  *
  * Scenes: the bundled lab room with its tags replaced by 1, 3 or 6 tags on the south wall, seen by a camera 2.2 m away
- * that sways slowly (a periodic 60 FPS sequence of F frames, played R times in a row). For each scene and 1 and 2
- * detector threads it times, in the same run, the plain full-frame path (quad_decimate 2 on every frame) and the
- * tracking path (tagloc::TagTracker at its defaults: windows around the predicted map tags at quad_decimate 2, full
- * frame every 60 frames and on loss; "tracking d1": windows at quad_decimate 1): detection, pose per tag
- * (tagloc::estimateTagPose), fused pose (tagloc::Localiser) and the whole per-frame work (detection + tag poses + fused
- * pose + prediction), p50/p95 and frames/s. Then the same with a 587-tag map (the scene's tags plus 581 out of view)
- * against a 10-tag map, the load time of a 587-tag map file, and the renderer's frames/s. Reports only; asserts
+ * that sways slowly (a periodic 60 FPS sequence of F frames, played R times in a row). For each scene and each
+ * count of detector threads in LIST (default 1,2; libapriltag 3.3.0's worker pool can crash with 2, and bench.sh
+ * then runs the benchmark again with 1) it times, in the same run, the plain full-frame path (quad_decimate 2 on every
+ * frame) and the tracking path (tagloc::TagTracker at its defaults: windows around the predicted map tags at
+ * quad_decimate 2, full frame every 60 frames and on loss; "tracking d1": windows at quad_decimate 1): detection, pose
+ * per tag (tagloc::estimateTagPose), fused pose (tagloc::Localiser) and the whole per-frame work (detection + tag poses
+ * + fused pose + prediction), p50/p95 and frames/s. Then the same with a 587-tag map (the scene's tags plus 581 out of
+ * view) against a 10-tag map, the load time of a 587-tag map file, and the renderer's frames/s. Reports only; asserts
  * nothing.
  */
 #include <algorithm>
@@ -23,6 +24,7 @@
 #include <map>
 #include <memory>
 #include <numeric>
+#include <sstream>
 #include <string>
 #include <thread>
 #include <utility>
@@ -224,6 +226,7 @@ int main(int argc, char** argv)
 {
   int frames = 40, repeat = 3;
   std::string map_out = "/tmp/tagloc_bench_map587.yaml";
+  std::vector<int> thread_counts{1, 2};
   for (int i = 1; i < argc; ++i)
   {
     const std::string a = argv[i];
@@ -233,9 +236,29 @@ int main(int argc, char** argv)
       repeat = std::atoi(argv[++i]);
     else if (a == "--map-out" && i + 1 < argc)
       map_out = argv[++i];
+    else if (a == "--threads" && i + 1 < argc)
+    {
+      thread_counts.clear();
+      std::stringstream list(argv[++i]);
+      for (std::string item; std::getline(list, item, ',');)
+      {
+        const int t = std::atoi(item.c_str());
+        if (t < 1 || t > 64)
+        {
+          std::cerr << "--threads: a comma-separated list of thread counts 1-64, got '" << argv[i] << "'\n";
+          return 2;
+        }
+        thread_counts.push_back(t);
+      }
+      if (thread_counts.empty())
+      {
+        std::cerr << "--threads: no thread count given\n";
+        return 2;
+      }
+    }
     else
     {
-      std::cerr << "usage: tagloc_bench_localisation [--frames F] [--repeat R] [--map-out FILE]\n";
+      std::cerr << "usage: tagloc_bench_localisation [--frames F] [--repeat R] [--map-out FILE] [--threads LIST]\n";
       return 2;
     }
   }
@@ -288,7 +311,7 @@ int main(int argc, char** argv)
   for (int n : {1, 3, 6})
   {
     const TagMap map = paddedMap(scenes[n], 10);
-    for (int threads : {1, 2})
+    for (int threads : thread_counts)
     {
       DetectorParams dp;
       dp.nthreads = threads;
@@ -310,7 +333,7 @@ int main(int argc, char** argv)
       "\nSpeed-up of the tracking path over the plain full-frame path (same run, ratio of total p50 / of mean):\n");
   for (int n : {1, 3, 6})
   {
-    for (int threads : {1, 2})
+    for (int threads : thread_counts)
     {
       const std::string key = std::to_string(n) + " tags / " + std::to_string(threads) + " thr";
       const Stats& f = results[key + " / full"];

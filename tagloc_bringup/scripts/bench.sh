@@ -3,7 +3,7 @@
 # after `make build` and `catkin_make tagloc_bench` (the Makefile's bench target does both).
 #   tagloc_bringup/scripts/bench.sh [--quick]
 # Prints: the CPU; per-frame costs on rendered 1280x720 frames with 1, 3 and 6 tags (plain full-frame path and tracking
-# path, 1 and 2 threads); a 587-tag map against a 10-tag one; the 587-tag map's load time; the renderer's frames/s (every scene and sequence);
+# path, 1 and 2 threads, again with 1 alone if the 2-thread rows crash); a 587-tag map against a 10-tag one; the 587-tag map's load time; the renderer's frames/s (every scene and sequence);
 # the nodelet's end-to-end latency with a 60 FPS lab bag; over ROS, what the vehicle pays: localisation.launch fed by
 # a separate process at 30 and 60 Hz with 1, 3 and 6 tags (CPU of the launch's process tree from /proc, idle CPU,
 # latency, frames without a pose; tagloc_bench_ros) and how soon far tags are found; one registration call's duration.
@@ -24,6 +24,14 @@ echo "CPU: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ //'),
 echo
 echo "== per-frame work on rendered 1280x720 frames ($BIN/tagloc_bench_localisation --frames $FRAMES --repeat $REPEAT)"
 "$BIN/tagloc_bench_localisation" --frames "$FRAMES" --repeat "$REPEAT" --map-out "$OUT/map587.yaml"
+status=$?
+if [ "$status" -ge 128 ]; then
+  # killed by a signal: libapriltag 3.3.0's worker pool can crash with more than one thread (nthreads > 1 in the
+  # nodelets' docs); the rows with 1 thread and the later sections again, without the 2-thread rows
+  echo "tagloc_bench_localisation died of signal $((status - 128)) (its 2-thread rows use libapriltag's worker pool);"
+  echo "again with 1 thread only:"
+  "$BIN/tagloc_bench_localisation" --frames "$FRAMES" --repeat "$REPEAT" --map-out "$OUT/map587.yaml" --threads 1
+fi
 echo
 echo "== renderer, every bundled scene and sequence with motion blur, one thread (tagloc_render --scene S --sequence Q --bench 20)"
 for scene in lab tank netpen_frame; do
