@@ -3,6 +3,7 @@
  * @brief tagloc_bench_ros: what a vehicle pays for the localisation nodelet over ROS, measured from outside.
  *
  *   tagloc_bench_ros --pid PID [--seconds S] [--idle S] [--rates 30,60] [--tags 1,3,6] [--map-dir DIR] [--far]
+ *                    [--latency-csv FILE]
  *
  * PID is the process that started the nodelet (roslaunch of localisation.launch): the CPU time of it and all its
  * descendants (every thread; /proc/<pid>/stat utime + stime) is read before and after each run. This process renders
@@ -14,7 +15,9 @@
  * run (the map was just loaded: the first pose comes from a full-frame search) is reported on its own: the
  * frames until the first pose and that pose's latency. Before any image: the tree's idle CPU per second. In the same
  * run, in this process: the full-frame detector (quad_decimate 2) on the same frames and the nodelet's per-frame work
- * done in-process (tagloc::TagTracker windows + tag poses + tagloc::Localiser), for the ratios.
+ * done in-process (tagloc::TagTracker windows + tag poses + tagloc::Localiser), for the ratios. --latency-csv writes
+ * every published frame of the rows (tags, rate, frame index in the row, seconds since the row's first frame, latency
+ * ms or -1 without a pose), to see when the slowest frames come.
  * With --far: the far-tag scene (12 tags of 40 down to 20 px; the map holds tags 0-3 only, the other 8 are found
  * only by the background full-frame search): the time from the first frame to each tag's first appearance in
  * /tagloc_localisation/detections. Reports only; asserts nothing.
@@ -224,6 +227,7 @@ int main(int argc, char** argv)
   std::vector<int> rates = {30, 60}, tag_counts = {1, 3, 6};
   std::string map_dir = "/tmp";
   bool far = false;
+  std::string latency_csv;
   for (int i = 1; i < argc; ++i)
   {
     const std::string a = argv[i];
@@ -242,11 +246,13 @@ int main(int argc, char** argv)
       map_dir = argv[++i];
     else if (a == "--far")
       far = true;
+    else if (a == "--latency-csv" && has)
+      latency_csv = argv[++i];
     else
     {
       std::fprintf(stderr,
                    "usage: tagloc_bench_ros --pid PID [--seconds S] [--idle S] [--rates 30,60] [--tags 1,3,6] "
-                   "[--map-dir DIR] [--far]\n");
+                   "[--map-dir DIR] [--far] [--latency-csv FILE]\n");
       return 2;
     }
   }
@@ -368,6 +374,17 @@ int main(int argc, char** argv)
     return 0;
   }
 
+  std::ofstream csv;
+  if (!latency_csv.empty())
+  {
+    csv.open(latency_csv);
+    if (!csv)
+    {
+      std::fprintf(stderr, "cannot write %s\n", latency_csv.c_str());
+      return 2;
+    }
+    csv << "tags,rate,frame,t_s,latency_ms\n";
+  }
   std::printf(
       "| tags | rate | frames | CPU ms/frame (tree) | latency p50 / p95 / max ms | without pose | first pose: frame, "
       "latency ms | in-process track p50 / p95 ms | full frame d2 ms | CPU / full frame |\n"
@@ -413,16 +430,22 @@ int main(int argc, char** argv)
       int missing = 0;
       {
         std::lock_guard<std::mutex> lock(probe.mutex);
-        for (const ros::Time& s : stamps)
+        for (std::size_t k = 0; k < stamps.size(); ++k)
         {
+          const ros::Time& s = stamps[k];
           const auto it = probe.pose_arrival.find(s);
-          if (it == probe.pose_arrival.end())
+          const double ms = it == probe.pose_arrival.end() ? -1.0 : 1000.0 * (it->second - s.toSec());
+          if (ms < 0.0)
           {
             ++missing;
           }
           else
           {
-            latency.push_back(1000.0 * (it->second - s.toSec()));
+            latency.push_back(ms);
+          }
+          if (csv.is_open())
+          {
+            csv << n << "," << rate << "," << k << "," << (s - stamps.front()).toSec() << "," << ms << "\n";
           }
         }
       }
