@@ -69,26 +69,23 @@ def main():
     angles = [(0, 20), (20, 40), (40, 55), (55, 65), (65, 90)]
     scenes = sorted(set(r[10] for r in rows))
     sc = np.array([r[10] for r in rows])
-    print('| motion blur px | corners | RMS error px | model RMS px | mean e\'C^-1e |')
-    print('|---|---|---|---|---|')
-    for lo, hi in [(0, 1e-9), (1e-9, 3), (3, 6), (6, 9), (9, 1e9)]:
-        m = (d['blur'] >= lo) & (d['blur'] < hi)
-        if m.sum() < 8:
-            continue
-        print('| %s | %d | %.3f | %.3f | %.2f |' % (
-            'still' if hi < 1e-6 else ('%g-%g' % (lo if lo > 1e-6 else 0, hi) if hi < 1e9 else '>= %g' % lo), m.sum(),
-            math.sqrt(np.mean(d['ex'][m] ** 2 + d['ey'][m] ** 2) / 2), math.sqrt(np.mean(A[m] + E[m]) / 2),
-            np.mean(q[m])))
-    print('| saturation | corners | RMS error px | model RMS px | mean e\'C^-1e |')
-    print('|---|---|---|---|---|')
-    for lo, hi in [(0, 1e-9), (1e-9, 0.25), (0.25, 0.5), (0.5, 0.75), (0.75, 2)]:
-        m = (d['sat'] >= lo) & (d['sat'] < hi)
-        if m.sum() < 8:
-            continue
-        print('| %s | %d | %.3f | %.3f | %.2f |' % (
-            'none' if hi < 1e-6 else '%g-%g' % (lo if lo > 1e-6 else 0, min(hi, 1)), m.sum(),
-            math.sqrt(np.mean(d['ex'][m] ** 2 + d['ey'][m] ** 2) / 2), math.sqrt(np.mean(A[m] + E[m]) / 2),
-            np.mean(q[m])))
+    def binned(title, values, bins, label):
+        """One table row per bin [lo, hi) of `values` with at least 8 corners."""
+        print('| %s | corners | RMS error px | model RMS px | mean e\'C^-1e |' % title)
+        print('|---|---|---|---|---|')
+        for lo, hi in bins:
+            m = (values >= lo) & (values < hi)
+            if m.sum() < 8:
+                continue
+            print('| %s | %d | %.3f | %.3f | %.2f |' % (
+                label(lo, hi), m.sum(), math.sqrt(np.mean(d['ex'][m] ** 2 + d['ey'][m] ** 2) / 2),
+                math.sqrt(np.mean(A[m] + E[m]) / 2), np.mean(q[m])))
+
+    binned('motion blur px', d['blur'], [(0, 1e-9), (1e-9, 3), (3, 6), (6, 9), (9, 1e9)],
+           lambda lo, hi: 'still' if hi < 1e-6 else ('%g-%g' % (lo if lo > 1e-6 else 0, hi) if hi < 1e9
+                                                      else '>= %g' % lo))
+    binned('saturation', d['sat'], [(0, 1e-9), (1e-9, 0.25), (0.25, 0.5), (0.5, 0.75), (0.75, 2)],
+           lambda lo, hi: 'none' if hi < 1e-6 else '%g-%g' % (lo if lo > 1e-6 else 0, min(hi, 1)))
     print('| scene | size px | angle deg | corners | RMS error px | model RMS px | mean e\'C^-1e |')
     print('|---|---|---|---|---|---|---|')
     for s in scenes + ['all']:
