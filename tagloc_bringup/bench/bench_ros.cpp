@@ -124,7 +124,8 @@ bool switchMap(ros::NodeHandle& nh, const std::string& path)
   return true;
 }
 
-/// Publishes frames [0, count) cyclically at `rate` Hz from now; returns the stamps (wall clock at publication).
+/// Publishes `count` frames of the loop at `rate` Hz from now, continuing it at *seq; returns the stamps (wall clock
+/// at publication).
 std::vector<ros::Time> publishFrames(const Rendered& r, const sensor_msgs::CameraInfo& info, ros::Publisher& image_pub,
                                      ros::Publisher& info_pub, double rate, int count, unsigned* seq)
 {
@@ -133,7 +134,9 @@ std::vector<ros::Time> publishFrames(const Rendered& r, const sensor_msgs::Camer
   for (int k = 0; k < count && ros::ok(); ++k)
   {
     std::this_thread::sleep_until(start + std::chrono::microseconds(static_cast<long>(1e6 * k / rate)));
-    const cv::Mat& img = r.frames[static_cast<std::size_t>(k) % r.frames.size()];
+    // by the running sequence number, so that a call continues the loop where the last one left it (a jump back to
+    // the loop's first frame is a jump of the camera: an acquisition)
+    const cv::Mat& img = r.frames[static_cast<std::size_t>(*seq) % r.frames.size()];
     const sensor_msgs::ImagePtr image = boost::make_shared<sensor_msgs::Image>();
     image->header.frame_id = sim::kCameraFrame;
     image->header.seq = (*seq)++;
@@ -404,10 +407,18 @@ int main(int argc, char** argv)
         std::lock_guard<std::mutex> lock(probe.mutex);
         probe.pose_arrival.clear();
       }
+      // The row follows the warm-up without a pause, as a camera's frames do: a pause longer than the tracker's
+      // max_prediction_age, or one its prediction cannot bridge, would make the row's first frame an acquisition.
       const std::vector<ros::Time> warm = publishFrames(r, info, image_pub, info_pub, rate, rate, &seq);
-      ros::WallDuration(0.3).sleep();
+      const double c1 = treeCpuSeconds(pid);
+      const std::vector<ros::Time> stamps =
+          publishFrames(r, info, image_pub, info_pub, rate, static_cast<int>(seconds * rate), &seq);
+      ros::WallDuration(0.3).sleep();  // the last poses
+      const double cpu = treeCpuSeconds(pid) - c1;
       int first = -1;
       double first_latency = 0.0;
+      std::vector<double> latency;
+      int missing = 0;
       {
         std::lock_guard<std::mutex> lock(probe.mutex);
         for (std::size_t k = 0; k < warm.size() && first < 0; ++k)
@@ -419,17 +430,6 @@ int main(int argc, char** argv)
             first_latency = 1000.0 * (it->second - warm[k].toSec());
           }
         }
-        probe.pose_arrival.clear();
-      }
-      const double c1 = treeCpuSeconds(pid);
-      const std::vector<ros::Time> stamps =
-          publishFrames(r, info, image_pub, info_pub, rate, static_cast<int>(seconds * rate), &seq);
-      ros::WallDuration(0.3).sleep();  // the last poses
-      const double cpu = treeCpuSeconds(pid) - c1;
-      std::vector<double> latency;
-      int missing = 0;
-      {
-        std::lock_guard<std::mutex> lock(probe.mutex);
         for (std::size_t k = 0; k < stamps.size(); ++k)
         {
           const ros::Time& s = stamps[k];
