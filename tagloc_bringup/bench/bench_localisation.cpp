@@ -24,7 +24,6 @@
 #include <map>
 #include <memory>
 #include <numeric>
-#include <sstream>
 #include <string>
 #include <thread>
 #include <utility>
@@ -238,21 +237,11 @@ int main(int argc, char** argv)
       map_out = argv[++i];
     else if (a == "--threads" && i + 1 < argc)
     {
-      thread_counts.clear();
-      std::stringstream list(argv[++i]);
-      for (std::string item; std::getline(list, item, ',');)
+      thread_counts = tagloc::bench::parseList(argv[++i]);
+      if (thread_counts.empty() ||
+          std::any_of(thread_counts.begin(), thread_counts.end(), [](int t) { return t < 1 || t > 64; }))
       {
-        const int t = std::atoi(item.c_str());
-        if (t < 1 || t > 64)
-        {
-          std::cerr << "--threads: a comma-separated list of thread counts 1-64, got '" << argv[i] << "'\n";
-          return 2;
-        }
-        thread_counts.push_back(t);
-      }
-      if (thread_counts.empty())
-      {
-        std::cerr << "--threads: no thread count given\n";
+        std::cerr << "--threads: a comma-separated list of thread counts 1-64, got '" << argv[i] << "'\n";
         return 2;
       }
     }

@@ -40,7 +40,6 @@
 #include <mutex>
 #include <numeric>
 #include <set>
-#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -68,18 +67,6 @@ double percentile(std::vector<double> v, double p)
   }
   std::sort(v.begin(), v.end());
   return v[static_cast<std::size_t>(p * (v.size() - 1) + 0.5)];
-}
-
-std::vector<int> parseList(const std::string& s)
-{
-  std::vector<int> out;
-  std::stringstream ss(s);
-  std::string item;
-  while (std::getline(ss, item, ','))
-  {
-    out.push_back(std::atoi(item.c_str()));
-  }
-  return out;
 }
 
 struct Probe
@@ -242,9 +229,9 @@ int main(int argc, char** argv)
     else if (a == "--idle" && has)
       idle = std::atof(argv[++i]);
     else if (a == "--rates" && has)
-      rates = parseList(argv[++i]);
+      rates = bench::parseList(argv[++i]);
     else if (a == "--tags" && has)
-      tag_counts = parseList(argv[++i]);
+      tag_counts = bench::parseList(argv[++i]);
     else if (a == "--map-dir" && has)
       map_dir = argv[++i];
     else if (a == "--far")

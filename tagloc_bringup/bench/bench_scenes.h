@@ -1,13 +1,18 @@
 /**
  * @file bench_scenes.h
- * @brief The benchmark's scenes (shared by the benchmark and the tracking test): the bundled lab room with its tags
- * replaced by n tags on the south wall, and a slowly swaying camera 2.2 m in front of them.
+ * @brief The benchmark's scenes (shared by the benchmarks and the tracking test): the bundled lab room with its tags
+ * replaced by n tags on the south wall, and a slowly swaying camera 2.2 m in front of them; and the benchmarks'
+ * comma-separated command-line lists.
  */
 #pragma once
 
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
+#include <sstream>
+#include <string>
+#include <vector>
 
 #include "tagloc_bringup/scene.h"
 #include "tagloc_bringup/trajectory.h"
@@ -16,6 +21,18 @@ namespace tagloc
 {
 namespace bench
 {
+/// The integers of a comma-separated list ("1,3,6"); an item that is not a number reads as 0.
+inline std::vector<int> parseList(const std::string& s)
+{
+  std::vector<int> out;
+  std::stringstream ss(s);
+  for (std::string item; std::getline(ss, item, ',');)
+  {
+    out.push_back(std::atoi(item.c_str()));
+  }
+  return out;
+}
+
 /// The lab scene with `n` tags (ids 0..n-1) on the south wall, facing into the room, in a 3 x 2 grid.
 inline sim::Scene benchScene(const sim::Scene& lab, int n)
 {

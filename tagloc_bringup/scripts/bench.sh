@@ -3,7 +3,8 @@
 # after `make build` and `catkin_make tagloc_bench` (the Makefile's bench target does both).
 #   tagloc_bringup/scripts/bench.sh [--quick]
 # Prints: the CPU; per-frame costs on rendered 1280x720 frames with 1, 3 and 6 tags (plain full-frame path and tracking
-# path, 1 and 2 threads, again with 1 alone if the 2-thread rows crash); a 587-tag map against a 10-tag one; the 587-tag map's load time; the renderer's frames/s (every scene and sequence);
+# path, 1 and 2 threads, again with 1 alone if the 2-thread rows crash); a 587-tag map against a 10-tag one; the
+# 587-tag map's load time; the renderer's frames/s (every scene and sequence);
 # the nodelet's end-to-end latency with a 60 FPS lab bag; over ROS, what the vehicle pays: localisation.launch fed by
 # a separate process at 30 and 60 Hz with 1, 3 and 6 tags (CPU of the launch's process tree from /proc, idle CPU,
 # latency, frames without a pose; tagloc_bench_ros) and how soon far tags are found; one registration call's duration.

@@ -69,6 +69,7 @@ def main():
     angles = [(0, 20), (20, 40), (40, 55), (55, 65), (65, 90)]
     scenes = sorted(set(r[10] for r in rows))
     sc = np.array([r[10] for r in rows])
+
     def binned(title, values, bins, label):
         """One table row per bin [lo, hi) of `values` with at least 8 corners."""
         print('| %s | corners | RMS error px | model RMS px | mean e\'C^-1e |' % title)

@@ -326,10 +326,11 @@ TEST(SimSelfCheck, CornersStayOnTheTruthWhereTheWhiteIsClipped)
 {
   // paper 0.88 of full scale (the default): gain 1.15 + 0.2 puts the white at 0.84-1.19 x 255 across the tag (as the
   // lab's tag 8), 1.3 + 0.3 at 0.88-1.41 x 255 (clipped over more than half of it), 1.15 + 0.1 at 0.91-1.11 x 255 (as
-  // the lab's tag 2: its edges clipped by a few per cent of their step over much of their length). Measured corner
-  // RMS 0.039, 0.082 and RMS_MEASURED px (the gradient centroid alone: 0.191, 0.306 and RMS_CENTROID px; an unclipped
-  // tag: 0.018 px, CornerPixelBiasIsZero): where most of an edge's bright side is clipped the fit has only the lower
-  // part of the step to go by.
+  // the lab's tag 2: its edges clipped by a few per cent of their step over much of their length; blur 0.7, within
+  // 17 deg of the normal). Measured corner RMS 0.039, 0.082 and 0.041 px (the gradient centroid alone on the first
+  // two: 0.191 and 0.306 px; the third with its edges clipped by under 5 % of their step left on the centroid: 0.078
+  // px; an unclipped tag: 0.018 px, CornerPixelBiasIsZero): where most of an edge's bright side is clipped the fit
+  // has only the lower part of the step to go by.
   for (const auto& [gain, gradient, blur, max_angle, bound] :
        std::vector<std::tuple<double, double, double, double, double>>{
            {1.15, 0.2, 0.5, 0.9, 0.06}, {1.3, 0.3, 0.5, 0.9, 0.09}, {1.15, 0.1, 0.7, 0.3, 0.05}})

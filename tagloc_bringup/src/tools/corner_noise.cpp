@@ -6,13 +6,13 @@
  *   tagloc_corner_noise --scene NAME|FILE.yaml [--views N] [--seed S] [--decimate D] [--blur-px B] [--csv FILE]
  *
  * Prints, per bin of tag size in the image and of viewing angle, the corners measured, their RMS error per axis, the
- * RMS the model predicts and the mean normalised squared error e^T C^-1 e (2 for a consistent 2-d model). --csv
- * writes one line per corner (scene, view, id, distance m, viewing angle deg, size px, refined, error x y px, edge-fit
+ * RMS the model predicts and the mean normalised squared error e^T C^-1 e (2 for a consistent 2-d model). --csv writes
+ * one line per corner (scene, view, id, distance m, viewing angle deg, size px, refined, error x y px, edge-fit
  * covariance xx xy yy px^2, model covariance xx xy yy px^2, motion blur px, edge width of the corner, its saturation
- * share). Still frames
- * by default; with --blur-px B, half of the views are taken while the camera turns so that the image moves by up to
- * B px during the exposure (uniform; about a random axis across the view, the exact corners those of mid-exposure),
- * rendered as the bags render motion blur (one sub-frame per 1.5 px, at most 8). No ROS master needed.
+ * share). Still frames by default; with --blur-px B, half of the views are taken while the camera turns so that the
+ * image moves by up to B px during the exposure (uniform; about a random axis across the view, the exact corners those
+ * of mid-exposure), rendered as the bags render motion blur (one sub-frame per 1.5 px, at most 8). No ROS master
+ * needed.
  */
 #include <algorithm>
 #include <cmath>

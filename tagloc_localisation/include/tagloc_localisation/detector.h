@@ -60,8 +60,9 @@ struct Detection
   /// With `refined`: per corner, the share (0-1) of the profiles across the more saturated of its two edges that read
   /// a pixel at 0 or 255 (a tag lit above the sensor's full scale). Where the white is clipped the edge's place rests
   /// on a model of the blurred step (refineCorners()), which a lens whose blur is not that model's shifts by
-  /// hundredths of a pixel. Reported by the evaluation tools (tagloc_corner_noise, tagloc_evaluate_localiser); the
-  /// corner-noise model does not use it (its calibration found such corners within its figures).
+  /// hundredths to tenths of a pixel. Reported by the evaluation tools (tagloc_corner_noise,
+  /// tagloc_evaluate_localiser); the corner-noise model does not use it (its calibration found such corners within its
+  /// figures).
   std::array<double, 4> saturation{0.0, 0.0, 0.0, 0.0};
 };
 

@@ -236,11 +236,12 @@ bool readProfile(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector
  * the edge, in pixels (t in [-steps h, steps h] along the edge's pixel normal), gives the centroid of the gradient
  * of sign `polarity` (+1: brighter outside); the points, mapped back to the fit plane, get a line weighted by each
  * one's gradient mass. With polarity 0, only measures the contrast: *contrast_out = the summed grey difference
- * outside - inside. *saturated (optional): the share of the profiles read that touched a saturated pixel (0-1).
+ * outside - inside. *saturated_share (optional): the share of the profiles read that touched a saturated pixel
+ * (0-1).
  */
 bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
              const Eigen::Vector2d& n, int steps, int polarity, Line2* line, double* contrast_out = nullptr,
-             double* saturated = nullptr)
+             double* saturated_share = nullptr)
 {
   const double h = kProfileStepPx;
   const int np = 2 * steps + 3;  // profile at t_i = (i - steps - 1) h, i = 0 .. np - 1
@@ -253,7 +254,7 @@ bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& 
   {
     ProfileSample at;
     bool clipped = false;
-    if (!readProfile(gray, plane, a, b, n, j, steps, profile, &at, saturated ? &clipped : nullptr))
+    if (!readProfile(gray, plane, a, b, n, j, steps, profile, &at, saturated_share ? &clipped : nullptr))
     {
       continue;
     }
@@ -287,9 +288,9 @@ bool fitEdge(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& 
   {
     *contrast_out = contrast;
   }
-  if (saturated)
+  if (saturated_share)
   {
-    *saturated = read > 0 ? static_cast<double>(touched) / read : 0.0;
+    *saturated_share = read > 0 ? static_cast<double>(touched) / read : 0.0;
   }
   if (polarity == 0)
   {
@@ -499,8 +500,8 @@ bool gatherEdgePixels(const cv::Mat& gray, const FitPlane& plane, const Eigen::V
  * pixel and its white is above full scale (or its black below 0) by more than twice the noise: even a step clipped in
  * its top few per cent moves the centroid toward the dark side by 0.03-0.05 px, by more where the light on the tag is
  * brighter, which skews a small tag's outline as a tilt of degrees does. False (lines unchanged) when the pixels'
- * weights sum to less than kMinClippedFitMass, or the fit does not
- * converge to a sigma of 0.2-3 px, positive contrasts and edges within a pixel of their lines.
+ * weights sum to less than kMinClippedFitMass, or the fit does not converge to a sigma of 0.2-3 px, positive
+ * contrasts and edges within a pixel of their lines.
  */
 bool fitClippedEdges(const std::array<EdgePixels, 4>& edges, int polarity, std::array<Line2, 4>* lines)
 {
@@ -1232,12 +1233,13 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
   {
     centre = 0.25 * (c[0] + c[1] + c[2] + c[3]);
     std::array<Line2, 4> lines;
-    std::array<double, 4> saturated{};
+    std::array<double, 4> saturated_share{};  // per edge (fitEdge)
     for (int k = 0; k < 4; ++k)
     {
       const Eigen::Vector2d& a = c[k];
       const Eigen::Vector2d& b = c[(k + 1) % 4];
-      if (!fitEdge(gray, plane, a, b, outwardNormal(a, b, centre), steps, polarity, &lines[k], nullptr, &saturated[k]))
+      if (!fitEdge(gray, plane, a, b, outwardNormal(a, b, centre), steps, polarity, &lines[k], nullptr,
+                   &saturated_share[k]))
       {
         return false;
       }
@@ -1272,7 +1274,7 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
     {
       // Edges that read saturated pixels: the tag's edges fitted again to their pixels, from the converged corners.
       bool refitted = false;
-      if (std::any_of(saturated.begin(), saturated.end(), [](double v) { return v > 0.0; }))
+      if (std::any_of(saturated_share.begin(), saturated_share.end(), [](double v) { return v > 0.0; }))
       {
         std::array<EdgePixels, 4> edges;
         bool read = true;
@@ -1281,7 +1283,7 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
           // only the pairs of opposite edges with a saturated one take part (the other pair's blur is not needed)
           const Eigen::Vector2d& a = c[k];
           const Eigen::Vector2d& b = c[(k + 1) % 4];
-          read = !(saturated[k] > 0.0 || saturated[(k + 2) % 4] > 0.0) ||
+          read = !(saturated_share[k] > 0.0 || saturated_share[(k + 2) % 4] > 0.0) ||
                  gatherEdgePixels(gray, plane, a, b, outwardNormal(a, b, centre), steps, lines[k], &edges[k]);
         }
         refitted = read && fitClippedEdges(edges, polarity, &lines);
@@ -1296,7 +1298,7 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
         for (int k = 0; k < 4; ++k)
         {
           // corner k: the more saturated of its edges (k + 3) % 4 and k
-          (*saturation)[k] = std::max(saturated[(k + 3) % 4], saturated[k]);
+          (*saturation)[k] = std::max(saturated_share[(k + 3) % 4], saturated_share[k]);
         }
       }
       if (fit_covariance)
