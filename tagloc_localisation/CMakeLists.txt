@@ -99,7 +99,13 @@ add_executable(tagloc_localisation_node src/localisation_node.cpp)
 target_link_libraries(tagloc_localisation_node tagloc_localisation_ros ${catkin_LIBRARIES})
 target_compile_options(tagloc_localisation_node PRIVATE ${TAGLOC_WARNINGS})
 
+# The launch files' nodelet manager: loads their nodelet in its own process and publishes the mounts as static tf.
+add_executable(tagloc_manager src/manager_node.cpp)
+target_link_libraries(tagloc_manager tagloc_ros_common ${catkin_LIBRARIES})
+target_compile_options(tagloc_manager PRIVATE ${TAGLOC_WARNINGS})
+
 install(TARGETS tagloc_ros_common tagloc_localisation_ros tagloc_localisation_nodelet tagloc_localisation_node
+  tagloc_manager
   ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
@@ -142,8 +148,13 @@ if(CATKIN_ENABLE_TESTING)
       ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
   endforeach()
   # Hostile images, camera_info, stamps and map files into localisation.launch (ros/hostile_checker.py).
-  add_rostest(test/localisation_hostile.test DEPENDENCIES tagloc_localisation_nodelet tagloc_fixtures
+  add_rostest(test/localisation_hostile.test DEPENDENCIES tagloc_localisation_nodelet tagloc_manager tagloc_fixtures
     ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
+  # The launch files' process layout: one tagloc_manager with the nodelet and the mounts (ros/launch_checker.py).
+  foreach(t launch_localisation launch_registration)
+    add_rostest(test/${t}.test DEPENDENCIES tagloc_localisation_nodelet tagloc_manager tagloc_fixtures
+      ARGS fixtures:=${TAGLOC_FIXTURES_DIR})
+  endforeach()
 
   # The localisation wrapper's parameters, in-process with a master (no fixtures): a wrong type is FATAL.
   add_rostest_gtest(tagloc_localisation_params-test test/localisation_params.test test/ros/test_localisation_params.cpp)

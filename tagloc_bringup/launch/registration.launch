@@ -3,8 +3,9 @@
        rosservice call /tagloc_registration/register_pair "{parent_id: 0, child_id: 1, min_frames: 0, timeout: 0}"
      watch them in rviz, then save the map with
        rosservice call /tagloc_registration/save_map "{path: ''}"
-     Starts the nodelet manager tagloc_manager (or a standalone nodelet with standalone:=true), the camera-mount
-     static tf and, with rviz:=true, rviz. -->
+     Starts the nodelet manager tagloc_manager with the nodelet tagloc_registration loaded in it and the camera mount
+     published as static tf, all in one process (or, with standalone:=true, the nodelet alone in its own process and
+     the mount from static_transform_publisher) and, with rviz:=true, rviz. -->
 <launch>
   <arg name="camera_ns" default="/camera"/>
   <arg name="image" default="image_raw"/>
@@ -27,17 +28,30 @@
   <arg name="output" default="screen"/>
   <arg name="rviz_config" default="$(find tagloc_bringup)/rviz/registration.rviz"/>
 
-  <node pkg="tf2_ros" type="static_transform_publisher" name="tagloc_camera_mount"
-        args="$(arg camera_mount) $(arg base_frame) $(arg camera_frame)"/>
+  <!-- The manager (tagloc_manager: a nodelet manager that loads the nodelet in its own process and publishes the
+       camera mount, and with imu the IMU mount, as static tf; one process instead of three) -->
+  <node unless="$(arg standalone)" pkg="tagloc_localisation" type="tagloc_manager" name="tagloc_manager"
+        output="$(arg output)"
+        args="$(eval '--load tagloc_registration tagloc_registration/RegistrationNodelet --static-tf ' + arg('camera_mount') + ' ' + arg('base_frame') + ' ' + arg('camera_frame') + ((' --static-tf ' + arg('imu_mount') + ' ' + arg('base_frame') + ' ' + arg('imu_frame')) if arg('imu') != '' else ''))">
+    <remap from="camera/image_raw" to="$(arg camera_ns)/$(arg image)"/>
+    <remap from="camera/camera_info" to="$(arg camera_ns)/camera_info"/>
+  </node>
 
-  <node if="$(eval arg('imu') != '')" pkg="tf2_ros" type="static_transform_publisher" name="tagloc_imu_mount"
-        args="$(arg imu_mount) $(arg base_frame) $(arg imu_frame)"/>
+  <!-- standalone: the nodelet alone in its own process and the mounts from static_transform_publisher -->
+  <group if="$(arg standalone)">
+    <node pkg="tf2_ros" type="static_transform_publisher" name="tagloc_camera_mount"
+          args="$(arg camera_mount) $(arg base_frame) $(arg camera_frame)"/>
+    <node if="$(eval arg('imu') != '')" pkg="tf2_ros" type="static_transform_publisher" name="tagloc_imu_mount"
+          args="$(arg imu_mount) $(arg base_frame) $(arg imu_frame)"/>
+    <node pkg="nodelet" type="nodelet" name="tagloc_registration" output="$(arg output)"
+          args="standalone tagloc_registration/RegistrationNodelet">
+      <remap from="camera/image_raw" to="$(arg camera_ns)/$(arg image)"/>
+      <remap from="camera/camera_info" to="$(arg camera_ns)/camera_info"/>
+    </node>
+  </group>
 
-  <node unless="$(arg standalone)" pkg="nodelet" type="nodelet" name="tagloc_manager" args="manager"
-        output="$(arg output)"/>
-
-  <node pkg="nodelet" type="nodelet" name="tagloc_registration" output="$(arg output)"
-        args="$(eval ('standalone' if arg('standalone') else 'load') + ' tagloc_registration/RegistrationNodelet' + ('' if arg('standalone') else ' tagloc_manager'))">
+  <!-- the nodelet's parameters (its private namespace /tagloc_registration, in the manager or standalone) -->
+  <group ns="tagloc_registration">
     <rosparam command="load" file="$(arg config)"/>
     <param name="tag_family" value="$(arg tag_family)"/>
     <param name="tag_size" value="$(arg tag_size)"/>
@@ -48,9 +62,7 @@
     <param name="reference_tag" value="$(arg reference_tag)"/>
     <param if="$(eval arg('imu') != '')" name="imu_topic" type="str" value="$(arg imu)"/>
     <param if="$(eval arg('pressure') != '')" name="pressure_topic" type="str" value="$(arg pressure)"/>
-    <remap from="camera/image_raw" to="$(arg camera_ns)/$(arg image)"/>
-    <remap from="camera/camera_info" to="$(arg camera_ns)/camera_info"/>
-  </node>
+  </group>
 
   <!-- the camera image with the detections drawn, for rviz's Camera panel -->
   <node if="$(arg rviz)" pkg="tagloc_bringup" type="tagloc_overlay.py" name="tagloc_overlay">
