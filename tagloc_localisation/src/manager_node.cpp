@@ -10,8 +10,9 @@
  * It is a nodelet manager like `nodelet manager` (services ~load_nodelet, ~unload_nodelet, ~list; parameter
  * ~num_worker_threads): other nodelets, a camera driver's, can be loaded into it as usual. The nodelets of --load are
  * loaded at start under NAME, resolved in the manager's namespace (so their private namespace is /NAME when the
- * manager is in /), each with the remappings of the command line (a launch file's <remap> of this node): those apply
- * to these nodelets only, as `nodelet load` passes its own, not to the manager or to nodelets loaded later. A nodelet
+ * manager is in /), each with the remappings of the command line (a launch file's <remap> of this node; a private
+ * ~name is the nodelet's): those apply to these nodelets only, as `nodelet load` passes its own, not to the manager or
+ * to nodelets loaded later. A nodelet
  * that fails to load, or a malformed argument, ends the process with the reason (exit status 1). Each --static-tf
  * publishes PARENT -> CHILD (metres, radians, static_transform_publisher's order: rotation Rz(yaw) Ry(pitch) Rx(roll))
  * on /tf_static, all in one latched message.
@@ -171,14 +172,20 @@ int main(int argc, char** argv)
   }
 
   nodelet::Loader loader(true);
-  nodelet::M_string remappings;
-  for (const auto& r : remaps)
-  {
-    remappings[ros::names::resolve(r.first, false)] = ros::names::resolve(r.second, false);
-  }
   for (const Load& l : loads)
   {
     const std::string name = ros::names::resolve(l.name, false);
+    // resolved as `nodelet load` resolves its own: in the manager's namespace, a private ~name in the nodelet's
+    const auto resolve = [&](const std::string& n)
+    {
+      return n.rfind('~', 0) == 0 ? name + "/" + n.substr(n.size() > 1 && n[1] == '/' ? 2 : 1)
+                                  : ros::names::resolve(n, false);
+    };
+    nodelet::M_string remappings;
+    for (const auto& r : remaps)
+    {
+      remappings[resolve(r.first)] = resolve(r.second);
+    }
     if (!loader.load(name, l.type, remappings, nodelet::V_string{}))
     {
       ROS_FATAL("tagloc_manager: could not load the nodelet %s of type %s (see the messages above)", name.c_str(),
