@@ -32,15 +32,16 @@
 
   <param name="/use_sim_time" value="true"/>
 
-  <node pkg="tf2_ros" type="static_transform_publisher" name="tagloc_camera_mount"
-        args="$(arg camera_mount) $(arg base_frame) $(arg camera_frame)"/>
+  <!-- one process: tagloc_manager with both nodelets loaded in it and the mounts published as static tf -->
+  <node pkg="tagloc_localisation" type="tagloc_manager" name="tagloc_manager" output="$(arg output)"
+        args="$(eval '--load tagloc_registration tagloc_registration/RegistrationNodelet --load tagloc_localisation tagloc_localisation/LocalisationNodelet --static-tf ' + arg('camera_mount') + ' ' + arg('base_frame') + ' ' + arg('camera_frame') + ((' --static-tf ' + arg('imu_mount') + ' ' + arg('base_frame') + ' ' + arg('imu_frame')) if arg('imu') != '' else ''))">
+    <remap from="camera/image_raw" to="$(arg camera_ns)/$(arg image)"/>
+    <remap from="camera/camera_info" to="$(arg camera_ns)/camera_info"/>
+    <remap from="image" to="$(arg camera_ns)/$(arg image)"/>
+    <remap from="camera_info" to="$(arg camera_ns)/camera_info"/>
+  </node>
 
-  <node if="$(eval arg('imu') != '')" pkg="tf2_ros" type="static_transform_publisher" name="tagloc_imu_mount"
-        args="$(arg imu_mount) $(arg base_frame) $(arg imu_frame)"/>
-  <node pkg="nodelet" type="nodelet" name="tagloc_manager" args="manager" output="$(arg output)"/>
-
-  <node pkg="nodelet" type="nodelet" name="tagloc_registration" output="$(arg output)"
-        args="load tagloc_registration/RegistrationNodelet tagloc_manager">
+  <group ns="tagloc_registration">
     <rosparam command="load" file="$(find tagloc_registration)/config/registration.yaml"/>
     <param name="tag_family" value="$(arg tag_family)"/>
     <param name="tag_size" value="$(arg tag_size)"/>
@@ -52,11 +53,9 @@
     <param if="$(eval arg('imu') != '')" name="imu_topic" type="str" value="$(arg imu)"/>
     <param if="$(eval arg('pressure') != '')" name="pressure_topic" type="str" value="$(arg pressure)"/>
     <param name="water_density" value="$(arg water_density)"/>
-    <remap from="camera/image_raw" to="$(arg camera_ns)/$(arg image)"/>
-  </node>
+  </group>
 
-  <node pkg="nodelet" type="nodelet" name="tagloc_localisation" output="$(arg output)"
-        args="load tagloc_localisation/LocalisationNodelet tagloc_manager">
+  <group ns="tagloc_localisation">
     <rosparam command="load" file="$(find tagloc_localisation)/config/localisation.yaml"/>
     <param name="tag_family" value="$(arg tag_family)"/>
     <param name="tag_size" value="$(arg tag_size)"/>
@@ -69,8 +68,7 @@
     <param if="$(eval arg('imu') != '')" name="imu_topic" type="str" value="$(arg imu)"/>
     <param if="$(eval arg('pressure') != '')" name="pressure_topic" type="str" value="$(arg pressure)"/>
     <param name="water_density" value="$(arg water_density)"/>
-    <remap from="image" to="$(arg camera_ns)/$(arg image)"/>
-  </node>
+  </group>
 
   <node pkg="tagloc_bringup" type="tagloc_demo.py" name="tagloc_demo" required="true" output="screen">
     <param name="registration_bag" value="$(arg fixtures)/$(arg scene)_registration.bag"/>
