@@ -133,6 +133,7 @@ int main(int argc, char** argv)
         const Eigen::Quaterniond r(q[6], q[3], q[4], q[5]);
         ok = r.norm() > 1e-6;
         t.T_parent_child.linear() = r.normalized().toRotationMatrix();
+        t.T_parent_child.translation() = Eigen::Vector3d(q[0], q[1], q[2]);
       }
       else if (ok)
       {
@@ -146,7 +147,6 @@ int main(int argc, char** argv)
             joined.c_str());
         return 1;
       }
-      t.T_parent_child.translation() = Eigen::Vector3d(q[0], q[1], q[2]);
       tfs.push_back(t);
     }
     else

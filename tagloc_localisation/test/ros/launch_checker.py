@@ -71,16 +71,15 @@ class LaunchLayout(unittest.TestCase):
                             (parent, child, R, T[:3, :3]))
 
     def test_one_process(self):
-        def state():
-            publishers, subscribers, services = self.master.getSystemState()
-            return dict(subscribers), dict(services)
+        def ready():
+            _, subscribers, services = self.master.getSystemState()
+            subscribers, services = dict(subscribers), dict(services)
+            return (self.manager in subscribers.get(self.image_topic, []) and
+                    all(self.manager in services.get(s, []) for s in self.services))
 
-        self.wait_for(lambda: self.manager in state()[0].get(self.image_topic, []) and
-                      all(self.manager in state()[1].get(s, []) for s in self.services),
-                      '%s subscribes to %s and provides %s' % (self.manager, self.image_topic, self.services))
-        publishers, subscribers, services = self.master.getSystemState()
+        self.wait_for(ready, '%s subscribes to %s and provides %s' % (self.manager, self.image_topic, self.services))
         nodes = set()
-        for _, names in publishers + subscribers + services:
+        for _, names in sum(self.master.getSystemState(), []):
             nodes.update(names)
         self.assertIn(self.manager, nodes)
         self.assertNotIn(self.nodelet, nodes, 'a node %s of its own: the nodelet is not loaded by the manager itself'
