@@ -403,7 +403,9 @@ void pixelFootprintStep(double t, double sigma, double wide, double narrow, doub
 struct EdgePixel
 {
   double t, c, cu, v, grey, wide, narrow;
-  double weight;  // 1 - the distance from the profile line / kStripHalfWidth, tapered over the reach's last half pixel
+  // per profile strip 1 - the distance from the profile line / kStripHalfWidth, tapered over the reach's last half
+  // pixel; summed over the strips that reach the pixel (t, c, cu, v, wide and narrow are their weighted means)
+  double weight;
 };
 
 /// The pixels of one edge for fitClippedEdges(), and what they say about it.
@@ -420,7 +422,9 @@ struct EdgePixels
  * The pixels within kStripHalfWidth of each of the kEdgeSamples profile lines across the edge a -> b of the fit
  * plane (outward normal n; *line its fitEdge() line, through a and b) and within the profile's reach of it (steps h +
  * 0.5 px), weighted 1 - their distance from the profile line / kStripHalfWidth and tapered to 0 over the reach's
- * last half pixel (so that the fit changes continuously with the corners). False when a strip leaves the image.
+ * last half pixel (so that the fit changes continuously with the corners); a pixel that several strips reach (a
+ * short edge's strips overlap) is one entry with their weights summed, which gives the fit's cost the same value to
+ * first order at fewer pixels. False when a strip leaves the image.
  */
 bool gatherEdgePixels(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
                       const Eigen::Vector2d& n, int steps, const Line2& line, EdgePixels* out)
@@ -433,6 +437,8 @@ bool gatherEdgePixels(const cv::Mat& gray, const FitPlane& plane, const Eigen::V
   }
   out->pixels.clear();
   out->pixels.reserve(kEdgeSamples * 12);
+  std::unordered_map<long, int> index;  // pixel (row-major) -> its entry
+  index.reserve(kEdgeSamples * 12);
   out->saturated_low = 0;
   out->saturated_high = 0;
   out->max_c = 0.0;
@@ -467,13 +473,40 @@ bool gatherEdgePixels(const cv::Mat& gray, const FitPlane& plane, const Eigen::V
         {
           continue;
         }
-        out->saturated_low += row[x] == 0;
-        out->saturated_high += row[x] == 255;
-        out->pixels.push_back({t, c, c * u, v, static_cast<double>(row[x]), wide, narrow, std::min(1.0, weight)});
+        // a pixel within reach of several profile lines is one entry, its weights summed and its place averaged
+        const double w = std::min(1.0, weight);
+        const auto found = index.emplace(static_cast<long>(y) * gray.cols + x, static_cast<int>(out->pixels.size()));
+        if (found.second)
+        {
+          out->saturated_low += row[x] == 0;
+          out->saturated_high += row[x] == 255;
+          out->pixels.push_back({w * t, w * c, w * c * u, w * v, static_cast<double>(row[x]), w * wide, w * narrow, w});
+        }
+        else
+        {
+          EdgePixel& e = out->pixels[found.first->second];
+          e.t += w * t;
+          e.c += w * c;
+          e.cu += w * c * u;
+          e.v += w * v;
+          e.wide += w * wide;
+          e.narrow += w * narrow;
+          e.weight += w;
+        }
         out->max_c = std::max(out->max_c, std::abs(c));
         out->max_cu = std::max(out->max_cu, std::abs(c * u));
       }
     }
+  }
+  for (EdgePixel& e : out->pixels)
+  {
+    const double inv = 1.0 / e.weight;
+    e.t *= inv;
+    e.c *= inv;
+    e.cu *= inv;
+    e.v *= inv;
+    e.wide *= inv;
+    e.narrow *= inv;
   }
   const double spacing_px =
       (1.0 - 2.0 * kEdgeEndFraction) * (plane.toPixel(b) - plane.toPixel(a)).norm() / kEdgeSamples;
