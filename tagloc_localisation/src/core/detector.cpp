@@ -139,7 +139,8 @@ constexpr int kMaxIterations = 60;
 constexpr double kMaxCornerMotionPx = 2.0;     // farther from libapriltag's corner: refinement rejected
 constexpr double kStripHalfWidth = 0.75;       // fitClippedEdges(): pixels this close to a profile line take part (px)
 constexpr double kMinClippedFitMass = 48.0;    // fitClippedEdges(): the least summed pixel weight of a fit
-constexpr int kMaxClippedFitIterations = 100;  // fitClippedEdges(): Levenberg-Marquardt steps at most
+constexpr int kMaxClippedFitIterations = 30;   // fitClippedEdges(): Levenberg-Marquardt steps at most (a fit that
+                                               // has not settled by then creeps along a flat blur: given up)
 constexpr double kClippedFitSettledPx = 1e-3;  // fitClippedEdges(): converged when no line would move more at its
                                                // pixels, nor a blur by this fraction (20 times below corner noise)
 
