@@ -7,8 +7,10 @@
 Maximum likelihood of the 2-d Gaussian model C = fit_scale^2 F + b^2 I,
 b^2 = floor^2 + (small * 50 / size_px)^2 + (oblique * tan^2(min(angle, 75 deg)) * 50 / size_px)^2
       + (blur * max(0, edge_width - blur_width0)^3 * (50 / size_px)^2)^2
+      + (low_contrast * 50 / (size_px * contrast_to_noise))^2
 over every corner of every file, then the table of the fitted model per bin of size and angle, and per bin of the
-motion blur the views were rendered with and of the corners' saturation (Detection::saturation: the share of
+motion blur the views were rendered with, of the border's contrast-to-noise ratio the refinement measured
+(Detection::contrast_to_noise) and of the corners' saturation (Detection::saturation: the share of
 their edge profiles that read a pixel at 0 or 255): RMS error per axis, the RMS the model predicts, mean e'C^-1e
 (2 = consistent).
 """
@@ -28,15 +30,18 @@ def load(paths):
                 if r['refined'] != '1':
                     continue
                 rows.append([float(r[k]) for k in ('ex', 'ey', 'fxx', 'fxy', 'fyy', 'size_px', 'angle_deg',
-                                                   'blur_px', 'edge_width', 'saturation')] + [r['scene']])
+                                                   'blur_px', 'edge_width', 'saturation', 'contrast_to_noise')] + [r['scene']])
     return rows
 
 
 def covs(x, d):
-    scale, floor, small, obl, blur, w0 = x
+    scale, floor, small, obl, blur, w0, low = x
     t2 = np.tan(np.radians(np.clip(d['angle'], 0, 75))) ** 2
     blurred = blur * np.maximum(0.0, d['width'] - w0) ** 3 * (50.0 / d['size']) ** 2
-    b2 = floor ** 2 + (small * 50.0 / d["size"]) ** 2 + (obl * t2 * 50.0 / d["size"]) ** 2 + blurred ** 2
+    cnr = d['cnr']
+    low_contrast = np.where(cnr > 0, low * 50.0 / (d['size'] * np.maximum(cnr, 1e-9)), 0.0)
+    b2 = (floor ** 2 + (small * 50.0 / d["size"]) ** 2 + (obl * t2 * 50.0 / d["size"]) ** 2 + blurred ** 2
+          + low_contrast ** 2)
     s2 = scale ** 2
     return s2 * d['fxx'] + b2, s2 * d['fxy'], s2 * d['fyy'] + b2
 
@@ -53,22 +58,22 @@ def nll(x, d):
 
 def main():
     rows = load(sys.argv[1:])
-    a = np.array([r[:10] for r in rows])
+    a = np.array([r[:11] for r in rows])
     d = {'ex': a[:, 0], 'ey': a[:, 1], 'fxx': a[:, 2], 'fxy': a[:, 3], 'fyy': a[:, 4], 'size': a[:, 5],
-         'angle': a[:, 6], 'blur': a[:, 7], 'width': a[:, 8], 'sat': a[:, 9]}
-    x0 = [1.0, 0.02, 0.02, 0.01, 0.3, 0.8]
+         'angle': a[:, 6], 'blur': a[:, 7], 'width': a[:, 8], 'sat': a[:, 9], 'cnr': a[:, 10]}
+    x0 = [1.0, 0.02, 0.02, 0.01, 0.3, 0.8, 0.5]
     res = minimize(lambda x: nll([abs(v) for v in x], d), x0, method='Nelder-Mead',
-                   options={'maxiter': 8000, 'xatol': 1e-5, 'fatol': 1e-3})
+                   options={'maxiter': 20000, 'xatol': 1e-6, 'fatol': 1e-4})
     x = [abs(v) for v in res.x]
     print('corners %d; fit_scale %.3f floor_px %.4f small_tag_px %.4f oblique_px %.4f blur_px %.4f '
-          'blur_width0_px %.3f' % (len(rows), *x))
+          'blur_width0_px %.3f low_contrast_px %.4f; -2 log L %.1f' % (len(rows), *x, res.fun))
     A, C, E = covs(x, d)
     det = A * E - C * C
     q = (E * d['ex'] ** 2 - 2 * C * d['ex'] * d['ey'] + A * d['ey'] ** 2) / det
     sizes = [(0, 30), (30, 45), (45, 70), (70, 110), (110, 1e9)]
     angles = [(0, 20), (20, 40), (40, 55), (55, 65), (65, 90)]
-    scenes = sorted(set(r[10] for r in rows))
-    sc = np.array([r[10] for r in rows])
+    scenes = sorted(set(r[11] for r in rows))
+    sc = np.array([r[11] for r in rows])
 
     def binned(title, values, bins, label):
         """One table row per bin [lo, hi) of `values` with at least 8 corners."""
@@ -85,6 +90,12 @@ def main():
     binned('motion blur px', d['blur'], [(0, 1e-9), (1e-9, 3), (3, 6), (6, 9), (9, 1e9)],
            lambda lo, hi: 'still' if hi < 1e-6 else ('%g-%g' % (lo if lo > 1e-6 else 0, hi) if hi < 1e9
                                                       else '>= %g' % lo))
+    for still in (True, False):
+        m0 = (d['blur'] == 0) == still
+        print('%s views:' % ('still' if still else 'moving'))
+        binned('contrast-to-noise', np.where(m0, d['cnr'], -1.0),
+               [(0, 5), (5, 10), (10, 15), (15, 20), (20, 30), (30, 45), (45, 70), (70, 1e9)],
+               lambda lo, hi: '< %g' % hi if lo == 0 else ('%g-%g' % (lo, hi) if hi < 1e9 else '>= %g' % lo))
     binned('saturation', d['sat'], [(0, 1e-9), (1e-9, 0.25), (0.25, 0.5), (0.5, 0.75), (0.75, 2)],
            lambda lo, hi: 'none' if hi < 1e-6 else '%g-%g' % (lo if lo > 1e-6 else 0, min(hi, 1)))
     print('| scene | size px | angle deg | corners | RMS error px | model RMS px | mean e\'C^-1e |')

@@ -115,7 +115,7 @@ int main(int argc, char** argv)
   {
     out.open(csv);
     out << "scene,view,id,distance,angle_deg,size_px,refined,ex,ey,fxx,fxy,fyy,mxx,mxy,myy,blur_px,edge_width,"
-           "saturation\n";
+           "saturation,contrast_to_noise\n";
   }
   std::mt19937 rng(seed);
   const auto U = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
@@ -204,7 +204,8 @@ int main(int argc, char** argv)
           out << scene.name << "," << v << "," << det.id << "," << truth->distance << ","
               << truth->viewing_angle * 180.0 / kPi << "," << truth->size_px << "," << det.refined << "," << e.x()
               << "," << e.y() << "," << F(0, 0) << "," << F(0, 1) << "," << F(1, 1) << "," << M(0, 0) << "," << M(0, 1)
-              << "," << M(1, 1) << "," << blur << "," << det.edge_width[k] << "," << det.saturation[k] << "\n";
+              << "," << M(1, 1) << "," << blur << "," << det.edge_width[k] << "," << det.saturation[k] << ","
+              << det.contrast_to_noise[k] << "\n";
         }
       }
     }

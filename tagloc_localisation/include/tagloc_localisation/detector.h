@@ -64,6 +64,12 @@ struct Detection
   /// tagloc_evaluate_localiser); the corner-noise model does not use it (its calibration found such corners within its
   /// figures).
   std::array<double, 4> saturation{0.0, 0.0, 0.0, 0.0};
+  /// With `refined`: per corner, the border's contrast (grey outside less inside at the ends of the edge fit's
+  /// profiles, the mean of the corner's two edges) over the image noise measured along the tag's four edges (grey
+  /// levels; see refineCorners()): about 60-120 for a lit tag in clear water, 5-20 for a far one in turbid water. The
+  /// corner-noise model grows as it falls (the edge fit under-reports its own scatter at a low ratio). 0: not
+  /// measured.
+  std::array<double, 4> contrast_to_noise{0.0, 0.0, 0.0, 0.0};
 };
 
 /// Names of the families the detector knows.
@@ -144,12 +150,19 @@ std::array<Eigen::Vector3d, 4> tagCornersInTagFrame(double size);
  * corners, and written whenever the border's polarity can be read, even when the refinement then fails
  * @param saturation optional: per refined corner, the share of the profiles across the more saturated of its two
  * edges that touched a pixel at 0 or 255 (Detection::saturation); written only when the refinement succeeds
+ * @param contrast_to_noise optional: per refined corner, the border's contrast over the image noise
+ * (Detection::contrast_to_noise): at profiles at least 2 px apart along each edge, the grey at the two ends of the
+ * edge fit's profile about the converged edge gives the profile's contrast; an edge's contrast is their mean, the
+ * noise (one figure for the tag, at least 0.3 grey levels) their scatter about a line along each edge over the share
+ * of a pixel's noise variance the bilinear reads keep; a corner's ratio is the mean contrast of its two edges over
+ * the noise. Written only when the refinement succeeds (0 when too few profiles can be read)
  * @return false (corners unchanged) when the quad is too small (edges under 8 px), an edge runs out of the image,
  * has no contrast of one sign, or the corners do not converge or move by more than 2 px
  */
 bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners, int bits_across = 8,
                    const CameraModel* camera = nullptr, std::array<Eigen::Matrix2d, 4>* fit_covariance = nullptr,
-                   std::array<double, 4>* edge_width = nullptr, std::array<double, 4>* saturation = nullptr);
+                   std::array<double, 4>* edge_width = nullptr, std::array<double, 4>* saturation = nullptr,
+                   std::array<double, 4>* contrast_to_noise = nullptr);
 
 }  // namespace tagloc
 

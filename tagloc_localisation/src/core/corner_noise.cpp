@@ -19,7 +19,8 @@ double quadSizePx(const std::array<Eigen::Vector2d, 4>& corners)
   return std::sqrt(std::abs(0.5 * area));
 }
 
-double CornerNoiseModel::biasSigma(double size_px, double viewing_angle, double edge_width) const
+double CornerNoiseModel::biasSigma(double size_px, double viewing_angle, double edge_width,
+                                   double contrast_to_noise) const
 {
   const CornerNoiseParams& p = params_;
   constexpr double kMaxAngle = 75.0 * 3.14159265358979323846 / 180.0;
@@ -27,7 +28,11 @@ double CornerNoiseModel::biasSigma(double size_px, double viewing_angle, double 
   const double small = p.small_tag_px * 50.0 / std::max(size_px, 1.0);
   const double oblique = p.oblique_px * t * t * 50.0 / std::max(size_px, 1.0);
   const double blurred = blurSigma(size_px, edge_width);
-  return std::sqrt(p.floor_px * p.floor_px + small * small + oblique * oblique + blurred * blurred);
+  const double low_contrast = contrast_to_noise > 0.0 && std::isfinite(contrast_to_noise)
+                                  ? p.low_contrast_px * 50.0 / (std::max(size_px, 1.0) * contrast_to_noise)
+                                  : 0.0;
+  return std::sqrt(p.floor_px * p.floor_px + small * small + oblique * oblique + blurred * blurred +
+                   low_contrast * low_contrast);
 }
 
 double CornerNoiseModel::blurSigma(double size_px, double edge_width) const
@@ -61,7 +66,7 @@ CornerCovariances CornerNoiseModel::cornerCovariances(const Detection& detection
   const double angle = observation ? observation->viewing_angle : 0.0;
   for (int k = 0; k < 4; ++k)
   {
-    const double b = biasSigma(size_px, angle, detection.edge_width[k]);
+    const double b = biasSigma(size_px, angle, detection.edge_width[k], detection.contrast_to_noise[k]);
     Eigen::Matrix2d F = detection.fit_covariance[k];
     if (!F.allFinite())
     {

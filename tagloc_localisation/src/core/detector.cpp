@@ -103,6 +103,14 @@ inline bool bilinear(const cv::Mat& gray, double x, double y, double* value, boo
   return true;
 }
 
+/// The share of one pixel's noise variance that a bilinear read at (x, y) keeps: the sum of its four weights squared
+/// (1 on a pixel's centre, 1/4 midway between four).
+inline double bilinearNoiseShare(double x, double y)
+{
+  const double fx = x - std::floor(x), fy = y - std::floor(y);
+  return ((1.0 - fx) * (1.0 - fx) + fx * fx) * ((1.0 - fy) * (1.0 - fy) + fy * fy);
+}
+
 /// A line through `point` along the unit vector `direction`; with a fit, the variances of its perpendicular offset
 /// at `point` and of its angle (fit-plane units), from the scatter of the fitted points.
 struct Line2
@@ -1119,7 +1127,8 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
     }
     // On the whole image, not the window: the refinement must read the same pixels whatever the crop.
     if (params_.refine_corners && refineCorners(gray, &d.corners, impl_->family.family->width_at_border, camera,
-                                                &d.fit_covariance, &d.edge_width, &d.saturation))
+                                                &d.fit_covariance, &d.edge_width, &d.saturation,
+                                                &d.contrast_to_noise))
     {
       d.refined = true;
       // the centre follows the corners: intersection of the diagonals
@@ -1185,11 +1194,79 @@ double edgeSpread2(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vect
   const double centroid = wt_sum / w_sum;
   return std::max(0.0, wtt_sum / w_sum - centroid * centroid);
 }
+/**
+ * The border's contrast-to-noise ratio at each corner of a converged quad (fit-plane corners c, outward normals from
+ * `centre`): along each edge, at profiles at least 2 px apart (so that no two reads share a pixel), the grey at the
+ * two ends of the fit's profile (t = +-(steps + 1) kProfileStepPx about the edge) gives that profile's contrast
+ * (outside - inside, times the polarity). The contrast of an edge is their mean; the image noise, one figure for the
+ * tag, is the profiles' scatter about a line along each edge (which takes out shading along the edge), over the
+ * share of a pixel's noise variance its bilinear reads keep. Corner k's ratio is the mean contrast of its two edges
+ * over that noise (at least 0.3 grey levels, the 8-bit quantisation's own). False (ratios 0) when too few profiles
+ * can be read.
+ */
+bool borderContrastToNoise(const cv::Mat& gray, const FitPlane& plane, const std::array<Eigen::Vector2d, 4>& c,
+                           int steps, int polarity, std::array<double, 4>* contrast_to_noise)
+{
+  contrast_to_noise->fill(0.0);
+  const Eigen::Vector2d centre = 0.25 * (c[0] + c[1] + c[2] + c[3]);
+  const double t_end = (steps + 1) * kProfileStepPx;
+  std::array<double, 4> contrast{};
+  double rss = 0.0, dof = 0.0;
+  for (int k = 0; k < 4; ++k)
+  {
+    const Eigen::Vector2d& a = c[k];
+    const Eigen::Vector2d& b = c[(k + 1) % 4];
+    const Eigen::Vector2d n = outwardNormal(a, b, centre);
+    const double spacing_px =
+        (1.0 - 2.0 * kEdgeEndFraction) * (plane.toPixel(b) - plane.toPixel(a)).norm() / kEdgeSamples;
+    const int stride = std::max(1, static_cast<int>(std::ceil(2.0 / std::max(spacing_px, 1e-3))));
+    // least squares of the profiles' contrast d against their place j along the edge
+    double s1 = 0.0, sj = 0.0, sjj = 0.0, sd = 0.0, sjd = 0.0, sdd = 0.0, share = 0.0;
+    for (int j = stride / 2; j < kEdgeSamples; j += stride)
+    {
+      const ProfileSample at = profileSample(plane, a, b, n, j);
+      const Eigen::Vector2d out = at.p + t_end * at.normal, in = at.p - t_end * at.normal;
+      double grey_out = 0.0, grey_in = 0.0;
+      if (!bilinear(gray, out.x(), out.y(), &grey_out) || !bilinear(gray, in.x(), in.y(), &grey_in))
+      {
+        continue;
+      }
+      const double d = polarity * (grey_out - grey_in);
+      s1 += 1.0;
+      sj += j;
+      sjj += static_cast<double>(j) * j;
+      sd += d;
+      sjd += j * d;
+      sdd += d * d;
+      share += bilinearNoiseShare(out.x(), out.y()) + bilinearNoiseShare(in.x(), in.y());
+    }
+    if (s1 < 3.0)
+    {
+      return false;
+    }
+    contrast[k] = sd / s1;
+    const double vj = sjj - sj * sj / s1, cjd = sjd - sj * sd / s1, vd = sdd - sd * sd / s1;
+    rss += std::max(0.0, vj > 0.0 ? vd - cjd * cjd / vj : vd);
+    dof += (share / s1) * (s1 - 2.0);
+  }
+  if (!(dof > 0.0))
+  {
+    return false;
+  }
+  const double noise = std::max(0.3, std::sqrt(rss / dof));
+  for (int k = 0; k < 4; ++k)
+  {
+    // corner k: edges (k + 3) % 4 and k
+    (*contrast_to_noise)[k] = std::max(0.0, 0.5 * (contrast[(k + 3) % 4] + contrast[k])) / noise;
+  }
+  return true;
+}
 }  // namespace
 
 bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_io, int bits_across,
                    const CameraModel* camera, std::array<Eigen::Matrix2d, 4>* fit_covariance,
-                   std::array<double, 4>* edge_width, std::array<double, 4>* saturation)
+                   std::array<double, 4>* edge_width, std::array<double, 4>* saturation,
+                   std::array<double, 4>* contrast_to_noise)
 {
   if (gray.empty() || gray.type() != CV_8UC1 || bits_across < 1)
   {
@@ -1327,6 +1404,10 @@ bool refineCorners(const cv::Mat& gray, std::array<Eigen::Vector2d, 4>* corners_
         return false;
       }
       *corners_io = pixels;
+      if (contrast_to_noise)
+      {
+        borderContrastToNoise(gray, plane, c, steps, polarity, contrast_to_noise);
+      }
       if (saturation)
       {
         for (int k = 0; k < 4; ++k)

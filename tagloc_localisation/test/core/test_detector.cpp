@@ -206,6 +206,78 @@ TEST(Detector, EdgeWidthGrowsWithMotionBlur)
   }
 }
 
+// The refinement measures the border's contrast over the image noise: a tag whose black and white are 127.5 grey
+// levels apart under seeded Gaussian noise of 2, 4 and 8 levels reads within 25 % of 127.5 / sigma at every corner
+// (the noise is measured from the tag's own edges), falling by about 4 times from the least noise to the most; a
+// corner with a lower ratio gets a wider corner-noise model.
+TEST(Detector, ContrastToNoiseFollowsTheImageNoise)
+{
+  const CameraModel cam = camera();
+  auto det = makeDetector(1.0);
+  std::mt19937 rng(5151);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  const tagloc::CornerNoiseModel model;
+  for (int view = 0; view < 4; ++view)
+  {
+    const Eigen::Isometry3d truth =
+        facing(0.2 * (U(rng) - 0.5), 0.2 * (U(rng) - 0.5), 1.2 + U(rng), 0.6 * U(rng), 0.4 * (U(rng) - 0.5));
+    cv::Mat clean;
+    render(truth, cam).convertTo(clean, CV_64F, 0.5, 60.0);  // black 60, white 187.5
+    std::array<double, 4> last{};
+    for (const double sigma : {2.0, 4.0, 8.0})
+    {
+      cv::Mat noise(clean.size(), CV_64F);
+      cv::theRNG().state = rng();
+      cv::randn(noise, 0.0, sigma);
+      cv::Mat img;
+      cv::Mat(clean + noise).convertTo(img, CV_8U);
+      const auto d = det->detect(img);
+      ASSERT_EQ(d.size(), 1u) << "view " << view << " sigma " << sigma;
+      ASSERT_TRUE(d[0].refined) << "view " << view << " sigma " << sigma;
+      for (int k = 0; k < 4; ++k)
+      {
+        const double expected = 127.5 / sigma;
+        EXPECT_NEAR(d[0].contrast_to_noise[k], expected, 0.25 * expected)
+            << "view " << view << " sigma " << sigma << " corner " << k;
+        if (sigma > 2.0)
+        {
+          EXPECT_LT(d[0].contrast_to_noise[k], last[k]) << "view " << view << " sigma " << sigma << " corner " << k;
+          const double size_px = tagloc::quadSizePx(d[0].corners);
+          EXPECT_GT(model.biasSigma(size_px, 0.0, 0.0, d[0].contrast_to_noise[k]),
+                    model.biasSigma(size_px, 0.0, 0.0, last[k]));
+        }
+        last[k] = d[0].contrast_to_noise[k];
+      }
+    }
+  }
+}
+
+// The corner-noise model's contrast term: low_contrast_px * 50 / (size_px * ratio) added in quadrature, twice as
+// large on a tag of half the size or at half the ratio, and none for a ratio that was not measured (0).
+TEST(CornerNoise, LowContrastTermGrowsAsTheRatioAndTheTagShrink)
+{
+  const tagloc::CornerNoiseModel model;
+  const tagloc::CornerNoiseParams& p = model.params();
+  ASSERT_GT(p.low_contrast_px, 0.0);
+  const auto extra = [&](double size_px, double ratio)
+  {
+    return std::sqrt(std::pow(model.biasSigma(size_px, 0.2, 0.0, ratio), 2) -
+                     std::pow(model.biasSigma(size_px, 0.2, 0.0, 0.0), 2));
+  };
+  EXPECT_NEAR(extra(50.0, 10.0), p.low_contrast_px / 10.0, 1e-9);
+  EXPECT_NEAR(extra(25.0, 10.0), 2.0 * p.low_contrast_px / 10.0, 1e-9);
+  EXPECT_NEAR(extra(50.0, 5.0), 2.0 * p.low_contrast_px / 10.0, 1e-9);
+  EXPECT_DOUBLE_EQ(model.biasSigma(50.0, 0.2, 0.0, std::nan("")), model.biasSigma(50.0, 0.2, 0.0, 0.0));
+  tagloc::Detection d;
+  d.refined = true;
+  d.corners = {Eigen::Vector2d(0, 0), Eigen::Vector2d(40, 0), Eigen::Vector2d(40, 40), Eigen::Vector2d(0, 40)};
+  d.contrast_to_noise = {5.0, 80.0, 0.0, 20.0};
+  const auto c = model.cornerCovariances(d, nullptr);
+  EXPECT_GT(c[0](0, 0), c[3](0, 0));
+  EXPECT_GT(c[3](1, 1), c[1](1, 1));
+  EXPECT_GT(c[1](0, 0), c[2](0, 0));
+}
+
 // The corner-noise model: blur below blur_width0_px adds nothing, above it the sigma grows with the width and
 // faster on smaller tags; a sharp and a blurred detection differ only by it.
 TEST(CornerNoise, BlurTermGrowsWithEdgeWidthAndOnSmallTags)
