@@ -2,7 +2,9 @@
 """Fits the corner-noise model of tagloc_localisation/corner_noise.h to corners measured by tagloc_corner_noise.
 
   tagloc_corner_noise --scene lab --views 600 --blur-px 12 --csv lab.csv   (and the other scenes)
-  fit_corner_noise.py lab.csv tank.csv netpen_frame.csv
+  fit_corner_noise.py [--no-contrast] lab.csv tank.csv netpen_frame.csv
+
+--no-contrast fits the model without its contrast term (low_contrast = 0, the default of CornerNoiseParams).
 
 Maximum likelihood of the 2-d Gaussian model C = fit_scale^2 F + b^2 I,
 b^2 = floor^2 + (small * 50 / size_px)^2 + (oblique * tan^2(min(angle, 75 deg)) * 50 / size_px)^2
@@ -57,14 +59,16 @@ def nll(x, d):
 
 
 def main():
-    rows = load(sys.argv[1:])
+    no_contrast = '--no-contrast' in sys.argv[1:]
+    rows = load([p for p in sys.argv[1:] if p != '--no-contrast'])
     a = np.array([r[:11] for r in rows])
     d = {'ex': a[:, 0], 'ey': a[:, 1], 'fxx': a[:, 2], 'fxy': a[:, 3], 'fyy': a[:, 4], 'size': a[:, 5],
          'angle': a[:, 6], 'blur': a[:, 7], 'width': a[:, 8], 'sat': a[:, 9], 'cnr': a[:, 10]}
-    x0 = [1.0, 0.02, 0.02, 0.01, 0.3, 0.8, 0.5]
-    res = minimize(lambda x: nll([abs(v) for v in x], d), x0, method='Nelder-Mead',
+    x0 = [1.0, 0.02, 0.02, 0.01, 0.3, 0.8, 0.0 if no_contrast else 0.5]
+    free = (lambda x: [abs(v) for v in x[:6]] + [0.0]) if no_contrast else (lambda x: [abs(v) for v in x])
+    res = minimize(lambda x: nll(free(x), d), x0, method='Nelder-Mead',
                    options={'maxiter': 20000, 'xatol': 1e-6, 'fatol': 1e-4})
-    x = [abs(v) for v in res.x]
+    x = free(res.x)
     print('corners %d; fit_scale %.3f floor_px %.4f small_tag_px %.4f oblique_px %.4f blur_px %.4f '
           'blur_width0_px %.3f low_contrast_px %.4f; -2 log L %.1f' % (len(rows), *x, res.fun))
     A, C, E = covs(x, d)

@@ -9,10 +9,12 @@
  * RMS the model predicts and the mean normalised squared error e^T C^-1 e (2 for a consistent 2-d model). --csv writes
  * one line per corner (scene, view, id, distance m, viewing angle deg, size px, refined, error x y px, edge-fit
  * covariance xx xy yy px^2, model covariance xx xy yy px^2, motion blur px, edge width of the corner, its saturation
- * share). Still frames by default; with --blur-px B, half of the views are taken while the camera turns so that the
- * image moves by up to B px during the exposure (uniform; about a random axis across the view, the exact corners those
- * of mid-exposure), rendered as the bags render motion blur (one sub-frame per 1.5 px, at most 8). No ROS master
- * needed.
+ * share, its border's contrast-to-noise ratio, the NEES of the tag pose error its four corners' errors imply under the
+ * model (linearised at the exact pose; 6 = consistent), the corner's two rows of d pixel / d pose there, ju0-5 and
+ * jv0-5, perturbation of tagCornerJacobian()). Still frames by default; with --blur-px B, half of the views are taken
+ * while the camera turns so that the image moves by up to B px during the exposure (uniform; about a random axis across
+ * the view, the exact corners those of mid-exposure), rendered as the bags render motion blur (one sub-frame per 1.5
+ * px, at most 8). No ROS master needed.
  */
 #include <algorithm>
 #include <cmath>
@@ -115,7 +117,7 @@ int main(int argc, char** argv)
   {
     out.open(csv);
     out << "scene,view,id,distance,angle_deg,size_px,refined,ex,ey,fxx,fxy,fyy,mxx,mxy,myy,blur_px,edge_width,"
-           "saturation,contrast_to_noise\n";
+           "saturation,contrast_to_noise,pose_nees,ju0,ju1,ju2,ju3,ju4,ju5,jv0,jv1,jv2,jv3,jv4,jv5\n";
   }
   std::mt19937 rng(seed);
   const auto U = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
@@ -185,6 +187,14 @@ int main(int argc, char** argv)
       ++detected;
       const auto obs = estimateTagPose(det, tag.size, camera);
       const std::array<Eigen::Matrix2d, 4> cov = model.cornerCovariances(det, obs ? &*obs : nullptr);
+      // the pose-level consistency of the model (impliedPoseNees) and d corners / d pose at the exact pose
+      std::array<Eigen::Vector2d, 4> errors;
+      for (int k = 0; k < 4; ++k)
+      {
+        errors[k] = det.corners[k] - truth->corners[k];
+      }
+      const double pose_nees = impliedPoseNees(truth->T_cam_tag, tag.size, camera, cov, errors).value_or(-1.0);
+      const auto J = tagCornerJacobian(truth->T_cam_tag, tag.size, camera);
       for (int k = 0; k < 4; ++k)
       {
         const Eigen::Vector2d e = det.corners[k] - truth->corners[k];
@@ -205,7 +215,15 @@ int main(int argc, char** argv)
               << truth->viewing_angle * 180.0 / kPi << "," << truth->size_px << "," << det.refined << "," << e.x()
               << "," << e.y() << "," << F(0, 0) << "," << F(0, 1) << "," << F(1, 1) << "," << M(0, 0) << "," << M(0, 1)
               << "," << M(1, 1) << "," << blur << "," << det.edge_width[k] << "," << det.saturation[k] << ","
-              << det.contrast_to_noise[k] << "\n";
+              << det.contrast_to_noise[k] << "," << pose_nees;
+          for (int r = 0; r < 2; ++r)
+          {
+            for (int c = 0; c < 6; ++c)
+            {
+              out << "," << (J ? (*J)(2 * k + r, c) : 0.0);
+            }
+          }
+          out << "\n";
         }
       }
     }

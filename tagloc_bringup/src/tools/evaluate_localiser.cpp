@@ -5,6 +5,7 @@
  *
  *   tagloc_evaluate_localiser --scene NAME|FILE.yaml [--adversarial N [--first-seed S]] [--fps F] [--decimate D]
  *                             [--frames-csv FILE] [--explain-mm E] [--imu] [--per-image] [--tag-noise-test P]
+ *                             [--set NAME=VALUE]...
  *
  * Without --adversarial the scene's own localisation path is played (the bags' frames); with it, the seeded
  * adversarial episodes of tagloc_bringup/adversarial.h. Frames are rendered as tagloc_make_bags renders them (motion
@@ -27,16 +28,23 @@
  * false), each image's pose alone, as the fused one was before the filter; the CSV's image_* columns are its.
  * --tag-noise-test P sets LocaliserParams::tag_noise_test of the fused estimators (the nodelet's ~tag_noise_test; 0 =
  * every tag keeps its corner model), for A/B runs against the default.
+ * --set NAME=VALUE (repeatable) sets one parameter of the fused estimators, for A/B runs: a numeric or boolean
+ * localiser parameter of the nodelet by its ROS name (e.g. decisive_chi2, evidence_time), or a constant of the
+ * corner-noise model as corner_noise/NAME (fit_scale, floor_px, small_tag_px, oblique_px, blur_px, blur_width0_px,
+ * low_contrast_px, unrefined_sigma_px; corner_noise.h).
  * --explain-mm E prints, for every frame whose fused position error exceeds E mm, each detection against the truth:
- * distance, viewing angle, size, corner error (pixels, largest of the four), the refinement's corner sigma, and what
+ * distance, viewing angle, size, corner error (pixels, largest of the four), the refinement's corner sigma, the pose
+ * NEES its corner errors imply under the corner-noise model (impliedPoseNees; 6 = consistent), and what
  * the fused estimator did with it.
  */
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <iostream>
 #include <map>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "tagloc_bringup/adversarial.h"
@@ -59,6 +67,69 @@ using namespace tagloc::sim;
 
 namespace
 {
+/**
+ * Applies one --set NAME=VALUE to the fused estimators' parameters (see the file's comment); false with *error
+ * naming what is wrong.
+ */
+bool setParameter(const std::string& assignment, LocaliserParams* params, std::string* error)
+{
+  const std::size_t eq = assignment.find('=');
+  const std::string name = assignment.substr(0, eq);
+  const std::string text = eq == std::string::npos ? "" : assignment.substr(eq + 1);
+  char* end = nullptr;
+  const double value = std::strtod(text.c_str(), &end);
+  const bool number = !text.empty() && end && *end == '\0' && std::isfinite(value);
+  const bool boolean = text == "true" || text == "false";
+  const std::map<std::string, double*> noise = {{"corner_noise/fit_scale", &params->noise.fit_scale},
+                                                {"corner_noise/floor_px", &params->noise.floor_px},
+                                                {"corner_noise/small_tag_px", &params->noise.small_tag_px},
+                                                {"corner_noise/oblique_px", &params->noise.oblique_px},
+                                                {"corner_noise/blur_px", &params->noise.blur_px},
+                                                {"corner_noise/blur_width0_px", &params->noise.blur_width0_px},
+                                                {"corner_noise/low_contrast_px", &params->noise.low_contrast_px},
+                                                {"corner_noise/unrefined_sigma_px", &params->noise.unrefined_sigma_px}};
+  bool found = false, ok = false;
+  if (const auto it = noise.find(name); it != noise.end())
+  {
+    found = true;
+    ok = number;
+    if (ok)
+    {
+      *it->second = value;
+    }
+  }
+  LocalisationParams all;
+  all.localiser = *params;
+  visitParameters(all,
+                  [&](const std::string& key, auto& field)
+                  {
+                    using T = std::decay_t<decltype(field)>;
+                    if (key != name || found)
+                    {
+                      return;
+                    }
+                    found = true;
+                    if constexpr (std::is_same_v<T, bool>)
+                    {
+                      ok = boolean;
+                      field = text == "true";
+                    }
+                    else if constexpr (std::is_arithmetic_v<T>)
+                    {
+                      ok = number;
+                      field = static_cast<T>(value);
+                    }
+                  });
+  if (!found || !ok)
+  {
+    *error = !found ? "--set " + assignment + ": no such parameter"
+                    : "--set " + assignment + ": not a value of that parameter (a number, or true / false)";
+    return false;
+  }
+  *params = all.localiser;
+  return true;
+}
+
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kDeg = kPi / 180.0;
 
@@ -116,6 +187,7 @@ int main(int argc, char** argv)
   double fps = 10.0, decimate = 2.0, explain_mm = -1.0;
   bool with_imu = false, with_per_image = false;
   double tag_noise_test = LocaliserParams().tag_noise_test;
+  std::vector<std::string> assignments;
   for (int i = 1; i < argc; ++i)
   {
     const std::string a = argv[i];
@@ -140,11 +212,13 @@ int main(int argc, char** argv)
       with_per_image = true;
     else if (a == "--tag-noise-test" && has)
       tag_noise_test = std::atof(argv[++i]);
+    else if (a == "--set" && has)
+      assignments.push_back(argv[++i]);
     else
     {
       std::cerr << "usage: tagloc_evaluate_localiser --scene NAME|FILE.yaml [--adversarial N [--first-seed S]] "
                    "[--fps F] [--decimate D] [--frames-csv FILE] [--explain-mm E] [--imu] [--per-image] "
-                   "[--tag-noise-test P]\n";
+                   "[--tag-noise-test P] [--set NAME=VALUE]...\n";
       return 2;
     }
   }
@@ -188,6 +262,14 @@ int main(int argc, char** argv)
   const Eigen::Isometry3d T_map_scene = invert(scene.T_scene_map());
   LocaliserParams fp, bp;
   fp.tag_noise_test = tag_noise_test;
+  for (const std::string& assignment : assignments)
+  {
+    if (!setParameter(assignment, &fp, &error))
+    {
+      std::cerr << "tagloc_evaluate_localiser: " << error << "\n";
+      return 2;
+    }
+  }
   bp.estimator = Estimator::kBestTag;
   LocaliserParams ip = fp;
   ip.motion_filter = false;
@@ -438,12 +520,12 @@ int main(int argc, char** argv)
       // the camera's motion at the frame (central difference over 10 ms of the path)
       const Eigen::Isometry3d A = path->cameraPose(t - 0.005), B = path->cameraPose(t + 0.005);
       std::printf(
-          "frame %u t %.1f: fused %.1f mm %.2f deg (sigma %.1f mm %.2f deg, NEES %.1f, %d used, start tag %d%s), "
-          "best_tag %.1f mm; camera %.2f m/s %.1f deg/s\n",
+          "frame %u t %.1f: fused %.1f mm %.2f deg (sigma %.1f mm %.2f deg, NEES %.1f, %d used, start tag %d%s, "
+          "%d candidates, alternatives' probability %.3g), best_tag %.1f mm; camera %.2f m/s %.1f deg/s\n",
           k, t, 1e3 * err[0], rot[0], 1e3 * largestSigma(e[0].covariance.topLeftCorner<3, 3>()),
           largestSigma(e[0].covariance.bottomRightCorner<3, 3>()) / kDeg, ne[0], e[0].num_used, e[0].initial_tag,
-          e[0].initial_alt ? " alt" : "", 1e3 * err[1], (B.translation() - A.translation()).norm() / 0.01,
-          rotationDistance(A, B) / 0.01 / kDeg);
+          e[0].initial_alt ? " alt" : "", e[0].candidates, e[0].alternative_probability, 1e3 * err[1],
+          (B.translation() - A.translation()).norm() / 0.01, rotationDistance(A, B) / 0.01 / kDeg);
       for (const Detection& d : detections)
       {
         const TagView* v = nullptr;
@@ -451,7 +533,19 @@ int main(int argc, char** argv)
         {
           v = w.id == d.id ? &w : v;
         }
-        double corner_err = -1.0, sigma = 0.0, edge = 0.0, saturation = 0.0;
+        double corner_err = -1.0, sigma = 0.0, edge = 0.0, saturation = 0.0, implied = -1.0;
+        if (v)
+        {
+          const auto obs = estimateTagPose(d, v->size, camera);
+          std::array<Eigen::Vector2d, 4> errors;
+          for (int c = 0; c < 4; ++c)
+          {
+            errors[c] = d.corners[c] - v->corners[c];
+          }
+          implied = impliedPoseNees(v->T_cam_tag, v->size, camera,
+                                    CornerNoiseModel(fp.noise).cornerCovariances(d, obs ? &*obs : nullptr), errors)
+                        .value_or(-1.0);
+        }
         for (int c = 0; c < 4; ++c)
         {
           corner_err = v ? std::max(corner_err, (d.corners[c] - v->corners[c]).norm()) : -1.0;
@@ -469,9 +563,9 @@ int main(int argc, char** argv)
         }
         std::printf(
             "  tag %d: %.2f m %.0f deg %.0f px, corner error %.3f px, fit sigma %.3f px, edge width %.2f px, "
-            "saturated %.2f, margin %.0f: %s\n",
+            "saturated %.2f, margin %.0f, its corners' pose NEES %.1f: %s\n",
             d.id, v ? v->distance : -1.0, v ? v->viewing_angle / kDeg : -1.0, v ? v->size_px : -1.0, corner_err, sigma,
-            edge, saturation, d.decision_margin, status.c_str());
+            edge, saturation, d.decision_margin, implied, status.c_str());
       }
     }
     if (csv)

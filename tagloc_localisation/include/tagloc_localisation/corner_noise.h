@@ -22,7 +22,8 @@
  * contrast_to_noise is the border's contrast over the image noise that the refinement measured at the corner
  * (Detection::contrast_to_noise): the edge fit's scatter shrinks with the noise itself at a low ratio (each profile's
  * window is centred on the fitted line, so the noise's share of the gradient pulls the centroids toward it), which
- * leaves far tags in turbid water under-reported; a corner whose ratio was not measured (0) gets no such term.
+ * leaves far tags in turbid water under-reported; a corner whose ratio was not measured (0) gets no such term. The
+ * term is off by default (low_contrast_px 0; see CornerNoiseParams).
  *
  * The constants are calibrated against the renderer's exact corners over distances, angles and the bundled scenes'
  * cameras and water (`tagloc_corner_noise`, docs/accuracy/localisation.md). A corner that was not refined gets the
@@ -47,14 +48,17 @@ struct CornerNoiseParams
 {
   double fixed_sigma_px = 0.0;  ///< > 0: every corner gets this sigma (pixels, per axis) and the model is off
   // Calibrated by tagloc_corner_noise + fit_corner_noise.py over the bundled scenes (docs/accuracy/localisation.md).
-  double fit_scale = 1.306;         ///< multiplies the edge fit's standard deviation
-  double floor_px = 0.0;            ///< isotropic floor, pixels
-  double small_tag_px = 0.0054;     ///< bias sigma of a 50 px tag, growing as 1 / size, pixels
-  double oblique_px = 0.0014;       ///< bias sigma of a 50 px tag per tan^2 of its viewing angle, pixels
-  double blur_px = 0.2408;          ///< bias sigma of a 50 px tag per cubed pixel of edge width above blur_width0_px
-  double blur_width0_px = 0.704;    ///< edge width below which blur adds no bias, pixels
-  double low_contrast_px = 0.507;   ///< sigma of a 50 px tag at a border contrast-to-noise ratio of 1, growing as
-                                    ///< 1 / (size_px * ratio), pixels (Detection::contrast_to_noise)
+  double fit_scale = 1.263;       ///< multiplies the edge fit's standard deviation
+  double floor_px = 0.0395;       ///< isotropic floor, pixels
+  double small_tag_px = 0.0;      ///< bias sigma of a 50 px tag, growing as 1 / size, pixels
+  double oblique_px = 0.0071;     ///< bias sigma of a 50 px tag per tan^2 of its viewing angle, pixels
+  double blur_px = 0.0803;        ///< bias sigma of a 50 px tag per cubed pixel of edge width above blur_width0_px
+  double blur_width0_px = 0.377;  ///< edge width below which blur adds no bias, pixels
+  /// sigma of a 50 px tag at a border contrast-to-noise ratio of 1, growing as 1 / (size_px * ratio), pixels
+  /// (Detection::contrast_to_noise). Off by default: fitted with the other constants it makes the corners consistent
+  /// at every ratio (0.507 px, docs/accuracy/localisation.md), but the tighter high-contrast corners that come with it
+  /// let the single-tag branch choice commit to a wrong branch more often; kept off until that choice copes.
+  double low_contrast_px = 0.0;
   double unrefined_sigma_px = 0.3;  ///< libapriltag's corners without the edge fit, pixels
 };
 

@@ -63,6 +63,18 @@ std::optional<Matrix6d> tagPoseInformation(const Eigen::Isometry3d& T_cam_tag, d
                                            const std::array<Eigen::Vector2d, 4>* linearise_at = nullptr);
 
 /**
+ * @brief How consistent a corner-noise model is at the pose level: the NEES d^T I d of the tag pose error d = I^-1
+ * sum_k J_k^T C_k^-1 e_k that corner errors e_k (measured - exact, pixels) imply, linearised at the exact pose
+ * T_cam_tag (J, I as tagPoseInformation at the projected corners). 6 on average for a model that holds over the
+ * 6 dof, whatever the correlation of the corners' errors does to the per-corner figures. Used by the evaluation
+ * tools against the renderer's exact corners.
+ * @return nothing when tagPoseInformation gives none
+ */
+std::optional<double> impliedPoseNees(const Eigen::Isometry3d& T_cam_tag, double size, const CameraModel& camera,
+                                      const std::array<Eigen::Matrix2d, 4>& corner_covariances,
+                                      const std::array<Eigen::Vector2d, 4>& corner_errors);
+
+/**
  * @brief The quality gates of one tag observation: the one set that both registration and localisation apply
  * (registration with these defaults, read from its ~max_hamming ... ~image_border parameters; the localiser builds
  * them from LocaliserParams, where 0 disables a gate). A gate whose threshold is infinite (minimum: -infinity) never

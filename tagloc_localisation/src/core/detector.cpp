@@ -1127,8 +1127,7 @@ std::vector<Detection> Detector::detect(const cv::Mat& gray, const cv::Rect& roi
     }
     // On the whole image, not the window: the refinement must read the same pixels whatever the crop.
     if (params_.refine_corners && refineCorners(gray, &d.corners, impl_->family.family->width_at_border, camera,
-                                                &d.fit_covariance, &d.edge_width, &d.saturation,
-                                                &d.contrast_to_noise))
+                                                &d.fit_covariance, &d.edge_width, &d.saturation, &d.contrast_to_noise))
     {
       d.refined = true;
       // the centre follows the corners: intersection of the diagonals

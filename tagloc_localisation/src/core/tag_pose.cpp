@@ -162,6 +162,24 @@ std::optional<Matrix6d> tagPoseInformation(const Eigen::Isometry3d& T_cam_tag, d
   return information;
 }
 
+std::optional<double> impliedPoseNees(const Eigen::Isometry3d& T_cam_tag, double size, const CameraModel& camera,
+                                      const std::array<Eigen::Matrix2d, 4>& corner_covariances,
+                                      const std::array<Eigen::Vector2d, 4>& corner_errors)
+{
+  const auto J = tagCornerJacobian(T_cam_tag, size, camera);
+  const auto information = tagPoseInformation(T_cam_tag, size, camera, corner_covariances);
+  if (!J || !information)
+  {
+    return std::nullopt;
+  }
+  Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
+  for (int k = 0; k < 4; ++k)
+  {
+    g += J->block<2, 6>(2 * k, 0).transpose() * corner_covariances[k].ldlt().solve(corner_errors[k]);
+  }
+  return g.dot(information->ldlt().solve(g));
+}
+
 double borderDistance(const std::array<Eigen::Vector2d, 4>& corners, const CameraModel& camera)
 {
   double m = std::numeric_limits<double>::infinity();

@@ -209,14 +209,16 @@ TEST(Detector, EdgeWidthGrowsWithMotionBlur)
 // The refinement measures the border's contrast over the image noise: a tag whose black and white are 127.5 grey
 // levels apart under seeded Gaussian noise of 2, 4 and 8 levels reads within 25 % of 127.5 / sigma at every corner
 // (the noise is measured from the tag's own edges), falling by about 4 times from the least noise to the most; a
-// corner with a lower ratio gets a wider corner-noise model.
+// corner with a lower ratio gets a wider corner-noise model when its contrast term is on.
 TEST(Detector, ContrastToNoiseFollowsTheImageNoise)
 {
   const CameraModel cam = camera();
   auto det = makeDetector(1.0);
   std::mt19937 rng(5151);
   std::uniform_real_distribution<double> U(0.0, 1.0);
-  const tagloc::CornerNoiseModel model;
+  tagloc::CornerNoiseParams params;
+  params.low_contrast_px = 0.507;
+  const tagloc::CornerNoiseModel model(params);
   for (int view = 0; view < 4; ++view)
   {
     const Eigen::Isometry3d truth =
@@ -256,9 +258,10 @@ TEST(Detector, ContrastToNoiseFollowsTheImageNoise)
 // large on a tag of half the size or at half the ratio, and none for a ratio that was not measured (0).
 TEST(CornerNoise, LowContrastTermGrowsAsTheRatioAndTheTagShrink)
 {
-  const tagloc::CornerNoiseModel model;
+  tagloc::CornerNoiseParams params;
+  params.low_contrast_px = 0.507;  // the value the calibration fits with the other constants
+  const tagloc::CornerNoiseModel model(params);
   const tagloc::CornerNoiseParams& p = model.params();
-  ASSERT_GT(p.low_contrast_px, 0.0);
   const auto extra = [&](double size_px, double ratio)
   {
     return std::sqrt(std::pow(model.biasSigma(size_px, 0.2, 0.0, ratio), 2) -

@@ -289,6 +289,56 @@ TEST(TagPose, CornerJacobianIsTheDerivativeOfTheProjectedCorners)
   EXPECT_FALSE(tagloc::tagCornerJacobian(behind, 0.2, zed()));
 }
 
+// The pose NEES that corner errors imply: seeded errors drawn from the corners' own covariances (anisotropic, one per
+// corner) give a mean of 6 over 3000 draws (the chi-square of the pose's 6 dof, standard error 0.06), the same errors
+// under covariances twice as wide in sigma 6 / 4, and errors along the pose's own directions (J d) the NEES of d
+// under the information.
+TEST(TagPose, ImpliedPoseNeesIsChiSquareWithSixDof)
+{
+  const CameraModel cam = zed();
+  std::mt19937 rng(8080);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  const Eigen::Isometry3d T = facing(0.2, -0.1, 2.0, 0.5, 0.3);
+  std::array<Eigen::Matrix2d, 4> C, wide;
+  for (int k = 0; k < 4; ++k)
+  {
+    Eigen::Matrix2d A;
+    A << 0.05 + 0.02 * k, 0.01, -0.02, 0.03;
+    C[k] = A * A.transpose();
+    wide[k] = 4.0 * C[k];
+  }
+  double sum = 0.0, sum_wide = 0.0;
+  constexpr int kDraws = 3000;
+  for (int i = 0; i < kDraws; ++i)
+  {
+    std::array<Eigen::Vector2d, 4> e;
+    for (int k = 0; k < 4; ++k)
+    {
+      e[k] = C[k].llt().matrixL() * Eigen::Vector2d(n01(rng), n01(rng));
+    }
+    const auto q = tagloc::impliedPoseNees(T, 0.2, cam, C, e);
+    const auto q_wide = tagloc::impliedPoseNees(T, 0.2, cam, wide, e);
+    ASSERT_TRUE(q && q_wide);
+    sum += *q;
+    sum_wide += *q_wide;
+  }
+  EXPECT_NEAR(sum / kDraws, 6.0, 0.3);
+  EXPECT_NEAR(sum_wide / kDraws, 1.5, 0.075);
+  const auto J = tagloc::tagCornerJacobian(T, 0.2, cam);
+  const auto I = tagloc::tagPoseInformation(T, 0.2, cam, C);
+  ASSERT_TRUE(J && I);
+  tagloc::Vector6d d;
+  d << 0.002, -0.001, 0.004, 0.01, -0.02, 0.005;
+  std::array<Eigen::Vector2d, 4> e;
+  for (int k = 0; k < 4; ++k)
+  {
+    e[k] = J->block<2, 6>(2 * k, 0) * d;
+  }
+  const auto q = tagloc::impliedPoseNees(T, 0.2, cam, C, e);
+  ASSERT_TRUE(q);
+  EXPECT_NEAR(*q, d.dot(*I * d), 1e-9 * d.dot(*I * d));
+}
+
 TEST(TagPose, ReprojectionErrorMeasuresPixels)
 {
   const CameraModel cam = zed();
