@@ -34,8 +34,11 @@
  * low_contrast_px, unrefined_sigma_px; corner_noise.h).
  * --explain-mm E prints, for every frame whose fused position error exceeds E mm, each detection against the truth:
  * distance, viewing angle, size, corner error (pixels, largest of the four), the refinement's corner sigma, the pose
- * NEES its corner errors imply under the corner-noise model (impliedPoseNees; 6 = consistent), and what
- * the fused estimator did with it.
+ * NEES its corner errors imply under the corner-noise model (impliedPoseNees; 6 = consistent), its corners'
+ * chi-square at the exact pose and at the fused image pose, the NEES of that image pose's T_cam_tag against the exact
+ * one under the corners' information there (tagPoseInformation; right perturbation in the tag frame), and what the
+ * fused estimator did with it; per frame also the candidate poses the image left, the alternatives' probability and
+ * (with --per-image, else -1) the per-image estimator's NEES.
  */
 #include <cmath>
 #include <cstdio>
@@ -521,10 +524,11 @@ int main(int argc, char** argv)
       const Eigen::Isometry3d A = path->cameraPose(t - 0.005), B = path->cameraPose(t + 0.005);
       std::printf(
           "frame %u t %.1f: fused %.1f mm %.2f deg (sigma %.1f mm %.2f deg, NEES %.1f, %d used, start tag %d%s, "
-          "%d candidates, alternatives' probability %.3g), best_tag %.1f mm; camera %.2f m/s %.1f deg/s\n",
+          "%d candidates, alternatives' probability %.3g; per image NEES %.1f), best_tag %.1f mm; camera %.2f m/s %.1f "
+          "deg/s\n",
           k, t, 1e3 * err[0], rot[0], 1e3 * largestSigma(e[0].covariance.topLeftCorner<3, 3>()),
           largestSigma(e[0].covariance.bottomRightCorner<3, 3>()) / kDeg, ne[0], e[0].num_used, e[0].initial_tag,
-          e[0].initial_alt ? " alt" : "", e[0].candidates, e[0].alternative_probability, 1e3 * err[1],
+          e[0].initial_alt ? " alt" : "", e[0].candidates, e[0].alternative_probability, ne[3], 1e3 * err[1],
           (B.translation() - A.translation()).norm() / 0.01, rotationDistance(A, B) / 0.01 / kDeg);
       for (const Detection& d : detections)
       {
@@ -533,7 +537,8 @@ int main(int argc, char** argv)
         {
           v = w.id == d.id ? &w : v;
         }
-        double corner_err = -1.0, sigma = 0.0, edge = 0.0, saturation = 0.0, implied = -1.0;
+        double corner_err = -1.0, sigma = 0.0, edge = 0.0, saturation = 0.0, implied = -1.0, chi2_truth = -1.0,
+               chi2_image = -1.0, tag_nees = -1.0;
         if (v)
         {
           const auto obs = estimateTagPose(d, v->size, camera);
@@ -542,9 +547,26 @@ int main(int argc, char** argv)
           {
             errors[c] = d.corners[c] - v->corners[c];
           }
-          implied = impliedPoseNees(v->T_cam_tag, v->size, camera,
-                                    CornerNoiseModel(fp.noise).cornerCovariances(d, obs ? &*obs : nullptr), errors)
-                        .value_or(-1.0);
+          const CornerCovariances cov = CornerNoiseModel(fp.noise).cornerCovariances(d, obs ? &*obs : nullptr);
+          implied = impliedPoseNees(v->T_cam_tag, v->size, camera, cov, errors).value_or(-1.0);
+          // the corners' chi-square under the model at the exact pose and at the fused image pose
+          const auto found = map.tags.find(d.id);
+          const auto corners = tagCornersInTagFrame(v->size);
+          chi2_truth = chi2_image = 0.0;
+          const Eigen::Isometry3d T_cam_tag =
+              found != map.tags.end() ? invert(e[0].image_T_world_cam) * found->second.T_world_tag : v->T_cam_tag;
+          // the tag-frame NEES of the image's pose against the truth, under the corners' information at that pose
+          if (const auto info = tagPoseInformation(T_cam_tag, v->size, camera, cov, &d.corners))
+          {
+            const Vector6d delta = toVector(invert(T_cam_tag) * v->T_cam_tag);
+            tag_nees = delta.dot(*info * delta);
+          }
+          for (int c = 0; c < 4; ++c)
+          {
+            const Eigen::Vector2d at_image = d.corners[c] - camera.project(T_cam_tag * corners[c]);
+            chi2_truth += errors[c].dot(cov[c].ldlt().solve(errors[c]));
+            chi2_image += at_image.dot(cov[c].ldlt().solve(at_image));
+          }
         }
         for (int c = 0; c < 4; ++c)
         {
@@ -563,9 +585,10 @@ int main(int argc, char** argv)
         }
         std::printf(
             "  tag %d: %.2f m %.0f deg %.0f px, corner error %.3f px, fit sigma %.3f px, edge width %.2f px, "
-            "saturated %.2f, margin %.0f, its corners' pose NEES %.1f: %s\n",
+            "saturated %.2f, margin %.0f, its corners' pose NEES %.1f, chi-square %.1f at the truth, %.1f at the "
+            "image's pose, tag-frame NEES %.1f: %s\n",
             d.id, v ? v->distance : -1.0, v ? v->viewing_angle / kDeg : -1.0, v ? v->size_px : -1.0, corner_err, sigma,
-            edge, saturation, d.decision_margin, implied, status.c_str());
+            edge, saturation, d.decision_margin, implied, chi2_truth, chi2_image, tag_nees, status.c_str());
       }
     }
     if (csv)
