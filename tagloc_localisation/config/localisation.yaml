@@ -32,6 +32,7 @@ prior_translation_sigma: 0.1  # double, m: motion between consecutive images for
 prior_rotation_sigma: 0.1     # double, rad
 evidence_time: 3.0            # double, s: memory of a track's accumulated evidence
 max_alternative_probability: 0.01  # double 0..1: a pose whose other candidates keep more probability is refused
+lone_tag_sigma_points: true  # bool: a pose on one tag gets its covariance through the exact map (sigma points)
 motion_filter: true           # bool, fused: ~pose from a constant-velocity filter over the images' poses (false: each image alone)
 motion_acceleration_noise: 1.0          # double, m/s^2/sqrt(Hz): the vehicle's white acceleration
 motion_angular_acceleration_noise: 1.0  # double, rad/s^2/sqrt(Hz)

@@ -585,8 +585,10 @@ TEST(FusedPose, SingleTagStreakFollowsBothBranchesAndCoversTheAlternative)
   EXPECT_GT(best_flips, frames / 20) << "the scenario must be ambiguous for the test to mean something";
   EXPECT_LE(fused_flips, best_flips / 2);
   EXPECT_LE(longest, 10);
-  EXPECT_GT(nees_sum / frames, 2.0);
-  EXPECT_LT(nees_sum / frames, 12.0);
+  // consistent (4-8) with the lone tag's covariance carried through the exact map (LocaliserParams::
+  // lone_tag_sigma_points; linearised it is 10.9 here)
+  EXPECT_GT(nees_sum / frames, 4.0);
+  EXPECT_LT(nees_sum / frames, 8.0);
 }
 
 TEST(FusedPose, MotionFilterFillsInTheSwingOfAFarSingleTag)
@@ -805,6 +807,9 @@ TEST(FusedPose, AttitudePriorSeparatesTheBranchesOfAFarSingleTag)
   EXPECT_LT(plain_c.published, frames * 19 / 20) << "the scenario must be ambiguous for the test to mean something";
   EXPECT_GT(plain_c.flips, 0);
   EXPECT_EQ(plain_c.used + plain_c.rejected, 0);
+  // without the prior the lone tag's covariance holds (4-8; linearised instead of through the exact map it is 13.3)
+  EXPECT_GT(plain_c.nees / plain_c.published, 4.0);
+  EXPECT_LT(plain_c.nees / plain_c.published, 8.0);
   // gravity alone: more published, fewer mirrored
   EXPECT_GT(gravity_c.published, plain_c.published);
   EXPECT_LE(gravity_c.flips, plain_c.flips);

@@ -169,7 +169,7 @@ TEST(LocalisationDefaults, TheListHoldsEveryParameterOnce)
   {
     EXPECT_TRUE(names.count(name)) << "launch arg " << name << " is not a parameter";
   }
-  EXPECT_EQ(names.size(), 89u);
+  EXPECT_EQ(names.size(), 90u);
   // The wrapper reads exactly that list: readParameters() has no parameter name of its own.
   const std::string source = readFile(kDir + "/src/localisation_ros.cpp");
   const auto begin = source.find("bool LocalisationRos::readParameters()");

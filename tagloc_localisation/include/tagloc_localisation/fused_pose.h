@@ -96,6 +96,10 @@ struct LocaliserParams
   /// published with the mixture's covariance; 1 = never refused. The default refuses every ambiguous pose (the
   /// ambiguous flag's 1 %): measured in docs/accuracy/localisation.md.
   double max_alternative_probability = 0.01;
+  /// Fused: the covariance of a pose on one tag (no attitude prior) is carried from the tag's frame to the published
+  /// convention through the exact map by sigma points (fused_pose.cpp, loneTagCovariance) instead of linearised:
+  /// the tag turning about its centre moves the vehicle on a circle. false = linearised.
+  bool lone_tag_sigma_points = true;
   /// Fused, with an AttitudePrior: the prior is an outlier for this image, and not used, when the best joint cost
   /// (corners and prior, each candidate solved again with it) exceeds the corners' best alone by more than this: no
   /// candidate pose agrees with both (16 = 99.97 % for 2 degrees of freedom, 99.89 % for 3 with a heading).

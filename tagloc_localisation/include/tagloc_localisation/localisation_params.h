@@ -118,6 +118,7 @@ void visitParameters(LocalisationParams& p, Visitor&& visit)
   visit("eq6_distance_scale", l.weights.distance_scale);
   visit("eq6_angle_scale", l.weights.angle_scale);
   visit("max_alternative_probability", l.max_alternative_probability);
+  visit("lone_tag_sigma_points", l.lone_tag_sigma_points);
   visit("motion_filter", l.motion_filter);
   visit("motion_acceleration_noise", l.motion.acceleration_noise);
   visit("motion_angular_acceleration_noise", l.motion.angular_acceleration_noise);

@@ -135,6 +135,55 @@ double tagChi2(const TagCorners& c, const CameraModel& camera, const Eigen::Isom
   return chi2;
 }
 
+/**
+ * The covariance of a pose that rests on one tag, in the published convention (the file comment's e = [dp, dtheta]
+ * of the vehicle in the world) carried through the exact map instead of its linearisation. A lone tag's pose is
+ * weakest along the tag turning about an axis in its face (the camera orbiting the tag); several degrees of that at a
+ * few metres move the vehicle on a circle about the tag, a curve that a covariance linearised at the pose cannot
+ * hold (the position leaves the tangent by centimetres where the depth sigma is millimetres). The tag-frame Gaussian
+ * of the corners (tagPoseInformation, right perturbation) is mapped by its 12 sigma points at +-sqrt(6) sigma along
+ * its eigenvectors (weights 1/12 each) to the vehicle pose's error about the estimate, and their second moment is the
+ * covariance (never narrower than `linearised` along any direction: the larger of the two is kept per direction by
+ * adding the positive part of the difference). `corner_covariances` are the tag's (pixels^2, scaled as used).
+ */
+Matrix6d loneTagCovariance(const Matrix6d& linearised, const MapTag& tag, const Detection& detection,
+                           const CornerCovariances& corner_covariances, const CameraModel& camera,
+                           const Eigen::Isometry3d& T_world_cam, const Eigen::Isometry3d& T_base_cam)
+{
+  const Eigen::Isometry3d T_cam_tag = invert(T_world_cam) * tag.T_world_tag;
+  const auto information = tagPoseInformation(T_cam_tag, tag.size, camera, corner_covariances, &detection.corners);
+  const auto tag_cov = information ? symmetricInverse(*information, SmallEigenvalues::kFail) : std::nullopt;
+  if (!tag_cov)
+  {
+    return linearised;
+  }
+  const Eigen::SelfAdjointEigenSolver<Matrix6d> eig(*tag_cov);
+  if (eig.info() != Eigen::Success || !(eig.eigenvalues().minCoeff() > 0.0))
+  {
+    return linearised;
+  }
+  const Eigen::Isometry3d T_world_base = vehiclePoseFromCamera(T_world_cam, T_base_cam);
+  Matrix6d moment = Matrix6d::Zero();
+  for (int k = 0; k < 6; ++k)
+  {
+    const Vector6d axis = std::sqrt(6.0 * eig.eigenvalues()(k)) * eig.eigenvectors().col(k);
+    for (const double sign : {-1.0, 1.0})
+    {
+      const Eigen::Isometry3d T_world_cam_k = tag.T_world_tag * invert(T_cam_tag * fromVector(sign * axis));
+      const Vector6d e = poseError(vehiclePoseFromCamera(T_world_cam_k, T_base_cam), T_world_base);
+      moment += (1.0 / 12.0) * e * e.transpose();
+    }
+  }
+  const Eigen::SelfAdjointEigenSolver<Matrix6d> extra(0.5 * (moment - linearised + (moment - linearised).transpose()));
+  if (extra.info() != Eigen::Success)
+  {
+    return linearised;
+  }
+  const Matrix6d widened = linearised + extra.eigenvectors() * extra.eigenvalues().cwiseMax(0.0).asDiagonal() *
+                                            extra.eigenvectors().transpose();
+  return 0.5 * (widened + widened.transpose());
+}
+
 /// Whitened pixel residual of corner k of c for the point p (camera frame) through the ideal pinhole (fx, fy, cx, cy):
 /// W_k (pinhole(p) - ideal_k). False when p is not in front of the camera.
 template <typename T>
@@ -1287,6 +1336,17 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
     return result;
   }
   result.covariance = *cov;
+  if (params_.lone_tag_sigma_points && inliers.size() == 1 && !result.attitude_used)
+  {
+    const int j = inliers.front();
+    CornerCovariances scaled = covariances[j];
+    for (Eigen::Matrix2d& C : scaled)
+    {
+      C *= pick.scale[j];
+    }
+    result.covariance = loneTagCovariance(result.covariance, map.tags.at(observations[j].detection.id),
+                                          observations[j].detection, scaled, camera, T_world_cam, T_base_cam);
+  }
   double total = 0.0;
   for (const Candidate& c : possible)
   {
