@@ -197,7 +197,7 @@ int main(int argc, char** argv)
       const auto J = tagCornerJacobian(truth->T_cam_tag, tag.size, camera);
       for (int k = 0; k < 4; ++k)
       {
-        const Eigen::Vector2d e = det.corners[k] - truth->corners[k];
+        const Eigen::Vector2d& e = errors[k];
         const Eigen::Matrix2d& F = det.fit_covariance[k];
         const Eigen::Matrix2d& M = cov[k];
         const double nees = e.dot(M.inverse() * e);

@@ -27,7 +27,7 @@
  * --per-image adds "fused per image": the fused estimator without its motion filter (LocaliserParams::motion_filter
  * false), each image's pose alone, as the fused one was before the filter; the CSV's image_* columns are its.
  * --tag-noise-test P sets LocaliserParams::tag_noise_test of the fused estimators (the nodelet's ~tag_noise_test; 0 =
- * every tag keeps its corner model), for A/B runs against the default.
+ * every tag keeps its corner model), for A/B runs against the default: the same as --set tag_noise_test=P.
  * --set NAME=VALUE (repeatable) sets one parameter of the fused estimators, for A/B runs: a numeric or boolean
  * localiser parameter of the nodelet by its ROS name (e.g. decisive_chi2, evidence_time), or a constant of the
  * corner-noise model as corner_noise/NAME (fit_scale, floor_px, small_tag_px, oblique_px, blur_px, blur_width0_px,
@@ -189,7 +189,6 @@ int main(int argc, char** argv)
   adv.count = 0;
   double fps = 10.0, decimate = 2.0, explain_mm = -1.0;
   bool with_imu = false, with_per_image = false;
-  double tag_noise_test = LocaliserParams().tag_noise_test;
   std::vector<std::string> assignments;
   for (int i = 1; i < argc; ++i)
   {
@@ -214,7 +213,7 @@ int main(int argc, char** argv)
     else if (a == "--per-image")
       with_per_image = true;
     else if (a == "--tag-noise-test" && has)
-      tag_noise_test = std::atof(argv[++i]);
+      assignments.push_back(std::string("tag_noise_test=") + argv[++i]);
     else if (a == "--set" && has)
       assignments.push_back(argv[++i]);
     else
@@ -264,7 +263,6 @@ int main(int argc, char** argv)
   const TagMap map = scene.truthMap();
   const Eigen::Isometry3d T_map_scene = invert(scene.T_scene_map());
   LocaliserParams fp, bp;
-  fp.tag_noise_test = tag_noise_test;
   for (const std::string& assignment : assignments)
   {
     if (!setParameter(assignment, &fp, &error))
@@ -530,6 +528,7 @@ int main(int argc, char** argv)
           largestSigma(e[0].covariance.bottomRightCorner<3, 3>()) / kDeg, ne[0], e[0].num_used, e[0].initial_tag,
           e[0].initial_alt ? " alt" : "", e[0].candidates, e[0].alternative_probability, ne[3], 1e3 * err[1],
           (B.translation() - A.translation()).norm() / 0.01, rotationDistance(A, B) / 0.01 / kDeg);
+      const CornerNoiseModel noise_model(fp.noise);
       for (const Detection& d : detections)
       {
         const TagView* v = nullptr;
@@ -537,35 +536,44 @@ int main(int argc, char** argv)
         {
           v = w.id == d.id ? &w : v;
         }
+        const TagObservation* o = nullptr;  // the detection's own pose solution, as the localisers got it
+        for (const TagObservation& x : obs)
+        {
+          o = x.detection.id == d.id ? &x : o;
+        }
         double corner_err = -1.0, sigma = 0.0, edge = 0.0, saturation = 0.0, implied = -1.0, chi2_truth = -1.0,
                chi2_image = -1.0, tag_nees = -1.0;
         if (v)
         {
-          const auto obs = estimateTagPose(d, v->size, camera);
           std::array<Eigen::Vector2d, 4> errors;
           for (int c = 0; c < 4; ++c)
           {
             errors[c] = d.corners[c] - v->corners[c];
           }
-          const CornerCovariances cov = CornerNoiseModel(fp.noise).cornerCovariances(d, obs ? &*obs : nullptr);
+          const CornerCovariances cov = noise_model.cornerCovariances(d, o);
           implied = impliedPoseNees(v->T_cam_tag, v->size, camera, cov, errors).value_or(-1.0);
-          // the corners' chi-square under the model at the exact pose and at the fused image pose
-          const auto found = map.tags.find(d.id);
-          const auto corners = tagCornersInTagFrame(v->size);
-          chi2_truth = chi2_image = 0.0;
-          const Eigen::Isometry3d T_cam_tag =
-              found != map.tags.end() ? invert(e[0].image_T_world_cam) * found->second.T_world_tag : v->T_cam_tag;
-          // the tag-frame NEES of the image's pose against the truth, under the corners' information at that pose
-          if (const auto info = tagPoseInformation(T_cam_tag, v->size, camera, cov, &d.corners))
-          {
-            const Vector6d delta = toVector(invert(T_cam_tag) * v->T_cam_tag);
-            tag_nees = delta.dot(*info * delta);
-          }
+          chi2_truth = 0.0;
           for (int c = 0; c < 4; ++c)
           {
-            const Eigen::Vector2d at_image = d.corners[c] - camera.project(T_cam_tag * corners[c]);
             chi2_truth += errors[c].dot(cov[c].ldlt().solve(errors[c]));
-            chi2_image += at_image.dot(cov[c].ldlt().solve(at_image));
+          }
+          // at the fused image pose: the corners' chi-square, and the tag-frame NEES of that pose against the truth
+          // under the corners' information there
+          if (const auto found = map.tags.find(d.id); found != map.tags.end())
+          {
+            const Eigen::Isometry3d T_cam_tag = invert(e[0].image_T_world_cam) * found->second.T_world_tag;
+            const auto corners = tagCornersInTagFrame(v->size);
+            chi2_image = 0.0;
+            for (int c = 0; c < 4; ++c)
+            {
+              const Eigen::Vector2d at_image = d.corners[c] - camera.project(T_cam_tag * corners[c]);
+              chi2_image += at_image.dot(cov[c].ldlt().solve(at_image));
+            }
+            if (const auto info = tagPoseInformation(T_cam_tag, v->size, camera, cov, &d.corners))
+            {
+              const Vector6d delta = toVector(invert(T_cam_tag) * v->T_cam_tag);
+              tag_nees = delta.dot(*info * delta);
+            }
           }
         }
         for (int c = 0; c < 4; ++c)

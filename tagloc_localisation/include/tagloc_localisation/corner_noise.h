@@ -12,7 +12,7 @@
  *   C = fit_scale^2 * C_fit + (floor_px^2 + (small_tag_px * 50 / size_px)^2
  *       + (oblique_px * tan^2(min(viewing angle, 75 deg)) * 50 / size_px)^2
  *       + (blur_px * max(0, edge_width - blur_width0_px)^3 * (50 / size_px)^2)^2
-       + (low_contrast_px * 50 / (size_px * contrast_to_noise))^2) * I
+ *       + (low_contrast_px * 50 / (size_px * contrast_to_noise))^2) * I
  *
  * with size_px the square root of the tag's area in the image and edge_width the blur the refinement measured at
  * the corner (Detection::edge_width, pixels): motion blur wider than the edge fit's reach (half a bit) leaves the
@@ -55,9 +55,10 @@ struct CornerNoiseParams
   double blur_px = 0.0803;        ///< bias sigma of a 50 px tag per cubed pixel of edge width above blur_width0_px
   double blur_width0_px = 0.377;  ///< edge width below which blur adds no bias, pixels
   /// sigma of a 50 px tag at a border contrast-to-noise ratio of 1, growing as 1 / (size_px * ratio), pixels
-  /// (Detection::contrast_to_noise). Off by default: fitted with the other constants it makes the corners consistent
-  /// at every ratio (0.507 px, docs/accuracy/localisation.md), but the tighter high-contrast corners that come with it
-  /// let the single-tag branch choice commit to a wrong branch more often; kept off until that choice copes.
+  /// (Detection::contrast_to_noise). Off by default: fitted with the other constants (0.507 px, the floor then 0) it
+  /// makes the calibration's corners consistent at every ratio, but the lab's far face-on tags with their white
+  /// clipped have corner errors several times that refit's sigma, which only the default floor covers; their single-
+  /// tag poses got worse (docs/accuracy/localisation.md, "The corner model's contrast term").
   double low_contrast_px = 0.0;
   double unrefined_sigma_px = 0.3;  ///< libapriltag's corners without the edge fit, pixels
 };

@@ -84,8 +84,11 @@ inline bool saturatedGrey(uint8_t v)
 }
 
 /// Bilinear grey value at (x, y), OpenCV pixel centres; false outside the image (and for NaN). *saturated
-/// (optional) is set when one of the four pixels read is saturatedGrey().
-inline bool bilinear(const cv::Mat& gray, double x, double y, double* value, bool* saturated = nullptr)
+/// (optional) is set when one of the four pixels read is saturatedGrey(); *noise_share (optional) is the share of
+/// one pixel's noise variance the read keeps, the sum of its four weights squared (1 on a pixel's centre, 1/4 midway
+/// between four).
+inline bool bilinear(const cv::Mat& gray, double x, double y, double* value, bool* saturated = nullptr,
+                     double* noise_share = nullptr)
 {
   if (!(x >= 0.0 && y >= 0.0 && x < gray.cols - 1.0 && y < gray.rows - 1.0))
   {
@@ -96,19 +99,15 @@ inline bool bilinear(const cv::Mat& gray, double x, double y, double* value, boo
   const uint8_t* r0 = gray.ptr<uint8_t>(y0) + x0;
   const uint8_t* r1 = r0 + gray.step[0];
   *value = (1.0 - fy) * ((1.0 - fx) * r0[0] + fx * r0[1]) + fy * ((1.0 - fx) * r1[0] + fx * r1[1]);
+  if (noise_share)
+  {
+    *noise_share = ((1.0 - fx) * (1.0 - fx) + fx * fx) * ((1.0 - fy) * (1.0 - fy) + fy * fy);
+  }
   if (saturated && (saturatedGrey(r0[0]) || saturatedGrey(r0[1]) || saturatedGrey(r1[0]) || saturatedGrey(r1[1])))
   {
     *saturated = true;
   }
   return true;
-}
-
-/// The share of one pixel's noise variance that a bilinear read at (x, y) keeps: the sum of its four weights squared
-/// (1 on a pixel's centre, 1/4 midway between four).
-inline double bilinearNoiseShare(double x, double y)
-{
-  const double fx = x - std::floor(x), fy = y - std::floor(y);
-  return ((1.0 - fx) * (1.0 - fx) + fx * fx) * ((1.0 - fy) * (1.0 - fy) + fy * fy);
 }
 
 /// A line through `point` along the unit vector `direction`; with a fit, the variances of its perpendicular offset
@@ -194,6 +193,12 @@ struct ProfileSample
   Eigen::Vector2d m, p, normal;
   Eigen::Matrix2d J;
 };
+
+/// Distance between neighbouring profiles of kEdgeSamples along the edge a -> b of the fit plane, pixels.
+double profileSpacingPx(const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b)
+{
+  return (1.0 - 2.0 * kEdgeEndFraction) * (plane.toPixel(b) - plane.toPixel(a)).norm() / kEdgeSamples;
+}
 
 /// Where the profile j of kEdgeSamples across the edge a -> b of the fit plane (outward normal n) is read.
 ProfileSample profileSample(const FitPlane& plane, const Eigen::Vector2d& a, const Eigen::Vector2d& b,
@@ -517,9 +522,7 @@ bool gatherEdgePixels(const cv::Mat& gray, const FitPlane& plane, const Eigen::V
     e.wide *= inv;
     e.narrow *= inv;
   }
-  const double spacing_px =
-      (1.0 - 2.0 * kEdgeEndFraction) * (plane.toPixel(b) - plane.toPixel(a)).norm() / kEdgeSamples;
-  out->shared = std::max(1.0, 1.0 / std::max(spacing_px, 1e-3));
+  out->shared = std::max(1.0, 1.0 / std::max(profileSpacingPx(plane, a, b), 1e-3));
   return true;
 }
 
@@ -1200,10 +1203,10 @@ double edgeSpread2(const cv::Mat& gray, const FitPlane& plane, const Eigen::Vect
  * (outside - inside, times the polarity). The contrast of an edge is their mean; the image noise, one figure for the
  * tag, is the profiles' scatter about a line along each edge (which takes out shading along the edge), over the
  * share of a pixel's noise variance its bilinear reads keep. Corner k's ratio is the mean contrast of its two edges
- * over that noise (at least 0.3 grey levels, the 8-bit quantisation's own). False (ratios 0) when too few profiles
- * can be read.
+ * over that noise (at least 0.3 grey levels, the 8-bit quantisation's own). Ratios 0 when too few profiles can be
+ * read.
  */
-bool borderContrastToNoise(const cv::Mat& gray, const FitPlane& plane, const std::array<Eigen::Vector2d, 4>& c,
+void borderContrastToNoise(const cv::Mat& gray, const FitPlane& plane, const std::array<Eigen::Vector2d, 4>& c,
                            int steps, int polarity, std::array<double, 4>* contrast_to_noise)
 {
   contrast_to_noise->fill(0.0);
@@ -1216,17 +1219,16 @@ bool borderContrastToNoise(const cv::Mat& gray, const FitPlane& plane, const std
     const Eigen::Vector2d& a = c[k];
     const Eigen::Vector2d& b = c[(k + 1) % 4];
     const Eigen::Vector2d n = outwardNormal(a, b, centre);
-    const double spacing_px =
-        (1.0 - 2.0 * kEdgeEndFraction) * (plane.toPixel(b) - plane.toPixel(a)).norm() / kEdgeSamples;
-    const int stride = std::max(1, static_cast<int>(std::ceil(2.0 / std::max(spacing_px, 1e-3))));
+    const int stride = std::max(1, static_cast<int>(std::ceil(2.0 / std::max(profileSpacingPx(plane, a, b), 1e-3))));
     // least squares of the profiles' contrast d against their place j along the edge
     double s1 = 0.0, sj = 0.0, sjj = 0.0, sd = 0.0, sjd = 0.0, sdd = 0.0, share = 0.0;
     for (int j = stride / 2; j < kEdgeSamples; j += stride)
     {
       const ProfileSample at = profileSample(plane, a, b, n, j);
       const Eigen::Vector2d out = at.p + t_end * at.normal, in = at.p - t_end * at.normal;
-      double grey_out = 0.0, grey_in = 0.0;
-      if (!bilinear(gray, out.x(), out.y(), &grey_out) || !bilinear(gray, in.x(), in.y(), &grey_in))
+      double grey_out = 0.0, grey_in = 0.0, share_out = 0.0, share_in = 0.0;
+      if (!bilinear(gray, out.x(), out.y(), &grey_out, nullptr, &share_out) ||
+          !bilinear(gray, in.x(), in.y(), &grey_in, nullptr, &share_in))
       {
         continue;
       }
@@ -1237,11 +1239,11 @@ bool borderContrastToNoise(const cv::Mat& gray, const FitPlane& plane, const std
       sd += d;
       sjd += j * d;
       sdd += d * d;
-      share += bilinearNoiseShare(out.x(), out.y()) + bilinearNoiseShare(in.x(), in.y());
+      share += share_out + share_in;
     }
     if (s1 < 3.0)
     {
-      return false;
+      return;
     }
     contrast[k] = sd / s1;
     const double vj = sjj - sj * sj / s1, cjd = sjd - sj * sd / s1, vd = sdd - sd * sd / s1;
@@ -1250,7 +1252,7 @@ bool borderContrastToNoise(const cv::Mat& gray, const FitPlane& plane, const std
   }
   if (!(dof > 0.0))
   {
-    return false;
+    return;
   }
   const double noise = std::max(0.3, std::sqrt(rss / dof));
   for (int k = 0; k < 4; ++k)
@@ -1258,7 +1260,6 @@ bool borderContrastToNoise(const cv::Mat& gray, const FitPlane& plane, const std
     // corner k: edges (k + 3) % 4 and k
     (*contrast_to_noise)[k] = std::max(0.0, 0.5 * (contrast[(k + 3) % 4] + contrast[k])) / noise;
   }
-  return true;
 }
 }  // namespace
 

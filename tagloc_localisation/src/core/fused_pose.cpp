@@ -144,11 +144,13 @@ double tagChi2(const TagCorners& c, const CameraModel& camera, const Eigen::Isom
  * of the corners (tagPoseInformation, right perturbation) is mapped by its 12 sigma points at +-sqrt(6) sigma along
  * its eigenvectors (weights 1/12 each) to the vehicle pose's error about the estimate, and their second moment is the
  * covariance (never narrower than `linearised` along any direction: the larger of the two is kept per direction by
- * adding the positive part of the difference). `corner_covariances` are the tag's (pixels^2, scaled as used).
+ * adding the positive part of the difference). `corner_covariances` are the tag's (pixels^2, scaled as used);
+ * T_world_base is the vehicle pose of T_world_cam.
  */
 Matrix6d loneTagCovariance(const Matrix6d& linearised, const MapTag& tag, const Detection& detection,
                            const CornerCovariances& corner_covariances, const CameraModel& camera,
-                           const Eigen::Isometry3d& T_world_cam, const Eigen::Isometry3d& T_base_cam)
+                           const Eigen::Isometry3d& T_world_cam, const Eigen::Isometry3d& T_world_base,
+                           const Eigen::Isometry3d& T_base_cam)
 {
   const Eigen::Isometry3d T_cam_tag = invert(T_world_cam) * tag.T_world_tag;
   const auto information = tagPoseInformation(T_cam_tag, tag.size, camera, corner_covariances, &detection.corners);
@@ -162,7 +164,6 @@ Matrix6d loneTagCovariance(const Matrix6d& linearised, const MapTag& tag, const 
   {
     return linearised;
   }
-  const Eigen::Isometry3d T_world_base = vehiclePoseFromCamera(T_world_cam, T_base_cam);
   Matrix6d moment = Matrix6d::Zero();
   for (int k = 0; k < 6; ++k)
   {
@@ -1035,6 +1036,16 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
 
   // The covariance of a candidate's pose from its inliers' corners (and the attitude prior's, once it is in use).
   std::optional<AttitudeTerms> g = attitude ? attitudeTerms(*attitude) : std::nullopt;
+  // Tag j's corner covariances scaled by scale[j] (tag_noise_test).
+  const auto scaledCovariances = [&](int j, const std::vector<double>& scale)
+  {
+    CornerCovariances covs = covariances[j];
+    for (Eigen::Matrix2d& C : covs)
+    {
+      C *= scale[j];
+    }
+    return covs;
+  };
   const auto covarianceOf = [&](const Eigen::Isometry3d& T_world_cam, const std::vector<int>& inliers,
                                 const std::vector<double>& scale, bool with_attitude) -> std::optional<Matrix6d>
   {
@@ -1045,11 +1056,7 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
     {
       tags.push_back(map.tags.at(observations[j].detection.id));
       dets.push_back(observations[j].detection);
-      covs.push_back(covariances[j]);
-      for (Eigen::Matrix2d& C : covs.back())
-      {
-        C *= scale[j];
-      }
+      covs.push_back(scaledCovariances(j, scale));
     }
     const Eigen::Isometry3d T_world_base = vehiclePoseFromCamera(T_world_cam, T_base_cam);
     const auto cov = poseCovariance(T_world_base, T_base_cam, camera, tags, dets, covs);
@@ -1339,13 +1346,9 @@ PoseEstimate Localiser::estimateFused(const std::vector<TagObservation>& observa
   if (params_.lone_tag_sigma_points && inliers.size() == 1 && !result.attitude_used)
   {
     const int j = inliers.front();
-    CornerCovariances scaled = covariances[j];
-    for (Eigen::Matrix2d& C : scaled)
-    {
-      C *= pick.scale[j];
-    }
-    result.covariance = loneTagCovariance(result.covariance, map.tags.at(observations[j].detection.id),
-                                          observations[j].detection, scaled, camera, T_world_cam, T_base_cam);
+    result.covariance =
+        loneTagCovariance(result.covariance, map.tags.at(observations[j].detection.id), observations[j].detection,
+                          scaledCovariances(j, pick.scale), camera, T_world_cam, result.T_world_base, T_base_cam);
   }
   double total = 0.0;
   for (const Candidate& c : possible)
